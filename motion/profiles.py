@@ -1,0 +1,259 @@
+"""Rest-to-rest 1-D profiles of order 2, 3 and 4 (snap-limited thesis ch. 3, MOTION.md §1).
+
+A profile is defined by a square wave in its highest limited derivative (acceleration,
+jerk or snap).  The period formulas give the piece durations; the polynomial is then built
+by *integrating* the piecewise-constant top derivative piece by piece (never from the
+Appendix A closed forms, which contain typos), re-anchoring the cruise piece at
+a = j = d = 0 so that no residual derivative is integrated over a long cruise.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+ORDERS = {"trapezoid": 2, "jerk": 3, "snap": 4}
+ORDER_NAMES = {v: k for k, v in ORDERS.items()}
+N_DERIVS = 5  # x, v, a, j, snap
+_FACT = np.array([1.0, 1.0, 2.0, 6.0, 24.0])
+
+
+class InfeasibleProfile(ValueError):
+    """The limits do not admit a profile (non-positive or non-finite limit)."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Path limits: velocity, acceleration, jerk, snap (inf where not limited)."""
+
+    v: float
+    a: float
+    j: float = math.inf
+    d: float = math.inf
+
+    def scaled(self, factors: "Limits") -> "Limits":
+        return Limits(*(min(s, f) for s, f in zip(self.as_tuple(), factors.as_tuple())))
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        return (self.v, self.a, self.j, self.d)
+
+
+@dataclass(frozen=True)
+class Profile:
+    """An exact piecewise polynomial x(t) of one rest-to-rest move.
+
+    ``coeffs[k]`` holds x, v, a, j, snap at the start of piece k; the entry of the top
+    derivative is the piece's constant value and higher entries are zero, so the state
+    anywhere is a Taylor polynomial of degree ``order`` from the piece start.
+    """
+
+    order: int
+    durations: np.ndarray
+    coeffs: np.ndarray
+    periods: dict[str, float] = field(default_factory=dict)
+    bound: str = "distance"  # which limit capped the peak: distance, v, a, j, d
+
+    @property
+    def knots(self) -> np.ndarray:
+        return np.concatenate(([0.0], np.cumsum(self.durations)))
+
+    @property
+    def duration(self) -> float:
+        return float(np.sum(self.durations))
+
+    @property
+    def distance(self) -> float:
+        return float(self.evaluate(np.array([self.duration]))[0, 0])
+
+    @property
+    def peak_velocity(self) -> float:
+        mid = len(self.durations) // 2
+        return float(self.coeffs[mid, 1]) if len(self.durations) else 0.0
+
+    def evaluate(self, t: np.ndarray, nderiv: int = N_DERIVS) -> np.ndarray:
+        """x and its derivatives at times ``t`` (clamped to [0, duration]): shape (nderiv, N)."""
+        t = np.asarray(t, dtype=float)
+        out = np.zeros((nderiv,) + t.shape)
+        if len(self.durations) == 0:
+            return out
+        knots = self.knots
+        idx = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, len(self.durations) - 1)
+        dt = np.clip(t - knots[idx], 0.0, self.durations[idx])
+        c = self.coeffs[idx]  # (..., 5)
+        for r in range(nderiv):
+            acc = c[..., N_DERIVS - 1].copy()
+            for k in range(N_DERIVS - 2, r - 1, -1):  # Horner in dt
+                acc = acc * dt / (k - r + 1) + c[..., k]
+            out[r] = acc
+        # derivatives above the order vanish; at t == duration the top one is 0 (at rest)
+        if nderiv > self.order:
+            out[self.order][t >= knots[-1]] = 0.0
+        return out
+
+
+def _integrate(order: int, durations: list[float], tops: list[float], cruise: int,
+               v_cruise: float) -> np.ndarray:
+    """Piece-start states from rest, integrating the constant top derivative exactly."""
+    coeffs = np.zeros((len(durations), N_DERIVS))
+    state = np.zeros(N_DERIVS)
+    for k, (dt, top) in enumerate(zip(durations, tops)):
+        state[order] = top
+        state[order + 1:] = 0.0
+        if k == cruise:  # re-anchor: exactly zero a, j at the cruise piece
+            state[1] = v_cruise
+            state[2:] = 0.0
+        coeffs[k] = state
+        powers = dt ** np.arange(N_DERIVS) / _FACT
+        new = np.zeros(N_DERIVS)
+        for r in range(order + 1):
+            new[r] = np.dot(state[r:order + 1], powers[:order + 1 - r])
+        state = new
+    return coeffs
+
+
+def _positive(name: str, value: float) -> float:
+    if not (value > 0 and math.isfinite(value) or value == math.inf):
+        raise InfeasibleProfile(f"limit {name} must be positive, got {value!r}")
+    return value
+
+
+def trapezoid_periods(dx: float, v: float, a: float) -> tuple[float, float]:
+    """(t_a, t_v) of the acceleration-limited profile."""
+    t_a = math.sqrt(dx / a)
+    if a * t_a > v:
+        t_a = v / a
+    t_v = max(0.0, (dx - a * t_a * t_a) / (a * t_a))
+    return t_a, t_v
+
+
+def jerk_periods(dx: float, v: float, a: float, j: float) -> tuple[float, float, float]:
+    """(t_j, t_a, t_v) of the 7-segment profile, eqs. 3.4-3.9."""
+    t_j = (dx / (2.0 * j)) ** (1.0 / 3.0)
+    if j * t_j * t_j > v:
+        t_j = math.sqrt(v / j)
+    if j * t_j > a:
+        t_j = a / j
+    # t_a = sqrt(t_j^2/4 + dx/(j t_j)) - 1.5 t_j, in a cancellation-free form
+    disc = t_j * t_j / 4.0 + dx / (j * t_j)
+    t_a = max(0.0, (disc - 2.25 * t_j * t_j) / (math.sqrt(disc) + 1.5 * t_j))
+    if j * (t_j * t_j + t_j * t_a) > v:
+        t_a = max(0.0, v / (j * t_j) - t_j)
+    t_v = max(0.0, (dx - 2 * j * t_j**3 - 3 * j * t_j**2 * t_a - j * t_j * t_a**2)
+              / (j * (t_j * t_j + t_j * t_a)))
+    return t_j, t_a, t_v
+
+
+def _cubic_tj(t_d: float, rhs: float) -> float:
+    """Non-negative root of (t_j + t_d)(t_j + 2 t_d)^2 = rhs (the corrected eq. 3.14)."""
+    f = lambda x: (x + t_d) * (x + 2 * t_d) ** 2 - rhs  # noqa: E731
+    if f(0.0) >= 0.0:
+        return 0.0
+    hi = max(rhs ** (1.0 / 3.0), t_d)  # f(hi) >= 0 since (hi+t_d)(hi+2t_d)^2 > hi^3
+    lo, x = 0.0, hi
+    for _ in range(200):  # Newton, safeguarded by bisection on [lo, hi]
+        fx = f(x)
+        if fx > 0:
+            hi = x
+        else:
+            lo = x
+        dfx = (x + 2 * t_d) ** 2 + 2 * (x + t_d) * (x + 2 * t_d)
+        step = x - fx / dfx
+        x = step if lo < step < hi else 0.5 * (lo + hi)
+        if hi - lo <= 1e-15 * max(hi, 1e-300) or abs(fx) <= 1e-15 * rhs:
+            break
+    return x
+
+
+def snap_periods(dx: float, v: float, a: float, j: float, d: float
+                 ) -> tuple[float, float, float, float]:
+    """(t_d, t_j, t_a, t_v) of the 15-segment profile, eqs. 3.10-3.21 with the errata."""
+    t_d = (dx / (8.0 * d)) ** 0.25
+    if 2 * d * t_d**3 > v:
+        t_d = (v / (2.0 * d)) ** (1.0 / 3.0)
+    if d * t_d**2 > a:
+        t_d = math.sqrt(a / d)
+    if d * t_d > j:
+        t_d = j / d
+    t_j = _cubic_tj(t_d, dx / (2.0 * d * t_d))
+    if d * (2 * t_d**3 + 3 * t_d**2 * t_j + t_d * t_j**2) > v:
+        # t_j = -1.5 t_d + sqrt(t_d^2/4 + v/(d t_d)), cancellation-free (erratum 6)
+        disc = t_d * t_d / 4.0 + v / (d * t_d)
+        t_j = max(0.0, (disc - 2.25 * t_d * t_d) / (math.sqrt(disc) + 1.5 * t_d))
+    if d * (t_d**2 + t_d * t_j) > a:
+        t_j = max(0.0, a / (d * t_d) - t_d)  # erratum 7
+    A = t_d**2 + t_d * t_j
+    B = 6 * t_d**3 + 9 * t_d**2 * t_j + 3 * t_d * t_j**2
+    C = 8 * t_d**4 + 16 * t_d**3 * t_j + 10 * t_d**2 * t_j**2 + 2 * t_d * t_j**3 - dx / d
+    t_a = -2.0 * C / (B + math.sqrt(B * B - 4 * A * C)) if C < 0 else 0.0
+    v_base = 2 * t_d**3 + 3 * t_d**2 * t_j + t_d * t_j**2
+    if d * (v_base + A * t_a) > v:
+        t_a = max(0.0, (v / d - v_base) / A)
+    v_hat = d * (v_base + A * t_a)
+    x_acc = d * A * (2 * t_d + t_j + t_a) * (4 * t_d + 2 * t_j + t_a)
+    t_v = max(0.0, (dx - x_acc) / v_hat)
+    return t_d, t_j, t_a, t_v
+
+
+def _bound(order: int, coeffs: np.ndarray, durations: list[float], limits: Limits) -> str:
+    """The lowest-order limit the profile reaches (v, a, j, d); the move length otherwise."""
+    peaks = np.abs(coeffs).max(axis=0)
+    if durations[len(durations) // 2] > 0:
+        return "v"
+    for r, name in ((1, "v"), (2, "a"), (3, "j"), (4, "d")):
+        if r <= order and peaks[r] >= getattr(limits, name) * (1 - 1e-9):
+            return name
+    return "distance"
+
+
+def plan_profile(order: int, dx: float, limits: Limits) -> Profile:
+    """Time-parameterized rest-to-rest profile of order 2, 3 or 4 covering ``dx``.
+
+    Negative ``dx`` is planned as |dx| and mirrored; ``dx == 0`` is an empty profile.
+    """
+    if order not in ORDER_NAMES:
+        raise InfeasibleProfile(f"profile order must be 2, 3 or 4, got {order!r}")
+    if not math.isfinite(dx):
+        raise InfeasibleProfile(f"distance must be finite, got {dx!r}")
+    names = ("v", "a", "j", "d")[:order]
+    for name in names:
+        _positive(name, getattr(limits, name))
+        if not math.isfinite(getattr(limits, name)) and name != "v":
+            raise InfeasibleProfile(f"order {order} needs a finite {name} limit")
+    sign, dist = (1.0 if dx >= 0 else -1.0), abs(dx)
+    if dist == 0.0:
+        return Profile(order, np.zeros(0), np.zeros((0, N_DERIVS)),
+                       {"t_d": 0.0, "t_j": 0.0, "t_a": 0.0, "t_v": 0.0}, "distance")
+    v, a, j, d = limits.as_tuple()
+    if order == 2:
+        t_a, t_v = trapezoid_periods(dist, v, a)
+        periods = {"t_d": 0.0, "t_j": 0.0, "t_a": t_a, "t_v": t_v}
+        durations, tops = [t_a, t_v, t_a], [a, 0.0, -a]
+        v_cruise = a * t_a
+    elif order == 3:
+        t_j, t_a, t_v = jerk_periods(dist, v, a, j)
+        periods = {"t_d": 0.0, "t_j": t_j, "t_a": t_a, "t_v": t_v}
+        durations = [t_j, t_a, t_j, t_v, t_j, t_a, t_j]
+        tops = [j, 0.0, -j, 0.0, -j, 0.0, j]
+        v_cruise = j * (t_j * t_j + t_j * t_a)
+    else:
+        t_d, t_j, t_a, t_v = snap_periods(dist, v, a, j, d)
+        periods = {"t_d": t_d, "t_j": t_j, "t_a": t_a, "t_v": t_v}
+        durations = [t_d, t_j, t_d, t_a, t_d, t_j, t_d, t_v,
+                     t_d, t_j, t_d, t_a, t_d, t_j, t_d]
+        signs = [1, 0, -1, 0, -1, 0, 1, 0, -1, 0, 1, 0, 1, 0, -1]
+        tops = [s * d for s in signs]
+        v_cruise = d * (2 * t_d**3 + 3 * t_d**2 * t_j + t_d * t_j**2
+                        + (t_d**2 + t_d * t_j) * t_a)
+    cruise = len(durations) // 2
+    coeffs = _integrate(order, durations, [sign * x for x in tops], cruise, sign * v_cruise)
+    bound = _bound(order, coeffs, durations, limits)
+    return Profile(order, np.asarray(durations, dtype=float), coeffs, periods, bound)
+
+
+def profile_from_pieces(order: int, durations: list[float], coeffs: list[list[float]],
+                        periods: dict[str, float] | None = None, bound: str = "distance"
+                        ) -> Profile:
+    """Rebuild a profile sent over the bus (exact: JSON floats round-trip)."""
+    c = np.asarray(coeffs, dtype=float).reshape(len(durations), N_DERIVS)
+    return Profile(order, np.asarray(durations, dtype=float), c, dict(periods or {}), bound)

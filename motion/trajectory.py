@@ -1,0 +1,77 @@
+"""A timed trajectory: moves placed on one clock and evaluated by superposition.
+
+Every move contributes its displacement D_k(t - t0_k), which is zero before it starts and
+its full length after it ends.  Exact stop places each move after the previous one;
+blending (later) only starts a move earlier, so one evaluator serves both, exactly at any
+time, independent of the sample rate.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+
+class Move(Protocol):
+    duration: float
+    start: np.ndarray
+
+    @property
+    def end(self) -> np.ndarray: ...
+
+    def displacement(self, tau: np.ndarray, nderiv: int = 5) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class TimedMove:
+    t0: float
+    move: Move
+    line: int = 0
+
+    @property
+    def t1(self) -> float:
+        return self.t0 + self.move.duration
+
+
+class Trajectory:
+    """Moves appended in time order; finished moves fold into a base offset."""
+
+    def __init__(self, origin: np.ndarray) -> None:
+        self.base = np.asarray(origin, dtype=float).copy()
+        self.active: list[TimedMove] = []
+        self.end_time = 0.0
+
+    def append(self, piece: TimedMove) -> None:
+        self.active.append(piece)
+        self.end_time = max(self.end_time, piece.t1)
+
+    def evaluate(self, t: np.ndarray, nderiv: int = 5) -> np.ndarray:
+        """Position and derivatives at increasing times ``t``: shape (nderiv, 3, N).
+
+        Moves that end before ``t[0]`` are retired into the base offset, so callers must
+        evaluate forward in time (as the executor does).
+        """
+        t = np.asarray(t, dtype=float)
+        self._retire(float(t[0]) if t.size else 0.0)
+        out = np.zeros((nderiv, 3, t.size))
+        out[0] += self.base[:, None]
+        for piece in self.active:
+            if piece.t0 >= t[-1]:
+                continue
+            out += piece.move.displacement(t - piece.t0, nderiv)
+        return out
+
+    def current_line(self, t: float) -> int:
+        """Source line of the move running at ``t`` (the latest started)."""
+        lines = [p.line for p in self.active if p.t0 <= t]
+        return lines[-1] if lines else 0
+
+    def _retire(self, t: float) -> None:
+        keep = []
+        for piece in self.active:
+            if piece.t1 <= t:
+                self.base += piece.move.end - piece.move.start
+            else:
+                keep.append(piece)
+        self.active = keep

@@ -1,0 +1,190 @@
+"""Machine configuration: one TOML file, defaults from the thesis prototype (SYSTEM.md).
+
+A user file only names what differs from the defaults; every key is checked, and an
+unknown key or a bad value is a :class:`ConfigError` naming the file and the key.
+Defaults: Table 2 limits (50 mm/s, 1500 mm/s², 5000 mm/s³, 60000 mm/s⁴, tolerance
+0.1 mm), 1600 steps/rev on 10 mm/rev screws (6.25 µm a step), T_s = 125 µs, a 512-entry
+step buffer, 400-line quadrature encoders on X and Y.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+AXIS_NAMES = ("x", "y", "z")
+PROFILES = ("trapezoid", "jerk", "snap")
+
+_AXIS = {"travel_min": -150.0, "travel_max": 150.0, "steps_per_rev": 1600,
+         "screw_lead": 10.0, "velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0,
+         "snap": 60000.0}
+DEFAULTS: dict[str, Any] = {
+    "machine": {"name": "sim", "control_period": 125e-6, "buffer_entries": 512,
+                "frame_entries": 128, "profile": "snap", "rapid_velocity": 50.0,
+                "tolerance": 0.1},
+    "limits": {"velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0, "snap": 60000.0},
+    "axes": {"x": dict(_AXIS), "y": dict(_AXIS),
+             "z": dict(_AXIS, travel_min=-50.0, travel_max=50.0)},
+    "encoders": {"axes": ["x", "y"], "lines": 400, "rate": 1000.0},
+    "bus": {"endpoint": "tcp/127.0.0.1:7447", "lease_ms": 1000},
+}
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot be used; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class Axis:
+    name: str
+    travel_min: float
+    travel_max: float
+    steps_per_rev: int
+    screw_lead: float
+    velocity: float
+    acceleration: float
+    jerk: float
+    snap: float
+
+    @property
+    def steps_per_mm(self) -> float:
+        return self.steps_per_rev / self.screw_lead
+
+    @property
+    def limits(self) -> tuple[float, float, float, float]:
+        return (self.velocity, self.acceleration, self.jerk, self.snap)
+
+
+@dataclass(frozen=True)
+class MachineConfig:
+    data: dict[str, Any]  # the validated, merged tree (also what is sent and recorded)
+    source: str
+
+    @property
+    def name(self) -> str:
+        return self.data["machine"]["name"]
+
+    @property
+    def control_period(self) -> float:
+        return self.data["machine"]["control_period"]
+
+    @property
+    def axes(self) -> list[Axis]:
+        return [Axis(n, **self.data["axes"][n]) for n in AXIS_NAMES]
+
+    @property
+    def path_limits(self) -> tuple[float, float, float, float]:
+        lim = self.data["limits"]
+        return (lim["velocity"], lim["acceleration"], lim["jerk"], lim["snap"])
+
+    @property
+    def encoder_axes(self) -> list[str]:
+        return list(self.data["encoders"]["axes"])
+
+    def counts_per_mm(self, axis: str) -> float:
+        return 4 * self.data["encoders"]["lines"] / self.data["axes"][axis]["screw_lead"]
+
+    def section(self, name: str) -> dict[str, Any]:
+        return self.data[name]
+
+
+def _number(where: str, value: Any, *, positive: bool = True, integer: bool = False) -> Any:
+    ok = isinstance(value, int) if integer else isinstance(value, (int, float))
+    if isinstance(value, bool) or not ok or not math.isfinite(value) \
+            or (positive and value <= 0):
+        kind = "a positive integer" if integer else ("a positive number" if positive
+                                                       else "a number")
+        raise ConfigError(f"{where} must be {kind}, got {value!r}")
+    return value if integer else float(value)
+
+
+def _merge(base: dict, user: dict, where: str, src: str) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in user.items():
+        path = f"{where}.{k}" if where else k
+        if k not in base:
+            raise ConfigError(f"{src}: unknown key '{path}'")
+        if isinstance(base[k], dict):
+            if not isinstance(v, dict):
+                raise ConfigError(f"{src}: '{path}' must be a table")
+            out[k] = _merge(base[k], v, path, src)
+        else:
+            out[k] = v
+    return out
+
+
+def _validate(d: dict, src: str) -> None:
+    m = d["machine"]
+    if not isinstance(m["name"], str) or not m["name"].replace("_", "").replace("-", "") \
+            .isalnum():
+        raise ConfigError(f"{src}: machine.name must be letters, digits, '_' or '-', "
+                          f"got {m['name']!r}")
+    for k in ("control_period", "rapid_velocity"):
+        m[k] = _number(f"{src}: machine.{k}", m[k])
+    m["tolerance"] = _number(f"{src}: machine.tolerance", m["tolerance"], positive=False)
+    if m["tolerance"] < 0:
+        raise ConfigError(f"{src}: machine.tolerance must be >= 0, got {m['tolerance']!r}")
+    for k in ("buffer_entries", "frame_entries"):
+        _number(f"{src}: machine.{k}", m[k], integer=True)
+    if m["buffer_entries"] % m["frame_entries"]:
+        raise ConfigError(f"{src}: machine.buffer_entries ({m['buffer_entries']}) must be a "
+                          f"multiple of machine.frame_entries ({m['frame_entries']})")
+    if m["profile"] not in PROFILES:
+        raise ConfigError(f"{src}: machine.profile must be one of {', '.join(PROFILES)}, "
+                          f"got {m['profile']!r}")
+    for k in d["limits"]:
+        d["limits"][k] = _number(f"{src}: limits.{k}", d["limits"][k])
+    for name, ax in d["axes"].items():
+        for k in ax:
+            if k == "steps_per_rev":
+                _number(f"{src}: axes.{name}.{k}", ax[k], integer=True)
+            else:
+                ax[k] = _number(f"{src}: axes.{name}.{k}", ax[k],
+                                positive=not k.startswith("travel"))
+        if ax["travel_min"] >= ax["travel_max"]:
+            raise ConfigError(f"{src}: axes.{name}.travel_min must be below travel_max")
+    enc = d["encoders"]
+    if not isinstance(enc["axes"], list) or not set(enc["axes"]) <= set(AXIS_NAMES) \
+            or len(set(enc["axes"])) != len(enc["axes"]):
+        raise ConfigError(f"{src}: encoders.axes must be distinct names of "
+                          f"{', '.join(AXIS_NAMES)}, got {enc['axes']!r}")
+    _number(f"{src}: encoders.lines", enc["lines"], integer=True)
+    enc["rate"] = _number(f"{src}: encoders.rate", enc["rate"])
+    bus = d["bus"]
+    if not isinstance(bus["endpoint"], str) or "/" not in bus["endpoint"]:
+        raise ConfigError(f"{src}: bus.endpoint must look like 'tcp/127.0.0.1:7447', "
+                          f"got {bus['endpoint']!r}")
+    _number(f"{src}: bus.lease_ms", bus["lease_ms"], integer=True)
+
+
+def parse_machine(text: str = "", source: str = "<defaults>") -> MachineConfig:
+    """Validate TOML ``text`` merged over the defaults."""
+    try:
+        user = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: not valid TOML: {exc}") from None
+    data = _merge(DEFAULTS, user, "", source)
+    _validate(data, source)
+    return MachineConfig(data, source)
+
+
+def from_dict(data: dict, source: str = "<bus>") -> MachineConfig:
+    """Validate a configuration tree received as data (e.g. over the bus)."""
+    merged = _merge(DEFAULTS, data, "", source)
+    _validate(merged, source)
+    return MachineConfig(merged, source)
+
+
+def load_machine(path: str | Path | None) -> MachineConfig:
+    """The defaults, or the defaults overridden by the TOML file at ``path``."""
+    if path is None:
+        return parse_machine()
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read machine file: {exc.strerror}") from None
+    return parse_machine(text, str(p))

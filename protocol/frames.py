@@ -1,0 +1,105 @@
+"""Binary frames: the coprocessor's 16-byte step-buffer entry and encoder sample batches.
+
+An entry is what a real coprocessor would consume (SYSTEM.md "Machine time"):
+``bufferState`` u8 (0 free, 1 being written, 2 ready, 3 being executed), ``cmdType`` u8
+(0 motion, 1 spindle, 2 coolant, 3 dwell) and a 14-byte body.  The motion body is seven
+little-endian int16 step counts (X, Y, Z, then spare axes); the other bodies are views of
+the same 16 bytes.  A frame message is a 32-byte header followed by its entries, so a
+stream of them can carry a sequence number and a job like the JSON streams.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from protocol import VERSION
+from protocol.errors import ProtocolError
+
+FREE, WRITING, READY, EXECUTING = 0, 1, 2, 3
+CMD_MOTION, CMD_SPINDLE, CMD_COOLANT, CMD_DWELL = 0, 1, 2, 3
+STEP_AXES = 7
+
+ENTRY = np.dtype([("state", "u1"), ("cmd", "u1"), ("steps", "<i2", (STEP_AXES,))])
+SPINDLE_ENTRY = np.dtype([("state", "u1"), ("cmd", "u1"), ("on", "u1"), ("ccw", "u1"),
+                          ("rpm", "<f4"), ("pad", "V8")])
+COOLANT_ENTRY = np.dtype([("state", "u1"), ("cmd", "u1"), ("flood", "u1"), ("mist", "u1"),
+                          ("pad", "V12")])
+DWELL_ENTRY = np.dtype([("state", "u1"), ("cmd", "u1"), ("pad0", "V2"), ("periods", "<u4"),
+                        ("pad", "V8")])
+assert all(d.itemsize == 16 for d in (ENTRY, SPINDLE_ENTRY, COOLANT_ENTRY, DWELL_ENTRY))
+
+MAGIC = b"SNCF"
+KIND_STEPS, KIND_ENCODERS = 1, 2
+HEADER = np.dtype([("magic", "S4"), ("version", "<u2"), ("kind", "<u2"), ("job", "<u4"),
+                   ("count", "<u4"), ("seq", "<u8"), ("first_period", "<u8")])
+assert HEADER.itemsize == 32
+MAX_FRAME_BYTES = 16 * 1024 * 1024
+
+
+def encoder_sample(channels: int) -> np.dtype:
+    """One encoder sample: the control period it was taken at and the counts per channel."""
+    return np.dtype([("period", "<u8"), ("counts", "<i4", (channels,))])
+
+
+@dataclass(frozen=True)
+class Frame:
+    kind: int
+    job: int
+    seq: int
+    first_period: int
+    data: np.ndarray  # entries (ENTRY) or encoder samples
+
+
+def motion_entries(steps: np.ndarray) -> np.ndarray:
+    """Ready motion entries from per-period step counts of shape (axes<=7, N)."""
+    entries = np.zeros(steps.shape[1], dtype=ENTRY)
+    entries["state"] = READY
+    entries["cmd"] = CMD_MOTION
+    entries["steps"][:, : steps.shape[0]] = steps.T
+    return entries
+
+
+def encode(kind: int, job: int, seq: int, first_period: int, data: np.ndarray) -> bytes:
+    header = np.zeros(1, dtype=HEADER)
+    header[0] = (MAGIC, VERSION, kind, job, len(data), seq, first_period)
+    return header.tobytes() + np.ascontiguousarray(data).tobytes()
+
+
+def is_frame(payload: bytes) -> bool:
+    return payload[:4] == MAGIC
+
+
+def decode(payload: bytes, channels: int | None = None) -> Frame:
+    """Validate and view a frame; ``channels`` is needed for encoder batches."""
+    if len(payload) > MAX_FRAME_BYTES:
+        raise ProtocolError("oversized", f"frame of {len(payload)} bytes exceeds "
+                            f"{MAX_FRAME_BYTES}")
+    if len(payload) < HEADER.itemsize or payload[:4] != MAGIC:
+        raise ProtocolError("malformed", "frame does not start with a snapcnc frame header")
+    h = np.frombuffer(payload, dtype=HEADER, count=1)[0]
+    if int(h["version"]) != VERSION:
+        raise ProtocolError("unsupported_version", f"frame version {int(h['version'])} is "
+                            f"not supported (v{VERSION})", field="version")
+    kind = int(h["kind"])
+    if kind == KIND_STEPS:
+        dtype = ENTRY
+    elif kind == KIND_ENCODERS:
+        if channels is None:
+            channels = (len(payload) - HEADER.itemsize) // max(int(h["count"]), 1) // 4 - 2
+        dtype = encoder_sample(channels)
+    else:
+        raise ProtocolError("malformed", f"unknown frame kind {kind}", field="kind")
+    count = int(h["count"])
+    if len(payload) != HEADER.itemsize + count * dtype.itemsize:
+        raise ProtocolError("malformed", f"frame of {count} entries has {len(payload)} bytes, "
+                            f"expected {HEADER.itemsize + count * dtype.itemsize}",
+                            field="count")
+    data = np.frombuffer(payload, dtype=dtype, offset=HEADER.itemsize, count=count)
+    if kind == KIND_STEPS:
+        bad = np.flatnonzero((data["state"] != READY) | (data["cmd"] > CMD_DWELL))
+        if bad.size:
+            raise ProtocolError("malformed", f"entry {int(bad[0])}: state "
+                                f"{int(data['state'][bad[0]])} cmd {int(data['cmd'][bad[0]])} "
+                                "is not a ready command", field="entries")
+    return Frame(kind, int(h["job"]), int(h["seq"]), int(h["first_period"]), data)

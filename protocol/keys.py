@@ -1,0 +1,84 @@
+"""Key expressions: ``snapcnc/@v1/<machine>/<process>/<topic>``.
+
+Nothing else in the project spells a key.  ``**`` does not match a chunk that starts
+with ``@``, so subscribe to everything with :func:`everything` (``snapcnc/@v1/**``).
+"""
+from __future__ import annotations
+
+import re
+
+ROOT = "snapcnc/@v1"
+PROCESSES = ("interpreter", "planner", "blender", "executor", "hardware_sim")
+LAUNCHER = "launcher"
+
+# motion streams: topic -> (producer, consumer)
+STREAMS = {
+    "blocks": ("interpreter", "planner"),
+    "moves": ("planner", "blender"),
+    "trajectory": ("blender", "executor"),
+    "frames": ("executor", "hardware_sim"),
+}
+ENCODERS = "encoders"  # hardware_sim -> anyone: encoder counts at 1 kHz, in batches
+STATUS = "status"  # telemetry, latest wins
+EVENTS = "events"  # reliable: job reports, errors, state changes
+
+_CHUNK = re.compile(r"^[A-Za-z0-9_\-]+$")
+
+
+def _check(kind: str, value: str) -> str:
+    if not _CHUNK.match(value):
+        raise ValueError(f"{kind} {value!r} must be letters, digits, '_' or '-'")
+    return value
+
+
+def key(machine: str, process: str, topic: str) -> str:
+    return f"{ROOT}/{_check('machine', machine)}/{_check('process', process)}/{topic}"
+
+
+def stream(machine: str, topic: str) -> str:
+    """The data key of a motion stream, published by its producer."""
+    return key(machine, STREAMS[topic][0], topic)
+
+
+def credit(machine: str, topic: str) -> str:
+    """Credits and the end acknowledgement of a stream, published by its consumer."""
+    return key(machine, STREAMS[topic][0], f"{topic}/credit")
+
+
+def command(machine: str, process: str, name: str) -> str:
+    """A process's queryable for one command (``name`` may be ``*`` to declare all)."""
+    return key(machine, process, f"cmd/{name}")
+
+
+def alive(machine: str, process: str) -> str:
+    return key(machine, process, "alive")
+
+
+def alive_any(machine: str) -> str:
+    return f"{ROOT}/{_check('machine', machine)}/*/alive"
+
+
+def status(machine: str, process: str) -> str:
+    return key(machine, process, STATUS)
+
+
+def events(machine: str, process: str) -> str:
+    return key(machine, process, EVENTS)
+
+
+def events_any(machine: str) -> str:
+    return f"{ROOT}/{_check('machine', machine)}/*/{EVENTS}"
+
+
+def encoders(machine: str) -> str:
+    return key(machine, "hardware_sim", ENCODERS)
+
+
+def everything(machine: str | None = None) -> str:
+    return f"{ROOT}/{_check('machine', machine)}/**" if machine else f"{ROOT}/**"
+
+
+def process_of(key_expr: str) -> str:
+    """The process chunk of a concrete key."""
+    parts = str(key_expr).split("/")
+    return parts[3] if len(parts) > 3 and parts[0] == "snapcnc" and parts[1] == "@v1" else ""

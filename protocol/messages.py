@@ -1,0 +1,364 @@
+"""Message types of protocol v1: JSON objects that name their ``type`` and version ``v``.
+
+Each type is a frozen dataclass; :func:`decode` validates a payload field by field and
+raises :class:`ProtocolError` naming the field, :func:`encode` writes compact JSON (Python
+floats round-trip exactly through JSON), :func:`json_schema` exports the JSON Schema
+published with recordings.  Unknown fields are rejected: a misspelt field is an error, not
+a silently ignored option.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Literal, Optional, Union
+
+from protocol import VERSION
+from protocol.errors import ProtocolError
+
+MAX_JSON_BYTES = 64 * 1024 * 1024  # a 3 MB CAM program fits with room to spare
+Vec3 = list[float]
+REGISTRY: dict[str, type] = {}
+
+
+def message(name: str):
+    """Register a dataclass as message type ``name``."""
+    def wrap(cls):
+        cls = dataclass(frozen=True)(cls)
+        cls.TYPE = name
+        REGISTRY[name] = cls
+        return cls
+    return wrap
+
+
+# ---- program and stream items -------------------------------------------------------
+
+@message("load_program")
+class LoadProgram:
+    """Command payload: interpret ``text`` and stream its blocks as job ``job``."""
+    job: int
+    name: str
+    text: str
+    profile: Optional[Literal["trapezoid", "jerk", "snap"]] = None  # None: machine default
+    speed: float = 1.0  # machine clock: 1 = real time, 0 = as fast as possible
+    origin: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+
+@message("job_start")
+class JobStart:
+    """First item of every motion stream of a job: the job's options, forwarded downstream."""
+    job: int
+    seq: int
+    name: str
+    profile: Literal["trapezoid", "jerk", "snap"]
+    speed: float
+    origin: Vec3
+    lines: int = 0
+
+
+@message("block")
+class Block:
+    """A canonical motion block in machine coordinates (mm, mm/s)."""
+    job: int
+    seq: int
+    kind: Literal["rapid", "feed"]
+    line: int
+    end: Vec3
+    feed: Optional[float] = None  # mm/s; None for rapids
+
+
+@message("move")
+class PlannedMove:
+    """One planned rest-to-rest motion: the exact piecewise polynomial of its path length."""
+    job: int
+    seq: int
+    line: int
+    kind: Literal["rapid", "feed"]
+    start: Vec3
+    end: Vec3
+    length: float
+    order: int
+    durations: list[float]
+    coeffs: list[list[float]]  # per piece: s, v, a, j, snap at its start
+    periods: dict[str, float]
+    bound: str
+    limits: list[float]  # v, a, j, d applied on the path after eq. 4.1 and the feed
+
+
+@message("piece")
+class TrajectoryPiece:
+    """A planned move placed on the machine clock at ``t0`` (s).
+
+    ``committed`` is the time up to which the trajectory is final: no later piece changes
+    the motion before it (exact stop: the end of this piece).
+    """
+    job: int
+    seq: int
+    t0: float
+    committed: float
+    move: PlannedMove
+
+
+@message("end")
+class StreamEnd:
+    """The end of a job's stream: ``count`` items were sent before it (seq = count)."""
+    job: int
+    seq: int
+    count: int
+
+
+@message("credit")
+class Credit:
+    """From a stream's consumer: items through ``consumed`` are processed; ``end`` acks the end."""
+    job: int
+    consumed: int
+    end: bool = False
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+# ---- status, events, replies --------------------------------------------------------
+
+@message("status")
+class Status:
+    """Executor telemetry (may drop; latest wins)."""
+    machine: str
+    job: int
+    state: str
+    line: int
+    t: float
+    duration: float
+    position: Vec3
+    velocity: Vec3
+    frames_sent: int
+
+
+@message("job_report")
+class JobReport:
+    """The executor's account of a finished (or failed) job."""
+    job: int
+    completed: bool
+    name: str
+    profile: str
+    cycle_time: float
+    frames_sent: int
+    frames_received: int
+    final_steps: list[int]
+    final_position: Vec3
+    encoder_counts: dict[str, int]
+    encoder_position: dict[str, float]
+    max_abs: dict[str, list[float]]  # v, a, j, d -> per axis
+    axis_limits: dict[str, list[float]]  # v, a, j, d -> per axis
+    violations: list[str]
+    planning_time: float = 0.0
+    error: Optional[str] = None
+
+
+@message("event")
+class Event:
+    """Something a process says: an error it caught, a job it finished, a state change."""
+    process: str
+    kind: str
+    message: str
+    job: Optional[int] = None
+    line: Optional[int] = None
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+@message("reply")
+class Reply:
+    """A successful command reply."""
+    ok: bool
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+@message("error")
+class ErrorReply:
+    """A refused or failed command: code and message, and where when known."""
+    code: str
+    message: str
+    process: Optional[str] = None
+    field: Optional[str] = None
+    line: Optional[int] = None
+    column: Optional[int] = None
+
+
+@message("info")
+class Info:
+    """Answer to ``cmd/info``: who a process is and what it has done."""
+    process: str
+    version: str
+    pid: int
+    stats: dict[str, Any] = field(default_factory=dict)
+
+
+# ---- encode / decode / validate -----------------------------------------------------
+
+def to_obj(msg: Any) -> dict:
+    obj = {"type": msg.TYPE, "v": VERSION}
+    obj.update(dataclasses.asdict(msg))
+    return obj
+
+
+def encode(msg: Any) -> bytes:
+    return json.dumps(to_obj(msg), separators=(",", ":"), allow_nan=False).encode()
+
+
+def decode(payload: bytes, expect: type | tuple[type, ...] | None = None) -> Any:
+    """Parse and validate a JSON message; ``expect`` restricts the accepted types."""
+    if len(payload) > MAX_JSON_BYTES:
+        raise ProtocolError("oversized", f"payload of {len(payload)} bytes exceeds "
+                            f"{MAX_JSON_BYTES}")
+    try:
+        obj = json.loads(payload)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ProtocolError("malformed", f"payload is not JSON: {exc}") from None
+    return from_obj(obj, expect)
+
+
+def from_obj(obj: Any, expect: type | tuple[type, ...] | None = None) -> Any:
+    if not isinstance(obj, dict):
+        raise ProtocolError("malformed", "payload must be a JSON object")
+    name = obj.get("type")
+    cls = REGISTRY.get(name) if isinstance(name, str) else None
+    if cls is None:
+        raise ProtocolError("unknown_type", f"unknown message type {name!r}", field="type")
+    if obj.get("v") != VERSION:
+        raise ProtocolError("unsupported_version",
+                            f"{name}: version {obj.get('v')!r} is not supported (v{VERSION})",
+                            field="v")
+    if expect is not None:
+        allowed = expect if isinstance(expect, tuple) else (expect,)
+        if cls not in allowed:
+            names = ", ".join(c.TYPE for c in allowed)
+            raise ProtocolError("unknown_type", f"expected {names}, got {name}", field="type")
+    body = {k: v for k, v in obj.items() if k not in ("type", "v")}
+    return _build(cls, body, name)
+
+
+def _build(cls: type, body: dict, where: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for k in body:
+        if k not in fields:
+            raise ProtocolError("invalid_field", f"{where}: unknown field {k!r}", field=k)
+    values = {}
+    for name, f in fields.items():
+        path = f"{where}.{name}"
+        if name not in body:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ProtocolError("invalid_field", f"{path} is required", field=name)
+            continue
+        values[name] = _check(hints[name], body[name], path)
+    return cls(**values)
+
+
+def _check(tp: Any, value: Any, path: str) -> Any:
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if tp is Any:
+        return value
+    if origin in (Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _check(inner[0], value, path)
+    if origin is Literal:
+        if value not in args:
+            raise _bad(path, f"one of {', '.join(map(repr, args))}", value)
+        return value
+    if origin is list:
+        if not isinstance(value, list):
+            raise _bad(path, "a list", value)
+        out = [_check(args[0], v, f"{path}[{i}]") for i, v in enumerate(value)]
+        if tp == Vec3 and path.split(".")[-1] in _VEC3_FIELDS and len(out) != 3:
+            raise _bad(path, "3 numbers", value)
+        return out
+    if origin is dict:
+        if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+            raise _bad(path, "an object", value)
+        return {k: _check(args[1], v, f"{path}.{k}") for k, v in value.items()}
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise _bad(path, "true or false", value)
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise _bad(path, "an integer", value)
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value):
+            raise _bad(path, "a finite number", value)
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise _bad(path, "a string", value)
+        return value
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise _bad(path, "an object", value)
+        return _build(tp, {k: v for k, v in value.items() if k not in ("type", "v")}, path)
+    raise TypeError(f"unsupported field type {tp!r} at {path}")
+
+
+_VEC3_FIELDS = {"origin", "end", "start", "position", "velocity", "final_position"}
+
+
+def _bad(path: str, want: str, value: Any) -> ProtocolError:
+    shown = repr(value)
+    shown = shown if len(shown) <= 60 else shown[:57] + "..."
+    return ProtocolError("invalid_field", f"{path} must be {want}, got {shown}",
+                         field=path.split(".", 1)[-1])
+
+
+def error_reply(exc: ProtocolError, process: str) -> ErrorReply:
+    w = exc.where
+    return ErrorReply(exc.code, exc.message, process, w.get("field"), w.get("line"),
+                      w.get("column"))
+
+
+# ---- JSON Schema --------------------------------------------------------------------
+
+def json_schema(cls: type) -> dict:
+    """JSON Schema (draft 2020-12) of one message type, as published with recordings."""
+    schema = _schema_of(cls)
+    schema["properties"] = {"type": {"const": cls.TYPE}, "v": {"const": VERSION},
+                            **schema["properties"]}
+    schema["required"] = ["type", "v"] + schema["required"]
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": cls.TYPE, "description": (cls.__doc__ or "").strip(), **schema}
+
+
+def _schema_of(cls: type) -> dict:
+    hints = typing.get_type_hints(cls)
+    props, required = {}, []
+    for f in dataclasses.fields(cls):
+        props[f.name] = _schema_type(hints[f.name])
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            required.append(f.name)
+    return {"type": "object", "properties": props, "required": required,
+            "additionalProperties": False}
+
+
+def _schema_type(tp: Any) -> dict:
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if tp is Any:
+        return {}
+    if origin in (Union, types.UnionType):
+        inner = [_schema_type(a) for a in args if a is not type(None)]
+        return {"anyOf": inner + [{"type": "null"}]}
+    if origin is Literal:
+        return {"enum": list(args)}
+    if origin is list:
+        return {"type": "array", "items": _schema_type(args[0])}
+    if origin is dict:
+        return {"type": "object", "additionalProperties": _schema_type(args[1])}
+    if dataclasses.is_dataclass(tp):
+        return _schema_of(tp)
+    return {"type": {bool: "boolean", int: "integer", float: "number", str: "string"}[tp]}
+
+
+def all_schemas() -> dict[str, dict]:
+    return {name: json_schema(cls) for name, cls in REGISTRY.items()}

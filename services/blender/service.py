@@ -1,0 +1,43 @@
+"""Blender adapter: a separate process in the chain so that blending slots in later."""
+from __future__ import annotations
+
+from typing import Callable
+
+from protocol.bus import Node, StreamBroken, StreamReceiver, StreamSender, decode_json_stream
+from protocol.messages import JobStart, PlannedMove, StreamEnd, TrajectoryPiece
+from services.blender.schedule import exact_stop
+
+WINDOW = 64
+
+
+def start(node: Node) -> Callable[[], None]:
+    rx = StreamReceiver(node, "moves", WINDOW,
+                        decode_json_stream(JobStart, PlannedMove, StreamEnd))
+    tx = StreamSender(node, "trajectory", WINDOW)
+    state = {"clock": 0.0}
+
+    def handle(item) -> None:
+        if isinstance(item, JobStart):
+            state["clock"] = 0.0
+            tx.begin(item)
+        elif isinstance(item, PlannedMove):
+            duration = sum(item.durations)
+            t0, committed, state["clock"] = exact_stop(state["clock"], duration)
+            tx.send_message(TrajectoryPiece(item.job, 0, t0, committed, item))
+        elif isinstance(item, StreamEnd):
+            summary = tx.finish()
+            rx.ack_end(item, {"cycle_time": state["clock"], **summary})
+
+    def loop() -> None:
+        while not node.stopping.is_set():
+            item = rx.next(timeout=0.1)
+            if item is None:
+                continue
+            try:
+                handle(item)
+            except StreamBroken as exc:
+                node.report(str(exc), job=item.job)
+            if not isinstance(item, StreamEnd):
+                rx.done(item)
+
+    return loop

@@ -1,0 +1,1 @@
+"""Interpreter process: program text in, canonical blocks out (core: ``gcode``)."""

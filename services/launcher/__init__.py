@@ -1,0 +1,1 @@
+"""Launcher and CLI: starts the processes, watches their liveliness, runs jobs."""

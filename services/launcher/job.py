@@ -1,0 +1,143 @@
+"""Run one program through the process chain and collect its report (``snapcnc run``)."""
+from __future__ import annotations
+
+import queue
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from protocol import keys, messages
+from protocol.bus import RequestFailed
+from protocol.errors import ProtocolError
+from protocol.messages import Event, JobReport, LoadProgram, Status
+from services.launcher.supervisor import Supervisor
+
+
+@dataclass
+class Outcome:
+    report: JobReport | None
+    wall_time: float
+    planning_time: float = 0.0
+    events: list[Event] = field(default_factory=list)
+
+
+class Progress:
+    """A one-line progress display on a terminal (line, elapsed, remaining)."""
+
+    def __init__(self, out: TextIO, lines: int, enabled: bool) -> None:
+        self.out, self.lines, self.enabled = out, lines, enabled
+        self.shown = False
+
+    def show(self, status: Status, elapsed: float) -> None:
+        if not self.enabled:
+            return
+        remaining = max(0.0, status.duration - status.t)
+        self.out.write(f"\r  line {status.line}/{self.lines}  machine {status.t:7.2f} s  "
+                       f"elapsed {elapsed:6.1f} s  remaining {remaining:6.2f} s ")
+        self.out.flush()
+        self.shown = True
+
+    def clear(self) -> None:
+        if self.shown:
+            self.out.write("\r" + " " * 78 + "\r")
+            self.out.flush()
+
+
+def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: float,
+            progress: Progress, timeout: float | None = None) -> Outcome:
+    """Load ``text`` into the interpreter and wait for the executor's job report."""
+    node = sup.node
+    inbox: queue.Queue = queue.Queue()
+    latest: dict[str, Any] = {}
+    job = int(time.time() * 1000) % 2**32
+
+    def on_event(sample) -> None:
+        try:
+            inbox.put(messages.decode(sample.payload.to_bytes(), (JobReport, Event)))
+        except ProtocolError as exc:
+            node.report(f"bad event: {exc.message}", level="warning")
+
+    def on_status(sample) -> None:
+        latest["status"] = messages.decode(sample.payload.to_bytes(), Status)
+
+    node.subscribe(keys.events_any(node.machine), on_event)
+    node.subscribe(keys.status(node.machine, "executor"), on_status)
+    t0 = time.monotonic()
+    node.request("interpreter", "load", LoadProgram(job, name, text, profile, speed))
+    out = Outcome(None, 0.0)
+    while out.report is None:
+        sup.check()
+        if timeout is not None and time.monotonic() - t0 > timeout:
+            raise TimeoutError(f"job {job} did not finish within {timeout:g} s")
+        try:
+            msg = inbox.get(timeout=0.1)
+        except queue.Empty:
+            if "status" in latest and latest["status"].job == job:
+                progress.show(latest["status"], time.monotonic() - t0)
+            continue
+        if isinstance(msg, JobReport) and msg.job == job:
+            out.report = msg
+        elif isinstance(msg, Event) and msg.job == job:
+            out.events.append(msg)
+            if msg.kind == "job_planned":
+                out.planning_time = float(msg.data.get("planning_time", 0.0))
+            elif msg.kind == "error" and msg.process != "executor":
+                raise RequestFailed(messages.ErrorReply("job_failed", msg.message,
+                                                        msg.process, line=msg.line))
+    out.wall_time = time.monotonic() - t0
+    progress.clear()
+    return out
+
+
+def summary(outcome: Outcome, program: str, speed: float) -> dict:
+    r = outcome.report
+    axes = ("x", "y", "z")
+    return {
+        "program": program,
+        "completed": r.completed and not r.violations,
+        "job": r.job,
+        "profile": r.profile,
+        "speed": "max" if speed == 0 else speed,
+        "cycle_time": r.cycle_time,
+        "wall_time": outcome.wall_time,
+        "planning_time": outcome.planning_time,
+        "frames_sent": r.frames_sent,
+        "frames_received": r.frames_received,
+        "final_position": {
+            "steps": dict(zip(axes, r.final_steps)),
+            "from_steps_mm": dict(zip(axes, r.final_position)),
+            "encoder_counts": r.encoder_counts,
+            "from_encoders_mm": r.encoder_position,
+        },
+        "max_abs": {k: dict(zip(axes, v)) for k, v in r.max_abs.items()},
+        "limits": {k: dict(zip(axes, v)) for k, v in r.axis_limits.items()},
+        "violations": r.violations,
+        "error": r.error,
+    }
+
+
+def print_summary(s: dict, out: TextIO = sys.stdout) -> None:
+    state = "completed" if s["completed"] else "FAILED"
+    out.write(f"{Path(s['program']).name}: {state}  (profile {s['profile']}, "
+              f"speed {s['speed']})\n")
+    out.write(f"  cycle time {s['cycle_time']:.4f} s planned, wall time "
+              f"{s['wall_time']:.3f} s, planning {s['planning_time'] * 1e3:.1f} ms\n")
+    out.write(f"  frames sent {s['frames_sent']}, received {s['frames_received']}\n")
+    fp = s["final_position"]
+    out.write("  axis    steps      mm (steps)   encoder   mm (encoder)\n")
+    for ax in ("x", "y", "z"):
+        enc = fp["encoder_counts"].get(ax)
+        enc_mm = fp["from_encoders_mm"].get(ax)
+        out.write(f"  {ax}   {fp['steps'][ax]:8d}  {fp['from_steps_mm'][ax]:12.4f}   "
+                  + (f"{enc:7d}   {enc_mm:12.4f}\n" if enc is not None else "      -\n"))
+    out.write("  max |v| |a| |j| |snap| per axis (limit):\n")
+    for ax in ("x", "y", "z"):
+        cells = [f"{s['max_abs'][k][ax]:9.3f} ({s['limits'][k][ax]:g})"
+                 for k in ("v", "a", "j", "d")]
+        out.write(f"    {ax}  " + "  ".join(cells) + "\n")
+    for v in s["violations"]:
+        out.write(f"  VIOLATION {v}\n")
+    if s["error"]:
+        out.write(f"  error: {s['error']}\n")

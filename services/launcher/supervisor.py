@@ -1,0 +1,118 @@
+"""Start the processes as separate OS processes, watch them, stop them cleanly.
+
+Children get PR_SET_PDEATHSIG so that none outlives a launcher killed without warning; a
+child that exits or loses its liveliness token is reported by name.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from protocol import keys
+from protocol.bus import Node
+from protocol.config import MachineConfig
+
+MODULES = {"interpreter": "services.interpreter", "planner": "services.planner",
+           "blender": "services.blender", "executor": "services.executor",
+           "hardware_sim": "hardware_sim"}
+START_TIMEOUT_S = 30.0
+
+
+class ProcessDied(RuntimeError):
+    def __init__(self, name: str, detail: str) -> None:
+        super().__init__(f"process {name} {detail}")
+        self.name = name
+
+
+def _die_with_parent() -> None:
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class Supervisor:
+    """The launcher's node (it listens on the endpoint) and its child processes."""
+
+    def __init__(self, cfg: MachineConfig, endpoint: str, machine_file: str | None,
+                 log_dir: Path | None = None) -> None:
+        self.cfg, self.endpoint, self.machine_file = cfg, endpoint, machine_file
+        self.node = Node(keys.LAUNCHER, cfg, endpoint, listen=True)
+        self._tmp = None if log_dir else tempfile.TemporaryDirectory(prefix="snapcnc-")
+        self.log_dir = Path(log_dir or self._tmp.name)
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.logs: dict[str, Path] = {}
+        self.watching = False
+
+    def __enter__(self) -> "Supervisor":
+        self.node.__enter__()
+        self.node.announce()
+        try:
+            self._start_all()
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def _start_all(self) -> None:
+        root = str(Path(__file__).resolve().parents[2])
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+            [root] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+        for name, module in MODULES.items():
+            cmd = [sys.executable, "-m", module, "--endpoint", self.endpoint]
+            if self.machine_file:
+                cmd += ["--machine", self.machine_file]
+            self.logs[name] = self.log_dir / f"{name}.log"
+            with open(self.logs[name], "wb") as log:
+                self.procs[name] = subprocess.Popen(
+                    cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                    env=env, preexec_fn=_die_with_parent)
+        self.node.wait_alive(MODULES, START_TIMEOUT_S, check=self._check_exited)
+        self.watching = True
+
+    def _check_exited(self) -> None:
+        for name, proc in self.procs.items():
+            code = proc.poll()
+            if code is not None:
+                raise ProcessDied(name, f"exited with code {code}{self.tail(name)}")
+
+    def check(self) -> None:
+        """Raise ProcessDied if a process exited or lost its liveliness."""
+        self._check_exited()
+        if self.watching:
+            alive = self.node.alive_set()
+            for name in self.procs:
+                if name not in alive:
+                    raise ProcessDied(name, f"lost its liveliness token{self.tail(name)}")
+
+    def tail(self, name: str, lines: int = 15) -> str:
+        try:
+            text = self.logs[name].read_text(errors="replace").splitlines()[-lines:]
+        except OSError:
+            return ""
+        return ("; its last output:\n  " + "\n  ".join(text)) if text else ""
+
+    def pids(self) -> dict[str, int]:
+        return {n: p.pid for n, p in self.procs.items()}
+
+    def __exit__(self, *exc: object) -> None:
+        self.watching = False
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + 5.0
+        for proc in self.procs.values():
+            try:
+                proc.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        self.node.__exit__(None, None, None)
+        if self._tmp is not None:
+            self._tmp.cleanup()

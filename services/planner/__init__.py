@@ -1,0 +1,1 @@
+"""Planner process: canonical blocks in, one exact motion profile per motion block out."""
