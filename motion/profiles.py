@@ -60,7 +60,7 @@ class Profile:
 
     @property
     def duration(self) -> float:
-        return float(np.sum(self.durations))
+        return float(self.knots[-1])  # the same float the evaluator uses as the end
 
     @property
     def distance(self) -> float:
@@ -80,15 +80,16 @@ class Profile:
         knots = self.knots
         idx = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, len(self.durations) - 1)
         dt = np.clip(t - knots[idx], 0.0, self.durations[idx])
+        dt = np.where(t >= knots[-1], self.durations[idx], dt)  # the end state, exactly
         c = self.coeffs[idx]  # (..., 5)
         for r in range(nderiv):
             acc = c[..., N_DERIVS - 1].copy()
             for k in range(N_DERIVS - 2, r - 1, -1):  # Horner in dt
                 acc = acc * dt / (k - r + 1) + c[..., k]
             out[r] = acc
-        # derivatives above the order vanish; at t == duration the top one is 0 (at rest)
+        # at rest outside [0, duration): the piecewise-constant top derivative is 0 there
         if nderiv > self.order:
-            out[self.order][t >= knots[-1]] = 0.0
+            out[self.order][(t < 0.0) | (t >= knots[-1])] = 0.0
         return out
 
 
@@ -153,6 +154,8 @@ def _cubic_tj(t_d: float, rhs: float) -> float:
     lo, x = 0.0, hi
     for _ in range(200):  # Newton, safeguarded by bisection on [lo, hi]
         fx = f(x)
+        if abs(fx) <= 1e-15 * rhs or hi - lo <= 1e-15 * hi:
+            break
         if fx > 0:
             hi = x
         else:
@@ -160,8 +163,6 @@ def _cubic_tj(t_d: float, rhs: float) -> float:
         dfx = (x + 2 * t_d) ** 2 + 2 * (x + t_d) * (x + 2 * t_d)
         step = x - fx / dfx
         x = step if lo < step < hi else 0.5 * (lo + hi)
-        if hi - lo <= 1e-15 * max(hi, 1e-300) or abs(fx) <= 1e-15 * rhs:
-            break
     return x
 
 

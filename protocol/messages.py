@@ -80,6 +80,7 @@ class PlannedMove:
     start: Vec3
     end: Vec3
     length: float
+    duration: float  # s: the end of the last piece, as the evaluator computes it
     order: int
     durations: list[float]
     coeffs: list[list[float]]  # per piece: s, v, a, j, snap at its start

@@ -11,7 +11,7 @@ from protocol.messages import PlannedMove
 def move_to_message(move: LineMove, job: int, line: int, kind: str) -> PlannedMove:
     p = move.profile
     return PlannedMove(job, 0, line, kind, move.start.tolist(), move.end.tolist(),
-                       move.length, p.order, p.durations.tolist(), p.coeffs.tolist(),
+                       move.length, p.duration, p.order, p.durations.tolist(), p.coeffs.tolist(),
                        dict(p.periods), p.bound, list(move.limits.as_tuple()))
 
 

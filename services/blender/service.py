@@ -21,8 +21,7 @@ def start(node: Node) -> Callable[[], None]:
             state["clock"] = 0.0
             tx.begin(item)
         elif isinstance(item, PlannedMove):
-            duration = sum(item.durations)
-            t0, committed, state["clock"] = exact_stop(state["clock"], duration)
+            t0, committed, state["clock"] = exact_stop(state["clock"], item.duration)
             tx.send_message(TrajectoryPiece(item.job, 0, t0, committed, item))
         elif isinstance(item, StreamEnd):
             summary = tx.finish()

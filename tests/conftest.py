@@ -1,0 +1,45 @@
+"""Shared fixtures: a free loopback endpoint per test, the corpus location, process checks."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from protocol.bus import free_endpoint
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples"
+CORPUS = ROOT.parent / "shared" / "corpus"
+
+
+@pytest.fixture
+def endpoint() -> str:
+    return free_endpoint()
+
+
+def processes_using(endpoint: str) -> list[str]:
+    """Command lines of live processes started with this endpoint (none may be left)."""
+    found = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            cmd = (Path("/proc", pid, "cmdline").read_bytes().replace(b"\0", b" ")
+                   .decode(errors="replace"))
+            state = Path("/proc", pid, "stat").read_text().split(") ", 1)[1][0]
+        except OSError:
+            continue
+        if endpoint in cmd and state != "Z":
+            found.append(f"{pid}: {cmd}")
+    return found
+
+
+def snapcnc(*args: str, timeout: float = 120, env: dict | None = None
+            ) -> subprocess.CompletedProcess:
+    """Run the real CLI as a separate process."""
+    return subprocess.run([sys.executable, "-m", "services.launcher", *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout,
+                          env=dict(os.environ, **(env or {})))
