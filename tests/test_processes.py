@@ -1,0 +1,169 @@
+"""Separate OS processes on a real zenoh bus on loopback: runs, scripts, bad input, deaths."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from protocol import frames, keys, messages
+from protocol.bus import Node
+from protocol.config import parse_machine
+from protocol.messages import ErrorReply, Event, JobReport, LoadProgram
+from services.interpreter.gcode import parse
+from tests.conftest import EXAMPLES, ROOT, processes_using, snapcnc
+
+pytestmark = pytest.mark.integration
+CFG = parse_machine()
+
+
+def _programmed_end(path) -> np.ndarray:
+    return np.array(parse(path.read_text()).blocks[-1].end)
+
+
+@pytest.mark.parametrize("name, profile", [("square.ngc", "snap"), ("move3d.ngc", "jerk")])
+def test_run_reaches_the_programmed_end_exactly(endpoint, name, profile):
+    res = snapcnc("run", str(EXAMPLES / name), "--json", "--speed", "max", "--profile",
+                  profile, env={"SNAPCNC_ENDPOINT": endpoint})
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout)
+    assert s["completed"] and s["violations"] == [] and s["error"] is None
+    assert s["profile"] == profile
+    end = _programmed_end(EXAMPLES / name)
+    steps = [s["final_position"]["steps"][a] for a in "xyz"]
+    assert steps == np.rint(end * 160).astype(int).tolist()
+    for axis, count in s["final_position"]["encoder_counts"].items():
+        assert abs(count - s["final_position"]["steps"][axis]) <= 1
+    assert s["frames_sent"] == s["frames_received"] > 0
+    assert 0 < s["max_abs"]["v"]["x"] <= 50 and s["max_abs"]["d"]["x"] <= 60000 * (1 + 1e-6)
+    assert processes_using(endpoint) == []
+
+
+def test_unsupported_word_exits_naming_line_and_column(endpoint, tmp_path):
+    prog = tmp_path / "bad.ngc"
+    prog.write_text("G0 X1\nG1 X2 F100 Q7\n")
+    res = snapcnc("run", str(prog), env={"SNAPCNC_ENDPOINT": endpoint})
+    assert res.returncode == 1
+    assert "line 2, column 12: word Q7 is not supported" in res.stderr
+    assert processes_using(endpoint) == []
+
+
+def test_bad_machine_file_is_named(tmp_path):
+    bad = tmp_path / "m.toml"
+    bad.write_text("[limits]\nvelocity = 0\n")
+    res = snapcnc("run", str(EXAMPLES / "square.ngc"), "--machine", str(bad))
+    assert res.returncode == 2 and f"{bad}: limits.velocity must be a positive" in res.stderr
+
+
+def _start(args, endpoint):
+    return subprocess.Popen([sys.executable, "-m", *args], cwd=ROOT, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, SNAPCNC_ENDPOINT=endpoint))
+
+
+def test_malformed_command_payload_gets_an_error_reply_and_the_process_lives(endpoint):
+    proc = _start(["services.interpreter"], endpoint)
+    try:
+        with Node("observer", CFG, endpoint, listen=True) as node:
+            node.wait_alive(["interpreter"], 20)
+            key = keys.command(CFG.name, "interpreter", "load")
+            for payload, code in [(b"\x00garbage", "malformed"),
+                                  (b'{"type": "load_program", "v": 1, "job": 1}',
+                                   "invalid_field"),
+                                  (messages.encode(LoadProgram(1, "p", "G5 X1")),
+                                   "bad_program")]:
+                replies = list(node.session.get(key, payload=payload, timeout=5))
+                assert len(replies) == 1 and replies[0].err is not None
+                err = messages.decode(replies[0].err.payload.to_bytes(), ErrorReply)
+                assert err.code == code and err.process == "interpreter"
+            assert err.line == 1 and err.column == 1
+            info = node.request("interpreter", "info")  # still there, still answering
+            assert info.pid == proc.pid and info.stats["errors"] == 0
+            with pytest.raises(Exception, match="unknown_command"):
+                node.request("interpreter", "teleport")
+            assert proc.poll() is None
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(10)
+    assert proc.returncode == 0
+
+
+def test_up_serves_a_script_and_every_stream_item_arrives_once(endpoint):
+    """A script with nothing but the bus: watch all four motion streams, run a program."""
+    up = _start(["services.launcher", "up"], endpoint)
+    seqs: dict[str, list[tuple[int, int]]] = {t: [] for t in keys.STREAMS}
+    lock = threading.Lock()
+    try:
+        with Node("observer", CFG, endpoint) as node:
+            def watch(topic):
+                def cb(sample):
+                    raw = sample.payload.to_bytes()
+                    item = frames.decode(raw) if frames.is_frame(raw) else messages.decode(raw)
+                    with lock:
+                        seqs[topic].append((item.job, item.seq))
+                return cb
+            for topic in keys.STREAMS:
+                node.subscribe(keys.stream(CFG.name, topic), watch(topic))
+            reports = []
+            node.subscribe(keys.events(CFG.name, "executor"),
+                           lambda s: reports.append(messages.decode(s.payload.to_bytes(),
+                                                                    (JobReport, Event))))
+            node.wait_alive(keys.PROCESSES, 30)
+            time.sleep(0.5)  # our subscriptions reach every peer
+            text = (EXAMPLES / "zigzag.ngc").read_text()
+            reply = node.request("interpreter", "load", LoadProgram(42, "zigzag", text, "snap",
+                                                                    0.0))
+            assert reply.ok and reply.data["blocks"] > 10
+            deadline = time.monotonic() + 60
+            while not any(isinstance(r, JobReport) for r in reports):
+                assert time.monotonic() < deadline and up.poll() is None
+                time.sleep(0.05)
+            rep = next(r for r in reports if isinstance(r, JobReport))
+            assert rep.completed and rep.job == 42 and rep.violations == []
+            assert rep.frames_sent == rep.frames_received
+            time.sleep(0.2)
+        with lock:
+            for topic, got in seqs.items():
+                mine = [s for j, s in got if j == 42]
+                count = len(set(mine))
+                assert sorted(set(mine)) == list(range(count)), topic  # no gap
+                assert count >= 3, topic
+            # frames stream: start (seq 0, repeated only by the handshake), every frame, end
+            frame_seqs = [s for j, s in seqs["frames"] if j == 42]
+            assert sorted(set(frame_seqs)) == list(range(rep.frames_sent + 2))
+            assert len(frame_seqs) - frame_seqs.count(0) == rep.frames_sent + 1  # once each
+    finally:
+        up.send_signal(signal.SIGINT)
+        out, err = up.communicate(timeout=20)
+    assert up.returncode == 0, err
+    assert "snapcnc up: machine sim on" in out
+    assert processes_using(endpoint) == []
+
+
+def test_launcher_names_a_process_that_dies(endpoint):
+    run = _start(["services.launcher", "run", str(EXAMPLES / "zigzag.ngc")], endpoint)
+    try:
+        deadline = time.monotonic() + 30
+        victim = None
+        while victim is None:
+            assert time.monotonic() < deadline and run.poll() is None
+            for line in processes_using(endpoint):
+                if "services.executor" in line:
+                    victim = int(line.split(":")[0])
+            time.sleep(0.1)
+        time.sleep(2.0)  # the job is running in real time (19 s)
+        os.kill(victim, signal.SIGKILL)
+        out, err = run.communicate(timeout=20)
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.wait()
+    assert run.returncode == 1
+    assert "process executor" in err
+    assert processes_using(endpoint) == []
