@@ -1,8 +1,10 @@
 """Machine adapter: consumes step frames on the machine clock and publishes encoder counts.
 
-The clock runs at ``speed`` × wall time (1 = real time) or, with speed 0, as fast as the
-frames arrive; both use the same path: entries become due by the clock and are executed
-from the ring.  A frame's credit goes back once all of its entries have been executed.
+Frames arrive over the link into a FIFO (the stream's receive queue, bounded by the credit
+window); the coprocessor moves their entries into free ring slots one by one, so a frame
+need not fit the ring.  The clock runs at ``speed`` × wall time (1 = real time) or, with
+speed 0, as fast as entries arrive; both take the same path: entries become due by the
+clock and run from the ring.  A frame's credit goes back once all its entries have run.
 """
 from __future__ import annotations
 
@@ -35,11 +37,13 @@ def start(node: Node) -> Callable[[], None]:
     machine = Machine(m["buffer_entries"], np.array([a.steps_per_mm for a in cfg.axes]),
                       enc_axes, np.array([cfg.counts_per_mm(a) for a in AXES]),
                       max(1, round(1.0 / (cfg.section("encoders")["rate"] * period))))
-    rx = StreamReceiver(node, "frames", m["buffer_entries"] // m["frame_entries"], _decode)
+    rx = StreamReceiver(node, "frames", cfg.frame_window(1.0), _decode)
     enc_pub = node.declare_publisher(keys.encoders(node.machine))
+    publish_every = max(1, round(0.032 / period))  # encoder batches of 32 ms machine time
     st: dict = {"job": None, "speed": 1.0, "t0": 0.0, "frames": 0, "underruns": 0,
-                "enc_seq": 0, "end": None}
-    inflight: collections.deque = collections.deque()  # [item, entries not yet executed]
+                "enc_seq": 0, "end": None, "samples": []}
+    writing: collections.deque = collections.deque()  # [frame, entries written]
+    running: collections.deque = collections.deque()  # [frame, entries not yet run]
 
     def due() -> int:
         if st["speed"] <= 0:
@@ -49,29 +53,39 @@ def start(node: Node) -> Callable[[], None]:
 
     def run_clock() -> None:
         n = due()
-        if n > machine.ready and st["end"] is None and st["job"] is not None \
-                and machine.entries > 0:
+        if n > machine.ready and st["end"] is None and machine.entries and not writing:
             st["underruns"] += 1
-        done = min(n, machine.ready)
-        if done == 0:
+        n = min(n, machine.ready)
+        if n == 0:
             return
-        samples = machine.execute(done)
-        while inflight and done > 0:
-            take = min(done, inflight[0][1])
-            inflight[0][1] -= take
-            done -= take
-            if inflight[0][1] == 0:
-                rx.done(inflight.popleft()[0])
+        samples = machine.execute(n)
+        while running and n > 0:
+            take = min(n, running[0][1])
+            running[0][1] -= take
+            n -= take
+            if running[0][1] == 0:
+                rx.done(running.popleft()[0])
         if len(samples):
-            enc_pub.put(frames.encode(frames.KIND_ENCODERS, st["job"], st["enc_seq"],
-                                      int(samples["period"][0]), samples))
-            st["enc_seq"] += 1
+            st["samples"].append(samples)
+        flush_encoders(force=False)
+
+    def flush_encoders(force: bool) -> None:
+        pending = st["samples"]
+        if not pending or (not force and
+                           pending[-1]["period"][-1] - pending[0]["period"][0] < publish_every):
+            return
+        batch = np.concatenate(pending)
+        pending.clear()
+        enc_pub.put(frames.encode(frames.KIND_ENCODERS, st["job"], st["enc_seq"],
+                                  int(batch["period"][0]), batch))
+        st["enc_seq"] += 1
 
     def summary() -> dict:
         counts = machine.encoder_counts()
         names = [AXES[i] for i in enc_axes]
         return {"frames": st["frames"], "entries": machine.entries,
                 "steps": machine.steps.tolist(), "underruns": st["underruns"],
+                "duplicates": rx.duplicates,
                 "encoder_counts": {n: int(c) for n, c in zip(names, counts)},
                 "encoder_position": {n: float(c) / cfg.counts_per_mm(n)
                                      for n, c in zip(names, counts)}}
@@ -81,33 +95,51 @@ def start(node: Node) -> Callable[[], None]:
             origin = np.rint(np.asarray(item.origin) * machine.steps_per_mm).astype(np.int64)
             machine.reset_job(origin)
             st.update(job=item.job, speed=item.speed, t0=time.monotonic(), frames=0,
-                      underruns=0, enc_seq=0, end=None)
+                      underruns=0, enc_seq=0, end=None, samples=[])
+            rx.window = cfg.frame_window(item.speed)  # credit cadence follows the frame size
             rx.done(item)
         elif isinstance(item, frames.Frame):
             if item.kind != frames.KIND_STEPS:
                 raise ProtocolError("malformed", "the frames stream carries step frames only")
             if machine.entries == 0 and machine.ready == 0:
                 st["t0"] = time.monotonic()  # the clock starts with the first entry
-            machine.write(item.data)
             st["frames"] += 1
-            inflight.append([item, len(item.data)])
+            writing.append([item, 0])
+            running.append([item, len(item.data)])
         elif isinstance(item, StreamEnd):
             st["end"] = item
 
+    def fill_ring() -> None:
+        """Write entries from the link FIFO into free ring slots, in order."""
+        while writing and machine.free:
+            frame, done = writing[0]
+            n = min(machine.free, len(frame.data) - done)
+            machine.write(frame.data[done:done + n])
+            writing[0][1] += n
+            if writing[0][1] == len(frame.data):
+                writing.popleft()
+
+    def receive_timeout() -> float:
+        if machine.ready:
+            return 0.0 if st["speed"] <= 0 else 0.001
+        return 0.001 if st["end"] is None and machine.entries else 0.05
+
     def loop() -> None:
         while not node.stopping.is_set():
-            if not machine.ready:
-                wait = 0.001 if st["end"] is None and machine.entries else 0.05
-            else:
-                wait = 0.0 if st["speed"] <= 0 else 0.001
-            item = rx.next(timeout=wait) if machine.free else None
-            if item is None and machine.ready and st["speed"] > 0 and not machine.free:
-                time.sleep(0.001)  # ring full: let the clock run
             try:
-                if item is not None:
-                    handle(item)
+                if not writing and st["end"] is None:
+                    item = rx.next(timeout=receive_timeout())
+                    while item is not None:
+                        handle(item)
+                        if isinstance(item, (frames.Frame, StreamEnd)):
+                            break
+                        item = rx.next(timeout=0.0)
+                elif st["speed"] > 0 and not machine.free:
+                    time.sleep(0.001)  # ring full: let the clock run
+                fill_ring()
                 run_clock()
-                if st["end"] is not None and machine.ready == 0 and not inflight:
+                if st["end"] is not None and not writing and machine.ready == 0:
+                    flush_encoders(force=True)
                     rx.ack_end(st["end"], summary())
                     st["end"] = None
                     node.stats["jobs"] = node.stats.get("jobs", 0) + 1

@@ -5,6 +5,12 @@ unknown key or a bad value is a :class:`ConfigError` naming the file and the key
 Defaults: Table 2 limits (50 mm/s, 1500 mm/s², 5000 mm/s³, 60000 mm/s⁴, tolerance
 0.1 mm), 1600 steps/rev on 10 mm/rev screws (6.25 µm a step), T_s = 125 µs, a 512-entry
 step buffer, 400-line quadrature encoders on X and Y.
+
+The link to the coprocessor: step frames of ``frame_entries`` (16 ms) in real time and
+``fast_frame_entries`` (256 ms) at ``--speed max``; ``link_frames`` frames may wait in
+the coprocessor's receive FIFO ahead of the ring, so a bus round trip (0.2-0.8 ms
+measured here) does not stall the ring.  In real time that adds at most
+link_frames × frame_entries × T_s = 64 ms of lag behind the 64 ms ring.
 """
 from __future__ import annotations
 
@@ -23,7 +29,8 @@ _AXIS = {"travel_min": -150.0, "travel_max": 150.0, "steps_per_rev": 1600,
          "snap": 60000.0}
 DEFAULTS: dict[str, Any] = {
     "machine": {"name": "sim", "control_period": 125e-6, "buffer_entries": 512,
-                "frame_entries": 128, "profile": "snap", "rapid_velocity": 50.0,
+                "frame_entries": 128, "fast_frame_entries": 2048, "link_frames": 4,
+                "profile": "snap", "rapid_velocity": 50.0,
                 "tolerance": 0.1},
     "limits": {"velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0, "snap": 60000.0},
     "axes": {"x": dict(_AXIS), "y": dict(_AXIS),
@@ -87,6 +94,16 @@ class MachineConfig:
     def counts_per_mm(self, axis: str) -> float:
         return 4 * self.data["encoders"]["lines"] / self.data["axes"][axis]["screw_lead"]
 
+    def frame_entries(self, speed: float) -> int:
+        """Entries per step frame: small in real time (lag), large at full speed (rate)."""
+        m = self.data["machine"]
+        return m["fast_frame_entries"] if speed <= 0 else m["frame_entries"]
+
+    def frame_window(self, speed: float) -> int:
+        """Step frames in flight: the ring's worth plus the link FIFO ahead of it."""
+        m = self.data["machine"]
+        return -(-m["buffer_entries"] // self.frame_entries(speed)) + m["link_frames"]
+
     def section(self, name: str) -> dict[str, Any]:
         return self.data[name]
 
@@ -127,11 +144,8 @@ def _validate(d: dict, src: str) -> None:
     m["tolerance"] = _number(f"{src}: machine.tolerance", m["tolerance"], positive=False)
     if m["tolerance"] < 0:
         raise ConfigError(f"{src}: machine.tolerance must be >= 0, got {m['tolerance']!r}")
-    for k in ("buffer_entries", "frame_entries"):
+    for k in ("buffer_entries", "frame_entries", "fast_frame_entries", "link_frames"):
         _number(f"{src}: machine.{k}", m[k], integer=True)
-    if m["buffer_entries"] % m["frame_entries"]:
-        raise ConfigError(f"{src}: machine.buffer_entries ({m['buffer_entries']}) must be a "
-                          f"multiple of machine.frame_entries ({m['frame_entries']})")
     if m["profile"] not in PROFILES:
         raise ConfigError(f"{src}: machine.profile must be one of {', '.join(PROFILES)}, "
                           f"got {m['profile']!r}")

@@ -9,6 +9,7 @@ a silently ignored option.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import types
@@ -153,7 +154,7 @@ class JobReport:
     max_abs: dict[str, list[float]]  # v, a, j, d -> per axis
     axis_limits: dict[str, list[float]]  # v, a, j, d -> per axis
     violations: list[str]
-    planning_time: float = 0.0
+    underruns: int = 0  # times the machine clock found no ready entry mid-program
     error: Optional[str] = None
 
 
@@ -239,9 +240,13 @@ def from_obj(obj: Any, expect: type | tuple[type, ...] | None = None) -> Any:
     return _build(cls, body, name)
 
 
+@functools.lru_cache(maxsize=None)
+def _fields(cls: type) -> tuple[dict[str, Any], dict[str, dataclasses.Field]]:
+    return typing.get_type_hints(cls), {f.name: f for f in dataclasses.fields(cls)}
+
+
 def _build(cls: type, body: dict, where: str) -> Any:
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+    hints, fields = _fields(cls)
     for k in body:
         if k not in fields:
             raise ProtocolError("invalid_field", f"{where}: unknown field {k!r}", field=k)

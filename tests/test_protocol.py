@@ -122,7 +122,7 @@ def test_machine_file_overrides_and_reports_bad_keys(tmp_path):
     assert cfg.path_limits[0] == 20 and cfg.axes[2].jerk == 100 and cfg.axes[0].jerk == 5000
     for text, msg in [("[axes.x]\nvelocty = 3\n", "unknown key 'axes.x.velocty'"),
                       ("[limits]\njerk = 'fast'\n", "limits.jerk must be a positive number"),
-                      ("[machine]\nframe_entries = 100\n", "multiple of machine.frame_entries"),
+                      ("[machine]\nframe_entries = 0\n", "frame_entries must be a positive"),
                       ("[encoders]\naxes = ['x', 'w']\n", "encoders.axes"),
                       ("[axes]\nx = 3\n", "'axes.x' must be a table"),
                       ("[limits\n", "not valid TOML")]:

@@ -27,7 +27,7 @@ class Job:
         cfg = node.cfg
         self.start = start
         self.period = cfg.control_period
-        self.frame_entries = cfg.section("machine")["frame_entries"]
+        self.frame_entries = cfg.frame_entries(start.speed)
         self.stepper = Stepper(np.asarray(start.origin, float),
                                np.array([a.steps_per_mm for a in cfg.axes]), self.period)
         self.pending = np.zeros(0, dtype=frames.ENTRY)
@@ -45,10 +45,9 @@ class Job:
 
 def start(node: Node) -> Callable[[], None]:
     cfg = node.cfg
-    fe = cfg.section("machine")["frame_entries"]
     rx = StreamReceiver(node, "trajectory", WINDOW,
                         decode_json_stream(JobStart, TrajectoryPiece, StreamEnd))
-    tx = StreamSender(node, "frames", cfg.section("machine")["buffer_entries"] // fe)
+    tx = StreamSender(node, "frames", cfg.frame_window(1.0))
     status_pub = node.declare_publisher(keys.status(node.machine, "executor"), reliable=False)
     axis_limits = np.array([a.limits for a in cfg.axes]).T  # (4, 3)
     path_limits = np.array(cfg.path_limits)
@@ -56,6 +55,7 @@ def start(node: Node) -> Callable[[], None]:
 
     def send_frames(job: Job, final: bool) -> None:
         """Send every full frame of pending entries (and the rest when ``final``)."""
+        fe = job.frame_entries
         n_full = len(job.pending) // fe
         cut = len(job.pending) if final else n_full * fe
         for lo in range(0, cut, fe):
@@ -70,7 +70,7 @@ def start(node: Node) -> Callable[[], None]:
 
     def produce(job: Job, count: int, final: bool = False) -> None:
         while count > 0 or final:
-            n = min(count, fe * 32)
+            n = min(count, max(4096, job.frame_entries))
             first, steps = job.stepper.produce(n)
             if not len(job.pending):
                 job.pending_first = first
@@ -99,7 +99,8 @@ def start(node: Node) -> Callable[[], None]:
             encoder_position=summary.get("encoder_position", {}),
             max_abs={n: st.max_abs[r].tolist() for r, n in enumerate(DERIVS)},
             axis_limits={n: axis_limits[r].tolist() for r, n in enumerate(DERIVS)},
-            violations=violations, error=job.error)
+            violations=violations, underruns=int(summary.get("underruns", 0)),
+            error=job.error)
         node.emit_message(rep)
         node.stats["jobs"] = node.stats.get("jobs", 0) + 1
 
@@ -107,6 +108,7 @@ def start(node: Node) -> Callable[[], None]:
         job = current["job"]
         if isinstance(item, JobStart):
             job = current["job"] = Job(item, node)
+            tx.window = cfg.frame_window(item.speed)
             tx.begin(item)
         elif job is None or job.error:
             pass

@@ -114,6 +114,7 @@ def summary(outcome: Outcome, program: str, speed: float) -> dict:
         "max_abs": {k: dict(zip(axes, v)) for k, v in r.max_abs.items()},
         "limits": {k: dict(zip(axes, v)) for k, v in r.axis_limits.items()},
         "violations": r.violations,
+        "underruns": r.underruns,
         "error": r.error,
     }
 
@@ -124,7 +125,8 @@ def print_summary(s: dict, out: TextIO = sys.stdout) -> None:
               f"speed {s['speed']})\n")
     out.write(f"  cycle time {s['cycle_time']:.4f} s planned, wall time "
               f"{s['wall_time']:.3f} s, planning {s['planning_time'] * 1e3:.1f} ms\n")
-    out.write(f"  frames sent {s['frames_sent']}, received {s['frames_received']}\n")
+    out.write(f"  frames sent {s['frames_sent']}, received {s['frames_received']}, "
+              f"buffer underruns {s['underruns']}\n")
     fp = s["final_position"]
     out.write("  axis    steps      mm (steps)   encoder   mm (encoder)\n")
     for ax in ("x", "y", "z"):
