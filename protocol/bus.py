@@ -84,6 +84,10 @@ class StreamBroken(RuntimeError):
     """A stream's peer vanished, a gap appeared, or the process is stopping."""
 
 
+class JobFailed(RuntimeError):
+    """A stage cannot go on with a job (e.g. an infeasible block); the message says why."""
+
+
 class Node:
     """One process on the bus: a session, a liveliness token, its commands and events."""
 
@@ -387,6 +391,39 @@ class StreamReceiver:
 
 def decode_json_stream(*types: type) -> Callable[[bytes], Any]:
     return lambda payload: messages.decode(payload, types)
+
+
+def run_stage(node: Node, rx: StreamReceiver, handle: Callable[[Any], dict | None],
+              errors: tuple[type[Exception], ...] = (StreamBroken,),
+              on_error: Callable[[Any, Exception], None] | None = None) -> None:
+    """The loop of a stage between two streams, until the node stops.
+
+    ``handle(item)`` processes one in-order item and returns, for the stream's end, the
+    summary to acknowledge it with.  A handled error fails the rest of that job: its items
+    are credited unhandled and its end is still acknowledged (with the error), so nothing
+    upstream waits forever.
+    """
+    failed: dict[int, str] = {}
+    while not node.stopping.is_set():
+        item = rx.next(timeout=0.1)
+        if item is None:
+            continue
+        summary: dict | None = None
+        if item.job in failed:
+            summary = {"error": failed[item.job]}
+        else:
+            try:
+                summary = handle(item)
+            except errors as exc:
+                failed = {item.job: f"{node.process}: {exc}"}
+                summary = {"error": failed[item.job]}
+                node.report(f"job {item.job}: {exc}", job=item.job)
+                if on_error is not None:
+                    on_error(item, exc)
+        if isinstance(item, StreamEnd):
+            rx.ack_end(item, summary or {})
+        else:
+            rx.done(item)
 
 
 # ---- process entry point ------------------------------------------------------------

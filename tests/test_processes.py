@@ -95,7 +95,8 @@ def test_malformed_command_payload_gets_an_error_reply_and_the_process_lives(end
 
 
 def test_up_serves_a_script_and_every_stream_item_arrives_once(endpoint):
-    """A script with nothing but the bus: watch all four motion streams, run a program."""
+    """A script with nothing but the bus watches all four motion streams while it runs
+    the square, the 3-D example and the zig-zag as three jobs on one machine."""
     up = _start(["services.launcher", "up"], endpoint)
     seqs: dict[str, list[tuple[int, int]]] = {t: [] for t in keys.STREAMS}
     lock = threading.Lock()
@@ -116,34 +117,72 @@ def test_up_serves_a_script_and_every_stream_item_arrives_once(endpoint):
                                                                     (JobReport, Event))))
             node.wait_alive(keys.PROCESSES, 30)
             time.sleep(0.5)  # our subscriptions reach every peer
-            text = (EXAMPLES / "zigzag.ngc").read_text()
-            reply = node.request("interpreter", "load", LoadProgram(42, "zigzag", text, "snap",
-                                                                    0.0))
-            assert reply.ok and reply.data["blocks"] > 10
-            deadline = time.monotonic() + 60
-            while not any(isinstance(r, JobReport) for r in reports):
-                assert time.monotonic() < deadline and up.poll() is None
-                time.sleep(0.05)
-            rep = next(r for r in reports if isinstance(r, JobReport))
-            assert rep.completed and rep.job == 42 and rep.violations == []
-            assert rep.frames_sent == rep.frames_received
+            done = {}
+            for job, name in enumerate(["square.ngc", "move3d.ngc", "zigzag.ngc"], start=40):
+                text = (EXAMPLES / name).read_text()
+                reply = node.request("interpreter", "load",
+                                     LoadProgram(job, name, text, "snap", 0.0))
+                assert reply.ok and reply.data["blocks"] >= 5
+                deadline = time.monotonic() + 60
+                while job not in done:
+                    assert time.monotonic() < deadline and up.poll() is None
+                    done.update({r.job: r for r in reports if isinstance(r, JobReport)})
+                    time.sleep(0.05)
+                rep = done[job]
+                assert rep.completed and rep.violations == [] and rep.underruns == 0
+                assert rep.frames_sent == rep.frames_received
+                end = np.rint(_programmed_end(EXAMPLES / name) * 160).astype(int)
+                assert rep.final_steps == end.tolist()
             time.sleep(0.2)
         with lock:
-            for topic, got in seqs.items():
-                mine = [s for j, s in got if j == 42]
-                count = len(set(mine))
-                assert sorted(set(mine)) == list(range(count)), topic  # no gap
-                assert count >= 3, topic
-            # frames stream: start (seq 0, repeated only by the handshake), every frame, end
-            frame_seqs = [s for j, s in seqs["frames"] if j == 42]
-            assert sorted(set(frame_seqs)) == list(range(rep.frames_sent + 2))
-            assert len(frame_seqs) - frame_seqs.count(0) == rep.frames_sent + 1  # once each
+            for job, rep in done.items():
+                for topic, got in seqs.items():
+                    mine = [s for j, s in got if j == job]
+                    # start (seq 0, repeated only by the handshake), every item, end: once each
+                    assert sorted(set(mine)) == list(range(len(set(mine)))), (job, topic)
+                    assert len(mine) - mine.count(0) == len(set(mine)) - 1, (job, topic)
+                frame_seqs = {s for j, s in seqs["frames"] if j == job}
+                assert frame_seqs == set(range(rep.frames_sent + 2)), job
     finally:
         up.send_signal(signal.SIGINT)
         out, err = up.communicate(timeout=20)
     assert up.returncode == 0, err
     assert "snapcnc up: machine sim on" in out
     assert processes_using(endpoint) == []
+
+
+def test_run_shows_progress_on_a_terminal_only(endpoint):
+    import pty
+    leader, follower = pty.openpty()
+    proc = subprocess.Popen([sys.executable, "-m", "services.launcher", "run",
+                             str(EXAMPLES / "square.ngc"), "--speed", "2"], cwd=ROOT,
+                            stdin=subprocess.DEVNULL, stdout=follower, stderr=subprocess.PIPE,
+                            env=dict(os.environ, SNAPCNC_ENDPOINT=endpoint))
+    os.close(follower)
+    chunks = []
+    while True:
+        try:
+            data = os.read(leader, 4096)
+        except OSError:
+            break
+        if not data:
+            break
+        chunks.append(data)
+    proc.wait(60)
+    os.close(leader)
+    screen = b"".join(chunks).decode(errors="replace")
+    assert proc.returncode == 0
+    assert "\r  line " in screen and "remaining" in screen and "square.ngc: completed" in screen
+    piped = snapcnc("run", str(EXAMPLES / "square.ngc"), "--speed", "max",
+                    env={"SNAPCNC_ENDPOINT": endpoint})
+    assert piped.returncode == 0 and "remaining" not in piped.stdout
+
+
+def test_service_help_and_version():
+    res = snapcnc("service", "planner", "--help")
+    assert res.returncode == 0 and "--endpoint" in res.stdout and "--listen" in res.stdout
+    res = snapcnc("version")
+    assert res.returncode == 0 and "protocol v1" in res.stdout
 
 
 def test_launcher_names_a_process_that_dies(endpoint):
@@ -166,4 +205,16 @@ def test_launcher_names_a_process_that_dies(endpoint):
             run.wait()
     assert run.returncode == 1
     assert "process executor" in err
+    assert processes_using(endpoint) == []
+
+
+def test_step_count_overflow_fails_the_job_cleanly(endpoint, tmp_path):
+    """62,500 steps per period do not fit the frame's int16: an error, never a wrap."""
+    machine = tmp_path / "fine.toml"
+    machine.write_text("[axes.x]\nsteps_per_rev = 10000000\nscrew_lead = 1.0\n")
+    res = snapcnc("run", str(EXAMPLES / "square.ngc"), "--speed", "max", "--json",
+                  "--machine", str(machine), env={"SNAPCNC_ENDPOINT": endpoint}, timeout=60)
+    assert res.returncode == 1
+    s = json.loads(res.stdout)
+    assert not s["completed"] and "exceeds int16" in s["error"]
     assert processes_using(endpoint) == []

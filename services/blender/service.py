@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Callable
 
-from protocol.bus import Node, StreamBroken, StreamReceiver, StreamSender, decode_json_stream
+from protocol.bus import Node, StreamReceiver, StreamSender, decode_json_stream, run_stage
 from protocol.messages import JobStart, PlannedMove, StreamEnd, TrajectoryPiece
 from services.blender.schedule import exact_stop
 
@@ -16,7 +16,7 @@ def start(node: Node) -> Callable[[], None]:
     tx = StreamSender(node, "trajectory", WINDOW)
     state = {"clock": 0.0}
 
-    def handle(item) -> None:
+    def handle(item) -> dict | None:
         if isinstance(item, JobStart):
             state["clock"] = 0.0
             tx.begin(item)
@@ -24,19 +24,7 @@ def start(node: Node) -> Callable[[], None]:
             t0, committed, state["clock"] = exact_stop(state["clock"], item.duration)
             tx.send_message(TrajectoryPiece(item.job, 0, t0, committed, item))
         elif isinstance(item, StreamEnd):
-            summary = tx.finish()
-            rx.ack_end(item, {"cycle_time": state["clock"], **summary})
+            return {"cycle_time": state["clock"], **tx.finish()}
+        return None
 
-    def loop() -> None:
-        while not node.stopping.is_set():
-            item = rx.next(timeout=0.1)
-            if item is None:
-                continue
-            try:
-                handle(item)
-            except StreamBroken as exc:
-                node.report(str(exc), job=item.job)
-            if not isinstance(item, StreamEnd):
-                rx.done(item)
-
-    return loop
+    return lambda: run_stage(node, rx, handle)

@@ -11,7 +11,7 @@ import numpy as np
 from motion.steps import StepOverflow
 from motion.trajectory import TimedMove
 from protocol import frames, keys, messages
-from protocol.bus import Node, StreamBroken, StreamReceiver, StreamSender, decode_json_stream
+from protocol.bus import Node, StreamBroken, StreamReceiver, StreamSender, decode_json_stream, run_stage
 from protocol.messages import JobReport, JobStart, Status, StreamEnd, TrajectoryPiece
 from services.codec import move_from_message
 from services.executor.stepper import DERIVS, Stepper
@@ -104,26 +104,28 @@ def start(node: Node) -> Callable[[], None]:
         node.emit_message(rep)
         node.stats["jobs"] = node.stats.get("jobs", 0) + 1
 
-    def handle(item) -> None:
+    def handle(item) -> dict | None:
         job = current["job"]
         if isinstance(item, JobStart):
             job = current["job"] = Job(item, node)
             tx.window = cfg.frame_window(item.speed)
             tx.begin(item)
-        elif job is None or job.error:
-            pass
         elif isinstance(item, TrajectoryPiece):
             move = move_from_message(item.move)
             job.stepper.add(TimedMove(item.t0, move, item.move.line))
             job.t0s.append(item.t0)
             job.lines.append(item.move.line)
             produce(job, job.stepper.periods_until(item.committed))
-        if isinstance(item, StreamEnd) and job is not None:
-            summary: dict = {}
-            if job.error is None:
-                produce(job, job.stepper.remaining(), final=True)
-                summary = tx.finish()
-            report(job, summary)
+        elif isinstance(item, StreamEnd):
+            produce(job, job.stepper.remaining(), final=True)
+            report(job, tx.finish())
+        return None
+
+    def failed(item, exc: Exception) -> None:
+        job = current["job"]
+        if job is not None and job.start.job == item.job:
+            job.error = str(exc)
+            report(job, {})
 
     def publish_status() -> None:
         while not node.stopping.wait(1.0 / STATUS_HZ):
@@ -140,22 +142,6 @@ def start(node: Node) -> Callable[[], None]:
 
     def loop() -> None:
         threading.Thread(target=publish_status, daemon=True).start()
-        while not node.stopping.is_set():
-            item = rx.next(timeout=0.1)
-            if item is None:
-                continue
-            try:
-                handle(item)
-            except (StreamBroken, StepOverflow) as exc:
-                job = current["job"]
-                if job is not None and job.error is None:
-                    job.error = str(exc)
-                node.report(f"job {item.job}: {exc}", job=item.job)
-                if isinstance(item, StreamEnd) and job is not None:
-                    report(job, {})
-            if isinstance(item, StreamEnd):
-                rx.ack_end(item)
-            else:
-                rx.done(item)
+        run_stage(node, rx, handle, (StreamBroken, StepOverflow), failed)
 
     return loop

@@ -84,11 +84,20 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
             if msg.kind == "job_planned":
                 out.planning_time = float(msg.data.get("planning_time", 0.0))
             elif msg.kind == "error" and msg.process != "executor":
+                _died_first(sup)
                 raise RequestFailed(messages.ErrorReply("job_failed", msg.message,
                                                         msg.process, line=msg.line))
     out.wall_time = time.monotonic() - t0
     progress.clear()
     return out
+
+
+def _died_first(sup: Supervisor, grace: float = 1.0) -> None:
+    """A stage's error often reports a peer that died: name the dead process instead."""
+    deadline = time.monotonic() + grace
+    while time.monotonic() < deadline:
+        sup.check()  # raises ProcessDied
+        time.sleep(0.05)
 
 
 def summary(outcome: Outcome, program: str, speed: float) -> dict:
