@@ -46,6 +46,10 @@ class Trajectory:
         self.active.append(piece)
         self.end_time = max(self.end_time, piece.t1)
 
+    def hold_until(self, t: float) -> None:
+        """The machine stays where it is until ``t`` (a dwell)."""
+        self.end_time = max(self.end_time, t)
+
     def evaluate(self, t: np.ndarray, nderiv: int = 5) -> np.ndarray:
         """Position and derivatives at increasing times ``t``: shape (nderiv, 3, N).
 

@@ -315,10 +315,11 @@ class StreamSender:
     def send_message(self, msg: Any) -> None:
         self.send(lambda seq: messages.encode(dataclasses.replace(msg, seq=seq)))
 
-    def finish(self) -> dict:
-        """Send the end and wait until the consumer acknowledges every item."""
+    def finish(self, error: str | None = None) -> dict:
+        """Send the end (with why the job ended early, if it did) and wait until the
+        consumer acknowledges every item."""
         self._wait(lambda: self.sent < self.consumed + self.window, "credit")
-        self.pub.put(messages.encode(StreamEnd(self.job, self.sent, self.sent)))
+        self.pub.put(messages.encode(StreamEnd(self.job, self.sent, self.sent, error)))
         self._wait(lambda: self.ack is not None, "the end acknowledgement")
         return dict(self.ack)
 

@@ -46,6 +46,7 @@ class LoadProgram:
     profile: Optional[Literal["trapezoid", "jerk", "snap"]] = None  # None: machine default
     speed: float = 1.0  # machine clock: 1 = real time, 0 = as fast as possible
     origin: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    validate: bool = False  # interpret the whole program before streaming anything
 
 
 @message("job_start")
@@ -60,15 +61,61 @@ class JobStart:
     lines: int = 0
 
 
+BLOCK_KINDS = Literal["rapid", "feed", "arc", "dwell", "spindle", "coolant", "tool_change",
+                      "pause", "message", "path_control", "overrides", "end"]
+
+
 @message("block")
 class Block:
-    """A canonical motion block in machine coordinates (mm, mm/s)."""
+    """A canonical block in machine coordinates (mm, mm/s, s, radians), with its source.
+
+    Fields by kind: rapid/feed: start, end, feed (None for rapids); arc: start, end,
+    center (in the plane through the start), normal (unit, motion counter-clockwise
+    about it), sweep (> 0, full turns included), turns, feed; dwell: seconds; spindle:
+    on, ccw, rpm; coolant: flood, mist; tool_change: tool; pause: optional (M1);
+    message: text, mode (msg, debug, print); path_control: mode (exact_path, exact_stop,
+    blend), tolerance (mm, None = machine default); overrides: enabled; end.
+    """
     job: int
     seq: int
-    kind: Literal["rapid", "feed"]
+    kind: BLOCK_KINDS
     line: int
-    end: Vec3
-    feed: Optional[float] = None  # mm/s; None for rapids
+    end: Optional[Vec3] = None
+    feed: Optional[float] = None
+    start: Optional[Vec3] = None
+    file: str = ""
+    source: str = ""
+    center: Optional[Vec3] = None
+    normal: Optional[Vec3] = None
+    sweep: Optional[float] = None
+    turns: Optional[int] = None
+    seconds: Optional[float] = None
+    on: Optional[bool] = None
+    ccw: Optional[bool] = None
+    rpm: Optional[float] = None
+    flood: Optional[bool] = None
+    mist: Optional[bool] = None
+    tool: Optional[int] = None
+    optional: Optional[bool] = None
+    text: Optional[str] = None
+    mode: Optional[str] = None
+    tolerance: Optional[float] = None
+    enabled: Optional[bool] = None
+
+    REQUIRED = {"rapid": ("start", "end"), "feed": ("start", "end", "feed"),
+                "arc": ("start", "end", "center", "normal", "sweep", "turns", "feed"),
+                "dwell": ("seconds",), "spindle": ("on", "ccw", "rpm"),
+                "coolant": ("flood", "mist"), "tool_change": ("tool",),
+                "pause": ("optional",), "message": ("text",), "path_control": ("mode",),
+                "overrides": ("enabled",), "end": ()}
+
+    def check(self) -> None:
+        for name in self.REQUIRED[self.kind]:
+            if getattr(self, name) is None:
+                raise ProtocolError("invalid_field", f"block.{name} is required for a "
+                                    f"{self.kind} block", field=name)
+        if self.kind in ("feed", "arc") and self.feed <= 0:
+            raise ProtocolError("invalid_field", "block.feed must be > 0", field="feed")
 
 
 @message("move")
@@ -104,12 +151,25 @@ class TrajectoryPiece:
     move: PlannedMove
 
 
+@message("action")
+class Action:
+    """A non-motion block placed on the machine clock at ``t`` (s)."""
+    job: int
+    seq: int
+    t: float
+    block: Block
+
+
 @message("end")
 class StreamEnd:
-    """The end of a job's stream: ``count`` items were sent before it (seq = count)."""
+    """The end of a job's stream: ``count`` items were sent before it (seq = count).
+
+    ``error`` says why the job ended early (e.g. a G-code error at a line): the items
+    before it are valid, nothing after it was sent."""
     job: int
     seq: int
     count: int
+    error: Optional[str] = None
 
 
 @message("credit")
@@ -258,7 +318,10 @@ def _build(cls: type, body: dict, where: str) -> Any:
                 raise ProtocolError("invalid_field", f"{path} is required", field=name)
             continue
         values[name] = _check(hints[name], body[name], path)
-    return cls(**values)
+    msg = cls(**values)
+    if hasattr(msg, "check"):
+        msg.check()
+    return msg
 
 
 def _check(tp: Any, value: Any, path: str) -> Any:
@@ -309,7 +372,8 @@ def _check(tp: Any, value: Any, path: str) -> Any:
     raise TypeError(f"unsupported field type {tp!r} at {path}")
 
 
-_VEC3_FIELDS = {"origin", "end", "start", "position", "velocity", "final_position"}
+_VEC3_FIELDS = {"origin", "end", "start", "position", "velocity", "final_position", "center",
+                "normal"}
 
 
 def _bad(path: str, want: str, value: Any) -> ProtocolError:
@@ -333,6 +397,10 @@ def json_schema(cls: type) -> dict:
     schema["properties"] = {"type": {"const": cls.TYPE}, "v": {"const": VERSION},
                             **schema["properties"]}
     schema["required"] = ["type", "v"] + schema["required"]
+    if hasattr(cls, "REQUIRED"):  # fields each kind needs
+        schema["allOf"] = [{"if": {"properties": {"kind": {"const": kind}}},
+                            "then": {"required": list(names)}}
+                           for kind, names in cls.REQUIRED.items() if names]
     return {"$schema": "https://json-schema.org/draft/2020-12/schema",
             "title": cls.TYPE, "description": (cls.__doc__ or "").strip(), **schema}
 

@@ -48,7 +48,7 @@ def test_stream_delivers_every_item_once_in_order_under_credit(endpoint):
         t.start()
         tx.begin(JobStart(7, 0, "p", "snap", 0.0, [0, 0, 0]))
         for i in range(n):
-            tx.send_message(Block(7, 0, "feed", i, [float(i), 0, 0], 1.0))
+            tx.send_message(Block(7, 0, "feed", i, [float(i), 0, 0], 1.0, start=[0, 0, 0]))
         ack = tx.finish()
         t.join(10)
         assert ack == {"items": n + 1}
@@ -74,7 +74,7 @@ def test_sender_fails_cleanly_when_the_consumer_vanishes(endpoint):
         t0 = time.monotonic()
         with pytest.raises(StreamBroken, match="planner is gone"):
             for i in range(100):
-                tx.send_message(Block(1, 0, "feed", i, [0, 0, 0], 1.0))
+                tx.send_message(Block(1, 0, "feed", i, [0, 0, 0], 1.0, start=[0, 0, 0]))
         assert time.monotonic() - t0 < 5
     finally:
         producer.__exit__()

@@ -37,7 +37,9 @@ def test_dependencies_point_one_way(package, forbidden):
     assert bad == []
 
 
-@pytest.mark.parametrize("core", ["services/interpreter/gcode.py",
+@pytest.mark.parametrize("core", ["services/interpreter/interpreter.py",
+                                  "services/interpreter/lexer.py",
+                                  "services/interpreter/arcs.py",
                                   "services/planner/planning.py",
                                   "services/blender/schedule.py",
                                   "services/executor/stepper.py",

@@ -16,7 +16,8 @@ from protocol import frames, keys, messages
 from protocol.bus import Node
 from protocol.config import parse_machine
 from protocol.messages import ErrorReply, Event, JobReport, LoadProgram
-from services.interpreter.gcode import parse
+from services.interpreter.blocks import MOTION
+from services.interpreter.interpreter import Interpreter
 from tests.conftest import EXAMPLES, ROOT, processes_using, snapcnc
 
 pytestmark = pytest.mark.integration
@@ -24,7 +25,8 @@ CFG = parse_machine()
 
 
 def _programmed_end(path) -> np.ndarray:
-    return np.array(parse(path.read_text()).blocks[-1].end)
+    moves = [b for b in Interpreter(path.read_text()).blocks() if isinstance(b, MOTION)]
+    return np.array(moves[-1].end)
 
 
 @pytest.mark.parametrize("name, profile", [("square.ngc", "snap"), ("move3d.ngc", "jerk")])
@@ -47,10 +49,10 @@ def test_run_reaches_the_programmed_end_exactly(endpoint, name, profile):
 
 def test_unsupported_word_exits_naming_line_and_column(endpoint, tmp_path):
     prog = tmp_path / "bad.ngc"
-    prog.write_text("G0 X1\nG1 X2 F100 Q7\n")
+    prog.write_text("G0 X1\nG1 X2 F100 Q7\n")  # Q belongs to G64 only
     res = snapcnc("run", str(prog), env={"SNAPCNC_ENDPOINT": endpoint})
     assert res.returncode == 1
-    assert "line 2, column 12: word Q7 is not supported" in res.stderr
+    assert f"{prog}:2:12: Q word with no g code that uses it" in res.stderr
     assert processes_using(endpoint) == []
 
 
@@ -76,7 +78,8 @@ def test_malformed_command_payload_gets_an_error_reply_and_the_process_lives(end
             for payload, code in [(b"\x00garbage", "malformed"),
                                   (b'{"type": "load_program", "v": 1, "job": 1}',
                                    "invalid_field"),
-                                  (messages.encode(LoadProgram(1, "p", "G5 X1")),
+                                  (messages.encode(LoadProgram(1, "p", "G5 X1",
+                                                               validate=True)),
                                    "bad_program")]:
                 replies = list(node.session.get(key, payload=payload, timeout=5))
                 assert len(replies) == 1 and replies[0].err is not None
@@ -122,7 +125,7 @@ def test_up_serves_a_script_and_every_stream_item_arrives_once(endpoint):
                 text = (EXAMPLES / name).read_text()
                 reply = node.request("interpreter", "load",
                                      LoadProgram(job, name, text, "snap", 0.0))
-                assert reply.ok and reply.data["blocks"] >= 5
+                assert reply.ok and reply.data["lines"] >= 5
                 deadline = time.monotonic() + 60
                 while job not in done:
                     assert time.monotonic() < deadline and up.poll() is None

@@ -37,9 +37,11 @@ def test_messages_round_trip_exactly():
     (b'{"type": "teleport", "v": 1}', "unknown_type", "type"),
     (b'{"type": "block", "v": 2}', "unsupported_version", "v"),
     (b'{"type": "block", "v": 1, "job": 1, "seq": 0, "kind": "feed", "line": 1}',
-     "invalid_field", "end"),
+     "invalid_field", "start"),
+    (b'{"type": "block", "v": 1, "job": 1, "seq": 0, "kind": "dwell", "line": 1}',
+     "invalid_field", "seconds"),
     (b'{"type": "block", "v": 1, "job": 1, "seq": 0, "kind": "feed", "line": 1, '
-     b'"end": [1, 2, "x"]}', "invalid_field", "end[2]"),
+     b'"start": [0, 0, 0], "end": [1, 2, "x"]}', "invalid_field", "end[2]"),
     (b'{"type": "block", "v": 1, "job": 1, "seq": 0, "kind": "feed", "line": true, '
      b'"end": [1, 2, 3]}', "invalid_field", "line"),
     (b'{"type": "block", "v": 1, "job": 1, "seq": 0, "kind": "feed", "line": 1, '
@@ -61,7 +63,8 @@ def test_oversized_payload(monkeypatch):
 
 def test_expected_type_is_enforced():
     with pytest.raises(ProtocolError, match="expected load_program"):
-        messages.decode(messages.encode(Block(1, 0, "rapid", 1, [0, 0, 0])), LoadProgram)
+        messages.decode(messages.encode(Block(1, 0, "rapid", 1, [0, 0, 0], start=[0, 0, 0])),
+                        LoadProgram)
 
 
 def test_json_schema_describes_every_type():
@@ -70,8 +73,11 @@ def test_json_schema_describes_every_type():
         <= set(schemas)
     s = schemas["block"]
     assert s["properties"]["type"] == {"const": "block"}
-    assert set(s["required"]) >= {"type", "v", "job", "seq", "kind", "line", "end"}
-    assert s["properties"]["kind"] == {"enum": ["rapid", "feed"]}
+    assert set(s["required"]) >= {"type", "v", "job", "seq", "kind", "line"}
+    assert {"if": {"properties": {"kind": {"const": "arc"}}},
+            "then": {"required": ["start", "end", "center", "normal", "sweep", "turns",
+                                  "feed"]}} in s["allOf"]
+    assert "arc" in s["properties"]["kind"]["enum"]
     assert schemas["piece"]["properties"]["move"]["properties"]["coeffs"]["type"] == "array"
     json.dumps(schemas)  # serialisable as published
 

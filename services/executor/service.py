@@ -12,7 +12,7 @@ from motion.steps import StepOverflow
 from motion.trajectory import TimedMove
 from protocol import frames, keys, messages
 from protocol.bus import Node, StreamBroken, StreamReceiver, StreamSender, decode_json_stream, run_stage
-from protocol.messages import JobReport, JobStart, Status, StreamEnd, TrajectoryPiece
+from protocol.messages import Action, JobReport, JobStart, Status, StreamEnd, TrajectoryPiece
 from services.codec import move_from_message
 from services.executor.stepper import DERIVS, Stepper
 
@@ -46,7 +46,7 @@ class Job:
 def start(node: Node) -> Callable[[], None]:
     cfg = node.cfg
     rx = StreamReceiver(node, "trajectory", WINDOW,
-                        decode_json_stream(JobStart, TrajectoryPiece, StreamEnd))
+                        decode_json_stream(JobStart, TrajectoryPiece, Action, StreamEnd))
     tx = StreamSender(node, "frames", cfg.frame_window(1.0))
     status_pub = node.declare_publisher(keys.status(node.machine, "executor"), reliable=False)
     axis_limits = np.array([a.limits for a in cfg.axes]).T  # (4, 3)
@@ -116,10 +116,26 @@ def start(node: Node) -> Callable[[], None]:
             job.t0s.append(item.t0)
             job.lines.append(item.move.line)
             produce(job, job.stepper.periods_until(item.committed))
+        elif isinstance(item, Action):
+            act(job, item)
         elif isinstance(item, StreamEnd):
             produce(job, job.stepper.remaining(), final=True)
-            report(job, tx.finish())
+            job.error = item.error
+            report(job, tx.finish(item.error))
         return None
+
+    def act(job: Job, item: Action) -> None:
+        """Non-motion blocks: a dwell holds the position on the clock; the others are
+        announced as events (spindle, coolant and pause reach the machine in later issues)."""
+        b = item.block
+        if b.kind == "dwell":
+            job.stepper.trajectory.hold_until(item.t + b.seconds)
+            produce(job, job.stepper.periods_until(item.t + b.seconds))
+            return
+        text = b.text if b.kind == "message" else f"{b.kind.replace('_', ' ')} at t={item.t:.3f} s"
+        node.emit(b.kind, text, job=item.job, line=b.line,
+                  data={k: v for k, v in messages.to_obj(b).items()
+                        if v is not None and k not in ("type", "v", "job", "seq")})
 
     def failed(item, exc: Exception) -> None:
         job = current["job"]

@@ -1,24 +1,46 @@
-"""Interpreter adapter: ``cmd/load`` parses a whole program before anything moves, then
-streams its blocks to the planner (a program with an error is refused, nothing is sent)."""
+"""Interpreter adapter: ``cmd/load`` starts a job; blocks stream lazily to the planner.
+
+Blocks go out as the program is interpreted, under the credit window, so the first block
+of a long program is out at once.  An error part-way ends the stream with the error (the
+blocks before it are valid, as in LinuxCNC); ``validate: true`` interprets the whole program
+first and refuses it, with the first error, before anything is sent.
+"""
 from __future__ import annotations
 
+import queue
 import threading
 from typing import Callable
 
 from protocol import messages
 from protocol.bus import Node, StreamBroken, StreamSender
 from protocol.errors import ProtocolError
-from protocol.messages import Block, JobStart, LoadProgram, Reply
-from services.interpreter.gcode import GCodeError, parse
+from protocol.messages import JobStart, LoadProgram, Reply
+from services.codec import block_to_message
+from services.interpreter.errors import GCodeError
+from services.interpreter.interpreter import Interpreter, Options
 
 WINDOW = 64
+
+
+def _options(msg: LoadProgram) -> Options:
+    return Options(file=msg.name, origin=tuple(msg.origin))
+
+
+def validate(msg: LoadProgram) -> None:
+    """Interpret the whole program; raise the first error as a refusal."""
+    interp = Interpreter(msg.text, _options(msg))
+    for _ in interp.check():
+        pass
+    if interp.errors:
+        e = interp.errors[0]
+        more = f" (and {len(interp.errors) - 1} more)" if len(interp.errors) > 1 else ""
+        raise ProtocolError("bad_program", f"{e}{more}", line=e.line, column=e.column)
 
 
 def start(node: Node) -> Callable[[], None]:
     sender = StreamSender(node, "blocks", WINDOW)
     busy = threading.Lock()
-    jobs: list[tuple[JobStart, list[Block]]] = []
-    wake = threading.Event()
+    jobs: queue.Queue = queue.Queue()
 
     def load(payload: bytes) -> Reply:
         msg = messages.decode(payload, LoadProgram)
@@ -28,39 +50,41 @@ def start(node: Node) -> Callable[[], None]:
         if msg.speed < 0:
             raise ProtocolError("invalid_field", "load_program.speed must be >= 0 "
                                 "(0 = as fast as possible)", field="speed")
-        try:
-            program = parse(msg.text, tuple(msg.origin))
-        except GCodeError as exc:
-            raise ProtocolError("bad_program", f"{msg.name}: {exc}", line=exc.line,
-                                column=exc.column) from None
+        if msg.validate:
+            validate(msg)
         if not busy.acquire(blocking=False):
             raise ProtocolError("refused", "a program is still streaming")
-        profile = msg.profile or node.cfg.section("machine")["profile"]
-        first = JobStart(msg.job, 0, msg.name, profile, msg.speed, msg.origin, program.lines)
-        blocks = [Block(msg.job, 0, b.kind, b.line, list(b.end), b.feed)
-                  for b in program.blocks]
-        jobs.append((first, blocks))
-        wake.set()
+        jobs.put(msg)
         node.stats["programs"] = node.stats.get("programs", 0) + 1
-        return Reply(True, {"job": msg.job, "blocks": len(blocks), "lines": program.lines})
+        return Reply(True, {"job": msg.job, "lines": msg.text.count("\n") + 1})
 
     node.on_command("load", load)
 
+    def stream(msg: LoadProgram) -> None:
+        profile = msg.profile or node.cfg.section("machine")["profile"]
+        sender.begin(JobStart(msg.job, 0, msg.name, profile, msg.speed, msg.origin,
+                              msg.text.count("\n") + 1))
+        error = None
+        try:
+            for block in Interpreter(msg.text, _options(msg)).blocks():
+                sender.send_message(block_to_message(block, msg.job))
+        except GCodeError as exc:
+            error = str(exc)
+            node.report(error, job=msg.job, line=exc.line,
+                        data={"file": exc.file, "column": exc.column, "code": exc.code})
+        sender.finish(error)
+
     def loop() -> None:
         while not node.stopping.is_set():
-            if not wake.wait(0.1):
+            try:
+                msg = jobs.get(timeout=0.1)
+            except queue.Empty:
                 continue
-            wake.clear()
-            while jobs:
-                first, blocks = jobs.pop(0)
-                try:
-                    sender.begin(first)
-                    for block in blocks:
-                        sender.send_message(block)
-                    sender.finish()
-                except StreamBroken as exc:
-                    node.report(f"job {first.job}: {exc}", job=first.job)
-                finally:
-                    busy.release()
+            try:
+                stream(msg)
+            except StreamBroken as exc:
+                node.report(f"job {msg.job}: {exc}", job=msg.job)
+            finally:
+                busy.release()
 
     return loop

@@ -65,7 +65,8 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
     node.subscribe(keys.events_any(node.machine), on_event)
     node.subscribe(keys.status(node.machine, "executor"), on_status)
     t0 = time.monotonic()
-    node.request("interpreter", "load", LoadProgram(job, name, text, profile, speed))
+    node.request("interpreter", "load",
+                 LoadProgram(job, name, text, profile, speed, validate=True), timeout=60.0)
     out = Outcome(None, 0.0)
     while out.report is None:
         sup.check()
@@ -124,6 +125,8 @@ def summary(outcome: Outcome, program: str, speed: float) -> dict:
         "limits": {k: dict(zip(axes, v)) for k, v in r.axis_limits.items()},
         "violations": r.violations,
         "underruns": r.underruns,
+        "messages": [{"line": e.line, "kind": e.kind, "text": e.message}
+                     for e in outcome.events if e.process == "executor"],
         "error": r.error,
     }
 
@@ -148,6 +151,8 @@ def print_summary(s: dict, out: TextIO = sys.stdout) -> None:
         cells = [f"{s['max_abs'][k][ax]:9.3f} ({s['limits'][k][ax]:g})"
                  for k in ("v", "a", "j", "d")]
         out.write(f"    {ax}  " + "  ".join(cells) + "\n")
+    for m in s["messages"]:
+        out.write(f"  line {m['line']}: {m['kind']}: {m['text']}\n")
     for v in s["violations"]:
         out.write(f"  VIOLATION {v}\n")
     if s["error"]:

@@ -14,6 +14,7 @@ from services.codec import move_to_message
 from services.planner.planning import plan_block
 
 WINDOW = 64
+MOTION_KINDS = ("rapid", "feed", "arc")
 
 
 def start(node: Node) -> Callable[[], None]:
@@ -21,26 +22,34 @@ def start(node: Node) -> Callable[[], None]:
     tx = StreamSender(node, "moves", WINDOW)
     state: dict = {}
 
+    def plan(item: Block) -> None:
+        t0 = time.perf_counter()
+        end = np.asarray(item.end, dtype=float)
+        try:
+            if item.kind == "arc":
+                raise InfeasibleProfile("arcs are not planned yet")
+            move = plan_block(node.cfg, state["job"].profile, item.kind, state["pos"], end,
+                              item.feed)
+        except InfeasibleProfile as exc:
+            raise JobFailed(f"{item.file}:{item.line}: {exc}") from None
+        state["busy"] += time.perf_counter() - t0
+        state["pos"] = end
+        if move.length > 0:
+            tx.send_message(move_to_message(move, item.job, item.line, item.kind))
+
     def handle(item) -> dict | None:
         if isinstance(item, JobStart):
             state.update(job=item, pos=np.asarray(item.origin, dtype=float), busy=0.0)
             tx.begin(item)
         elif isinstance(item, Block):
-            t0 = time.perf_counter()
-            end = np.asarray(item.end, dtype=float)
-            try:
-                move = plan_block(node.cfg, state["job"].profile, item.kind, state["pos"],
-                                  end, item.feed)
-            except InfeasibleProfile as exc:
-                raise JobFailed(f"line {item.line}: {exc}") from None
-            state["busy"] += time.perf_counter() - t0
-            state["pos"] = end
-            if move.length > 0:
-                tx.send_message(move_to_message(move, item.job, item.line, item.kind))
+            if item.kind in MOTION_KINDS:
+                plan(item)
+            elif item.kind != "end":
+                tx.send_message(item)  # non-motion blocks travel on with the moves
         elif isinstance(item, StreamEnd):
             node.emit("job_planned", f"job {item.job}: {item.seq - 1} blocks planned",
                       job=item.job, data={"planning_time": state["busy"]})
-            tx.finish()
+            tx.finish(item.error)
             node.stats["jobs"] = node.stats.get("jobs", 0) + 1
             return {"planning_time": state["busy"]}
         return None

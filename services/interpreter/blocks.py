@@ -1,0 +1,104 @@
+"""Canonical blocks: what a program means, in machine coordinates (mm, mm/s, s, radians).
+
+Every block carries its source (file, line, text).  Arcs are circles or helices: the
+centre lies in the plane through the start, ``normal`` is the unit plane normal oriented
+so that the motion is counter-clockwise about it (right-hand rule), ``sweep`` is the total
+angle (> 0, full turns included) and ``turns`` the P word (1 unless given).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+Vec = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Source:
+    file: str
+    line: int
+    text: str
+
+
+@dataclass(frozen=True)
+class LineMove:
+    kind: str  # "rapid" | "feed"
+    start: Vec
+    end: Vec
+    feed: Optional[float]  # mm/s; None for rapids
+    src: Source
+
+
+@dataclass(frozen=True)
+class ArcMove:
+    start: Vec
+    end: Vec
+    center: Vec
+    normal: Vec
+    sweep: float
+    turns: int
+    feed: float
+    src: Source
+
+
+@dataclass(frozen=True)
+class Dwell:
+    seconds: float
+    src: Source
+
+
+@dataclass(frozen=True)
+class Spindle:
+    on: bool
+    ccw: bool
+    rpm: float
+    src: Source
+
+
+@dataclass(frozen=True)
+class Coolant:
+    flood: bool
+    mist: bool
+    src: Source
+
+
+@dataclass(frozen=True)
+class ToolChange:
+    tool: int
+    src: Source
+
+
+@dataclass(frozen=True)
+class Pause:
+    optional: bool  # M1: only when the optional-stop switch is on
+    src: Source
+
+
+@dataclass(frozen=True)
+class Message:
+    text: str
+    kind: str  # "msg" | "debug" | "print"
+    src: Source
+
+
+@dataclass(frozen=True)
+class PathControl:
+    mode: str  # "exact_path" (G61) | "exact_stop" (G61.1) | "blend" (G64)
+    tolerance: Optional[float]  # mm, G64 P; None: the machine default
+    src: Source
+
+
+@dataclass(frozen=True)
+class Overrides:
+    enabled: bool  # M48 / M49
+    src: Source
+
+
+@dataclass(frozen=True)
+class End:
+    src: Source
+
+
+Block = (LineMove | ArcMove | Dwell | Spindle | Coolant | ToolChange | Pause | Message
+         | PathControl | Overrides | End)
+MOTION = (LineMove, ArcMove)

@@ -1,0 +1,812 @@
+"""RS-274/NGC as CAM programs and LinuxCNC users write it (pure: text in, blocks out).
+
+The program is read lazily, line by line, and blocks come out as a generator, so the first
+block of a long program is out at once and memory does not grow with the program (the
+text itself aside).  O-word jumps move a cursor in the text; loops and recursion are
+bounded.  Every word this interpreter does not support is an error naming the feature:
+nothing is skipped or guessed.
+
+Choices where LinuxCNC leaves them to the machine (documented in the README):
+the program starts in G17 G21 G90 G91.1 G94 G54 G40 G49 G64 G80 (motion mode cancelled),
+at ``origin``, with block delete on; a file may end without M2/M30 or ``%``; zero-length
+moves produce no block; tool lengths come from ``tool_lengths`` (0 for unknown tools);
+system parameters (offsets, G28/G30 homes) are kept in millimetres.
+"""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from typing import Iterator, Optional
+
+from services.interpreter import arcs
+from services.interpreter.blocks import (ArcMove, Block, Coolant, Dwell, End, LineMove,
+                                         Message, Overrides, PathControl, Pause, Source,
+                                         Spindle, ToolChange)
+from services.interpreter.errors import GCodeError, unsupported
+from services.interpreter.lexer import LineItems, Word, oword_of, read_line
+
+INCH = 25.4
+AXES = "xyz"
+EXTRA_AXES = "abcuvw"
+
+# G codes ×10 by modal group (0: non-modal)
+G_GROUPS = {
+    0: {40, 100, 280, 281, 300, 301, 530, 920, 921, 922, 923},
+    1: {0, 10, 20, 30, 800},
+    2: {170, 180, 190},
+    3: {900, 910},
+    4: {901, 911},
+    5: {930, 940},
+    6: {200, 210},
+    7: {400},
+    8: {430, 431, 490},
+    10: {980, 990},
+    12: {540, 550, 560, 570, 580, 590, 591, 592, 593},
+    13: {610, 611, 640},
+    14: {970},
+}
+G_GROUP_OF = {g: grp for grp, codes in G_GROUPS.items() for g in codes}
+UNSUPPORTED_G = {
+    **{g: "cutter radius compensation (G41/G42)" for g in (410, 411, 420, 421)},
+    **{g: "canned cycles (G73, G81-G89)" for g in (730, 740, 810, 820, 830, 840, 850, 860,
+                                                   870, 880, 890)},
+    **{g: "NURBS and splines (G5, G5.1, G5.2, G5.3, G6.2)" for g in (50, 51, 52, 53, 62)},
+    **{g: "threading (G33, G33.1, G76)" for g in (330, 331, 760)},
+    **{g: "probing (G38.x)" for g in (382, 383, 384, 385)},
+    **{g: "lathe cycles (G70-G72)" for g in (700, 710, 711, 720, 721)},
+    70: "lathe diameter mode (G7)", 80: "lathe radius mode (G8)",
+    171: "UVW planes (G17.1-G19.1)", 181: "UVW planes (G17.1-G19.1)",
+    191: "UVW planes (G17.1-G19.1)", 432: "tool length offset G43.2",
+    520: "local coordinate offsets (G52)", 950: "feed per revolution (G95)",
+    960: "constant surface speed (G96)",
+}
+M_GROUPS = {4: {0, 1, 2, 30}, 6: {6}, 7: {3, 4, 5}, 8: {7, 8, 9}, 9: {48, 49}}
+M_GROUP_OF = {m: grp for grp, codes in M_GROUPS.items() for m in codes}
+UNSUPPORTED_M = {19: "spindle orientation (M19)", 60: "pallet change (M60)",
+                 61: "set current tool (M61)", 50: "feed override control (M50)",
+                 51: "spindle override control (M51)", 52: "adaptive feed (M52)",
+                 53: "feed stop control (M53)", 62: "digital outputs (M62-M65)",
+                 63: "digital outputs (M62-M65)", 64: "digital outputs (M62-M65)",
+                 65: "digital outputs (M62-M65)", 66: "waiting on inputs (M66)",
+                 67: "analog outputs (M67/M68)", 68: "analog outputs (M67/M68)",
+                 70: "modal state save/restore (M70-M73)", 71: "modal state save/restore (M70-M73)",
+                 72: "modal state save/restore (M70-M73)", 73: "modal state save/restore (M70-M73)"}
+PATH_MODES = {610: "exact_path", 611: "exact_stop", 640: "blend"}
+
+
+@dataclass
+class Options:
+    file: str = "<program>"
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)  # machine position at start, mm
+    block_delete: bool = True  # lines starting with '/' are skipped
+    tool_lengths: dict[int, float] = field(default_factory=dict)  # mm, for G43 H
+    max_loop_iterations: int = 1_000_000
+    max_call_depth: int = 100
+
+
+@dataclass
+class Frame:
+    """An active O-word construct: a call, a loop or an if."""
+    kind: str  # call, while, do, repeat, if
+    label: str
+    resume: tuple[int, int] = (0, 0)  # where to continue (call: after the call; loop: body)
+    count: float = 0.0  # repeat: remaining
+    iterations: int = 0
+    taken: bool = False  # if: a branch has run
+    numbered: Optional[list[float]] = None  # call: the caller's #1-#30
+    named: Optional[dict[str, float]] = None  # call: the caller's local names
+
+
+class Interpreter:
+    """Interpret one program; iterate :meth:`blocks` (or call :meth:`check`)."""
+
+    def __init__(self, text: str, options: Options | None = None) -> None:
+        self.text = text
+        self.opt = options or Options()
+        self.params = [0.0] * 5602
+        self.globals: dict[str, float] = {}
+        self.locals: dict[str, float] = {}
+        self.pos = list(self.opt.origin)
+        self.inch = False
+        self.absolute = True
+        self.arc_absolute = False
+        self.plane = 17
+        self.inverse_time = False
+        self.feed = 0.0  # program units/min (G94) or 1/min (G93)
+        self.motion: Optional[int] = None
+        self.params[5220] = 1.0  # G54
+        self.tool_offset = 0.0  # mm on Z
+        self.tool_selected = 0
+        self.tool = 0
+        self.rpm = 0.0
+        self.spindle: Optional[bool] = None  # None off, False cw, True ccw
+        self.flood = self.mist = False
+        self.stack: list[Frame] = []
+        self.subs: dict[str, tuple[int, int]] = {}
+        self.cursor = (0, 1)  # (offset in text, line number) of the next line
+        self.line_start = (0, 1)  # the same, of the line just read
+        self.percent = False  # program delimited by %
+        self.ended = False
+        self.errors: list[GCodeError] = []
+
+    # ---- parameters (the lexer's view) ---------------------------------------------------
+    def get(self, key: int | str) -> float:
+        if isinstance(key, int):
+            return self.params[key]
+        table = self.globals if key.startswith("_") else self.locals
+        if key not in table:
+            raise GCodeError("parameter", f"Named parameter #<{key}> not defined")
+        return table[key]
+
+    def exists(self, key: str) -> bool:
+        return key in (self.globals if key.startswith("_") else self.locals)
+
+    def set(self, key: int | str, value: float) -> None:
+        if isinstance(key, int):
+            self.params[key] = value
+        elif key.startswith("_"):
+            self.globals[key] = value
+        else:
+            self.locals[key] = value
+
+    # ---- driving ----------------------------------------------------------------------------
+    def next_line(self) -> tuple[int, str] | None:
+        off, number = self.cursor
+        if off > len(self.text) or (off == len(self.text) and off > 0
+                                     and self.text[-1] == "\n"):
+            return None
+        end = self.text.find("\n", off)
+        if end < 0:
+            end = len(self.text)
+        self.line_start = (off, number)
+        self.cursor = (end + 1, number + 1)
+        line = self.text[off:end]
+        return number, line[:-1] if line.endswith("\r") else line
+
+    def blocks(self) -> Iterator[Block]:
+        """The program's canonical blocks, lazily; raises GCodeError at the first error."""
+        return self._run(collect=False)
+
+    def check(self) -> Iterator[Block]:
+        """Like :meth:`blocks`, but errors are collected in ``self.errors`` and the
+        offending line is skipped, so one pass reports every error the state allows."""
+        return self._run(collect=True)
+
+    def _run(self, collect: bool) -> Iterator[Block]:
+        last = Source(self.opt.file, 0, "")
+        while not self.ended:
+            nxt = self.next_line()
+            if nxt is None:
+                break
+            number, line = nxt
+            src = Source(self.opt.file, number, line)
+            last = src
+            try:
+                yield from self.execute(line, src)
+            except GCodeError as exc:
+                exc.located(self.opt.file, number)
+                if not collect or exc.fatal:
+                    if collect:
+                        self.errors.append(exc)
+                        return
+                    raise
+                self.errors.append(exc)
+        if not self.ended:
+            if self.stack:
+                top = self.stack[-1]
+                exc = GCodeError("flow", f"o{top.label} {top.kind} is never closed",
+                                 last.line, 1, self.opt.file, fatal=True)
+                if collect:
+                    self.errors.append(exc)
+                    return
+                raise exc
+            yield End(last)
+
+    # ---- one line -----------------------------------------------------------------------
+    def execute(self, line: str, src: Source) -> Iterator[Block]:
+        stripped = line.strip()
+        if stripped.startswith("%"):
+            if stripped != "%" and not stripped[1:].lstrip().startswith(("(", ";")):
+                raise GCodeError("syntax", "Text after % on the program delimiter line",
+                                 column=line.index("%") + 2)
+            if self.percent or self._seen_code:
+                self.ended = True
+                yield End(src)
+            self.percent = True
+            return
+        if stripped.startswith("/") and self.opt.block_delete:
+            return
+        items = read_line(line, self)
+        if items.oword is not None:
+            if items.words:
+                raise GCodeError("syntax", "Words after an O-word control statement",
+                                 column=items.words[0].column)
+            self._seen_code = True
+            self.control(items, src)
+            return
+        if items.words or items.settings:
+            self._seen_code = True
+        for kind, text in items.comments:
+            yield Message(text, kind, src)
+        words = self.group(items.words)
+        for key, value in items.settings:
+            self.set(key, value)
+        yield from self.actions(words, src)
+
+    _seen_code = False
+
+    def group(self, words: list[Word]) -> "Words":
+        w = Words()
+        for word in words:
+            letter = word.letter
+            if letter == "g":
+                code = round(word.value * 10)
+                if abs(word.value * 10 - code) > 1e-6:
+                    raise GCodeError("word", "Unknown g code used", column=word.column)
+                if code in UNSUPPORTED_G:
+                    raise unsupported(UNSUPPORTED_G[code], word.column)
+                grp = G_GROUP_OF.get(code)
+                if grp is None:
+                    raise GCodeError("word", f"Unknown g code used: G{word.value:g}",
+                                     column=word.column)
+                if grp == 1 and 1 in w.groups and 800 in (code, w.groups[1][0]):
+                    if code == 800:  # "G80 G0": cancel, then the other motion mode
+                        continue
+                elif grp in w.groups and grp != 0:
+                    raise GCodeError("modal", "Two G codes used from same modal group",
+                                     column=word.column)
+                if grp == 0 and code != 530 and 0 in w.groups:
+                    raise GCodeError("modal", "Two G codes used from same modal group",
+                                     column=word.column)
+                if grp == 0 and code == 530:
+                    w.g53 = True
+                else:
+                    w.groups[grp] = (code, word.column)
+            elif letter == "m":
+                code = round(word.value)
+                if abs(word.value - code) > 1e-6:
+                    raise GCodeError("word", "Unknown m code used", column=word.column)
+                if code in UNSUPPORTED_M or 100 <= code <= 199:
+                    raise unsupported(UNSUPPORTED_M.get(code, f"user M code M{code}"),
+                                      word.column)
+                grp = M_GROUP_OF.get(code)
+                if grp is None:
+                    raise GCodeError("word", f"Unknown m code used: M{code}",
+                                     column=word.column)
+                if grp in w.mgroups and not (grp == 8 and {code, w.mgroups[8][0]} == {7, 8}):
+                    raise GCodeError("modal", "Two M codes used from same modal group",
+                                     column=word.column)
+                if grp == 8 and 8 in w.mgroups:
+                    w.mist_and_flood = True
+                w.mgroups[grp] = (code, word.column)
+            elif letter in EXTRA_AXES:
+                raise unsupported("rotary and extra axes (A, B, C, U, V, W)", word.column)
+            elif letter in "ne":
+                raise GCodeError("word", f"Unknown word starting with {letter}",
+                                 column=word.column)
+            else:
+                if letter in w.values:
+                    raise GCodeError("word", f"Multiple {letter} words on one line",
+                                     column=word.column)
+                w.values[letter] = (word.value, word.column)
+        return w
+
+    # ---- actions in RS-274/NGC order -------------------------------------------------------------
+    def actions(self, w: "Words", src: Source) -> Iterator[Block]:
+        k = INCH if self.inch else 1.0
+        if 5 in w.groups:
+            self.inverse_time = w.groups[5][0] == 930
+        if "f" in w.values:
+            f, col = w.values["f"]
+            if f < 0:
+                raise GCodeError("feed", "Negative F word found", column=col)
+            self.feed = f
+        if "s" in w.values:
+            s, col = w.values["s"]
+            if s < 0:
+                raise GCodeError("word", "Negative spindle speed used", column=col)
+            self.rpm = s
+            if self.spindle is not None and 7 not in w.mgroups:
+                yield Spindle(True, self.spindle, s, src)
+        if "t" in w.values:
+            t, col = w.values["t"]
+            if t < 0 or t != int(t):
+                raise GCodeError("word", "Negative tool id used" if t < 0 else
+                                 "Tool id must be an integer", column=col)
+            self.tool_selected = int(t)
+        if 6 in w.mgroups:
+            self.tool = self.tool_selected
+            yield ToolChange(self.tool, src)
+        if 7 in w.mgroups:
+            m = w.mgroups[7][0]
+            self.spindle = None if m == 5 else (m == 4)
+            yield Spindle(m != 5, m == 4, self.rpm, src)
+        if 8 in w.mgroups:
+            m = w.mgroups[8][0]
+            if m == 9:
+                self.flood = self.mist = False
+            else:
+                self.mist = self.mist or m == 7 or w.mist_and_flood
+                self.flood = self.flood or m == 8 or w.mist_and_flood
+            yield Coolant(self.flood, self.mist, src)
+        if 9 in w.mgroups:
+            yield Overrides(w.mgroups[9][0] == 48, src)
+        g0 = w.groups.get(0, (None, 0))
+        if g0[0] == 40:
+            p = w.take("p")
+            if p is None:
+                raise GCodeError("word", "Dwell time missing with G4", column=g0[1])
+            if p[0] < 0:
+                raise GCodeError("word", "Negative dwell time", column=p[1])
+            yield Dwell(p[0], src)
+        if 2 in w.groups:
+            self.plane = w.groups[2][0] // 10
+        if 6 in w.groups:
+            self.inch = w.groups[6][0] == 200
+            k = INCH if self.inch else 1.0
+        if 8 in w.groups:
+            code, col = w.groups[8]
+            if code == 490:
+                self.tool_offset = 0.0
+            elif code == 430:
+                h = w.take("h")
+                tool = int(h[0]) if h is not None else self.tool
+                self.tool_offset = self.opt.tool_lengths.get(tool, 0.0)
+            else:  # G43.1: the offset given on the line
+                z = w.take("z")
+                if z is None:
+                    raise GCodeError("word", "G43.1 needs a Z value", column=col)
+                self.tool_offset = z[0] * k
+        if 12 in w.groups:
+            code = w.groups[12][0]
+            self.params[5220] = float((code - 540) // 10 + 1 if code < 591 else code - 584)
+        if 13 in w.groups:
+            code, col = w.groups[13]
+            p, q = w.take("p"), w.take("q")  # Q (naive CAM merge) is accepted, not used
+            tol = p[0] * k if p is not None and code == 640 else None
+            if p is not None and code != 640:
+                raise GCodeError("word", "P word with no g code that uses it", column=p[1])
+            if q is not None and code != 640:
+                raise GCodeError("word", "Q word with no g code that uses it", column=q[1])
+            yield PathControl(PATH_MODES[code], tol, src)
+        if 3 in w.groups:
+            self.absolute = w.groups[3][0] == 900
+        if 4 in w.groups:
+            self.arc_absolute = w.groups[4][0] == 901
+        if g0[0] in (100, 280, 281, 300, 301, 920, 921, 922, 923):
+            if 1 in w.groups and w.has_axes():
+                raise GCodeError("modal", "Cannot use two G codes that both use axis values",
+                                 column=g0[1])
+            yield from self.non_modal(g0[0], g0[1], w, src, k)
+        elif 1 in w.groups or (w.has_axes() and self.motion is not None):
+            if 1 in w.groups:
+                code = w.groups[1][0]
+                self.motion = None if code == 800 else code // 10
+            if self.motion is not None and (w.has_axes() or 1 in w.groups):
+                yield from self.motion_block(w, src, k, w.groups.get(1, (0, 1))[1])
+            elif w.has_axes():
+                raise GCodeError("modal", "Cannot use axis values without a g code that uses "
+                                 "them", column=w.first_axis_column())
+        elif w.has_axes():
+            raise GCodeError("modal", "Cannot use axis values without a g code that uses them",
+                             column=w.first_axis_column())
+        w.leftovers()
+        if 4 in w.mgroups:
+            m = w.mgroups[4][0]
+            if m in (2, 30):
+                self.ended = True
+                yield End(src)
+            else:
+                yield Pause(m == 1, src)
+
+    # ---- coordinates --------------------------------------------------------------------------
+    def offset(self, axis: int) -> float:
+        """Program zero of ``axis`` in machine mm: work offset + G92 + tool length (Z)."""
+        cs = int(self.params[5220])
+        off = self.params[5221 + 20 * (cs - 1) + axis] + self.params[5211 + axis]
+        return off + (self.tool_offset if axis == 2 else 0.0)
+
+    def target(self, w: "Words", k: float, g53: bool = False) -> list[float]:
+        out = list(self.pos)
+        for i, axis in enumerate(AXES):
+            val = w.take(axis)
+            if val is None:
+                continue
+            if g53:
+                out[i] = val[0] * k
+            elif self.absolute:
+                out[i] = val[0] * k + self.offset(i)
+            else:
+                out[i] = self.pos[i] + val[0] * k
+        return out
+
+    # ---- motion ----------------------------------------------------------------------------
+    def motion_block(self, w: "Words", src: Source, k: float, col: int) -> Iterator[Block]:
+        if w.g53 and (self.motion not in (0, 1)):
+            raise GCodeError("modal", "Must use G0 or G1 with G53", column=col)
+        if w.g53 and not self.absolute:
+            raise GCodeError("modal", "Cannot use G53 incremental", column=col)
+        f_on_line = "f" in w.values
+        if self.motion in (0, 1):
+            if not w.has_axes():
+                return
+            start, end = tuple(self.pos), self.target(w, k, w.g53)
+            length = math.dist(start, end)
+            feed = None if self.motion == 0 else self.feed_rate(length, f_on_line, col, k)
+            self.pos = end
+            if length > 0:
+                yield LineMove("rapid" if self.motion == 0 else "feed", start, tuple(end),
+                               feed, src)
+            return
+        yield from self.arc(w, src, k, col, f_on_line)
+
+    def feed_rate(self, length: float, f_on_line: bool, col: int, k: float) -> float:
+        gname = "g1" if self.motion == 1 else f"g{self.motion}"
+        if self.inverse_time:
+            if not f_on_line:
+                raise GCodeError("feed", f"F word missing with inverse time {gname} move",
+                                 column=col)
+            if self.feed <= 0:
+                raise GCodeError("feed", f"Cannot do {gname} with zero feed rate", column=col)
+            return length * self.feed / 60.0 if length > 0 else math.inf
+        if self.feed <= 0:
+            raise GCodeError("feed", f"Cannot do {gname} with zero feed rate", column=col)
+        return self.feed * k / 60.0
+
+    def arc(self, w: "Words", src: Source, k: float, col: int, f_on_line: bool
+            ) -> Iterator[Block]:
+        a, b, n = arcs.PLANES[self.plane]
+        offs = {17: ("i", "j", "k"), 18: ("k", "i", "j"), 19: ("j", "k", "i")}[self.plane]
+        off_letters = {0: "i", 1: "j", 2: "k"}
+        bad = w.values.get(offs[2])
+        if bad is not None:
+            plane = {17: "XY", 18: "XZ", 19: "YZ"}[self.plane]
+            raise GCodeError("arc", f"{offs[2].upper()} word given for arc in {plane}-plane",
+                             column=bad[1])
+        r, ia, ib = w.take("r"), w.take(offs[0]), w.take(offs[1])
+        if r is None and ia is None and ib is None:
+            raise GCodeError("arc", "R i j k words all missing for arc", column=col)
+        if r is not None and (ia is not None or ib is not None):
+            raise GCodeError("arc", "Mixed radius-ijk format for arc", column=r[1])
+        p = w.take("p")  # no axis words: the end is the start (a full circle with I/J/K)
+        turns = 1
+        if p is not None:
+            if p[0] < 1 or p[0] != int(p[0]):
+                raise GCodeError("arc", "P word (turns) must be a positive integer",
+                                 column=p[1])
+            turns = int(p[0])
+        start = list(self.pos)
+        end = self.target(w, k)
+        cw = self.motion == 2
+        s2, e2 = (start[a], start[b]), (end[a], end[b])
+        if r is not None:
+            if r[0] == 0:
+                raise GCodeError("arc", "Zero-radius arc", column=r[1])
+            try:
+                c2 = arcs.center_from_radius(s2, e2, r[0] * k, cw,
+                                             arcs.abs_tolerance(self.inch) * k)
+            except GCodeError as exc:
+                raise exc.located("", 0, r[1])
+        else:
+            da = ia[0] * k if ia is not None else 0.0
+            db = ib[0] * k if ib is not None else 0.0
+            if self.arc_absolute:
+                c2 = (da + self.offset(a), db + self.offset(b))
+            else:
+                c2 = (start[a] + da, start[b] + db)
+            oa, ob = self.offset(a), self.offset(b)
+            prog = lambda p2: ((p2[0] - oa) / k, (p2[1] - ob) / k)  # noqa: E731
+            try:
+                arcs.check_radius(prog(s2), prog(c2), prog(e2), self.plane, self.inch)
+            except GCodeError as exc:
+                raise exc.located("", 0, col)
+        sweep = arcs.sweep_angle(s2, c2, e2, cw, turns)
+        radius = math.hypot(s2[0] - c2[0], s2[1] - c2[1])
+        length = math.hypot(radius * sweep, end[n] - start[n])
+        feed = self.feed_rate(length, f_on_line, col, k)
+        center = [0.0, 0.0, 0.0]
+        center[a], center[b], center[n] = c2[0], c2[1], start[n]
+        normal = [0.0, 0.0, 0.0]
+        normal[n] = -1.0 if cw else 1.0
+        self.pos = end
+        yield ArcMove(tuple(start), tuple(end), tuple(center), tuple(normal), sweep, turns,
+                      feed, src)
+
+    # ---- G10, G28, G30, G92 -------------------------------------------------------------------
+    def non_modal(self, code: int, col: int, w: "Words", src: Source, k: float
+                  ) -> Iterator[Block]:
+        if code == 100:
+            self.g10(w, k, col)
+        elif code in (280, 300):
+            base = 5161 if code == 280 else 5181
+            if w.has_axes():
+                given = [a for a in AXES if a in w.values]
+                mid = self.target(w, k)
+                if mid != self.pos:
+                    yield LineMove("rapid", tuple(self.pos), tuple(mid), None, src)
+                self.pos = mid
+            else:
+                given = list(AXES)
+            home = list(self.pos)
+            for a in given:
+                i = AXES.index(a)
+                home[i] = self.params[base + i]
+            if home != self.pos:
+                yield LineMove("rapid", tuple(self.pos), tuple(home), None, src)
+            self.pos = home
+        elif code in (281, 301):
+            base = 5161 if code == 281 else 5181
+            for i in range(3):
+                self.params[base + i] = self.pos[i]
+        elif code == 920:
+            if not w.has_axes():
+                raise GCodeError("word", "All axes missing with G92", column=col)
+            cs = int(self.params[5220])
+            for i, a in enumerate(AXES):
+                v = w.take(a)
+                if v is not None:
+                    work = self.params[5221 + 20 * (cs - 1) + i]
+                    tool = self.tool_offset if i == 2 else 0.0
+                    self.params[5211 + i] = self.pos[i] - work - tool - v[0] * k
+            self.params[5210] = 1.0
+        elif code == 921:
+            for i in range(9):
+                self.params[5211 + i] = 0.0
+            self.params[5210] = 0.0
+        elif code == 922:
+            self._saved_g92 = self.params[5211:5220]
+            for i in range(9):
+                self.params[5211 + i] = 0.0
+        else:  # G92.3
+            saved = getattr(self, "_saved_g92", None)
+            if saved is not None:
+                self.params[5211:5220] = saved
+        return
+
+    def g10(self, w: "Words", k: float, col: int) -> None:
+        l, p = w.take("l"), w.take("p")
+        if l is None:
+            raise GCodeError("word", "Line with G10 does not have L2 or L20", column=col)
+        if l[0] in (1, 10, 11):
+            raise unsupported("tool table editing (G10 L1/L10/L11)", l[1])
+        if l[0] not in (2, 20):
+            raise GCodeError("word", "Line with G10 does not have L2 or L20", column=l[1])
+        if p is None or p[0] != int(p[0]) or not 0 <= p[0] <= 9:
+            raise GCodeError("word", "P value out of range with G10 L2" if l[0] == 2 else
+                             "P value out of range with G10 L20", column=col)
+        cs = int(p[0]) or int(self.params[5220])
+        r = w.take("r")
+        if r is not None:
+            raise unsupported("rotated coordinate systems (G10 R)", r[1])
+        for i, a in enumerate(AXES):
+            v = w.take(a)
+            if v is None:
+                continue
+            idx = 5221 + 20 * (cs - 1) + i
+            if l[0] == 2:
+                self.params[idx] = v[0] * k
+            else:
+                tool = self.tool_offset if i == 2 else 0.0
+                self.params[idx] = self.pos[i] - self.params[5211 + i] - tool - v[0] * k
+
+    # ---- O-words ----------------------------------------------------------------------------
+    def control(self, items: LineItems, src: Source) -> None:
+        ow = items.oword
+        label, kw, col = ow.label, ow.keyword, ow.column
+        top = self.stack[-1] if self.stack else None
+        if kw == "sub":
+            if label in self.subs and self.subs[label] != self.cursor:
+                pass  # redefinition: the later one wins, as LinuxCNC does
+            self.subs[label] = self.cursor
+            self.skip_to(label, ("endsub",), src, forbid_sub=True)
+        elif kw == "endsub" or kw == "return":
+            frame = self._pop_to(label, kw, col)
+            if kw == "return":
+                if ow.args:
+                    self.globals["_value"] = ow.args[0]
+                    self.globals["_value_returned"] = 1.0
+                else:
+                    self.globals["_value_returned"] = 0.0
+            self.params[1:31] = frame.numbered
+            self.locals = frame.named
+            self.cursor = frame.resume
+        elif kw == "call":
+            body = self.subs.get(label) or self.find_sub(label, col)
+            depth = sum(1 for f in self.stack if f.kind == "call")
+            if depth >= self.opt.max_call_depth:
+                raise GCodeError("limit", f"Subroutine calls nested deeper than "
+                                 f"{self.opt.max_call_depth} (o{label})", column=col, fatal=True)
+            if len(ow.args) > 30:
+                raise GCodeError("flow", "More than 30 arguments to a subroutine", column=col)
+            self.stack.append(Frame("call", label, self.cursor, numbered=self.params[1:31],
+                                    named=self.locals))
+            self.params[1:31] = ow.args + [0.0] * (30 - len(ow.args))
+            self.locals = {}
+            self.globals.pop("_value_returned", None)
+            self.globals["_value_returned"] = 0.0
+            self.cursor = body
+        elif kw == "if":
+            frame = Frame("if", label)
+            self.stack.append(frame)
+            if ow.args[0] != 0.0:
+                frame.taken = True
+            else:
+                self.skip_branch(frame, src)
+        elif kw in ("elseif", "else"):
+            if top is None or top.kind != "if" or top.label != label:
+                raise GCodeError("flow", f"o{label} {kw} without a matching if", column=col,
+                                 fatal=True)
+            if top.taken:
+                self.skip_to(label, ("endif",), src)
+                self.stack.pop()
+            elif kw == "else" or ow.args[0] != 0.0:
+                top.taken = True
+            else:
+                self.skip_branch(top, src)
+        elif kw == "endif":
+            if top is None or top.kind != "if" or top.label != label:
+                raise GCodeError("flow", f"o{label} endif without a matching if", column=col,
+                                 fatal=True)
+            self.stack.pop()
+        elif kw == "while":
+            self.while_(ow, top, src)
+        elif kw == "do":
+            self.stack.append(Frame("do", label, self.cursor))
+        elif kw == "repeat":
+            if ow.args[0] >= 1:
+                self.stack.append(Frame("repeat", label, self.cursor, count=ow.args[0]))
+            else:
+                self.skip_to(label, ("endrepeat",), src)
+        elif kw == "endwhile":
+            if top is None or top.kind != "while" or top.label != label:
+                raise GCodeError("flow", f"o{label} endwhile without a matching while",
+                                 column=col, fatal=True)
+            self.cursor = top.resume  # back to the while line, which tests again
+        elif kw == "endrepeat":
+            if top is None or top.kind != "repeat" or top.label != label:
+                raise GCodeError("flow", f"o{label} endrepeat without a matching repeat",
+                                 column=col, fatal=True)
+            self._iterate(top, col)
+            top.count -= 1
+            if top.count >= 1:
+                self.cursor = top.resume
+            else:
+                self.stack.pop()
+        elif kw in ("break", "continue"):
+            self.break_continue(kw, label, col, src)
+
+    def while_(self, ow, top: Frame | None, src: Source) -> None:
+        label, col = ow.label, ow.column
+        true = ow.args[0] != 0.0
+        if top is not None and top.label == label and top.kind == "do":
+            if true:
+                self._iterate(top, col)
+                self.cursor = top.resume
+            else:
+                self.stack.pop()
+            return
+        if top is not None and top.label == label and top.kind == "while":
+            if true:
+                self._iterate(top, col)
+            else:
+                self.stack.pop()
+                self.skip_to(label, ("endwhile",), src)
+            return
+        if true:
+            self.stack.append(Frame("while", label, self.line_start))
+        else:
+            self.skip_to(label, ("endwhile",), src)
+
+    def break_continue(self, kw: str, label: str, col: int, src: Source) -> None:
+        while self.stack and not (self.stack[-1].label == label
+                                  and self.stack[-1].kind in ("while", "do", "repeat")):
+            if self.stack[-1].kind == "call":
+                break
+            self.stack.pop()
+        if not self.stack or self.stack[-1].label != label or self.stack[-1].kind == "call":
+            raise GCodeError("flow", f"o{label} {kw} outside a loop o{label}", column=col,
+                             fatal=True)
+        loop = self.stack[-1]
+        if kw == "break":
+            self.stack.pop()
+            self.skip_to(label, {"while": ("endwhile",), "do": ("while",),
+                                 "repeat": ("endrepeat",)}[loop.kind], src)
+        elif loop.kind == "while":
+            self.cursor = loop.resume
+        elif loop.kind == "repeat":
+            self._iterate(loop, col)
+            loop.count -= 1
+            if loop.count >= 1:
+                self.cursor = loop.resume
+            else:
+                self.stack.pop()
+                self.skip_to(label, ("endrepeat",), src)
+        else:  # do: go to its closing while, which tests
+            self.skip_to(label, ("while",), src, land_on=True)
+
+    def _iterate(self, loop: Frame, col: int) -> None:
+        loop.iterations += 1
+        if loop.iterations >= self.opt.max_loop_iterations:
+            raise GCodeError("limit", f"Loop o{loop.label} stopped after "
+                             f"{self.opt.max_loop_iterations} iterations", column=col,
+                             fatal=True)
+
+    def _pop_to(self, label: str, kw: str, col: int) -> Frame:
+        """Leave the innermost call (LinuxCNC does not check a return's label)."""
+        while self.stack and self.stack[-1].kind != "call":
+            self.stack.pop()
+        if not self.stack:
+            raise GCodeError("flow", f"o{label} {kw} outside a subroutine", column=col,
+                             fatal=True)
+        return self.stack.pop()
+
+    def skip_branch(self, frame: Frame, src: Source) -> None:
+        """After a false if/elseif: go to its next elseif, else or endif, which then runs."""
+        self.skip_to(frame.label, ("elseif", "else", "endif"), src, land_on=True)
+
+    def skip_to(self, label: str, keywords: tuple[str, ...], src: Source,
+                forbid_sub: bool = False, land_on: bool = False) -> str:
+        """Move past (or, with ``land_on``, onto) the next line ``o<label> <keyword>``."""
+        while True:
+            here = self.cursor
+            nxt = self.next_line()
+            if nxt is None:
+                raise GCodeError("flow", f"o{label}: no matching {' or '.join(keywords)}",
+                                 src.line, 1, fatal=True)
+            found = oword_of(nxt[1])
+            if found is None:
+                continue
+            if forbid_sub and found[1] == "sub":
+                raise GCodeError("flow", "Nested subroutine definition", nxt[0], 1,
+                                 fatal=True)
+            if found[0] == label and found[1] in keywords:
+                if land_on:
+                    self.cursor = here
+                return found[1]
+
+    def find_sub(self, label: str, col: int) -> tuple[int, int]:
+        """A subroutine defined later in the file: find its ``sub`` line from the start."""
+        pattern = re.compile(r"^[ \t]*(?:n[ \t]*\d+[ \t]*)?o[ \t]*" + re.escape(label) +
+                             r"[ \t]*sub\b", re.I | re.M)
+        m = pattern.search(self.text)
+        if m is None:
+            raise unsupported(f"subroutines from separate files (o{label} is not defined in "
+                              "this program)", col)
+        line = self.text.count("\n", 0, m.start()) + 1
+        end = self.text.find("\n", m.start())
+        body = (len(self.text) + 1 if end < 0 else end + 1, line + 1)
+        self.subs[label] = body
+        return body
+
+
+class Words:
+    """The words of one line, grouped; each use takes its word so leftovers are errors."""
+
+    def __init__(self) -> None:
+        self.groups: dict[int, tuple[int, int]] = {}
+        self.mgroups: dict[int, tuple[int, int]] = {}
+        self.values: dict[str, tuple[float, int]] = {}
+        self.g53 = False
+        self.mist_and_flood = False
+
+    def take(self, letter: str) -> tuple[float, int] | None:
+        return self.values.pop(letter, None)
+
+    def has_axes(self) -> bool:
+        return any(a in self.values for a in AXES)
+
+    def first_axis_column(self) -> int:
+        return min(self.values[a][1] for a in AXES if a in self.values)
+
+    def leftovers(self) -> None:
+        for letter in ("f", "s", "t"):
+            self.values.pop(letter, None)
+        for letter, (_, col) in sorted(self.values.items(), key=lambda kv: kv[1][1]):
+            what = {"i": "I word with no G2 or G3 code that uses it",
+                    "j": "J word with no G2 or G3 code that uses it",
+                    "k": "K word with no G2 or G3 code that uses it",
+                    "d": "D word with no g code that uses it",
+                    "h": "H word with no G43 code that uses it"}.get(
+                letter, f"{letter.upper()} word with no g code that uses it")
+            raise GCodeError("word", what, column=col)
