@@ -232,7 +232,7 @@ class Interpreter:
         words = self.group(items.words)
         for key, value in items.settings:
             self.set(key, value)
-        yield from self.actions(words, src)
+        yield from list(self.actions(words, src))  # a line's blocks only once it is all valid
 
     _seen_code = False
 
@@ -248,8 +248,7 @@ class Interpreter:
                     raise unsupported(UNSUPPORTED_G[code], word.column)
                 grp = G_GROUP_OF.get(code)
                 if grp is None:
-                    raise GCodeError("word", f"Unknown g code used: G{word.value:g}",
-                                     column=word.column)
+                    raise GCodeError("word", "Unknown g code used", column=word.column)
                 if grp == 1 and 1 in w.groups and 800 in (code, w.groups[1][0]):
                     if code == 800:  # "G80 G0": cancel, then the other motion mode
                         continue
@@ -272,8 +271,7 @@ class Interpreter:
                                       word.column)
                 grp = M_GROUP_OF.get(code)
                 if grp is None:
-                    raise GCodeError("word", f"Unknown m code used: M{code}",
-                                     column=word.column)
+                    raise GCodeError("word", "Unknown m code used", column=word.column)
                 if grp in w.mgroups and not (grp == 8 and {code, w.mgroups[8][0]} == {7, 8}):
                     raise GCodeError("modal", "Two M codes used from same modal group",
                                      column=word.column)

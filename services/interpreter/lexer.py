@@ -97,14 +97,35 @@ def read_line(text: str, params: ParamReader) -> LineItems:
     return _Reader(text, low, params).line(items)
 
 
+def _squeeze(text: str, low: str) -> tuple[str, str, list[int]]:
+    """Drop blanks outside comments (``x 1 0 . 5`` is ``x10.5``); keep a column map."""
+    keep, cols, depth = [], [], False
+    for i, ch in enumerate(low):
+        if ch == "(":
+            depth = True
+        elif ch == ")":
+            depth = False
+        elif ch == ";" and not depth:
+            break
+        if depth or ch not in " \t\r" or ch == ")":
+            keep.append(i)
+    cols = keep + [len(low)]
+    return "".join(text[i] for i in keep), "".join(low[i] for i in keep), cols
+
+
 class _Reader:
     def __init__(self, text: str, low: str, params: ParamReader) -> None:
-        self.text, self.s, self.p = text, low, params
-        self.i, self.n = 0, len(low)
+        self.text, self.s, self.cols = _squeeze(text, low)
+        self.p = params
+        self.i, self.n = 0, len(self.s)
 
     # ---- helpers ----------------------------------------------------------------------
     def error(self, code: str, message: str, at: int | None = None) -> GCodeError:
-        return GCodeError(code, message, column=(self.i if at is None else at) + 1)
+        return GCodeError(code, message, column=self.column(self.i if at is None else at))
+
+    def column(self, i: int) -> int:
+        """1-based column in the original line of index ``i`` of the squeezed line."""
+        return self.cols[min(i, len(self.cols) - 1)] + 1
 
     def ws(self) -> None:
         s, n = self.s, self.n
@@ -143,13 +164,13 @@ class _Reader:
                 self.expect("=", "Equal sign missing in parameter setting")
                 items.settings.append((target, self.real_value()))
             elif c in "@^":
-                raise unsupported("polar coordinates (@, ^)", self.i + 1)
+                raise unsupported("polar coordinates (@, ^)", self.column(self.i))
             elif "a" <= c <= "z":
                 at = self.i
                 if c in "no":
                     raise self.error("syntax", f"{c.upper()} word not at start of line")
                 self.i += 1
-                items.words.append(Word(c, self.real_value(), at + 1))
+                items.words.append(Word(c, self.real_value(), self.column(at)))
             else:
                 raise self.error("syntax", f"Bad character '{self.text[self.i]}' used")
         return items
@@ -204,7 +225,7 @@ class _Reader:
             args.append(self.expression())
         if keyword in ("if", "elseif", "while", "repeat") and len(args) != 1:
             raise self.error("syntax", f"Left bracket missing after '{keyword}'")
-        return OWord(label, keyword, args, at + 1)
+        return OWord(label, keyword, args, self.column(at))
 
     # ---- values ---------------------------------------------------------------------------
     def number(self) -> float:
@@ -250,7 +271,7 @@ class _Reader:
             try:
                 return self.p.get(key)
             except GCodeError as exc:
-                raise exc.located("", 0, at + 1)
+                raise exc.located("", 0, self.column(at))
         if c == "-" or c == "+":
             self.i += 1
             v = self.real_value()
@@ -278,7 +299,7 @@ class _Reader:
             if self.peek() != "[":
                 raise self.error("syntax", "Left bracket missing after slash with ATAN")
             return math.degrees(math.atan2(x, self.expression()))
-        return _unary(name, x, at)
+        return _unary(name, x, self.column(at) - 1)
 
     def exists(self) -> float:
         self.expect("[", "Left bracket missing after unary operation name")
@@ -323,7 +344,7 @@ class _Reader:
 
     def _apply(self, values: list[float], op: tuple[str, int, int]) -> None:
         b, a = values.pop(), values.pop()
-        values.append(_binary(op[0], a, b, op[2] + 1))
+        values.append(_binary(op[0], a, b, self.column(op[2])))
 
 
 def _unary(name: str, x: float, at: int) -> float:

@@ -79,6 +79,12 @@ def _parser() -> argparse.ArgumentParser:
     prof.add_argument("--samples", type=int, metavar="N", help="N samples over the duration")
     prof.add_argument("--json", action="store_true", help="print JSON")
 
+    chk = sub.add_parser("check", help="interpret programs without running them",
+                         description="Interpret each PROGRAM: a one-line summary when it is "
+                         "valid; otherwise every error as file:line:col: message, exit 1.")
+    chk.add_argument("programs", nargs="+", metavar="PROGRAM")
+    chk.add_argument("--json", action="store_true", help="print JSON")
+
     sub.add_parser("version", help="print the version", description="Print the version.")
     return p
 
@@ -113,6 +119,41 @@ def cmd_profile(args: argparse.Namespace) -> int:
         for row in samples.T:
             print(" ".join(f"{x:14.6g}" if i else f"{x:12.6g}" for i, x in enumerate(row)))
     return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from services.interpreter.interpreter import Interpreter, Options
+    from services.interpreter.summary import ProgramSummary
+    status, results = 0, []
+    for name in args.programs:
+        try:
+            text = Path(name).read_text(encoding="utf-8", errors="strict")
+        except (OSError, UnicodeDecodeError) as exc:
+            print(f"{name}: cannot read: {exc}", file=sys.stderr)
+            status = 1
+            continue
+        interp = Interpreter(text, Options(file=name))
+        summary = ProgramSummary()
+        for block in interp.check():
+            summary.add(block)
+        errors = [str(e) for e in interp.errors]
+        if errors:
+            status = 1
+            for e in errors:
+                print(e, file=sys.stderr)
+        bbox = summary.bbox
+        results.append({"program": name, "valid": not errors, "errors": errors,
+                        "blocks": summary.blocks, "moves": summary.moves,
+                        "arcs": summary.arcs, "length": summary.length,
+                        "dwell": summary.dwell, "bbox": bbox})
+        if not errors and not args.json:
+            box = ("" if bbox is None else " box " + " ".join(
+                f"{a}[{lo:.3f}, {hi:.3f}]" for a, lo, hi in zip("XYZ", *bbox)))
+            print(f"{name}: ok, {summary.blocks} blocks ({summary.moves} lines, "
+                  f"{summary.arcs} arcs), path {summary.length:.3f} mm{box}")
+    if args.json:
+        print(json.dumps(results, indent=1))
+    return status
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -184,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "version":
             print(f"snapcnc {software_version()} (protocol v1)")
             return 0
-        return {"run": cmd_run, "up": cmd_up, "service": cmd_service,
+        return {"run": cmd_run, "up": cmd_up, "service": cmd_service, "check": cmd_check,
                 "profile": cmd_profile}[args.command](args)
     except ConfigError as exc:
         print(f"snapcnc {args.command}: {exc}", file=sys.stderr)

@@ -1,0 +1,126 @@
+"""Interpreter benchmarks: lines/s, peak memory while streaming, first block over the bus.
+
+    python -m benchmarks.interpreter [--corpus DIR] [--json]
+
+Reads LinuxCNC's programs from the corpus (default ../shared/corpus/linuxcnc); the
+first-block latency runs the real interpreter process on a loopback bus.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+import tracemalloc
+from pathlib import Path
+
+from benchmarks.foundation import machine
+from services.interpreter.interpreter import Interpreter, Options
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def lines_per_second(path: Path, repeat: int = 3) -> dict:
+    text = path.read_text()
+    n = text.count("\n") + 1
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        blocks = sum(1 for _ in Interpreter(text, Options(file=str(path))).blocks())
+        best = min(best, time.perf_counter() - t0)
+    return {"file": path.name, "lines": n, "blocks": blocks, "seconds": best,
+            "lines_per_s": n / best}
+
+
+def peak_memory(path: Path) -> dict:
+    """Peak Python allocation while streaming every block, beside the text's own size."""
+    text = path.read_text()
+    tracemalloc.start()
+    base = tracemalloc.get_traced_memory()[0]
+    for _ in Interpreter(text, Options(file=str(path))).blocks():
+        pass
+    peak = tracemalloc.get_traced_memory()[1] - base
+    tracemalloc.stop()
+    half = text[: text.index("\n", len(text) // 2) + 1]
+    tracemalloc.start()
+    base = tracemalloc.get_traced_memory()[0]
+    for _ in Interpreter(half, Options(file=str(path))).blocks():
+        pass
+    peak_half = tracemalloc.get_traced_memory()[1] - base
+    tracemalloc.stop()
+    return {"file": path.name, "bytes": len(text), "peak_bytes": peak,
+            "peak_bytes_half_file": peak_half}
+
+
+def first_block_latency(lines: int = 100_000) -> dict:
+    """Time from the load request to the first block on the bus, real process."""
+    from protocol import keys, messages
+    from protocol.bus import Node, free_endpoint
+    from protocol.config import parse_machine
+    from protocol.messages import Block, LoadProgram
+    cfg = parse_machine()
+    endpoint = free_endpoint()
+    text = "G21 G90 G1 F600\n" + "".join(f"X{i % 100} Y{(i * 7) % 50}\n" for i in range(lines))
+    proc = subprocess.Popen([sys.executable, "-m", "services.interpreter", "--endpoint",
+                             endpoint], cwd=ROOT, stderr=subprocess.DEVNULL)
+    got = threading.Event()
+    stamp = {}
+    try:
+        # stand in for the planner: credit item 0 so the stream starts, note the first block
+        with Node("planner", cfg, endpoint, listen=True) as node:
+            credit = node.declare_publisher(keys.credit(cfg.name, "blocks"))
+
+            def on_item(sample):
+                msg = messages.decode(sample.payload.to_bytes())
+                if msg.seq == 0:
+                    credit.put(messages.encode(messages.Credit(msg.job, 1)))
+                elif isinstance(msg, Block) and not got.is_set():
+                    stamp["t"] = time.perf_counter()
+                    got.set()
+            node.subscribe(keys.stream(cfg.name, "blocks"), on_item)
+            node.announce()
+            node.wait_alive(["interpreter"], 30)
+            time.sleep(0.5)
+            t0 = time.perf_counter()
+            node.request("interpreter", "load", LoadProgram(1, "long", text, speed=0.0))
+            got.wait(10)
+            latency = stamp["t"] - t0
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    return {"lines": lines, "first_block_ms": latency * 1e3}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--corpus", type=Path, default=ROOT.parent / "shared/corpus/linuxcnc")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    perf = args.corpus / "trajectory-planner/performance"
+    res = {"machine": machine(),
+           "contour": lines_per_second(perf / "contour.ngc"),
+           "arcspiral": lines_per_second(args.corpus / "nc_files/arcspiral.ngc"),
+           "stellabee1": lines_per_second(perf / "stellabee1.ngc", repeat=1),
+           "memory": peak_memory(perf / "stellabee1.ngc"),
+           "first_block": first_block_latency()}
+    if args.json:
+        print(json.dumps(res, indent=1))
+        return
+    m = res["machine"]
+    print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}")
+    for k in ("contour", "arcspiral", "stellabee1"):
+        r = res[k]
+        print(f"{r['file']}: {r['lines']} lines, {r['blocks']} blocks in {r['seconds']:.3f} s "
+              f"= {r['lines_per_s']:,.0f} lines/s")
+    mem = res["memory"]
+    print(f"{mem['file']} ({mem['bytes'] / 1e6:.1f} MB): peak allocation while streaming "
+          f"{mem['peak_bytes'] / 1e3:.0f} kB (half the file: {mem['peak_bytes_half_file'] / 1e3:.0f} kB)")
+    print(f"first block of a {res['first_block']['lines']:,}-line program on the bus: "
+          f"{res['first_block']['first_block_ms']:.1f} ms after the load request")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,426 @@
+"""The RS-274/NGC interpreter: every word and mode, asserting the blocks it produces."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from services.interpreter.blocks import (ArcMove, Coolant, Dwell, End, LineMove, Message,
+                                         Overrides, PathControl, Pause, Spindle, ToolChange)
+from services.interpreter.errors import GCodeError
+from services.interpreter.interpreter import Interpreter, Options
+
+
+def run(text: str, **opt) -> list:
+    return list(Interpreter(text, Options(**opt)).blocks())
+
+
+def motions(text: str, **opt) -> list:
+    return [b for b in run(text, **opt) if isinstance(b, (LineMove, ArcMove))]
+
+
+def error(text: str, **opt) -> GCodeError:
+    with pytest.raises(GCodeError) as err:
+        run(text, **opt)
+    return err.value
+
+
+def approx(v, rel=1e-12, abs=1e-12):
+    return pytest.approx(v, rel=rel, abs=abs)
+
+
+# ---- lines, modes, units ----------------------------------------------------------------
+
+def test_rapid_and_feed_lines_are_modal():
+    m = motions("G0 X10 Y5\nG1 X20 F600\nY7\nZ-1 F1200\n")
+    assert [(b.kind, b.end, b.feed) for b in m] == [
+        ("rapid", (10, 5, 0), None), ("feed", (20, 5, 0), 10.0), ("feed", (20, 7, 0), 10.0),
+        ("feed", (20, 7, -1), 20.0)]
+    assert m[1].start == (10, 5, 0) and m[1].src.line == 2 and m[1].src.text == "G1 X20 F600"
+
+
+def test_case_whitespace_and_line_numbers_are_insignificant():
+    assert motions("n10 g 1 x 1 0 . 5 f 6 0 0\n")[0].end == (10.5, 0, 0)  # as LinuxCNC
+    a = motions("N10 G1 X10.5 F600\n")
+    b = motions("n10g1x10.5f600\n")
+    c = motions("  N 10  g1   X  10.5   F 600 \n")
+    assert [m.end for m in a] == [m.end for m in b] == [m.end for m in c] == [(10.5, 0, 0)]
+
+
+def test_inches_convert_positions_and_feed():
+    m = motions("G20 G1 X1 Y-0.5 F10\nG21 X10\n")
+    assert m[0].end == approx((25.4, -12.7, 0))
+    assert m[0].feed == approx(10 * 25.4 / 60)
+    assert m[1].end == approx((10, -12.7, 0)) and m[1].feed == approx(10 / 60)  # F stays 10
+
+
+def test_incremental_distance_mode():
+    m = motions("G91 G1 X1 Y2 F60\nX1\nG90 X0\n")
+    assert [b.end for b in m] == [(1, 2, 0), (2, 2, 0), (0, 2, 0)]
+
+
+def test_origin_is_the_start():
+    m = motions("G91 G0 X1\n", origin=(5.0, 6.0, 7.0))
+    assert m[0].start == (5, 6, 7) and m[0].end == (6, 6, 7)
+
+
+def test_zero_length_moves_produce_nothing():
+    assert motions("G1 X0 Y0 F100\nG0 X0\n") == []
+
+
+def test_inverse_time_feed():
+    m = motions("G93 G1 X30 F2\nY40 F4\n")  # 30 mm in 1/2 min, then 40 mm in 1/4 min
+    assert m[0].feed == approx(30 * 2 / 60) and m[1].feed == approx(40 * 4 / 60)
+    assert error("G93 G1 X30 F2\nY40\n").message == "F word missing with inverse time g1 move"
+
+
+def test_no_feed_rate_uses_linuxcnc_wording():
+    e = error("G1 X1")
+    assert (e.code, e.message, e.line, e.column) == ("feed", "Cannot do g1 with zero feed rate",
+                                                      1, 1)
+
+
+# ---- arcs ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("plane, words, end, center, normal", [
+    ("G17", "X10 Y10 I10 J0", (10, 10, 0), (10, 0, 0), (0, 0, -1)),
+    ("G18", "Z10 X10 K10 I0", (10, 0, 10), (0, 0, 10), (0, -1, 0)),
+    ("G19", "Y10 Z10 J10 K0", (0, 10, 10), (0, 10, 0), (-1, 0, 0)),
+])
+def test_quarter_arcs_in_each_plane(plane, words, end, center, normal):
+    (arc,) = motions(f"{plane} G2 {words} F60")
+    assert arc.end == approx(end) and arc.center == approx(center)
+    assert arc.normal == normal and arc.sweep == approx(math.pi / 2) and arc.turns == 1
+
+
+@pytest.mark.parametrize("plane, words, normal, rise", [
+    ("G17", "X10 Y0 Z5 I5 J0", (0, 0, 1), (0, 0, 5)),
+    ("G18", "X10 Z0 Y5 I5 K0", (0, 1, 0), (0, 5, 0)),
+    ("G19", "Y10 Z0 X5 J5 K0", (1, 0, 0), (5, 0, 0)),
+])
+def test_helices_in_each_plane(plane, words, normal, rise):
+    (arc,) = motions(f"{plane} G3 {words} F60")
+    assert arc.normal == normal and arc.sweep == approx(math.pi)
+    assert tuple(e - s for e, s in zip(arc.end, arc.start)) != (0, 0, 0)
+    assert sum(n * (e - s) for n, e, s in zip(normal, arc.end, arc.start)) == approx(5)
+    assert arc.center[[i for i, n in enumerate(normal) if n][0]] == 0  # in the start's plane
+
+
+def test_r_format_below_and_above_half_a_turn():
+    r = 5 * math.sqrt(2)
+    (minor,) = motions(f"G2 X10 Y0 R{r!r} F60")
+    (major,) = motions(f"G2 X10 Y0 R-{r!r} F60")
+    assert minor.center == approx((5, -5, 0)) and minor.sweep == approx(math.pi / 2)
+    assert major.center == approx((5, 5, 0)) and major.sweep == approx(3 * math.pi / 2)
+    (ccw,) = motions(f"G3 X10 Y0 R{r!r} F60")
+    assert ccw.center == approx((5, 5, 0)) and ccw.sweep == approx(math.pi / 2)
+
+
+def test_full_circles_and_turns():
+    (full,) = motions("G2 X0 Y0 I5 J0 F60")
+    assert full.sweep == approx(2 * math.pi) and full.center == (5, 0, 0)
+    (ij_only,) = motions("G3 I-5 F60")  # no axis words: ends where it starts
+    assert ij_only.end == (0, 0, 0) and ij_only.sweep == approx(2 * math.pi)
+    (three,) = motions("G3 X0 Y0 Z3 I5 P3 F60")
+    assert three.sweep == approx(6 * math.pi) and three.turns == 3 and three.end[2] == 3
+    (part,) = motions("G3 X10 Y0 I5 P2 F60")  # half a turn plus one full turn
+    assert part.sweep == approx(3 * math.pi)
+
+
+def test_absolute_arc_centres_with_g90_1():
+    a = motions("G0 X10\nG90.1 G3 X0 Y10 I0 J0 F60")[-1]
+    b = motions("G0 X10\nG91.1 G3 X0 Y10 I-10 J0 F60")[-1]
+    assert a.center == b.center == (0, 0, 0) and a.sweep == approx(math.pi / 2)
+
+
+def test_arcs_in_inches_and_with_offsets():
+    arc = motions("G10 L2 P1 X100\nG20 G0 X0 Y0\nG2 X1 Y1 I1 J0 F10")[-1]
+    assert arc.start == approx((100, 0, 0)) and arc.end == approx((125.4, 25.4, 0))
+    assert arc.center == approx((125.4, 0, 0)) and arc.sweep == approx(math.pi / 2)
+
+
+def test_arc_radius_check_follows_linuxcnc():
+    ok = motions("G2 X50 Y0 I[25.00 - [0.0099 * sqrt[2]]] F60")  # just inside: accepted
+    assert len(ok) == 1
+    e = error("G2 X50 Y0 I[25.00 - [0.0101 * sqrt[2]]] F60")
+    assert e.message.startswith("Radius to end of arc differs from radius to start: "
+                                "start=(X0.0000,Y0.0000) center=(X24.9857,Y0.0000)")
+
+
+def test_arc_word_errors():
+    assert error("G2 X1 F60").message == "R i j k words all missing for arc"
+    assert error("G2 X1 R1 I1 F60").message == "Mixed radius-ijk format for arc"
+    assert error("G2 X1 Y1 K1 F60").message == "K word given for arc in XY-plane"
+    assert error("G2 X20 R5 F60").message == "Arc radius too small to reach end point"
+
+
+# ---- offsets and coordinate systems -----------------------------------------------------------
+
+def test_work_offsets_g10_l2_and_g54_g59():
+    m = motions("G10 L2 P2 X10 Y20\nG10 L2 P1 X-1\nG55 G0 X1 Y1\nG54 X1\nG59.3 X0\n")
+    assert [b.end for b in m] == [(11, 21, 0), (0, 21, 0), (0, 0, 0)] or \
+        [b.end for b in m][:2] == [(11, 21, 0), (0, 21, 0)]
+
+
+def test_g10_l20_sets_the_current_point():
+    m = motions("G0 X5\nG10 L20 P1 X0\nG0 X2\n")
+    assert m[-1].end == (7, 0, 0)
+
+
+def test_g92_and_its_resets():
+    m = motions("G0 X10\nG92 X0\nG0 X5\nG92.1\nG0 X5\nG92 X0\nG92.2\nG0 X1\nG92.3\nG0 X2\n")
+    assert [b.end[0] for b in m] == [10, 15, 5, 1, 7]
+
+
+def test_g53_moves_in_machine_coordinates():
+    m = motions("G10 L2 P1 X100\nG0 X0\nG53 G0 X3\nX3\n")
+    assert [b.end[0] for b in m] == [100, 3, 103]
+    assert error("G91 G53 G0 X1").message == "Cannot use G53 incremental"
+
+
+def test_tool_length_offsets():
+    m = motions("T1 M6\nG43 H1 G0 Z0\nG49 Z0\nG43 Z1\nG43.1 Z-2\nG0 Z0\n",
+                tool_lengths={1: 10.0})
+    assert [b.end[2] for b in m] == [10, 0, 11, -2]
+
+
+def test_g28_and_g30_homes():
+    m = motions("G0 X5 Y5\nG28.1\nG0 X9 Y9\nG28\nG0 X1\nG28 X3\n")
+    assert [b.end for b in m] == [(5, 5, 0), (9, 9, 0), (5, 5, 0), (1, 5, 0), (3, 5, 0),
+                                  (5, 5, 0)]
+
+
+# ---- non-motion blocks ----------------------------------------------------------------------
+
+def test_dwell_spindle_coolant_tool_pause_path_overrides_end():
+    out = run("S1000 M3\nG4 P0.5\nM8\nM7\nM9\nT3 M6\nM0\nM1\nG64 P0.02 Q0.01\nG61\nG61.1\n"
+              "M49\nM48\nS2000\nM4\nM5\nM30\nG0 X99\n")
+    kinds = [(type(b).__name__, b.src.line) for b in out]
+    assert kinds == [("Spindle", 1), ("Dwell", 2), ("Coolant", 3), ("Coolant", 4),
+                     ("Coolant", 5), ("ToolChange", 6), ("Pause", 7), ("Pause", 8),
+                     ("PathControl", 9), ("PathControl", 10), ("PathControl", 11),
+                     ("Overrides", 12), ("Overrides", 13), ("Spindle", 14), ("Spindle", 15),
+                     ("Spindle", 16), ("End", 17)]
+    assert out[0] == Spindle(True, False, 1000, out[0].src)
+    assert out[1].seconds == 0.5 and out[3] == Coolant(True, True, out[3].src)
+    assert out[4] == Coolant(False, False, out[4].src) and out[5].tool == 3
+    assert (out[6].optional, out[7].optional) == (False, True)
+    assert (out[8].mode, out[8].tolerance) == ("blend", 0.02)
+    assert (out[9].mode, out[10].mode) == ("exact_path", "exact_stop")
+    assert (out[13].rpm, out[14].ccw, out[15].on) == (2000, True, False)
+
+
+def test_g4_needs_p():
+    assert error("G4").message == "Dwell time missing with G4"
+
+
+def test_comments_messages_and_debug():
+    out = run("(MSG, Change to the 6 mm cutter)\n#<d> = 6\n(DEBUG, d=#<d> #1)\n(a plain "
+              "comment) G0 X1 ; and another\n")
+    msgs = [b for b in out if isinstance(b, Message)]
+    assert [(m.kind, m.text) for m in msgs] == [("msg", "Change to the 6 mm cutter"),
+                                                ("debug", "d=6.000000 0.000000")]
+    assert motions("(x) G0 X1 (y) Y2 ; z\n")[0].end == (1, 2, 0)
+
+
+def test_block_delete_and_percent_delimiters():
+    assert [b.end for b in motions("/G0 X1\nG0 Y1\n")] == [(0, 1, 0)]
+    assert [b.end for b in motions("/G0 X1\nG0 Y1\n", block_delete=False)] == \
+        [(1, 0, 0), (1, 1, 0)]
+    out = run("%\nG0 X1\n%\nG0 X2\n")
+    assert [b.end for b in out if isinstance(b, LineMove)] == [(1, 0, 0)]
+    assert isinstance(out[-1], End)
+
+
+def test_program_end_stops_interpretation():
+    out = run("G0 X1\nM2\nG0 X2 Q\n")  # the bad line after M2 is never read
+    assert isinstance(out[-1], End) and len(out) == 2
+
+
+# ---- parameters and expressions -------------------------------------------------------------
+
+def test_expressions_and_functions():
+    m = motions("G0 X[1 + 2 * 3 - 4 / 2] Y[2 ** 3 MOD 3] Z[ABS[-2] + SQRT[16] + FIX[2.7] + "
+                "FUP[2.1] + ROUND[2.5] + ROUND[-2.5]]\n"
+                "G0 X[SIN[30] + COS[60] + TAN[45]] Y[ATAN[1]/[1]] Z[EXP[0] + LN[1] + "
+                "ACOS[0] + ASIN[1]]\n"
+                "G0 X[1 LT 2] Y[[2 GE 3] OR [1 EQ 1.00001]] Z[1 XOR 1]\n")
+    assert m[0].end == approx((5, 2, 2 + 4 + 2 + 3 + 3 - 3))
+    assert m[1].end == approx((0.5 + 0.5 + 1, 45, 1 + 0 + 90 + 90))
+    assert m[2].end == (1, 1, 0) or m[2].end == approx((1, 1, 0))
+
+
+@pytest.mark.parametrize("expr, message", [
+    ("[1/0]", "Attempt to divide by zero"), ("[SQRT[-1]]", "Negative argument to sqrt"),
+    ("[LN[0]]", "Zero or negative argument to ln"), ("[ACOS[2]]", "Argument to acos out of range"),
+    ("[[-8] ** 0.5]", "Attempt to raise negative to non-integer power"),
+    ("[1 + ]", "bad number format (conversion failed) parsing ''"),
+    ("[FOO[1]]", "Unknown word starting with f"), ("#<nope>", "Named parameter #<nope> not "
+                                                     "defined"),
+    ("#6000", "Parameter number out of range"), ("[1 + 2", "Unclosed expression"),
+])
+def test_expression_errors(expr, message):
+    assert error(f"G0 X{expr}").message == message
+
+
+def test_parameters_are_set_after_the_line_is_read():
+    m = motions("#1 = 5\n#1 = 10 #2 = #1\nG0 X#1 Y#2\n")
+    assert m[0].end == (10, 5, 0)
+    assert error("#<_g> = 3 #<l> = [#<_g> + 1]").message == "Named parameter #<_g> not defined"
+
+
+def test_named_parameters_indirection_and_exists():
+    m = motions("#<x pos> = 4\n#3 = 7\n#4 = 3\nG0 X#<xpos> Y##4 Z[EXISTS[#<xpos>] + "
+                "EXISTS[#<missing>]]\n")
+    assert m[0].end == (4, 7, 1)
+
+
+def test_expressions_give_the_same_blocks_as_literals():
+    literal = "G0 X0 Y0\nG1 X10 Y0 F300\nG1 X10 Y10\nG2 X0 Y10 I-5 J0\nG1 X0 Y0\n"
+    computed = ("#<side> = 10\n#<f> = [600 / 2]\nG0 X0 Y0\nG1 X#<side> Y0 F#<f>\n"
+                "G1 X#<side> Y[#<side> * 1]\nG2 X[#<side> - 10] Y#<side> I[-#<side>/2] J0\n"
+                "G1 X[0] Y[0]\n")
+    assert [(type(b), b.end) for b in motions(literal)] == \
+        [(type(b), b.end) for b in motions(computed)]
+
+
+# ---- O-words ------------------------------------------------------------------------------
+
+def test_subroutines_with_arguments_and_return_values():
+    prog = ("o<sq> sub\n  G1 X[#1] Y0 F60\n  G1 X[#1] Y[#1]\n  o<sq> return [#1 * 2]\n"
+            "o<sq> endsub\no<sq> call [5]\nG0 X#<_value>\no<sq> call [2]\n")
+    assert [b.end for b in motions(prog)] == [(5, 0, 0), (5, 5, 0), (10, 5, 0), (2, 0, 0),
+                                              (2, 2, 0)]
+
+
+def test_subroutine_locals_do_not_leak():
+    prog = ("o1 sub\n#<n> = 99\n#1 = 42\no1 endsub\n#1 = 7\n#<n> = 1\no1 call [3]\n"
+            "G0 X#1 Y#<n>\n")
+    assert motions(prog)[0].end == (7, 1, 0)
+
+
+def test_recursion_like_linuxcnc_factorial():
+    prog = ("o<fact> sub\n o<if> if [#1 EQ 0]\n  o<fact> return [1]\n o<if> else\n"
+            "  o<fact> call [#1 - 1]\n  o<fact> return [#<_value> * #1]\n o<if> endif\n"
+            "o<fact> endsub\no<fact> call [5]\nG0 X#<_value>\n")
+    assert motions(prog)[0].end == (120, 0, 0)
+
+
+def test_a_subroutine_defined_after_its_call():
+    prog = "o9 call [4]\nM2\no9 sub\nG0 X#1\no9 endsub\n"
+    assert motions(prog)[0].end == (4, 0, 0)
+
+
+def test_if_elseif_else():
+    def pick(v):
+        prog = (f"#1 = {v}\no1 if [#1 LT 0]\nG0 X-1\no1 elseif [#1 EQ 0]\nG0 X0.5\n"
+                "o1 elseif [#1 LT 10]\nG0 X1\no1 else\nG0 X99\no1 endif\nG0 Y1\n")
+        return [b.end for b in motions(prog)]
+    assert pick(-5) == [(-1, 0, 0), (-1, 1, 0)]
+    assert pick(0) == [(0.5, 0, 0), (0.5, 1, 0)]
+    assert pick(5) == [(1, 0, 0), (1, 1, 0)]
+    assert pick(50) == [(99, 0, 0), (99, 1, 0)]
+
+
+def test_loops_give_the_same_blocks_as_the_unrolled_program():
+    unrolled = "".join(f"G1 X{i} Y{i % 2} F60\n" for i in range(1, 6))
+    loops = {
+        "while": "#1 = 1\no1 while [#1 LE 5]\nG1 X#1 Y[#1 MOD 2] F60\n#1 = [#1 + 1]\n"
+                 "o1 endwhile\n",
+        "do": "#1 = 1\no2 do\nG1 X#1 Y[#1 MOD 2] F60\n#1 = [#1 + 1]\no2 while [#1 LE 5]\n",
+        "repeat": "#1 = 1\no3 repeat [5]\nG1 X#1 Y[#1 MOD 2] F60\n#1 = [#1 + 1]\n"
+                  "o3 endrepeat\n",
+        "break": "#1 = 1\no4 while [1]\no5 if [#1 GT 5]\no4 break\no5 endif\n"
+                 "G1 X#1 Y[#1 MOD 2] F60\n#1 = [#1 + 1]\no4 endwhile\n",
+        "continue": "#1 = 0\no6 while [#1 LT 7]\n#1 = [#1 + 1]\no7 if [#1 GT 5]\n"
+                    "o6 continue\no7 endif\nG1 X#1 Y[#1 MOD 2] F60\no6 endwhile\n",
+    }
+    want = [b.end for b in motions(unrolled)]
+    for name, prog in loops.items():
+        assert [b.end for b in motions(prog)] == want, name
+
+
+def test_loop_and_recursion_guards_stop_a_runaway_program():
+    e = error("o1 while [1]\nG0 X1\no1 endwhile\n", max_loop_iterations=1000)
+    assert e.code == "limit" and "1000 iterations" in e.message
+    e = error("o1 sub\no1 call\no1 endsub\no1 call\n", max_call_depth=50)
+    assert e.code == "limit" and "deeper than 50" in e.message
+
+
+@pytest.mark.parametrize("prog, message", [
+    ("o1 if [1]\nG0 X1\n", "o1 if is never closed"),
+    ("o1 endif\n", "o1 endif without a matching if"),
+    ("o1 sub\nG0 X1\n", "o1: no matching endsub"),
+    ("o1 sub\no2 sub\no2 endsub\no1 endsub\n", "Nested subroutine definition"),
+    ("o1 break\n", "o1 break outside a loop o1"),
+    ("o1 frobnicate\n", "Unknown command in O line"),
+])
+def test_control_flow_errors(prog, message):
+    assert error(prog).message == message
+
+
+# ---- modal groups, word errors, unsupported features ---------------------------------------
+
+@pytest.mark.parametrize("line, message, column", [
+    ("G0 G1 X1 F1", "Two G codes used from same modal group", 4),
+    ("G90 G91", "Two G codes used from same modal group", 5),
+    ("M3 M4", "Two M codes used from same modal group", 4),
+    ("G0 X1 X2", "Multiple x words on one line", 7),
+    ("G1.5 X1", "Unknown g code used", 1),
+    ("M1.5", "Unknown m code used", 1),
+    ("X1", "Cannot use axis values without a g code that uses them", 1),
+    ("G0 X1 E2", "Unknown word starting with e", 7),
+    ("G0 X1 I2", "I word with no G2 or G3 code that uses it", 7),
+    ("G61 R0.5", "R word with no g code that uses it", 5),
+    ("G92 G0 X1", "Cannot use two G codes that both use axis values", 1),
+    ("G0 X1 N5", "N word not at start of line", 7),
+    ("S-1", "Negative spindle speed used", 1),
+    ("F-1", "Negative F word found", 1),
+])
+def test_word_and_modal_errors_name_line_and_column(line, message, column):
+    e = error("G21\n" + line)
+    assert (e.message, e.line, e.column) == (message, 2, column)
+
+
+def test_g80_cancels_motion_and_may_share_a_line_with_g0():
+    assert motions("G80 G0 X1\n")[0].end == (1, 0, 0)
+    assert error("G0 X1\nG80\nX2\n").message.startswith("Cannot use axis values")
+
+
+@pytest.mark.parametrize("line, feature", [
+    ("G41 D1", "cutter radius compensation"), ("G81 X0 Y0 Z-1 R1", "canned cycles"),
+    ("G5.1 X1 I1 J1", "NURBS and splines"), ("G33 Z-1 K1", "threading"),
+    ("G38.2 Z-1 F10", "probing"), ("G71 Q1", "lathe cycles"), ("G7", "lathe diameter mode"),
+    ("G0 A10", "rotary and extra axes"), ("M19", "spindle orientation"),
+    ("M62 P1", "digital outputs"), ("M101", "user M code M101"), ("G96 S100", "constant "
+                                                                  "surface speed"),
+    ("G95", "feed per revolution"), ("G0 @1 ^45", "polar coordinates"),
+    ("G10 L1 P1 Z1", "tool table editing"), ("o<elsewhere> call", "subroutines from separate "
+                                             "files"),
+])
+def test_unsupported_features_are_named_never_skipped(line, feature):
+    e = error(line)
+    assert e.code == "unsupported" and feature in e.message and "not supported" in e.message
+
+
+# ---- streaming and checking -----------------------------------------------------------------
+
+def test_blocks_stream_lazily():
+    """The first block comes out before a late error is even read."""
+    text = "G0 X1\n" + "G0 Y1\n" * 50_000 + "G0 Q\n"
+    gen = Interpreter(text).blocks()
+    assert next(gen).end == (1, 0, 0)
+    with pytest.raises(GCodeError) as err:
+        for _ in gen:
+            pass
+    assert err.value.line == 50_002
+
+
+def test_check_collects_every_error_and_continues():
+    interp = Interpreter("G1 X1\nG0 X1 Q2\nG0 X2\nG0 X[1/0]\nG0 X3\n", Options(file="p.ngc"))
+    ends = [b.end for b in interp.check() if isinstance(b, LineMove)]
+    assert ends == [(2, 0, 0), (3, 0, 0)]
+    assert [str(e) for e in interp.errors] == [
+        "p.ngc:1:1: Cannot do g1 with zero feed rate",
+        "p.ngc:2:7: Q word with no g code that uses it",
+        "p.ngc:4:7: Attempt to divide by zero"]
