@@ -575,8 +575,8 @@ class Interpreter:
                              "P value out of range with G10 L20", column=col)
         cs = int(p[0]) or int(self.params[5220])
         r = w.take("r")
-        if r is not None:
-            raise unsupported("rotated coordinate systems (G10 R)", r[1])
+        if r is not None and r[0] != 0.0:  # R0 is no rotation
+            raise unsupported("rotated coordinate systems (G10 L2 R)", r[1])
         for i, a in enumerate(AXES):
             v = w.take(a)
             if v is None:
