@@ -8,6 +8,7 @@ a = j = d = 0 so that no residual derivative is integrated over a long cruise.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -16,6 +17,7 @@ import numpy as np
 ORDERS = {"trapezoid": 2, "jerk": 3, "snap": 4}
 ORDER_NAMES = {v: k for k, v in ORDERS.items()}
 N_DERIVS = 5  # x, v, a, j, snap
+CHUNK = 8192  # samples evaluated at a time
 _FACT = np.array([1.0, 1.0, 2.0, 6.0, 24.0])
 
 
@@ -71,46 +73,89 @@ class Profile:
         mid = len(self.durations) // 2
         return float(self.coeffs[mid, 1]) if len(self.durations) else 0.0
 
+    def time_scaled(self, alpha: float) -> "Profile":
+        """The same motion run ``alpha`` times as fast: derivative r scales by alpha^r.
+
+        Planning is homogeneous in time, so this is exactly the profile for the limits
+        (alpha v, alpha^2 a, alpha^3 j, alpha^4 d) — no re-planning needed.
+        """
+        powers = alpha ** np.arange(N_DERIVS)
+        return Profile(self.order, self.durations / alpha, self.coeffs * powers,
+                       {k: v / alpha for k, v in self.periods.items()}, self.bound)
+
+    @functools.cached_property
+    def _columns(self) -> np.ndarray:
+        """The piece-start states by derivative, contiguous for gathering."""
+        return np.ascontiguousarray(self.coeffs.T)
+
+    @functools.cached_property
+    def _knots(self) -> np.ndarray:
+        return self.knots
+
     def evaluate(self, t: np.ndarray, nderiv: int = N_DERIVS) -> np.ndarray:
-        """x and its derivatives at times ``t`` (clamped to [0, duration]): shape (nderiv, N)."""
+        """x and its derivatives at times ``t`` (clamped to [0, duration]): shape (nderiv, N).
+
+        Each derivative is its Taylor polynomial from the piece start, with the powers of
+        dt shared by all of them.
+        """
         t = np.asarray(t, dtype=float)
-        out = np.zeros((nderiv,) + t.shape)
+        shape = t.shape
+        t = t.ravel()
+        out = np.zeros((nderiv, t.size))
         if len(self.durations) == 0:
-            return out
-        knots = self.knots
-        idx = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, len(self.durations) - 1)
-        dt = np.clip(t - knots[idx], 0.0, self.durations[idx])
-        dt = np.where(t >= knots[-1], self.durations[idx], dt)  # the end state, exactly
-        c = self.coeffs[idx]  # (..., 5)
-        for r in range(nderiv):
-            acc = c[..., N_DERIVS - 1].copy()
-            for k in range(N_DERIVS - 2, r - 1, -1):  # Horner in dt
-                acc = acc * dt / (k - r + 1) + c[..., k]
+            return out.reshape((nderiv,) + shape)
+        for lo in range(0, t.size, CHUNK):  # cache-sized temporaries, reused
+            self._evaluate_into(t[lo:lo + CHUNK], out[:, lo:lo + CHUNK], nderiv)
+        return out.reshape((nderiv,) + shape)
+
+    def _evaluate_into(self, t: np.ndarray, out: np.ndarray, nderiv: int) -> None:
+        knots = self._knots
+        idx = np.searchsorted(knots, t, side="right") - 1
+        np.clip(idx, 0, len(self.durations) - 1, out=idx)
+        dur = self.durations[idx]
+        dt = t - knots[idx]
+        np.clip(dt, 0.0, dur, out=dt)
+        end = t >= knots[-1]
+        dt[end] = dur[end]  # the end state, exactly
+        cols = self._columns
+        top = min(self.order, N_DERIVS - 1)
+        c = [cols[k][idx] for k in range(top + 1)]  # derivatives above the order are 0
+        powers = [None, dt]
+        for m in range(2, top + 1):
+            powers.append(powers[-1] * dt / m)
+        for r in range(min(nderiv, top + 1)):
+            acc = c[r].copy()
+            for m in range(1, top + 1 - r):
+                acc += c[r + m] * powers[m]
             out[r] = acc
         # at rest outside [0, duration): the piecewise-constant top derivative is 0 there
         if nderiv > self.order:
-            out[self.order][(t < 0.0) | (t >= knots[-1])] = 0.0
-        return out
+            out[self.order][(t < 0.0) | end] = 0.0
 
 
 def _integrate(order: int, durations: list[float], tops: list[float], cruise: int,
                v_cruise: float) -> np.ndarray:
-    """Piece-start states from rest, integrating the constant top derivative exactly."""
-    coeffs = np.zeros((len(durations), N_DERIVS))
-    state = np.zeros(N_DERIVS)
+    """Piece-start states from rest, integrating the constant top derivative exactly
+    (plain floats: this runs once per planned move)."""
+    rows = []
+    x = v = a = j = 0.0
     for k, (dt, top) in enumerate(zip(durations, tops)):
-        state[order] = top
-        state[order + 1:] = 0.0
-        if k == cruise:  # re-anchor: exactly zero a, j at the cruise piece
-            state[1] = v_cruise
-            state[2:] = 0.0
-        coeffs[k] = state
-        powers = dt ** np.arange(N_DERIVS) / _FACT
-        new = np.zeros(N_DERIVS)
-        for r in range(order + 1):
-            new[r] = np.dot(state[r:order + 1], powers[:order + 1 - r])
-        state = new
-    return coeffs
+        if k == cruise:  # re-anchor: exactly zero a and j at the cruise piece
+            v, a, j = v_cruise, 0.0, 0.0
+        if order == 2:
+            a, j, d = top, 0.0, 0.0
+        elif order == 3:
+            j, d = top, 0.0
+        else:
+            d = top
+        rows.append((x, v, a, j, d))
+        dt2 = dt * dt
+        dt3 = dt2 * dt
+        x += v * dt + a * dt2 / 2 + j * dt3 / 6 + d * dt3 * dt / 24
+        v += a * dt + j * dt2 / 2 + d * dt3 / 6
+        a += j * dt + d * dt2 / 2
+        j += d * dt
+    return np.array(rows, dtype=float).reshape(len(durations), N_DERIVS)
 
 
 def _positive(name: str, value: float) -> float:

@@ -400,9 +400,10 @@ def run_stage(node: Node, rx: StreamReceiver, handle: Callable[[Any], dict | Non
     """The loop of a stage between two streams, until the node stops.
 
     ``handle(item)`` processes one in-order item and returns, for the stream's end, the
-    summary to acknowledge it with.  A handled error fails the rest of that job: its items
-    are credited unhandled and its end is still acknowledged (with the error), so nothing
-    upstream waits forever.
+    summary to acknowledge it with.  An error — one of ``errors``, or any other exception,
+    reported with its traceback as an internal error — fails the rest of that job: its
+    items are credited unhandled and its end is still acknowledged (with the error), so
+    nothing upstream waits forever and the process keeps serving.
     """
     failed: dict[int, str] = {}
     while not node.stopping.is_set():
@@ -415,10 +416,13 @@ def run_stage(node: Node, rx: StreamReceiver, handle: Callable[[Any], dict | Non
         else:
             try:
                 summary = handle(item)
-            except errors as exc:
-                failed = {item.job: f"{node.process}: {exc}"}
+            except Exception as exc:  # a bug fails the job, never the process
+                expected = isinstance(exc, errors)
+                failed = {item.job: f"{node.process}: {exc}" if expected else
+                          f"{node.process}: internal error: {exc!r}"}
                 summary = {"error": failed[item.job]}
-                node.report(f"job {item.job}: {exc}", job=item.job)
+                node.report(f"job {item.job}: {failed[item.job]}" + (
+                    "" if expected else "\n" + traceback.format_exc()), job=item.job)
                 if on_error is not None:
                     on_error(item, exc)
         if isinstance(item, StreamEnd):

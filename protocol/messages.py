@@ -62,7 +62,7 @@ class JobStart:
 
 
 BLOCK_KINDS = Literal["rapid", "feed", "arc", "dwell", "spindle", "coolant", "tool_change",
-                      "pause", "message", "path_control", "overrides", "end"]
+                      "pause", "message", "path_control", "overrides", "profile", "end"]
 
 
 @message("block")
@@ -74,7 +74,8 @@ class Block:
     about it), sweep (> 0, full turns included), turns, feed; dwell: seconds; spindle:
     on, ccw, rpm; coolant: flood, mist; tool_change: tool; pause: optional (M1);
     message: text, mode (msg, debug, print); path_control: mode (exact_path, exact_stop,
-    blend), tolerance (mm, None = machine default); overrides: enabled; end.
+    blend), tolerance (mm, None = machine default); overrides: enabled; profile: mode
+    (trapezoid, jerk, snap: the program's choice from here on); end.
     """
     job: int
     seq: int
@@ -103,6 +104,7 @@ class Block:
     enabled: Optional[bool] = None
 
     REQUIRED = {"rapid": ("start", "end"), "feed": ("start", "end", "feed"),
+                "profile": ("mode",),
                 "arc": ("start", "end", "center", "normal", "sweep", "turns", "feed"),
                 "dwell": ("seconds",), "spindle": ("on", "ccw", "rpm"),
                 "coolant": ("flood", "mist"), "tool_change": ("tool",),
@@ -120,11 +122,14 @@ class Block:
 
 @message("move")
 class PlannedMove:
-    """One planned rest-to-rest motion: the exact piecewise polynomial of its path length."""
+    """One planned rest-to-rest motion: the exact piecewise polynomial of its path length.
+
+    Arcs also carry their centre, normal and sweep; the executor rebuilds the helix from
+    them with the planner's own code."""
     job: int
     seq: int
     line: int
-    kind: Literal["rapid", "feed"]
+    kind: Literal["rapid", "feed", "arc"]
     start: Vec3
     end: Vec3
     length: float
@@ -134,7 +139,11 @@ class PlannedMove:
     coeffs: list[list[float]]  # per piece: s, v, a, j, snap at its start
     periods: dict[str, float]
     bound: str
-    limits: list[float]  # v, a, j, d applied on the path after eq. 4.1 and the feed
+    limits: list[float]  # v, a, j, d of the 1-D profile (lines: eq. 4.1 and the feed)
+    center: Optional[Vec3] = None
+    normal: Optional[Vec3] = None
+    sweep: Optional[float] = None
+    cruise_cap: Optional[float] = None  # arcs: the speed the centripetal rules allow
 
 
 @message("piece")
@@ -215,6 +224,7 @@ class JobReport:
     axis_limits: dict[str, list[float]]  # v, a, j, d -> per axis
     violations: list[str]
     underruns: int = 0  # times the machine clock found no ready entry mid-program
+    limited: list[str] = field(default_factory=lambda: ["v", "a", "j", "d"])  # checked
     error: Optional[str] = None
 
 

@@ -3,25 +3,36 @@ from __future__ import annotations
 
 import numpy as np
 
+from motion.arcs import ArcMove, HelixGeometry, arc_move
 from motion.moves import LineMove
 from motion.profiles import Limits, profile_from_pieces
 from protocol.messages import Block, PlannedMove
 from services.interpreter import blocks
 
 
-def move_to_message(move: LineMove, job: int, line: int, kind: str) -> PlannedMove:
+def move_to_message(move: LineMove | ArcMove, job: int, line: int, kind: str,
+                    end=None) -> PlannedMove:
+    """``end``: an arc's programmed end (the helix is rebuilt from it)."""
     p = move.profile
-    return PlannedMove(job, 0, line, kind, move.start.tolist(), move.end.tolist(),
-                       move.length, p.duration, p.order, p.durations.tolist(), p.coeffs.tolist(),
-                       dict(p.periods), p.bound, list(move.limits.as_tuple()))
+    arc = {}
+    if isinstance(move, ArcMove):
+        arc = {"center": move.center.tolist(), "normal": move.normal.tolist(),
+               "sweep": move.sweep, "cruise_cap": move.cruise_cap}
+    stop = list(end) if end is not None else move.end.tolist()
+    return PlannedMove(job, 0, line, kind, move.start.tolist(), stop, move.length,
+                       p.duration, p.order, p.durations.tolist(), p.coeffs.tolist(),
+                       dict(p.periods), p.bound, list(move.limits.as_tuple()), **arc)
 
 
-def move_from_message(msg: PlannedMove) -> LineMove:
+def move_from_message(msg: PlannedMove) -> LineMove | ArcMove:
+    profile = profile_from_pieces(msg.order, msg.durations, msg.coeffs, msg.periods,
+                                  msg.bound)
+    if msg.kind == "arc":
+        geometry = HelixGeometry.build(msg.start, msg.center, msg.normal, msg.sweep, msg.end)
+        return arc_move(geometry, profile, Limits(*msg.limits), msg.cruise_cap or 0.0)
     start = np.asarray(msg.start, dtype=float)
     delta = np.asarray(msg.end, dtype=float) - start
     unit = delta / msg.length if msg.length > 0 else np.zeros(3)
-    profile = profile_from_pieces(msg.order, msg.durations, msg.coeffs, msg.periods,
-                                  msg.bound)
     return LineMove(start, unit, msg.length, profile, Limits(*msg.limits))
 
 
@@ -52,4 +63,6 @@ def block_to_message(block, job: int) -> Block:
         return Block(kind="path_control", mode=block.mode, tolerance=block.tolerance, **base)
     if isinstance(block, blocks.Overrides):
         return Block(kind="overrides", enabled=block.enabled, **base)
+    if isinstance(block, blocks.ProfileChoice):
+        return Block(kind="profile", mode=block.profile, **base)
     return Block(kind="end", **base)

@@ -29,7 +29,8 @@ def _programmed_end(path) -> np.ndarray:
     return np.array(moves[-1].end)
 
 
-@pytest.mark.parametrize("name, profile", [("square.ngc", "snap"), ("move3d.ngc", "jerk")])
+@pytest.mark.parametrize("name, profile", [("square.ngc", "snap"), ("move3d.ngc", "jerk"),
+                                           ("arcs.ngc", "trapezoid")])
 def test_run_reaches_the_programmed_end_exactly(endpoint, name, profile):
     res = snapcnc("run", str(EXAMPLES / name), "--json", "--speed", "max", "--profile",
                   profile, env={"SNAPCNC_ENDPOINT": endpoint})
@@ -43,7 +44,10 @@ def test_run_reaches_the_programmed_end_exactly(endpoint, name, profile):
     for axis, count in s["final_position"]["encoder_counts"].items():
         assert abs(count - s["final_position"]["steps"][axis]) <= 1
     assert s["frames_sent"] == s["frames_received"] > 0
-    assert 0 < s["max_abs"]["v"]["x"] <= 50 and s["max_abs"]["d"]["x"] <= 60000 * (1 + 1e-6)
+    limits = {"v": 50, "a": 1500, "j": 5000, "d": 60000}
+    assert s["limited"] == list(limits)[:{"trapezoid": 2, "jerk": 3, "snap": 4}[profile]]
+    for name in s["limited"]:
+        assert 0 < max(s["max_abs"][name].values()) <= limits[name] * (1 + 1e-6)
     assert processes_using(endpoint) == []
 
 

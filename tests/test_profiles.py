@@ -143,3 +143,25 @@ def test_snap_profile_uses_the_corrected_equations():
     assert t_d == pytest.approx(0.2) and t_j > 0
     assert (t_j + t_d) * (t_j + 2 * t_d) ** 2 == pytest.approx(5.0 / (2 * 250 * t_d),
                                                                rel=1e-12)
+
+
+@pytest.mark.parametrize("order, low, high", [(4, 3.5, 4.5), (3, 8.5, 9.5), (2, 50.0, 1e9)])
+def test_f6_acceleration_spectrum_thresholds(order, low, high):
+    """F6: the F5 profiles at 1 kHz drop under 0.05 mm/s² beyond ≈4 Hz (snap), 8.9 Hz
+    (jerk) and beyond 50 Hz (trapezoid); measured values are in the README."""
+    from motion.spectrum import amplitude_spectrum, threshold_frequency
+    p = plan_profile(order, 5, Limits(5, 10, 50, 250))
+    t = np.arange(int(np.floor(p.duration * 1000 + 1e-9)) + 1) / 1000
+    freqs, amps = amplitude_spectrum(p.evaluate(t)[2], 1000.0)
+    f = threshold_frequency(freqs, amps, 0.05)
+    assert low <= f["crossing"] <= high
+    assert np.all(amps[freqs >= f["first_below"]] < 0.05)
+    assert amps[freqs == f["last_above"]][0] >= 0.05
+
+
+def test_spectrum_command_matches_the_module():
+    res = snapcnc("spectrum", "--order", "3", "--dx", "5", "--v", "5", "--a", "10", "--j", "50",
+                  "--json")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)["axes"]["x"]
+    assert 8.5 <= out["crossing"] <= 9.5 and out["first_below"] > out["last_above"]

@@ -36,6 +36,7 @@ class Job:
         self.t0s: list[float] = []
         self.lines: list[int] = []
         self.frames = 0
+        self.min_order = 4  # the lowest profile order of the job's moves: what is limited
         self.error: str | None = None
 
     def line_at(self, t: float) -> int:
@@ -85,7 +86,7 @@ def start(node: Node) -> Callable[[], None]:
         spm = st.steps_per_mm
         own = (st.last_abs - st.origin_steps).tolist()
         summed = [int(s) for s in summary.get("steps", [0, 0, 0])[:3]]
-        violations = st.violations(axis_limits, path_limits)
+        violations = st.violations(axis_limits, path_limits, order=job.min_order)
         if summary and summed != own:
             violations.append(f"machine summed steps {summed} != commanded {own}")
         final_steps = [int(o) + s for o, s in zip(st.origin_steps, summed)]
@@ -100,6 +101,7 @@ def start(node: Node) -> Callable[[], None]:
             max_abs={n: st.max_abs[r].tolist() for r, n in enumerate(DERIVS)},
             axis_limits={n: axis_limits[r].tolist() for r, n in enumerate(DERIVS)},
             violations=violations, underruns=int(summary.get("underruns", 0)),
+            limited=list(DERIVS[:job.min_order]),
             error=job.error)
         node.emit_message(rep)
         node.stats["jobs"] = node.stats.get("jobs", 0) + 1
@@ -112,6 +114,7 @@ def start(node: Node) -> Callable[[], None]:
             tx.begin(item)
         elif isinstance(item, TrajectoryPiece):
             move = move_from_message(item.move)
+            job.min_order = min(job.min_order, item.move.order)
             job.stepper.add(TimedMove(item.t0, move, item.move.line))
             job.t0s.append(item.t0)
             job.lines.append(item.move.line)

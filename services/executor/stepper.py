@@ -68,10 +68,11 @@ class Stepper:
         return inc
 
     def violations(self, axis_limits: np.ndarray, path_limits: np.ndarray,
-                   rel: float = 1e-6) -> list[str]:
-        """Limits the sampled reference exceeded (relative slack ``rel`` for rounding)."""
+                   rel: float = 1e-6, order: int = 4) -> list[str]:
+        """Limits the sampled reference exceeded (relative slack ``rel`` for rounding),
+        up to the derivative ``order`` the job's profiles limit (a trapezoid limits v, a)."""
         out = []
-        for r, name in enumerate(DERIVS):
+        for r, name in enumerate(DERIVS[:order]):
             for i, axis in enumerate("xyz"):
                 if self.max_abs[r, i] > axis_limits[r, i] * (1 + rel):
                     out.append(f"{axis} |{name}| {self.max_abs[r, i]:.6g} > "

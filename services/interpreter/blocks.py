@@ -95,10 +95,17 @@ class Overrides:
 
 
 @dataclass(frozen=True)
+class ProfileChoice:
+    """``(PROFILE,jerk)``: the program asks for this profile order from here on."""
+    profile: str  # trapezoid | jerk | snap
+    src: Source
+
+
+@dataclass(frozen=True)
 class End:
     src: Source
 
 
 Block = (LineMove | ArcMove | Dwell | Spindle | Coolant | ToolChange | Pause | Message
-         | PathControl | Overrides | End)
+         | PathControl | Overrides | ProfileChoice | End)
 MOTION = (LineMove, ArcMove)

@@ -21,8 +21,8 @@ from typing import Iterator, Optional
 
 from services.interpreter import arcs
 from services.interpreter.blocks import (ArcMove, Block, Coolant, Dwell, End, LineMove,
-                                         Message, Overrides, PathControl, Pause, Source,
-                                         Spindle, ToolChange)
+                                         Message, Overrides, PathControl, Pause,
+                                         ProfileChoice, Source, Spindle, ToolChange)
 from services.interpreter.errors import GCodeError, unsupported
 from services.interpreter.lexer import LineItems, Word, oword_of, read_line
 
@@ -228,7 +228,7 @@ class Interpreter:
         if items.words or items.settings:
             self._seen_code = True
         for kind, text in items.comments:
-            yield Message(text, kind, src)
+            yield ProfileChoice(text, src) if kind == "profile" else Message(text, kind, src)
         words = self.group(items.words)
         for key, value in items.settings:
             self.set(key, value)

@@ -187,11 +187,14 @@ class _Reader:
         body = self.text[start:close].strip()
         head, _, rest = body.partition(",")
         kind = head.strip().lower()
-        if _ and kind in ("msg", "debug", "print"):
+        if _ and kind in ("msg", "debug", "print", "profile"):
             text = rest.strip()
-            if kind != "msg":
+            if kind in ("debug", "print"):
                 text = self.substitute(text)
-            items.comments.append((kind, text))
+            if kind == "profile" and text.lower() not in ("trapezoid", "jerk", "snap"):
+                raise GCodeError("word", f"Unknown profile '{text}' (trapezoid, jerk or snap)",
+                                 column=self.column(start - 1))
+            items.comments.append((kind, text.lower() if kind == "profile" else text))
 
     def substitute(self, text: str) -> str:
         """#n and #<name> in DEBUG and PRINT comments become their values."""

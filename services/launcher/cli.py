@@ -9,11 +9,9 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-from motion.profiles import ORDER_NAMES, InfeasibleProfile, Limits, plan_profile
 from protocol.bus import ENDPOINT_ENV, RequestFailed, free_endpoint, software_version
 from protocol.config import ConfigError, load_machine
+from services.launcher import offline
 
 SERVICES = ("interpreter", "planner", "blender", "executor", "hardware_sim")
 
@@ -85,75 +83,42 @@ def _parser() -> argparse.ArgumentParser:
     chk.add_argument("programs", nargs="+", metavar="PROGRAM")
     chk.add_argument("--json", action="store_true", help="print JSON")
 
+    pl = sub.add_parser("plan", help="interpret and plan a program offline",
+                        description="Interpret and plan PROGRAM without processes: a table "
+                        "per block and the totals; --out writes exactly evaluated samples.")
+    pl.add_argument("program", metavar="PROGRAM")
+    pl.add_argument("--machine", metavar="FILE", help="machine TOML")
+    pl.add_argument("--profile", choices=("trapezoid", "jerk", "snap"))
+    pl.add_argument("--json", action="store_true", help="print JSON")
+    pl.add_argument("--samples", type=float, metavar="RATE",
+                    help="sample rate (Hz) for --out")
+    pl.add_argument("--out", metavar="FILE", help="samples to FILE: .csv or .npz "
+                    "(t, position, v, a, j, snap per axis)")
+    pl.add_argument("--verify", action="store_true",
+                    help="also sample the limits on the exact motion at 8 kHz")
+
+    sp = sub.add_parser("spectrum", help="acceleration spectrum and its threshold frequency",
+                        description="Single-sided amplitude spectrum 2·|FFT|/N of each "
+                        "axis's acceleration (of PROGRAM, or of a 1-D profile given by "
+                        "--order --dx --v --a [--j --d]) and the frequency beyond which it "
+                        "stays under --threshold.")
+    sp.add_argument("program", nargs="?", metavar="PROGRAM")
+    sp.add_argument("--machine", metavar="FILE")
+    sp.add_argument("--profile", choices=("trapezoid", "jerk", "snap"))
+    sp.add_argument("--order", type=int, choices=(2, 3, 4))
+    sp.add_argument("--dx", type=float)
+    sp.add_argument("--v", type=float)
+    sp.add_argument("--a", type=float)
+    sp.add_argument("--j", type=float, default=math.inf)
+    sp.add_argument("--d", type=float, default=math.inf)
+    sp.add_argument("--rate", type=float, default=1000.0, help="sample rate, Hz (1000)")
+    sp.add_argument("--threshold", type=float, default=0.05,
+                    help="amplitude threshold, mm/s² (0.05)")
+    sp.add_argument("--out", metavar="FILE", help="the spectra as CSV")
+    sp.add_argument("--json", action="store_true")
+
     sub.add_parser("version", help="print the version", description="Print the version.")
     return p
-
-
-def cmd_profile(args: argparse.Namespace) -> int:
-    try:
-        p = plan_profile(args.order, args.dx, Limits(args.v, args.a, args.j, args.d))
-    except InfeasibleProfile as exc:
-        print(f"snapcnc profile: {exc}", file=sys.stderr)
-        return 2
-    out = {"order": args.order, "name": ORDER_NAMES[args.order], **p.periods,
-           "duration": p.duration, "bound": p.bound}
-    samples = None
-    if args.samples is not None:
-        if args.samples < 2:
-            print("snapcnc profile: --samples must be at least 2", file=sys.stderr)
-            return 2
-        t = np.linspace(0.0, p.duration, args.samples)
-        samples = np.vstack((t, p.evaluate(t)))
-        out["samples"] = {k: samples[i].tolist() for i, k in
-                          enumerate(("t", "x", "v", "a", "j", "snap"))}
-    if args.json:
-        print(json.dumps(out))
-        return 0
-    print(f"{ORDER_NAMES[args.order]} profile (order {args.order}), dx {args.dx:g}: bound by "
-          f"{p.bound}")
-    for k in ("t_d", "t_j", "t_a", "t_v"):
-        print(f"  {k} = {p.periods[k]:.9g} s")
-    print(f"  duration = {p.duration:.9g} s")
-    if samples is not None:
-        print(f"{'t':>12} {'x':>14} {'v':>14} {'a':>14} {'j':>14} {'snap':>14}")
-        for row in samples.T:
-            print(" ".join(f"{x:14.6g}" if i else f"{x:12.6g}" for i, x in enumerate(row)))
-    return 0
-
-
-def cmd_check(args: argparse.Namespace) -> int:
-    from services.interpreter.interpreter import Interpreter, Options
-    from services.interpreter.summary import ProgramSummary
-    status, results = 0, []
-    for name in args.programs:
-        try:
-            text = Path(name).read_text(encoding="utf-8", errors="strict")
-        except (OSError, UnicodeDecodeError) as exc:
-            print(f"{name}: cannot read: {exc}", file=sys.stderr)
-            status = 1
-            continue
-        interp = Interpreter(text, Options(file=name))
-        summary = ProgramSummary()
-        for block in interp.check():
-            summary.add(block)
-        errors = [str(e) for e in interp.errors]
-        if errors:
-            status = 1
-            for e in errors:
-                print(e, file=sys.stderr)
-        bbox = summary.bbox
-        results.append({"program": name, "valid": not errors, "errors": errors,
-                        "blocks": summary.blocks, "moves": summary.moves,
-                        "arcs": summary.arcs, "length": summary.length,
-                        "dwell": summary.dwell, "bbox": bbox})
-        if not errors and not args.json:
-            box = ("" if bbox is None else " box " + " ".join(
-                f"{a}[{lo:.3f}, {hi:.3f}]" for a, lo, hi in zip("XYZ", *bbox)))
-            print(f"{name}: ok, {summary.blocks} blocks ({summary.moves} lines, "
-                  f"{summary.arcs} arcs), path {summary.length:.3f} mm{box}")
-    if args.json:
-        print(json.dumps(results, indent=1))
-    return status
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -225,8 +190,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "version":
             print(f"snapcnc {software_version()} (protocol v1)")
             return 0
-        return {"run": cmd_run, "up": cmd_up, "service": cmd_service, "check": cmd_check,
-                "profile": cmd_profile}[args.command](args)
+        commands = {"run": cmd_run, "up": cmd_up, "service": cmd_service,
+                    "check": offline.cmd_check, "profile": offline.cmd_profile,
+                    "plan": offline.cmd_plan, "spectrum": offline.cmd_spectrum}
+        return commands[args.command](args)
     except ConfigError as exc:
         print(f"snapcnc {args.command}: {exc}", file=sys.stderr)
         return 2

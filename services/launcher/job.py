@@ -123,6 +123,7 @@ def summary(outcome: Outcome, program: str, speed: float) -> dict:
         },
         "max_abs": {k: dict(zip(axes, v)) for k, v in r.max_abs.items()},
         "limits": {k: dict(zip(axes, v)) for k, v in r.axis_limits.items()},
+        "limited": r.limited,
         "violations": r.violations,
         "underruns": r.underruns,
         "messages": [{"line": e.line, "kind": e.kind, "text": e.message}
@@ -146,7 +147,8 @@ def print_summary(s: dict, out: TextIO = sys.stdout) -> None:
         enc_mm = fp["from_encoders_mm"].get(ax)
         out.write(f"  {ax}   {fp['steps'][ax]:8d}  {fp['from_steps_mm'][ax]:12.4f}   "
                   + (f"{enc:7d}   {enc_mm:12.4f}\n" if enc is not None else "      -\n"))
-    out.write("  max |v| |a| |j| |snap| per axis (limit):\n")
+    out.write("  max |v| |a| |j| |snap| per axis (limit; checked: "
+              f"{', '.join(s['limited'])}):\n")
     for ax in ("x", "y", "z"):
         cells = [f"{s['max_abs'][k][ax]:9.3f} ({s['limits'][k][ax]:g})"
                  for k in ("v", "a", "j", "d")]

@@ -3,6 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
+import math
+
+from motion.arcs import CAP_FRACTION, ArcMove, plan_arc
 from motion.moves import LineMove, plan_line
 from motion.profiles import ORDERS, Limits
 from protocol.config import MachineConfig
@@ -13,8 +16,29 @@ def machine_limits(cfg: MachineConfig) -> tuple[Limits, list[Limits]]:
 
 
 def plan_block(cfg: MachineConfig, profile: str, kind: str, start: np.ndarray,
-               end: np.ndarray, feed: float | None) -> LineMove:
-    """A rest-to-rest line; rapids run at the machine's rapid velocity."""
+               end: np.ndarray, feed: float | None, arc: dict | None = None
+               ) -> LineMove | ArcMove:
+    """A rest-to-rest line or arc; rapids run at the machine's rapid velocity.
+
+    ``arc``: center, normal, sweep of an arc block."""
     path, axes = machine_limits(cfg)
+    if kind == "arc":
+        return plan_arc(start, arc["center"], arc["normal"], arc["sweep"], end,
+                        ORDERS[profile], path, axes, feed)
     speed = cfg.section("machine")["rapid_velocity"] if kind == "rapid" else feed
     return plan_line(start, end, ORDERS[profile], path, axes, speed)
+
+
+def bound_of(move: LineMove | ArcMove, feed: float | None) -> str:
+    """Which limit set the move's speed: feed, centripetal (arcs), or the profile's own
+    (v, a, j, d: the 1-D limit reached; distance: too short to reach any)."""
+    p = move.profile
+    if p.bound != "v":
+        return p.bound
+    cruise = move.limits.v
+    if feed is not None and cruise == feed:
+        return "feed"
+    if isinstance(move, ArcMove) and math.isclose(cruise, CAP_FRACTION * move.cruise_cap,
+                                                  rel_tol=1e-12):
+        return "centripetal"
+    return "v"

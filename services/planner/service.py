@@ -25,25 +25,28 @@ def start(node: Node) -> Callable[[], None]:
     def plan(item: Block) -> None:
         t0 = time.perf_counter()
         end = np.asarray(item.end, dtype=float)
+        arc = ({"center": item.center, "normal": item.normal, "sweep": item.sweep}
+               if item.kind == "arc" else None)
         try:
-            if item.kind == "arc":
-                raise InfeasibleProfile("arcs are not planned yet")
-            move = plan_block(node.cfg, state["job"].profile, item.kind, state["pos"], end,
-                              item.feed)
+            move = plan_block(node.cfg, state["profile"], item.kind, state["pos"], end,
+                              item.feed, arc)
         except InfeasibleProfile as exc:
             raise JobFailed(f"{item.file}:{item.line}: {exc}") from None
         state["busy"] += time.perf_counter() - t0
         state["pos"] = end
         if move.length > 0:
-            tx.send_message(move_to_message(move, item.job, item.line, item.kind))
+            tx.send_message(move_to_message(move, item.job, item.line, item.kind, item.end))
 
     def handle(item) -> dict | None:
         if isinstance(item, JobStart):
-            state.update(job=item, pos=np.asarray(item.origin, dtype=float), busy=0.0)
+            state.update(job=item, pos=np.asarray(item.origin, dtype=float), busy=0.0,
+                         profile=item.profile)
             tx.begin(item)
         elif isinstance(item, Block):
             if item.kind in MOTION_KINDS:
                 plan(item)
+            elif item.kind == "profile":
+                state["profile"] = item.mode  # the program's choice from here on
             elif item.kind != "end":
                 tx.send_message(item)  # non-motion blocks travel on with the moves
         elif isinstance(item, StreamEnd):

@@ -1,0 +1,209 @@
+"""The offline commands: nothing starts, nothing moves (profile, check, plan, spectrum)."""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from motion.profiles import ORDER_NAMES, InfeasibleProfile, Limits, plan_profile
+from motion.spectrum import amplitude_spectrum, threshold_frequency
+from protocol.config import load_machine
+
+AXES = ("x", "y", "z")
+
+
+def cmd_profile(args: argparse.Namespace) -> int:
+    try:
+        p = plan_profile(args.order, args.dx, Limits(args.v, args.a, args.j, args.d))
+    except InfeasibleProfile as exc:
+        print(f"snapcnc profile: {exc}", file=sys.stderr)
+        return 2
+    out = {"order": args.order, "name": ORDER_NAMES[args.order], **p.periods,
+           "duration": p.duration, "bound": p.bound}
+    samples = None
+    if args.samples is not None:
+        if args.samples < 2:
+            print("snapcnc profile: --samples must be at least 2", file=sys.stderr)
+            return 2
+        t = np.linspace(0.0, p.duration, args.samples)
+        samples = np.vstack((t, p.evaluate(t)))
+        out["samples"] = {k: samples[i].tolist() for i, k in
+                          enumerate(("t", "x", "v", "a", "j", "snap"))}
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    print(f"{ORDER_NAMES[args.order]} profile (order {args.order}), dx {args.dx:g}: bound by "
+          f"{p.bound}")
+    for k in ("t_d", "t_j", "t_a", "t_v"):
+        print(f"  {k} = {p.periods[k]:.9g} s")
+    print(f"  duration = {p.duration:.9g} s")
+    if samples is not None:
+        print(f"{'t':>12} {'x':>14} {'v':>14} {'a':>14} {'j':>14} {'snap':>14}")
+        for row in samples.T:
+            print(" ".join(f"{x:14.6g}" if i else f"{x:12.6g}" for i, x in enumerate(row)))
+    return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from services.interpreter.interpreter import Interpreter, Options
+    from services.interpreter.summary import ProgramSummary
+    status, results = 0, []
+    for name in args.programs:
+        try:
+            text = Path(name).read_text(encoding="utf-8", errors="strict")
+        except (OSError, UnicodeDecodeError) as exc:
+            print(f"{name}: cannot read: {exc}", file=sys.stderr)
+            status = 1
+            continue
+        interp = Interpreter(text, Options(file=name))
+        summary = ProgramSummary()
+        for block in interp.check():
+            summary.add(block)
+        errors = [str(e) for e in interp.errors]
+        if errors:
+            status = 1
+            for e in errors:
+                print(e, file=sys.stderr)
+        bbox = summary.bbox
+        results.append({"program": name, "valid": not errors, "errors": errors,
+                        "blocks": summary.blocks, "moves": summary.moves,
+                        "arcs": summary.arcs, "length": summary.length,
+                        "dwell": summary.dwell, "bbox": bbox})
+        if not errors and not args.json:
+            box = ("" if bbox is None else " box " + " ".join(
+                f"{a}[{lo:.3f}, {hi:.3f}]" for a, lo, hi in zip("XYZ", *bbox)))
+            print(f"{name}: ok, {summary.blocks} blocks ({summary.moves} lines, "
+                  f"{summary.arcs} arcs), path {summary.length:.3f} mm{box}")
+    if args.json:
+        print(json.dumps(results, indent=1))
+    return status
+
+
+def _read(path: str) -> str | None:
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        print(f"{path}: cannot read: {exc}", file=sys.stderr)
+        return None
+
+
+def _plan(args: argparse.Namespace):
+    from services.interpreter.errors import GCodeError
+    from services.planner.offline import PlanError, plan_program
+    text = _read(args.program)
+    if text is None:
+        return None
+    try:
+        return plan_program(text, load_machine(args.machine), args.profile, args.program)
+    except (GCodeError, PlanError) as exc:
+        print(str(exc), file=sys.stderr)
+        return None
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    plan = _plan(args)
+    if plan is None:
+        return 1
+    result = {"program": args.program, "cycle_time": plan.cycle_time,
+              "path_length": plan.path_length, "planning_time": plan.planning_time,
+              "blocks": [vars(b) for b in plan.blocks]}
+    if args.verify:
+        result["verify"] = _verify(plan, load_machine(args.machine))
+    if args.out:
+        if not args.samples or args.samples <= 0:
+            print("snapcnc plan: --out needs --samples RATE (Hz)", file=sys.stderr)
+            return 2
+        result["samples"] = _write_samples(plan, args.samples, args.out)
+    if args.json:
+        print(json.dumps(result, indent=1))
+        return 0 if not result.get("verify", {}).get("violations") else 1
+    print(f"{'line':>6} {'kind':<6} {'length mm':>11} {'time s':>9} {'peak mm/s':>10}  bound")
+    for b in plan.blocks:
+        print(f"{b.line:6d} {b.kind:<6} {b.length:11.4f} {b.duration:9.4f} "
+              f"{b.peak_speed:10.3f}  {b.bound}")
+    print(f"cycle time {plan.cycle_time:.4f} s, path {plan.path_length:.3f} mm, "
+          f"{len(plan.blocks)} moves planned in {plan.planning_time * 1e3:.1f} ms")
+    if args.verify:
+        v = result["verify"]
+        print(f"verified at {v['rate']:g} Hz: " + ("no limit exceeded" if not v["violations"]
+                                                  else "; ".join(v["violations"])))
+    if args.out:
+        print(f"wrote {result['samples']['count']} samples at {args.samples:g} Hz to {args.out}")
+    return 0 if not result.get("verify", {}).get("violations") else 1
+
+
+def _verify(plan, cfg, rate: float = 8000.0) -> dict:
+    """Sample the exact motion and compare each axis and the path with the limits its
+    profiles limit (a trapezoid limits v and a; jerk adds j; snap all four)."""
+    t, state = plan.samples(rate)
+    order = min((m.move.profile.order for m in plan.moves), default=4)
+    names = ("v", "a", "j", "d")[:order]
+    axis_lim = np.array([a.limits for a in cfg.axes]).T
+    path_lim = np.array(cfg.path_limits)
+    out = []
+    for r, name in enumerate(names, start=1):
+        comp = np.abs(state[r]).max(axis=1)
+        mag = np.linalg.norm(state[r], axis=0).max()
+        for i, ax in enumerate(AXES):
+            if comp[i] > axis_lim[r - 1, i] * (1 + 1e-6):
+                out.append(f"{ax} |{name}| {comp[i]:.6g} > {axis_lim[r - 1, i]:g}")
+        if mag > path_lim[r - 1] * (1 + 1e-6):
+            out.append(f"path |{name}| {mag:.6g} > {path_lim[r - 1]:g}")
+    return {"rate": rate, "samples": len(t), "limited": list(names), "violations": out}
+
+
+def _write_samples(plan, rate: float, out: str) -> dict:
+    t, state = plan.samples(rate)
+    names = ("position", "v", "a", "j", "snap")
+    if out.endswith(".npz"):
+        np.savez_compressed(out, t=t, **{n: state[i].T for i, n in enumerate(names)})
+    else:
+        header = ["t"] + [f"{n}_{a}" if n != "position" else a for n in names for a in AXES]
+        with open(out, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(header)
+            w.writerows(np.column_stack([t] + [state[i, j] for i in range(5)
+                                               for j in range(3)]).tolist())
+    return {"count": len(t), "file": out}
+
+
+def cmd_spectrum(args: argparse.Namespace) -> int:
+    if args.program:
+        plan = _plan(args)
+        if plan is None:
+            return 1
+        _, state = plan.samples(args.rate)
+        signals = {ax: state[2, i] for i, ax in enumerate(AXES)}
+    else:
+        if None in (args.order, args.dx, args.v, args.a):
+            print("snapcnc spectrum: give PROGRAM, or --order --dx --v --a [--j --d]",
+                  file=sys.stderr)
+            return 2
+        try:
+            p = plan_profile(args.order, args.dx, Limits(args.v, args.a, args.j, args.d))
+        except InfeasibleProfile as exc:
+            print(f"snapcnc spectrum: {exc}", file=sys.stderr)
+            return 2
+        n = int(np.floor(p.duration * args.rate + 1e-9)) + 1
+        signals = {"x": p.evaluate(np.arange(n) / args.rate)[2]}
+    result, spectra = {}, {}
+    for ax, a in signals.items():
+        freqs, amps = amplitude_spectrum(a, args.rate)
+        spectra[ax] = amps
+        result[ax] = threshold_frequency(freqs, amps, args.threshold)
+    if args.out:
+        with open(args.out, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["f"] + list(spectra))
+            w.writerows(np.column_stack([freqs] + list(spectra.values())).tolist())
+    if args.json:
+        print(json.dumps({"rate": args.rate, "threshold": args.threshold, "axes": result}))
+        return 0
+    for ax, r in result.items():
+        print(f"{ax}: under {args.threshold:g} from {r['first_below']:.3f} Hz on (last bin "
+              f"above {r['last_above']:.3f} Hz, crossing {r['crossing']:.2f} Hz)")
+    return 0

@@ -1,0 +1,103 @@
+"""Interpret and plan a whole program without processes (``snapcnc plan``, ``spectrum``).
+
+The same cores as the running chain: the interpreter, :func:`plan_block`, and the
+blender's exact-stop placement; the result is a list of planned blocks and the timed
+moves, which :class:`motion.trajectory.Trajectory` evaluates exactly at any rate.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from motion.profiles import InfeasibleProfile
+from motion.trajectory import TimedMove, Trajectory
+from protocol.config import MachineConfig
+from services.blender.schedule import exact_stop
+from services.interpreter import blocks as b
+from services.interpreter.errors import GCodeError
+from services.interpreter.interpreter import Interpreter, Options
+from services.planner.planning import bound_of, plan_block
+
+
+@dataclass
+class PlannedBlock:
+    line: int
+    kind: str
+    length: float
+    duration: float
+    peak_speed: float
+    bound: str
+    t0: float
+
+
+@dataclass
+class Plan:
+    blocks: list[PlannedBlock] = field(default_factory=list)
+    moves: list[TimedMove] = field(default_factory=list)
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    cycle_time: float = 0.0
+    path_length: float = 0.0
+    planning_time: float = 0.0
+
+    def trajectory(self) -> Trajectory:
+        traj = Trajectory(np.asarray(self.origin, dtype=float))
+        for m in self.moves:
+            traj.append(m)
+        traj.hold_until(self.cycle_time)
+        return traj
+
+    def samples(self, rate: float) -> tuple[np.ndarray, np.ndarray]:
+        """Times 0, 1/rate, … up to the cycle time, and exact (5, 3, N) states there."""
+        n = int(math.floor(self.cycle_time * rate + 1e-9)) + 1
+        t = np.arange(n) / rate
+        traj = self.trajectory()
+        out = np.concatenate([traj.evaluate(t[lo:lo + 65536])
+                              for lo in range(0, n, 65536)], axis=2) if n else \
+            np.zeros((5, 3, 0))
+        return t, out
+
+
+class PlanError(ValueError):
+    """A block that cannot be planned: names its file and line."""
+
+
+def plan_program(text: str, cfg: MachineConfig, profile: str | None = None,
+                 file: str = "<program>", origin=(0.0, 0.0, 0.0)) -> Plan:
+    """Interpret (raising GCodeError) and plan every block of ``text``."""
+    order_name = profile or cfg.section("machine")["profile"]
+    plan = Plan(origin=tuple(origin))
+    pos = np.asarray(origin, dtype=float)
+    clock = 0.0
+    for block in Interpreter(text, Options(file=file, origin=tuple(origin))).blocks():
+        if isinstance(block, b.ProfileChoice):
+            order_name = block.profile
+        elif isinstance(block, b.Dwell):
+            clock += block.seconds
+        elif isinstance(block, (b.LineMove, b.ArcMove)):
+            t0 = time.perf_counter()
+            kind = "arc" if isinstance(block, b.ArcMove) else block.kind
+            arc = ({"center": block.center, "normal": block.normal, "sweep": block.sweep}
+                   if kind == "arc" else None)
+            end = np.asarray(block.end, dtype=float)
+            try:
+                move = plan_block(cfg, order_name, kind, pos, end, block.feed, arc)
+            except InfeasibleProfile as exc:
+                raise PlanError(f"{block.src.file}:{block.src.line}: {exc}") from None
+            plan.planning_time += time.perf_counter() - t0
+            pos = end
+            if move.length == 0:
+                continue
+            start_t, _, clock = exact_stop(clock, move.duration)
+            plan.moves.append(TimedMove(start_t, move, block.src.line))
+            plan.blocks.append(PlannedBlock(block.src.line, kind, move.length, move.duration,
+                                            abs(move.profile.peak_velocity),
+                                            bound_of(move, block.feed), start_t))
+            plan.path_length += move.length
+    plan.cycle_time = clock
+    return plan
+
+
+__all__ = ["Plan", "PlanError", "PlannedBlock", "plan_program", "GCodeError"]

@@ -1,0 +1,71 @@
+"""Offline planning (``snapcnc plan``): tables, totals, samples, profile choice, errors."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from protocol.config import parse_machine
+from services.planner.offline import PlanError, plan_program
+from tests.conftest import EXAMPLES, snapcnc
+
+CFG = parse_machine()
+
+
+def test_plan_table_and_totals():
+    res = snapcnc("plan", str(EXAMPLES / "arcs.ngc"), "--json", "--verify")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    kinds = [b["kind"] for b in out["blocks"]]
+    assert kinds == ["rapid", "arc", "arc", "arc", "arc", "arc", "feed", "rapid"]
+    assert out["cycle_time"] == pytest.approx(sum(b["duration"] for b in out["blocks"]),
+                                              rel=1e-12)
+    assert out["verify"]["violations"] == []
+    assert {b["bound"] for b in out["blocks"]} <= {"feed", "centripetal", "v", "a", "j", "d",
+                                                   "distance"}
+    assert out["path_length"] > 0 and out["planning_time"] > 0
+
+
+@pytest.mark.parametrize("suffix", ["csv", "npz"])
+def test_plan_writes_exact_samples(tmp_path, suffix):
+    out = tmp_path / f"s.{suffix}"
+    res = snapcnc("plan", str(EXAMPLES / "square.ngc"), "--samples", "500", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    plan = plan_program((EXAMPLES / "square.ngc").read_text(), CFG)
+    t, state = plan.samples(500.0)
+    if suffix == "npz":
+        data = np.load(out)
+        assert np.array_equal(data["t"], t) and np.array_equal(data["v"], state[1].T)
+        pos = data["position"]
+    else:
+        rows = np.loadtxt(out, delimiter=",", skiprows=1)
+        assert rows.shape == (len(t), 16)
+        pos = rows[:, 1:4]
+        assert np.array_equal(rows[:, 13:16], state[4].T)
+    assert np.array_equal(pos, state[0].T)
+    assert np.allclose(pos[-1], 0, rtol=0, atol=1e-9) and len(t) == int(plan.cycle_time * 500) + 1
+
+
+def test_program_profile_choice_overrides_from_there_on():
+    text = "G1 X10 F600\n(PROFILE,trapezoid)\nG1 X20\n(PROFILE, JERK)\nG1 X30\n"
+    plan = plan_program(text, CFG, profile="snap")
+    assert [m.move.profile.order for m in plan.moves] == [4, 2, 3]
+
+
+def test_rapids_use_the_rapid_velocity():
+    plan = plan_program("G0 X200\n", parse_machine("[machine]\nrapid_velocity = 20\n"))
+    assert abs(plan.moves[0].move.profile.peak_velocity) == pytest.approx(20, rel=1e-12)
+
+
+def test_an_infeasible_block_names_its_line():
+    cfg = parse_machine()
+    cfg.data["axes"]["z"]["acceleration"] = 0.0  # past validation: the planner's own check
+    with pytest.raises(PlanError, match=r"p\.ngc:2: "):
+        plan_program("G0 X1\nG1 Z1 F60\n", cfg, file="p.ngc")
+
+
+def test_plan_reports_gcode_errors():
+    res = snapcnc("plan", "/nonexistent.ngc")
+    assert res.returncode == 1 and "cannot read" in res.stderr
