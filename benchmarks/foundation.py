@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -18,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.common import report
 from motion.moves import plan_line
 from motion.profiles import Limits
 from motion.trajectory import TimedMove
@@ -26,19 +25,6 @@ from services.executor.stepper import Stepper
 PATH = Limits(50, 1500, 5000, 60000)
 AXES = [PATH] * 3
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def machine() -> dict:
-    cpu = "?"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-            "numpy": np.__version__, "system": platform.platform()}
 
 
 def random_points(n: int, seed: int = 1) -> np.ndarray:
@@ -100,21 +86,22 @@ def main() -> None:
     ap.add_argument("--moves", type=int, default=1000)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    result = {"machine": machine(), "planning": bench_planning(),
-              "evaluation": bench_evaluation(), "end_to_end": bench_end_to_end(args.moves)}
-    if args.json:
-        print(json.dumps(result, indent=1))
-        return
-    m = result["machine"]
-    print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}")
-    for k, v in result["planning"]["us_per_line"].items():
-        print(f"planning a 3-D line ({k}): {v:.1f} µs")
-    print(f"evaluation + quantization: {result['evaluation']['stepper_samples_per_s']:.3g} "
-          "samples/s (x, v, a, j, snap on 3 axes)")
+    result = {"planning": bench_planning(), "evaluation": bench_evaluation(),
+              "end_to_end": bench_end_to_end(args.moves)}
+    report(result, args.json, render)
+
+
+def render(result: dict) -> list[str]:
+    out = [f"planning a 3-D line ({k}): {v:.1f} µs"
+           for k, v in result["planning"]["us_per_line"].items()]
+    out.append(f"evaluation + quantization: {result['evaluation']['stepper_samples_per_s']:.3g}"
+               " samples/s (x, v, a, j, snap on 3 axes)")
     e = result["end_to_end"]
-    print(f"{e['moves']}-move program, fast mode, all processes: cycle {e['cycle_time_s']:.1f} s, "
-          f"job wall {e['job_wall_s']:.2f} s -> {e['faster_than_real_time']:.0f}x real time "
-          f"({e['frames']} frames; whole command incl. start/stop {e['command_wall_s']:.2f} s)")
+    out.append(f"{e['moves']}-move program, fast mode, all processes: cycle "
+               f"{e['cycle_time_s']:.1f} s, job wall {e['job_wall_s']:.2f} s -> "
+               f"{e['faster_than_real_time']:.0f}x real time ({e['frames']} frames; whole "
+               f"command incl. start/stop {e['command_wall_s']:.2f} s)")
+    return out
 
 
 if __name__ == "__main__":

@@ -8,8 +8,6 @@ first-block latency runs the real interpreter process on a loopback bus.
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import subprocess
 import sys
 import threading
@@ -17,7 +15,7 @@ import time
 import tracemalloc
 from pathlib import Path
 
-from benchmarks.foundation import machine
+from benchmarks.common import report
 from services.interpreter.interpreter import Interpreter, Options
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,24 +33,23 @@ def lines_per_second(path: Path, repeat: int = 3) -> dict:
             "lines_per_s": n / best}
 
 
-def peak_memory(path: Path) -> dict:
-    """Peak Python allocation while streaming every block, beside the text's own size."""
-    text = path.read_text()
+def _peak(text: str, file: str) -> int:
+    """Peak Python allocation while streaming every block of ``text``."""
     tracemalloc.start()
     base = tracemalloc.get_traced_memory()[0]
-    for _ in Interpreter(text, Options(file=str(path))).blocks():
+    for _ in Interpreter(text, Options(file=file)).blocks():
         pass
     peak = tracemalloc.get_traced_memory()[1] - base
     tracemalloc.stop()
+    return peak
+
+
+def peak_memory(path: Path) -> dict:
+    """Peak allocation for the whole file and for its first half: bounded, not growing."""
+    text = path.read_text()
     half = text[: text.index("\n", len(text) // 2) + 1]
-    tracemalloc.start()
-    base = tracemalloc.get_traced_memory()[0]
-    for _ in Interpreter(half, Options(file=str(path))).blocks():
-        pass
-    peak_half = tracemalloc.get_traced_memory()[1] - base
-    tracemalloc.stop()
-    return {"file": path.name, "bytes": len(text), "peak_bytes": peak,
-            "peak_bytes_half_file": peak_half}
+    return {"file": path.name, "bytes": len(text), "peak_bytes": _peak(text, str(path)),
+            "peak_bytes_half_file": _peak(half, str(path))}
 
 
 def first_block_latency(lines: int = 100_000) -> dict:
@@ -100,26 +97,25 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     perf = args.corpus / "trajectory-planner/performance"
-    res = {"machine": machine(),
-           "contour": lines_per_second(perf / "contour.ngc"),
+    res = {"contour": lines_per_second(perf / "contour.ngc"),
            "arcspiral": lines_per_second(args.corpus / "nc_files/arcspiral.ngc"),
            "stellabee1": lines_per_second(perf / "stellabee1.ngc", repeat=1),
            "memory": peak_memory(perf / "stellabee1.ngc"),
            "first_block": first_block_latency()}
-    if args.json:
-        print(json.dumps(res, indent=1))
-        return
-    m = res["machine"]
-    print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}")
-    for k in ("contour", "arcspiral", "stellabee1"):
-        r = res[k]
-        print(f"{r['file']}: {r['lines']} lines, {r['blocks']} blocks in {r['seconds']:.3f} s "
-              f"= {r['lines_per_s']:,.0f} lines/s")
+    report(res, args.json, render)
+
+
+def render(res: dict) -> list[str]:
+    out = [f"{r['file']}: {r['lines']} lines, {r['blocks']} blocks in {r['seconds']:.3f} s "
+           f"= {r['lines_per_s']:,.0f} lines/s"
+           for r in (res["contour"], res["arcspiral"], res["stellabee1"])]
     mem = res["memory"]
-    print(f"{mem['file']} ({mem['bytes'] / 1e6:.1f} MB): peak allocation while streaming "
-          f"{mem['peak_bytes'] / 1e3:.0f} kB (half the file: {mem['peak_bytes_half_file'] / 1e3:.0f} kB)")
-    print(f"first block of a {res['first_block']['lines']:,}-line program on the bus: "
-          f"{res['first_block']['first_block_ms']:.1f} ms after the load request")
+    out.append(f"{mem['file']} ({mem['bytes'] / 1e6:.1f} MB): peak allocation while streaming "
+               f"{mem['peak_bytes'] / 1e3:.0f} kB (half the file: "
+               f"{mem['peak_bytes_half_file'] / 1e3:.0f} kB)")
+    out.append(f"first block of a {res['first_block']['lines']:,}-line program on the bus: "
+               f"{res['first_block']['first_block_ms']:.1f} ms after the load request")
+    return out
 
 
 if __name__ == "__main__":

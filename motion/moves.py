@@ -42,7 +42,8 @@ class LineMove:
 def line_limits(unit: np.ndarray, path: Limits, axes: list[Limits]) -> Limits:
     """Eq. 4.1: each path limit q becomes min(q, min_i q_i/|û_i|) over the moving axes."""
     out = list(path.as_tuple())
-    for u, ax in zip(np.abs(unit), axes):
+    for u, ax in zip(unit.tolist(), axes):
+        u = abs(u)
         if u > 0:
             out = [min(q, qa / u) for q, qa in zip(out, ax.as_tuple())]
     return Limits(*out)
@@ -53,7 +54,8 @@ def plan_line(start: np.ndarray, end: np.ndarray, order: int, path: Limits,
     """Plan a rest-to-rest line from ``start`` to ``end`` at most at ``feed`` mm/s."""
     start = np.asarray(start, dtype=float)
     delta = np.asarray(end, dtype=float) - start
-    length = float(np.linalg.norm(delta))
+    dx, dy, dz = delta.tolist()
+    length = math.sqrt(dx * dx + dy * dy + dz * dz)
     unit = delta / length if length > 0 else np.zeros(3)
     lim = line_limits(unit, path, axes)
     if feed < lim.v:

@@ -149,6 +149,8 @@ def _integrate(order: int, durations: list[float], tops: list[float], cruise: in
         else:
             d = top
         rows.append((x, v, a, j, d))
+        if dt == 0.0:  # empty periods (t_j, t_a or t_v of 0) leave the state as it is
+            continue
         dt2 = dt * dt
         dt3 = dt2 * dt
         x += v * dt + a * dt2 / 2 + j * dt3 / 6 + d * dt3 * dt / 24
@@ -243,11 +245,11 @@ def snap_periods(dx: float, v: float, a: float, j: float, d: float
 
 def _bound(order: int, coeffs: np.ndarray, durations: list[float], limits: Limits) -> str:
     """The lowest-order limit the profile reaches (v, a, j, d); the move length otherwise."""
-    peaks = np.abs(coeffs).max(axis=0)
     if durations[len(durations) // 2] > 0:
         return "v"
+    rows = coeffs.tolist()
     for r, name in ((1, "v"), (2, "a"), (3, "j"), (4, "d")):
-        if r <= order and peaks[r] >= getattr(limits, name) * (1 - 1e-9):
+        if r <= order and max(abs(row[r]) for row in rows) >= getattr(limits, name) * (1 - 1e-9):
             return name
     return "distance"
 

@@ -33,7 +33,7 @@ import zenoh
 from protocol import keys, messages
 from protocol.config import ConfigError, MachineConfig, load_machine
 from protocol.errors import ProtocolError
-from protocol.messages import Credit, ErrorReply, Event, Info, Reply, StreamEnd
+from protocol.messages import Credit, ErrorReply, Event, Info, StreamEnd
 
 ENDPOINT_ENV = "SNAPCNC_ENDPOINT"
 log = logging.getLogger("snapcnc")

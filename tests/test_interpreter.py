@@ -5,8 +5,7 @@ import math
 
 import pytest
 
-from services.interpreter.blocks import (ArcMove, Coolant, Dwell, End, LineMove, Message,
-                                         Overrides, PathControl, Pause, Spindle, ToolChange)
+from services.interpreter.blocks import ArcMove, Coolant, End, LineMove, Message, Spindle
 from services.interpreter.errors import GCodeError
 from services.interpreter.interpreter import Interpreter, Options
 

@@ -456,7 +456,6 @@ class Interpreter:
             ) -> Iterator[Block]:
         a, b, n = arcs.PLANES[self.plane]
         offs = {17: ("i", "j", "k"), 18: ("k", "i", "j"), 19: ("j", "k", "i")}[self.plane]
-        off_letters = {0: "i", 1: "j", 2: "k"}
         bad = w.values.get(offs[2])
         if bad is not None:
             plane = {17: "XY", 18: "XZ", 19: "YZ"}[self.plane]

@@ -295,7 +295,7 @@ class _Reader:
         if name == "exists":
             return self.exists()
         if self.peek() != "[":
-            raise self.error("syntax", f"Left bracket missing after unary operation name")
+            raise self.error("syntax", "Left bracket missing after unary operation name")
         x = self.expression()
         if name == "atan":
             self.expect("/", "Slash missing after first ATAN argument")
