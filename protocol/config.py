@@ -23,6 +23,7 @@ from typing import Any
 
 AXIS_NAMES = ("x", "y", "z")
 PROFILES = ("trapezoid", "jerk", "snap")
+BLENDS = ("superposition", "none")
 
 _AXIS = {"travel_min": -150.0, "travel_max": 150.0, "steps_per_rev": 1600,
          "screw_lead": 10.0, "velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0,
@@ -31,7 +32,7 @@ DEFAULTS: dict[str, Any] = {
     "machine": {"name": "sim", "control_period": 125e-6, "buffer_entries": 512,
                 "frame_entries": 128, "fast_frame_entries": 2048, "link_frames": 4,
                 "profile": "snap", "rapid_velocity": 50.0,
-                "tolerance": 0.1},
+                "tolerance": 0.1, "blend": "superposition"},
     "limits": {"velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0, "snap": 60000.0},
     "axes": {"x": dict(_AXIS), "y": dict(_AXIS),
              "z": dict(_AXIS, travel_min=-50.0, travel_max=50.0)},
@@ -146,6 +147,9 @@ def _validate(d: dict, src: str) -> None:
         raise ConfigError(f"{src}: machine.tolerance must be >= 0, got {m['tolerance']!r}")
     for k in ("buffer_entries", "frame_entries", "fast_frame_entries", "link_frames"):
         _number(f"{src}: machine.{k}", m[k], integer=True)
+    if m["blend"] not in BLENDS:
+        raise ConfigError(f"{src}: machine.blend must be one of {', '.join(BLENDS)}, "
+                          f"got {m['blend']!r}")
     if m["profile"] not in PROFILES:
         raise ConfigError(f"{src}: machine.profile must be one of {', '.join(PROFILES)}, "
                           f"got {m['profile']!r}")

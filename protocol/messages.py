@@ -47,6 +47,8 @@ class LoadProgram:
     speed: float = 1.0  # machine clock: 1 = real time, 0 = as fast as possible
     origin: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
     validate: bool = False  # interpret the whole program before streaming anything
+    tolerance: Optional[float] = None  # mm; None: the machine's
+    blend: Optional[Literal["superposition", "none"]] = None  # None: the machine's
 
 
 @message("job_start")
@@ -59,6 +61,8 @@ class JobStart:
     speed: float
     origin: Vec3
     lines: int = 0
+    tolerance: float = 0.1  # mm, the path tolerance until the program sets one (G64 P)
+    blend: str = "superposition"
 
 
 BLOCK_KINDS = Literal["rapid", "feed", "arc", "dwell", "spindle", "coolant", "tool_change",

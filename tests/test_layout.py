@@ -40,7 +40,8 @@ def test_dependencies_point_one_way(package, forbidden):
                                   "services/interpreter/lexer.py",
                                   "services/interpreter/arcs.py",
                                   "services/planner/planning.py",
-                                  "services/blender/schedule.py",
+                                  "services/blender/core.py",
+                                  "services/blender/superposition.py",
                                   "services/executor/stepper.py",
                                   "hardware_sim/machine.py"])
 def test_cores_import_no_bus(core):

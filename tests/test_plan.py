@@ -19,8 +19,11 @@ def test_plan_table_and_totals():
     out = json.loads(res.stdout)
     kinds = [b["kind"] for b in out["blocks"]]
     assert kinds == ["rapid", "arc", "arc", "arc", "arc", "arc", "feed", "rapid"]
-    assert out["cycle_time"] == pytest.approx(sum(b["duration"] for b in out["blocks"]),
-                                              rel=1e-12)
+    assert out["cycle_time"] < sum(b["duration"] for b in out["blocks"])  # corners blend
+    stop = json.loads(snapcnc("plan", str(EXAMPLES / "arcs.ngc"), "--json",
+                              "--tolerance", "0").stdout)
+    assert stop["cycle_time"] == pytest.approx(sum(b["duration"] for b in stop["blocks"]),
+                                               rel=1e-12)
     assert out["verify"]["violations"] == []
     assert {b["bound"] for b in out["blocks"]} <= {"feed", "centripetal", "v", "a", "j", "d",
                                                    "distance"}
@@ -44,7 +47,9 @@ def test_plan_writes_exact_samples(tmp_path, suffix):
         pos = rows[:, 1:4]
         assert np.array_equal(rows[:, 13:16], state[4].T)
     assert np.array_equal(pos, state[0].T)
-    assert np.allclose(pos[-1], 0, rtol=0, atol=1e-9) and len(t) == int(plan.cycle_time * 500) + 1
+    assert len(t) == int(plan.cycle_time * 500) + 1 and t[-1] <= plan.cycle_time
+    end = plan.trajectory().evaluate(np.array([plan.cycle_time]), 1)[0, :, 0]
+    assert np.allclose(end, 0, rtol=0, atol=1e-9)  # the square returns to its start
 
 
 def test_program_profile_choice_overrides_from_there_on():

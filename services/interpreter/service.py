@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import queue
 import threading
+import traceback
 from typing import Callable
 
 from protocol import messages
@@ -47,6 +48,9 @@ def start(node: Node) -> Callable[[], None]:
         if not 0 <= msg.job < 2**32:
             raise ProtocolError("invalid_field", "load_program.job must be in [0, 2^32)",
                                 field="job")
+        if msg.tolerance is not None and msg.tolerance < 0:
+            raise ProtocolError("invalid_field", "load_program.tolerance must be >= 0 (mm)",
+                                field="tolerance")
         if msg.speed < 0:
             raise ProtocolError("invalid_field", "load_program.speed must be >= 0 "
                                 "(0 = as fast as possible)", field="speed")
@@ -61,9 +65,11 @@ def start(node: Node) -> Callable[[], None]:
     node.on_command("load", load)
 
     def stream(msg: LoadProgram) -> None:
-        profile = msg.profile or node.cfg.section("machine")["profile"]
-        sender.begin(JobStart(msg.job, 0, msg.name, profile, msg.speed, msg.origin,
-                              msg.text.count("\n") + 1))
+        m = node.cfg.section("machine")
+        sender.begin(JobStart(msg.job, 0, msg.name, msg.profile or m["profile"], msg.speed,
+                              msg.origin, msg.text.count("\n") + 1,
+                              m["tolerance"] if msg.tolerance is None else msg.tolerance,
+                              msg.blend or m["blend"]))
         error = None
         try:
             for block in Interpreter(msg.text, _options(msg)).blocks():
@@ -84,6 +90,13 @@ def start(node: Node) -> Callable[[], None]:
                 stream(msg)
             except StreamBroken as exc:
                 node.report(f"job {msg.job}: {exc}", job=msg.job)
+            except Exception as exc:  # a bug fails the job, never the process
+                node.report(f"job {msg.job}: internal error: {exc!r}\n"
+                            f"{traceback.format_exc()}", job=msg.job)
+                try:
+                    sender.finish(f"interpreter: internal error: {exc!r}")
+                except Exception:
+                    pass
             finally:
                 busy.release()
 

@@ -29,6 +29,24 @@ def _speed(text: str) -> float:
     return value
 
 
+def _tolerance(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"tolerance must be a number (mm), got {text!r}")
+    if not (value >= 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"tolerance must be >= 0 (mm), got {text!r}")
+    return value
+
+
+def _path_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--tolerance", type=_tolerance, metavar="MM",
+                   help="path tolerance for blending corners (default: the machine's; "
+                   "G64 P in the program overrides, 0 = exact stop)")
+    p.add_argument("--blend", choices=("superposition", "none"),
+                   help="how corners are blended (default: the machine's)")
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="snapcnc", description="Snap-limited CNC motion "
                                 "controller: G-code to steps through processes on zenoh.")
@@ -44,6 +62,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--speed", type=_speed, default=1.0, metavar="max|FACTOR",
                      help="machine clock: 1 = real time (default), max = as fast as possible")
     run.add_argument("--json", action="store_true", help="print the summary as JSON")
+    _path_options(run)
     run.add_argument("--endpoint", help=f"zenoh endpoint to host (default: ${ENDPOINT_ENV} "
                      "or a free loopback port)")
 
@@ -90,6 +109,7 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--machine", metavar="FILE", help="machine TOML")
     pl.add_argument("--profile", choices=("trapezoid", "jerk", "snap"))
     pl.add_argument("--json", action="store_true", help="print JSON")
+    _path_options(pl)
     pl.add_argument("--samples", type=float, metavar="RATE",
                     help="sample rate (Hz) for --out")
     pl.add_argument("--out", metavar="FILE", help="samples to FILE: .csv or .npz "
@@ -105,6 +125,7 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("program", nargs="?", metavar="PROGRAM")
     sp.add_argument("--machine", metavar="FILE")
     sp.add_argument("--profile", choices=("trapezoid", "jerk", "snap"))
+    _path_options(sp)
     sp.add_argument("--order", type=int, choices=(2, 3, 4))
     sp.add_argument("--dx", type=float)
     sp.add_argument("--v", type=float)
@@ -136,7 +157,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                         sys.stdout.isatty() and not args.json)
     try:
         with Supervisor(cfg, endpoint, args.machine) as sup:
-            outcome = run_job(sup, str(path), text, args.profile, args.speed, progress)
+            outcome = run_job(sup, str(path), text, args.profile, args.speed, progress,
+                              tolerance=args.tolerance, blend=args.blend)
     except RequestFailed as exc:
         progress.clear()
         e = exc.error

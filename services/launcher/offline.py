@@ -98,7 +98,8 @@ def _plan(args: argparse.Namespace):
     if text is None:
         return None
     try:
-        return plan_program(text, load_machine(args.machine), args.profile, args.program)
+        return plan_program(text, load_machine(args.machine), args.profile, args.program,
+                            tolerance=args.tolerance, blend=args.blend)
     except (GCodeError, PlanError) as exc:
         print(str(exc), file=sys.stderr)
         return None

@@ -1,7 +1,7 @@
 """Interpret and plan a whole program without processes (``snapcnc plan``, ``spectrum``).
 
-The same cores as the running chain: the interpreter, :func:`plan_block`, and the
-blender's exact-stop placement; the result is a list of planned blocks and the timed
+The same cores as the running chain: the interpreter, :func:`plan_block` and the
+blender's core; the result is a list of planned blocks and the timed
 moves, which :class:`motion.trajectory.Trajectory` evaluates exactly at any rate.
 """
 from __future__ import annotations
@@ -15,11 +15,11 @@ import numpy as np
 from motion.profiles import InfeasibleProfile
 from motion.trajectory import TimedMove, Trajectory
 from protocol.config import MachineConfig
-from services.blender.schedule import exact_stop
+from services.blender.core import Blender, PathControl
 from services.interpreter import blocks as b
 from services.interpreter.errors import GCodeError
 from services.interpreter.interpreter import Interpreter, Options
-from services.planner.planning import bound_of, plan_block
+from services.planner.planning import bound_of, machine_limits, plan_block
 
 
 @dataclass
@@ -37,6 +37,7 @@ class PlannedBlock:
 class Plan:
     blocks: list[PlannedBlock] = field(default_factory=list)
     moves: list[TimedMove] = field(default_factory=list)
+    corners: list = field(default_factory=list)  # BlendResult per corner, with its line
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
     cycle_time: float = 0.0
     path_length: float = 0.0
@@ -65,17 +66,32 @@ class PlanError(ValueError):
 
 
 def plan_program(text: str, cfg: MachineConfig, profile: str | None = None,
-                 file: str = "<program>", origin=(0.0, 0.0, 0.0)) -> Plan:
-    """Interpret (raising GCodeError) and plan every block of ``text``."""
-    order_name = profile or cfg.section("machine")["profile"]
+                 file: str = "<program>", origin=(0.0, 0.0, 0.0),
+                 tolerance: float | None = None, blend: str | None = None) -> Plan:
+    """Interpret (raising GCodeError), plan and blend every block of ``text``."""
+    m = cfg.section("machine")
+    order_name = profile or m["profile"]
+    default_tol = m["tolerance"] if tolerance is None else tolerance
+    path_state = PathControl(default_tol, blend or m["blend"])
+    path, axes = machine_limits(cfg)
+    blender = Blender(path, axes)
     plan = Plan(origin=tuple(origin))
     pos = np.asarray(origin, dtype=float)
-    clock = 0.0
+
+    def place(placed) -> None:
+        for p in placed:
+            plan.moves.append(TimedMove(p.t0, p.move, p.line))
+            plan.blocks.append(PlannedBlock(p.line, p.payload[0], p.move.length,
+                                            p.move.duration, abs(p.move.profile.peak_velocity),
+                                            p.payload[1], p.t0))
+            if p.corner is not None:
+                plan.corners.append((p.line, p.corner))
+
     for block in Interpreter(text, Options(file=file, origin=tuple(origin))).blocks():
         if isinstance(block, b.ProfileChoice):
             order_name = block.profile
-        elif isinstance(block, b.Dwell):
-            clock += block.seconds
+        elif isinstance(block, b.PathControl):
+            path_state.update(block.mode, block.tolerance, default_tol)
         elif isinstance(block, (b.LineMove, b.ArcMove)):
             t0 = time.perf_counter()
             kind = "arc" if isinstance(block, b.ArcMove) else block.kind
@@ -83,20 +99,23 @@ def plan_program(text: str, cfg: MachineConfig, profile: str | None = None,
                    if kind == "arc" else None)
             end = np.asarray(block.end, dtype=float)
             try:
-                move = plan_block(cfg, order_name, kind, pos, end, block.feed, arc)
+                move = plan_block(cfg, order_name, kind, pos, end, block.feed, arc,
+                                  path_state.blending)
             except InfeasibleProfile as exc:
                 raise PlanError(f"{block.src.file}:{block.src.line}: {exc}") from None
-            plan.planning_time += time.perf_counter() - t0
             pos = end
-            if move.length == 0:
-                continue
-            start_t, _, clock = exact_stop(clock, move.duration)
-            plan.moves.append(TimedMove(start_t, move, block.src.line))
-            plan.blocks.append(PlannedBlock(block.src.line, kind, move.length, move.duration,
-                                            abs(move.profile.peak_velocity),
-                                            bound_of(move, block.feed), start_t))
-            plan.path_length += move.length
-    plan.cycle_time = clock
+            if move.length > 0:
+                tol = path_state.tolerance if path_state.blending else 0.0
+                place(blender.add(move, move.profile.order, tol, block.src.line,
+                                  (kind, bound_of(move, block.feed))))
+                plan.path_length += move.length
+            plan.planning_time += time.perf_counter() - t0
+        elif not isinstance(block, (b.End, b.Message)):
+            place(blender.flush())  # anything else happens at rest
+            if isinstance(block, b.Dwell):
+                blender.wait(block.seconds)
+    place(blender.flush())
+    plan.cycle_time = blender.clock
     return plan
 
 

@@ -9,6 +9,7 @@ from motion.arcs import CAP_FRACTION, ArcMove, plan_arc
 from motion.moves import LineMove, plan_line
 from motion.profiles import ORDERS, Limits
 from protocol.config import MachineConfig
+from services.blender.core import top_share
 
 
 def machine_limits(cfg: MachineConfig) -> tuple[Limits, list[Limits]]:
@@ -16,12 +17,18 @@ def machine_limits(cfg: MachineConfig) -> tuple[Limits, list[Limits]]:
 
 
 def plan_block(cfg: MachineConfig, profile: str, kind: str, start: np.ndarray,
-               end: np.ndarray, feed: float | None, arc: dict | None = None
-               ) -> LineMove | ArcMove:
+               end: np.ndarray, feed: float | None, arc: dict | None = None,
+               blending: bool = False) -> LineMove | ArcMove:
     """A rest-to-rest line or arc; rapids run at the machine's rapid velocity.
 
-    ``arc``: center, normal, sweep of an arc block."""
+    ``arc``: center, normal, sweep of an arc block.  ``blending``: the move may overlap
+    its neighbours, so its top derivative gets half the limit (see services.blender.core).
+    """
     path, axes = machine_limits(cfg)
+    if blending:
+        order = ORDERS[profile]
+        path = top_share(path, order, 0.5)
+        axes = [top_share(ax, order, 0.5) for ax in axes]
     if kind == "arc":
         return plan_arc(start, arc["center"], arc["normal"], arc["sweep"], end,
                         ORDERS[profile], path, axes, feed)

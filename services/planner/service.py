@@ -10,6 +10,7 @@ from motion.profiles import InfeasibleProfile
 from protocol.bus import (JobFailed, Node, StreamBroken, StreamReceiver, StreamSender,
                           decode_json_stream, run_stage)
 from protocol.messages import Block, JobStart, StreamEnd
+from services.blender.core import PathControl
 from services.codec import move_to_message
 from services.planner.planning import plan_block
 
@@ -29,7 +30,7 @@ def start(node: Node) -> Callable[[], None]:
                if item.kind == "arc" else None)
         try:
             move = plan_block(node.cfg, state["profile"], item.kind, state["pos"], end,
-                              item.feed, arc)
+                              item.feed, arc, state["path"].blending)
         except InfeasibleProfile as exc:
             raise JobFailed(f"{item.file}:{item.line}: {exc}") from None
         state["busy"] += time.perf_counter() - t0
@@ -40,7 +41,7 @@ def start(node: Node) -> Callable[[], None]:
     def handle(item) -> dict | None:
         if isinstance(item, JobStart):
             state.update(job=item, pos=np.asarray(item.origin, dtype=float), busy=0.0,
-                         profile=item.profile)
+                         profile=item.profile, path=PathControl(item.tolerance, item.blend))
             tx.begin(item)
         elif isinstance(item, Block):
             if item.kind in MOTION_KINDS:
@@ -48,6 +49,8 @@ def start(node: Node) -> Callable[[], None]:
             elif item.kind == "profile":
                 state["profile"] = item.mode  # the program's choice from here on
             elif item.kind != "end":
+                if item.kind == "path_control":
+                    state["path"].update(item.mode, item.tolerance, state["job"].tolerance)
                 tx.send_message(item)  # non-motion blocks travel on with the moves
         elif isinstance(item, StreamEnd):
             node.emit("job_planned", f"job {item.job}: {item.seq - 1} blocks planned",

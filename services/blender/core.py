@@ -1,0 +1,107 @@
+"""The blender's core (pure): place planned moves on the clock, overlapping each corner
+within the path tolerance (look-ahead: one move), for the process and ``snapcnc plan``.
+
+Path control, as the program and the run set it: the machine's ``tolerance`` and
+``blend`` mode, overridden by the run, then G64 [P] (blend; P the tolerance in mm) and
+G61/G61.1 (exact stop) in the program.  A corner blends when both of its moves were
+programmed in blend mode with a tolerance > 0, within the smaller of their tolerances.  Moves that may be blended are planned with half the top derivative's limit
+(snap for 15 segments, jerk for 7, acceleration for trapezoids), path and axes: that
+derivative is piecewise constant, so two overlapping moves could otherwise add up to
+2·sin(θ/2) of it; halved, any two sum within the limit, and the search bounds the rest.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from motion.profiles import Limits
+from services.blender.superposition import BlendResult, blend
+
+MODES = ("superposition", "none")
+
+
+@dataclass
+class PathControl:
+    """What the program and the run say about blending, as the blocks go by."""
+
+    tolerance: float  # mm
+    mode: str  # superposition | none
+    exact_stop: bool = False  # G61 / G61.1 in effect
+
+    def update(self, mode: str, tolerance: Optional[float], default: float) -> None:
+        """A path_control block: exact_path / exact_stop (G61, G61.1) or blend (G64 [P])."""
+        self.exact_stop = mode != "blend"
+        if mode == "blend":
+            self.tolerance = default if tolerance is None else tolerance
+
+    @property
+    def blending(self) -> bool:
+        return self.mode != "none" and not self.exact_stop and self.tolerance > 0
+
+
+def top_share(limits: Limits, order: int, share: float) -> Limits:
+    """``limits`` with the top derivative of ``order`` scaled by ``share``."""
+    q = list(limits.as_tuple())
+    q[order - 1] *= share
+    return Limits(*q)
+
+
+@dataclass
+class Placed:
+    """A move on the clock: it starts at ``t0``; the motion is final up to ``committed``."""
+
+    t0: float
+    committed: float
+    move: Any
+    order: int
+    line: int
+    payload: Any = None  # what the caller wants back (the process: the move message)
+    corner: Optional[BlendResult] = None  # the blend with the previous move
+
+
+@dataclass
+class _Pending:
+    placed: Placed
+    tolerance: float  # 0 when this move may not be blended with the next
+
+
+class Blender:
+    def __init__(self, path: Limits, axes: list[Limits]) -> None:
+        self.path, self.axes = path, axes
+        self.clock = 0.0  # where the next move starts after an exact stop
+        self.pending: Optional[_Pending] = None
+        self.corners: list[BlendResult] = []
+
+    def add(self, move, order: int, tolerance: float, line: int = 0, payload: Any = None
+            ) -> list[Placed]:
+        """A planned move; ``tolerance`` 0 for an exact stop before it.  Returns the
+        moves now final (the previous one, once its overlap with this one is known)."""
+        out = []
+        prev = self.pending
+        t0, corner = self.clock, None
+        if prev is not None:
+            tol = min(prev.tolerance, tolerance) if prev.tolerance > 0 else 0.0
+            corner = blend(prev.placed.move, move, tol, self.path, self.axes,
+                           min(prev.placed.order, order))
+            self.corners.append(corner)
+            t0 = prev.placed.t0 + prev.placed.move.duration - corner.overlap
+            prev.placed.committed = t0
+            out.append(prev.placed)
+        self.pending = _Pending(Placed(t0, t0 + move.duration, move, order, line, payload,
+                                       corner), tolerance)
+        self.clock = t0 + move.duration
+        return out
+
+    def flush(self) -> list[Placed]:
+        """An exact stop: the pending move ends at rest; the clock moves to its end."""
+        if self.pending is None:
+            return []
+        placed = self.pending.placed
+        self.pending = None
+        placed.committed = placed.t0 + placed.move.duration
+        self.clock = max(self.clock, placed.committed)
+        return [placed]
+
+    def wait(self, seconds: float) -> None:
+        """A dwell after an exact stop."""
+        self.clock += seconds

@@ -1,0 +1,154 @@
+"""The thesis's local blend (§4.4, MOTION.md §4): overlap two moves by the largest time τ
+whose corner deviation is within the tolerance and whose summed motion is within the limits.
+
+During the overlap the position is the sum of both moves' displacements, so every
+derivative of the blended motion is the sum of theirs — evaluated exactly, for lines and
+arcs alike.  τ is limited to move a's deceleration and move b's acceleration: those phases
+never meet inside one move, so a move overlapped at both ends holds too.
+
+Search (bounded): the deviation δ(τ) — the closest approach of the blended path to the
+corner — grows with τ; candidate overlaps on a grid fixed by the window (not by ε, so the
+result grows with ε) bracket δ = ε, refined in vectorized rounds.  Then each limit in turn
+(velocity, acceleration, jerk, snap) lowers τ to the largest feasible value below it: the
+largest feasible grid point, refined towards the infeasible side.  The
+functions of τ are not monotonic (thesis Fig. 11); the grid is what finds the feasible
+stretch below a violation.  A final dense check guards the result.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from motion.profiles import Limits
+
+GRID = 16  # candidate overlaps across the window
+WINDOW_SAMPLES = 32  # samples of the overlap per candidate
+REFINE_ROUNDS = 2  # rounds of 8 candidates: a bracket shrinks 81x (to window/1296)
+FINAL_SAMPLES = 160
+FAMILIES = ("velocity", "acceleration", "jerk", "snap")
+
+
+@dataclass
+class BlendResult:
+    overlap: float  # s
+    deviation: float  # mm, at the chosen overlap
+    window: float  # the largest overlap the phases allow
+    bound: str  # what set the overlap: tolerance, window, or a limit family
+    trace: list[tuple[str, float]] = field(default_factory=list)
+
+
+def phase_times(move) -> tuple[float, float]:
+    """(acceleration time, deceleration time) of a rest-to-rest profile."""
+    d = move.profile.durations
+    mid = len(d) // 2
+    return float(np.sum(d[:mid])), float(np.sum(d[mid + 1:]))
+
+
+class Corner:
+    """Two consecutive moves meeting at a.end == b.start, and the machine's limits."""
+
+    def __init__(self, a, b, path: Limits, axes: list[Limits], order: int) -> None:
+        self.a, self.b = a, b
+        self.order = order
+        self.ta = a.duration
+        self.corner = a.end - a.start  # a's displacement at its end
+        self.window = min(phase_times(a)[1], phase_times(b)[0])
+        names = ("v", "a", "j", "d")[:order]
+        self.limits = np.array([[getattr(path, n)] + [getattr(ax, n) for ax in axes]
+                                for n in names])  # (order, 4): vector, x, y, z
+
+    def states(self, taus: np.ndarray, m: int, nderiv: int) -> np.ndarray:
+        """Blended displacement from the corner and derivatives: (nderiv, 3, K, m)."""
+        x = np.linspace(0.0, 1.0, m)
+        tb = taus[:, None] * x[None, :]
+        ta = self.ta - taus[:, None] + tb
+        da = self.a.displacement(ta.ravel(), nderiv)
+        db = self.b.displacement(tb.ravel(), nderiv)
+        out = da + db
+        out[0] -= self.corner[:, None]
+        return out.reshape(nderiv, 3, len(taus), m)
+
+    def deviation(self, taus: np.ndarray, m: int = WINDOW_SAMPLES) -> np.ndarray:
+        return _deviation(self.states(taus, m, 1))
+
+    def excess(self, taus: np.ndarray, m: int = WINDOW_SAMPLES, upto: int | None = None
+               ) -> np.ndarray:
+        """(orders, K): the worst peak/limit ratio of v, a, … (up to ``upto``) per overlap."""
+        n = self.order if upto is None else upto
+        return self._excess(self.states(taus, m, n + 1), n)
+
+    def both(self, taus: np.ndarray, m: int = WINDOW_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
+        """Deviation and excess from one evaluation."""
+        s = self.states(taus, m, self.order + 1)
+        return _deviation(s), self._excess(s, self.order)
+
+    def _excess(self, s: np.ndarray, n: int) -> np.ndarray:
+        d = s[1:n + 1]  # (n, 3, K, m)
+        mag = np.sqrt(np.einsum("rikm,rikm->rkm", d, d)).max(axis=2)  # (n, K)
+        comp = np.abs(d).max(axis=3)  # (n, 3, K)
+        ratio = mag / self.limits[:n, :1]
+        return np.maximum(ratio, (comp / self.limits[:n, 1:, None]).max(axis=1))
+
+
+def _deviation(s: np.ndarray) -> np.ndarray:
+    p = s[0]
+    return np.sqrt(np.einsum("ikm,ikm->km", p, p)).min(axis=1)
+
+
+def blend(a, b, tolerance: float, path: Limits, axes: list[Limits], order: int
+          ) -> BlendResult:
+    """The overlap for the corner between moves ``a`` and ``b`` (0: exact stop)."""
+    c = Corner(a, b, path, axes, order)
+    if tolerance <= 0 or c.window <= 0:
+        return BlendResult(0.0, 0.0, c.window, "exact stop")
+    grid = c.window * np.arange(1, GRID + 1) / GRID
+    dev, ex = c.both(grid)
+    ok = ex <= 1.0 - 1e-9  # (order, K)
+    # the tolerance: the largest overlap with δ ≤ ε
+    inside = np.flatnonzero(dev <= tolerance)
+    if inside.size == GRID:
+        tau, bound = c.window, "window"
+    else:
+        lo = grid[inside[-1]] if inside.size else 0.0
+        hi = grid[inside[-1] + 1] if inside.size else grid[0]
+        tau = _refine(lambda t: c.deviation(t) <= tolerance, lo, hi)
+        bound = "tolerance"
+    trace = [("deviation", tau)]
+    # each limit in turn lowers τ to its largest feasible value below
+    now = c.excess(np.array([tau]))[:, 0]
+    for r, family in enumerate(FAMILIES[:order]):
+        if now[r] <= 1.0 - 1e-9:
+            continue
+        below = np.flatnonzero(ok[r] & (grid < tau))
+        lo = grid[below[-1]] if below.size else 0.0
+        above = grid[(grid > lo) & (grid <= tau)]
+        hi = above[0] if above.size else tau
+        tau = _refine(lambda t, r=r: c.excess(t, upto=r + 1)[r] <= 1.0 - 1e-9, lo, hi)
+        trace.append((family, tau))
+        bound = family
+        now = c.excess(np.array([tau]))[:, 0]
+    for _ in range(40):  # dense guard: sampling may miss a peak between samples
+        if tau <= 0 or (c.excess(np.array([tau]), FINAL_SAMPLES) <= 1.0 - 1e-9).all():
+            break
+        tau *= 0.97
+        bound = "limits (dense check)"
+    else:
+        tau = 0.0
+    if tau < 1e-12:
+        return BlendResult(0.0, 0.0, c.window, bound, trace)
+    return BlendResult(tau, float(c.deviation(np.array([tau]), FINAL_SAMPLES)[0]), c.window,
+                       bound, trace)
+
+
+def _refine(feasible, lo: float, hi: float) -> float:
+    """The largest τ of [lo, hi] below the first infeasible candidate, ``lo`` being
+    feasible: rounds of 8 candidates evaluated at once (``feasible`` takes an array)."""
+    for _ in range(REFINE_ROUNDS):
+        taus = np.linspace(lo, hi, 9)[1:]
+        ok = feasible(taus)
+        if ok.all():
+            return hi
+        first = int(np.argmin(ok))  # the first infeasible candidate
+        lo, hi = (taus[first - 1] if first else lo), taus[first]
+    return lo
