@@ -71,6 +71,7 @@ class Blender:
         self.clock = 0.0  # where the next move starts after an exact stop
         self.pending: Optional[_Pending] = None
         self.corners: list[BlendResult] = []
+        self.before_end = 0.0  # the end of the move before the pending one
 
     def add(self, move, order: int, tolerance: float, line: int = 0, payload: Any = None
             ) -> list[Placed]:
@@ -85,6 +86,12 @@ class Blender:
                            min(prev.placed.order, order))
             self.corners.append(corner)
             t0 = prev.placed.t0 + prev.placed.move.duration - corner.overlap
+            # never before the move two back has ended: the phases rule that out, and a
+            # picosecond keeps rounding ((t0 + T) - t0 < T) from joining three moves at an
+            # instant
+            if self.before_end > 0:
+                t0 = max(t0, self.before_end + 1e-12 * max(1.0, self.before_end))
+            self.before_end = prev.placed.t0 + prev.placed.move.duration
             prev.placed.committed = t0
             out.append(prev.placed)
         self.pending = _Pending(Placed(t0, t0 + move.duration, move, order, line, payload,
@@ -99,6 +106,7 @@ class Blender:
         placed = self.pending.placed
         self.pending = None
         placed.committed = placed.t0 + placed.move.duration
+        self.before_end = placed.committed
         self.clock = max(self.clock, placed.committed)
         return [placed]
 

@@ -72,6 +72,19 @@ class Corner:
     def deviation(self, taus: np.ndarray, m: int = WINDOW_SAMPLES) -> np.ndarray:
         return _deviation(self.states(taus, m, 1))
 
+    def precise_deviation(self, tau: float) -> float:
+        """The closest approach at one overlap, refined densely around its minimum."""
+        m = FINAL_SAMPLES
+        p = self.states(np.array([tau]), m, 1)[0, :, 0, :]  # (3, m)
+        k = int(np.argmin(np.einsum("im,im->m", p, p)))
+        lo, hi = max(k - 1, 0) / (m - 1), min(k + 1, m - 1) / (m - 1)
+        x = np.linspace(lo, hi, 257)
+        tb = tau * x
+        ta = self.ta - tau + tb
+        q = self.a.displacement(ta, 1)[0] + self.b.displacement(tb, 1)[0]
+        q -= self.corner[:, None]
+        return float(np.sqrt(np.einsum("im,im->m", q, q)).min())
+
     def excess(self, taus: np.ndarray, m: int = WINDOW_SAMPLES, upto: int | None = None
                ) -> np.ndarray:
         """(orders, K): the worst peak/limit ratio of v, a, … (up to ``upto``) per overlap."""
@@ -92,8 +105,14 @@ class Corner:
 
 
 def _deviation(s: np.ndarray) -> np.ndarray:
-    p = s[0]
-    return np.sqrt(np.einsum("ikm,ikm->km", p, p)).min(axis=1)
+    """Closest approach to the corner of the polyline through the samples, per overlap
+    (segments, not points: on a nearly straight corner the path passes between samples)."""
+    p = s[0]  # (3, K, m), relative to the corner
+    a, ab = p[:, :, :-1], np.diff(p, axis=2)
+    den = np.einsum("ikm,ikm->km", ab, ab)
+    t = np.clip(-np.einsum("ikm,ikm->km", a, ab) / np.where(den > 0, den, 1.0), 0.0, 1.0)
+    c = a + ab * t[None]
+    return np.sqrt(np.einsum("ikm,ikm->km", c, c)).min(axis=1)
 
 
 def blend(a, b, tolerance: float, path: Limits, axes: list[Limits], order: int
@@ -114,6 +133,12 @@ def blend(a, b, tolerance: float, path: Limits, axes: list[Limits], order: int
         hi = grid[inside[-1] + 1] if inside.size else grid[0]
         tau = _refine(lambda t: c.deviation(t) <= tolerance, lo, hi)
         bound = "tolerance"
+    if bound == "tolerance":  # the true closest approach must be within ε, not its estimate
+        for _ in range(30):
+            d = c.precise_deviation(tau)
+            if d <= tolerance:
+                break
+            tau *= max(0.5, min(0.9999, (tolerance / d) ** 0.5))
     trace = [("deviation", tau)]
     # each limit in turn lowers τ to its largest feasible value below
     now = c.excess(np.array([tau]))[:, 0]
@@ -137,8 +162,7 @@ def blend(a, b, tolerance: float, path: Limits, axes: list[Limits], order: int
         tau = 0.0
     if tau < 1e-12:
         return BlendResult(0.0, 0.0, c.window, bound, trace)
-    return BlendResult(tau, float(c.deviation(np.array([tau]), FINAL_SAMPLES)[0]), c.window,
-                       bound, trace)
+    return BlendResult(tau, c.precise_deviation(tau), c.window, bound, trace)
 
 
 def _refine(feasible, lo: float, hi: float) -> float:
