@@ -127,3 +127,16 @@ def test_f10_search_reduces_by_deviation_then_limits():
     assert names[0] == "deviation" and len(names) >= 3
     assert all(x > y for x, y in zip(taus, taus[1:]))  # successive reductions
     assert taus[-1] == r.overlap > 0 and r.deviation <= 0.5
+
+
+def test_t1_behaviour_on_the_example_program():
+    """T1's trends on examples/blend.ngc (v̄ 10, ā 50, j̄ 1000, d̄ 5000): the lowest
+    corner speed rises and the cycle time falls with ε; no corner deviates beyond ε."""
+    from benchmarks.blending import table1
+    rows = table1()["rows"]
+    assert rows[0]["min_corner_speed"] == 0 and rows[0]["max_deviation"] == 0
+    for prev, row in zip(rows, rows[1:]):
+        assert row["cycle_time"] < prev["cycle_time"]
+        assert row["min_corner_speed"] >= prev["min_corner_speed"]
+        assert row["max_deviation"] <= row["tolerance"] * (1 + 1e-6)
+        assert row["max_deviation"] >= 0.9 * row["tolerance"]

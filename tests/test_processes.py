@@ -225,3 +225,22 @@ def test_step_count_overflow_fails_the_job_cleanly(endpoint, tmp_path):
     s = json.loads(res.stdout)
     assert not s["completed"] and "exceeds int16" in s["error"]
     assert processes_using(endpoint) == []
+
+
+def test_blended_run_matches_the_offline_plan(endpoint):
+    """Through the process chain with --tolerance 0.1: the same end and cycle time as
+    `snapcnc plan` computes offline (the same cores on both sides)."""
+    res = snapcnc("run", str(EXAMPLES / "blend.ngc"), "--json", "--speed", "max",
+                  "--tolerance", "0.1", env={"SNAPCNC_ENDPOINT": endpoint})
+    assert res.returncode == 0, res.stderr
+    run = json.loads(res.stdout)
+    plan = json.loads(snapcnc("plan", str(EXAMPLES / "blend.ngc"), "--json",
+                              "--tolerance", "0.1").stdout)
+    assert run["cycle_time"] == pytest.approx(plan["cycle_time"], rel=1e-12)
+    stop = json.loads(snapcnc("plan", str(EXAMPLES / "blend.ngc"), "--json",
+                              "--tolerance", "0").stdout)
+    assert run["cycle_time"] < stop["cycle_time"]  # the corners did blend
+    end = np.rint(_programmed_end(EXAMPLES / "blend.ngc") * 160).astype(int)
+    assert [run["final_position"]["steps"][a] for a in "xyz"] == end.tolist()
+    assert run["violations"] == [] and run["completed"]
+    assert processes_using(endpoint) == []

@@ -22,8 +22,8 @@ import numpy as np
 
 from motion.profiles import Limits
 
-GRID = 16  # candidate overlaps across the window
-WINDOW_SAMPLES = 32  # samples of the overlap per candidate
+GRID = 12  # candidate overlaps across the window
+WINDOW_SAMPLES = 16  # samples of the overlap per candidate
 REFINE_ROUNDS = 2  # rounds of 8 candidates: a bracket shrinks 81x (to window/1296)
 FINAL_SAMPLES = 160
 FAMILIES = ("velocity", "acceleration", "jerk", "snap")
@@ -54,20 +54,34 @@ class Corner:
         self.ta = a.duration
         self.corner = a.end - a.start  # a's displacement at its end
         self.window = min(phase_times(a)[1], phase_times(b)[0])
+        # the knots that can fall inside an overlap: a's deceleration, b's acceleration
+        self.knots_a = np.unique(a.profile.knots[a.profile.knots >= self.ta - self.window])
+        self.knots_b = np.unique(b.profile.knots[b.profile.knots <= self.window])
         names = ("v", "a", "j", "d")[:order]
         self.limits = np.array([[getattr(path, n)] + [getattr(ax, n) for ax in axes]
                                 for n in names])  # (order, 4): vector, x, y, z
 
-    def states(self, taus: np.ndarray, m: int, nderiv: int) -> np.ndarray:
-        """Blended displacement from the corner and derivatives: (nderiv, 3, K, m)."""
-        x = np.linspace(0.0, 1.0, m)
-        tb = taus[:, None] * x[None, :]
+    def states(self, taus: np.ndarray, m: int | np.ndarray, nderiv: int) -> np.ndarray:
+        """Blended displacement from the corner and derivatives: (nderiv, 3, K, M); ``m``
+        samples across each overlap, or the fractions to sample at, (M,) or (K, M)."""
+        x = np.linspace(0.0, 1.0, m) if np.isscalar(m) else np.asarray(m)
+        x = np.broadcast_to(x, (len(taus), x.shape[-1]))
+        tb = taus[:, None] * x
         ta = self.ta - taus[:, None] + tb
         da = self.a.displacement(ta.ravel(), nderiv)
         db = self.b.displacement(tb.ravel(), nderiv)
         out = da + db
         out[0] -= self.corner[:, None]
-        return out.reshape(nderiv, 3, len(taus), m)
+        return out.reshape(nderiv, 3, len(taus), x.shape[-1])
+
+    def limit_points(self, taus: np.ndarray, m: int) -> np.ndarray:
+        """Where to check the limits, per overlap (K, m + knots): uniform fractions and
+        every knot of both profiles inside the overlap (piecewise-polynomial peaks sit
+        there or between, where the uniform samples are)."""
+        ka = (self.knots_a[None, :] - (self.ta - taus[:, None])) / taus[:, None]
+        kb = self.knots_b[None, :] / taus[:, None]
+        uniform = np.broadcast_to(np.linspace(0.0, 1.0, m), (len(taus), m))
+        return np.clip(np.concatenate((uniform, ka, kb), axis=1), 0.0, 1.0)
 
     def deviation(self, taus: np.ndarray, m: int = WINDOW_SAMPLES) -> np.ndarray:
         return _deviation(self.states(taus, m, 1))
@@ -89,12 +103,28 @@ class Corner:
                ) -> np.ndarray:
         """(orders, K): the worst peak/limit ratio of v, a, … (up to ``upto``) per overlap."""
         n = self.order if upto is None else upto
-        return self._excess(self.states(taus, m, n + 1), n)
+        return self._excess(self.states(taus, self.limit_points(taus, m), n + 1), n)
 
     def both(self, taus: np.ndarray, m: int = WINDOW_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
         """Deviation and excess from one evaluation."""
-        s = self.states(taus, m, self.order + 1)
-        return _deviation(s), self._excess(s, self.order)
+        s = self.states(taus, self.limit_points(taus, m), self.order + 1)
+        return _deviation(s[:, :, :, :m]), self._excess(s, self.order)
+
+    def final_excess(self, tau: float) -> float:
+        """The worst peak/limit ratio at one overlap: uniform samples, every knot of both
+        profiles inside the overlap, and a fine window around each derivative's worst."""
+        taus = np.array([tau])
+        x = np.unique(self.limit_points(taus, FINAL_SAMPLES)[0])
+        d = self.states(taus, x, self.order + 1)[1:, :, 0, :]  # (order, 3, m)
+        ratio = np.maximum(np.linalg.norm(d, axis=1) / self.limits[:, :1],
+                           (np.abs(d) / self.limits[:, 1:, None]).max(axis=1))  # (order, m)
+        step = 2.0 / FINAL_SAMPLES
+        around = np.unique(np.clip(x[ratio.argmax(axis=1)][:, None]
+                                   + np.linspace(-step, step, 33)[None, :], 0, 1))
+        d = self.states(taus, around, self.order + 1)[1:, :, 0, :]
+        fine = np.maximum(np.linalg.norm(d, axis=1) / self.limits[:, :1],
+                          (np.abs(d) / self.limits[:, 1:, None]).max(axis=1))
+        return float(max(ratio.max(), fine.max()))
 
     def _excess(self, s: np.ndarray, n: int) -> np.ndarray:
         d = s[1:n + 1]  # (n, 3, K, m)
@@ -147,32 +177,38 @@ def blend(a, b, tolerance: float, path: Limits, axes: list[Limits], order: int
             continue
         below = np.flatnonzero(ok[r] & (grid < tau))
         lo = grid[below[-1]] if below.size else 0.0
-        above = grid[(grid > lo) & (grid <= tau)]
-        hi = above[0] if above.size else tau
-        tau = _refine(lambda t, r=r: c.excess(t, upto=r + 1)[r] <= 1.0 - 1e-9, lo, hi)
+        above = grid[grid > lo]
+        hi = above[0] if above.size else c.window
+        # candidates fixed by the grid (not by τ), so the result grows with the tolerance
+        tau = _refine(lambda t, r=r: c.excess(t, upto=r + 1)[r] <= 1.0 - 1e-9, lo, hi,
+                      below_of=tau)
         trace.append((family, tau))
         bound = family
         now = c.excess(np.array([tau]))[:, 0]
-    for _ in range(40):  # dense guard: sampling may miss a peak between samples
-        if tau <= 0 or (c.excess(np.array([tau]), FINAL_SAMPLES) <= 1.0 - 1e-9).all():
-            break
-        tau *= 0.97
-        bound = "limits (dense check)"
-    else:
-        tau = 0.0
+    if tau > 0 and c.final_excess(tau) > 1.0 - 1e-9:
+        # the dense check found a peak the search missed: down a ladder fixed by the
+        # window (not by τ, so the result still grows with the tolerance)
+        ladder = c.window * 0.98 ** np.arange(1, 400)
+        for step in ladder[ladder < tau]:
+            if c.final_excess(step) <= 1.0 - 1e-9:
+                tau, bound = float(step), "limits (dense check)"
+                break
+        else:
+            tau = 0.0
     if tau < 1e-12:
         return BlendResult(0.0, 0.0, c.window, bound, trace)
     return BlendResult(tau, c.precise_deviation(tau), c.window, bound, trace)
 
 
-def _refine(feasible, lo: float, hi: float) -> float:
-    """The largest τ of [lo, hi] below the first infeasible candidate, ``lo`` being
-    feasible: rounds of 8 candidates evaluated at once (``feasible`` takes an array)."""
+def _refine(feasible, lo: float, hi: float, below_of: float = np.inf) -> float:
+    """The largest candidate of [lo, hi] (and below ``below_of``) before the first
+    infeasible one, ``lo`` being feasible: rounds of 8 candidates evaluated at once
+    (``feasible`` takes an array).  The candidates depend on lo and hi only."""
     for _ in range(REFINE_ROUNDS):
         taus = np.linspace(lo, hi, 9)[1:]
-        ok = feasible(taus)
+        ok = feasible(taus) & (taus < below_of)
         if ok.all():
             return hi
-        first = int(np.argmin(ok))  # the first infeasible candidate
+        first = int(np.argmin(ok))  # the first infeasible (or too large) candidate
         lo, hi = (taus[first - 1] if first else lo), taus[first]
     return lo

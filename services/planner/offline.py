@@ -37,7 +37,7 @@ class PlannedBlock:
 class Plan:
     blocks: list[PlannedBlock] = field(default_factory=list)
     moves: list[TimedMove] = field(default_factory=list)
-    corners: list = field(default_factory=list)  # BlendResult per corner, with its line
+    corners: list = field(default_factory=list)  # (line, t0 of the move after, BlendResult)
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
     cycle_time: float = 0.0
     path_length: float = 0.0
@@ -49,6 +49,17 @@ class Plan:
             traj.append(m)
         traj.hold_until(self.cycle_time)
         return traj
+
+    def corner_speeds(self, samples: int = 400) -> list[float]:
+        """The lowest speed through each corner (0 at an exact stop)."""
+        traj, out = self.trajectory(), []
+        for _, t0, corner in self.corners:
+            if corner.overlap <= 0:
+                out.append(0.0)
+                continue
+            t = np.linspace(t0, t0 + corner.overlap, samples)
+            out.append(float(np.linalg.norm(traj.evaluate(t, 2)[1], axis=0).min()))
+        return out
 
     def samples(self, rate: float) -> tuple[np.ndarray, np.ndarray]:
         """Times 0, 1/rate, … up to the cycle time, and exact (5, 3, N) states there."""
@@ -85,7 +96,7 @@ def plan_program(text: str, cfg: MachineConfig, profile: str | None = None,
                                             p.move.duration, abs(p.move.profile.peak_velocity),
                                             p.payload[1], p.t0))
             if p.corner is not None:
-                plan.corners.append((p.line, p.corner))
+                plan.corners.append((p.line, p.t0, p.corner))
 
     for block in Interpreter(text, Options(file=file, origin=tuple(origin))).blocks():
         if isinstance(block, b.ProfileChoice):
