@@ -73,3 +73,22 @@ def test_an_infeasible_block_names_its_line():
 def test_plan_reports_gcode_errors():
     res = snapcnc("plan", "/nonexistent.ngc")
     assert res.returncode == 1 and "cannot read" in res.stderr
+
+
+def test_check_summarises_valid_programs_with_the_planned_time():
+    res = snapcnc("check", str(EXAMPLES / "arcs.ngc"), "--json")
+    assert res.returncode == 0, res.stderr
+    (out,) = json.loads(res.stdout)
+    assert out["valid"] and out["arcs"] == 5 and out["moves"] == 3
+    plan = plan_program((EXAMPLES / "arcs.ngc").read_text(), CFG)
+    assert out["estimated_time"] == pytest.approx(plan.cycle_time, rel=1e-12)
+    assert out["length"] == pytest.approx(plan.path_length, rel=1e-9)
+
+
+def test_check_reports_every_error_and_fails(tmp_path):
+    bad = tmp_path / "bad.ngc"
+    bad.write_text("G1 X1\nG0 X1 Q2\nG0 X2\n")
+    res = snapcnc("check", str(bad))
+    assert res.returncode == 1
+    assert res.stderr.splitlines() == [f"{bad}:1:1: Cannot do g1 with zero feed rate",
+                                       f"{bad}:2:7: Q word with no g code that uses it"]

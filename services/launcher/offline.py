@@ -69,18 +69,30 @@ def cmd_check(args: argparse.Namespace) -> int:
             for e in errors:
                 print(e, file=sys.stderr)
         bbox = summary.bbox
+        estimate = None if errors else _estimate(text, name, args)
         results.append({"program": name, "valid": not errors, "errors": errors,
                         "blocks": summary.blocks, "moves": summary.moves,
                         "arcs": summary.arcs, "length": summary.length,
-                        "dwell": summary.dwell, "bbox": bbox})
+                        "dwell": summary.dwell, "bbox": bbox, "estimated_time": estimate})
         if not errors and not args.json:
             box = ("" if bbox is None else " box " + " ".join(
                 f"{a}[{lo:.3f}, {hi:.3f}]" for a, lo, hi in zip("XYZ", *bbox)))
+            time_ = "" if estimate is None else f", about {estimate:.2f} s"
             print(f"{name}: ok, {summary.blocks} blocks ({summary.moves} lines, "
-                  f"{summary.arcs} arcs), path {summary.length:.3f} mm{box}")
+                  f"{summary.arcs} arcs), path {summary.length:.3f} mm{box}{time_}")
     if args.json:
         print(json.dumps(results, indent=1))
     return status
+
+
+def _estimate(text: str, name: str, args: argparse.Namespace) -> float | None:
+    """The planned cycle time on the machine (None when a block cannot be planned)."""
+    from services.planner.offline import PlanError, plan_program
+    try:
+        return plan_program(text, load_machine(getattr(args, "machine", None)),
+                            file=name).cycle_time
+    except PlanError:
+        return None
 
 
 def _read(path: str) -> str | None:
