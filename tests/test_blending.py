@@ -69,6 +69,16 @@ def _evaluate(placed, t, nderiv=5):
     return out
 
 
+def _closest(placed, point, t0, t1):
+    """The blended path's closest approach to ``point`` over [t0, t1]: dense samples, then
+    a fine window around the nearest (near a 1° corner the distance is V-shaped in time)."""
+    t = np.linspace(t0, t1, 4000)
+    d = np.linalg.norm(_evaluate(placed, t, 1)[0] - point[:, None], axis=0)
+    i = int(np.argmin(d))
+    fine = np.linspace(t[max(i - 1, 0)], t[min(i + 1, len(t) - 1)], 4001)
+    return float(np.linalg.norm(_evaluate(placed, fine, 1)[0] - point[:, None], axis=0).min())
+
+
 spec = st.lists(st.tuples(st.floats(-2, 2).map(lambda e: 10.0 ** e), st.floats(1, 179),
                           st.booleans()), min_size=2, max_size=5)
 scale = st.floats(-0.5, 0.5).map(lambda e: 10.0 ** e)
@@ -97,8 +107,7 @@ def test_property_blends_hold_tolerance_and_limits(spec, order, tol, scales, axi
     for c, corner, nxt in zip(blender.corners, corners, placed[1:]):
         if c.overlap == 0:
             continue
-        tw = np.linspace(nxt.t0, nxt.t0 + c.overlap, 4000)
-        dev = np.linalg.norm(_evaluate(placed, tw, 1)[0] - corner[:, None], axis=0).min()
+        dev = _closest(placed, corner, nxt.t0, nxt.t0 + c.overlap)
         assert dev <= tol * (1 + 1e-6)
         if c.bound == "tolerance":
             assert dev >= 0.9 * tol

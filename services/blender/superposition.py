@@ -23,9 +23,13 @@ import numpy as np
 from motion.profiles import Limits
 
 GRID = 12  # candidate overlaps across the window
-WINDOW_SAMPLES = 16  # samples of the overlap per candidate
+WINDOW_SAMPLES = 16  # samples of the overlap per candidate (limits; plus every knot)
+DEVIATION_WINDOW = 48  # samples of the overlap per candidate (position only: cheap)
 REFINE_ROUNDS = 2  # rounds of 8 candidates: a bracket shrinks 81x (to window/1296)
-FINAL_SAMPLES = 160
+FINAL_SAMPLES = 96  # limit checks: plus every knot, and fine windows around the worst
+DEVIATION_SAMPLES = 240  # the exact closest approach: then a fine window at the nearest
+ROOT_MARGIN = 1e-3  # the deviation lands in [ε(1 - 2e-3), ε(1 - 1e-3)]: the margin covers
+# what the sampled closest approach may miss
 FAMILIES = ("velocity", "acceleration", "jerk", "snap")
 
 
@@ -83,15 +87,15 @@ class Corner:
         uniform = np.broadcast_to(np.linspace(0.0, 1.0, m), (len(taus), m))
         return np.clip(np.concatenate((uniform, ka, kb), axis=1), 0.0, 1.0)
 
-    def deviation(self, taus: np.ndarray, m: int = WINDOW_SAMPLES) -> np.ndarray:
+    def deviation(self, taus: np.ndarray, m: int = DEVIATION_WINDOW) -> np.ndarray:
         return _deviation(self.states(taus, m, 1))
 
     def precise_deviation(self, tau: float) -> float:
         """The closest approach at one overlap, refined densely around its minimum."""
-        m = FINAL_SAMPLES
+        m = DEVIATION_SAMPLES
         p = self.states(np.array([tau]), m, 1)[0, :, 0, :]  # (3, m)
         k = int(np.argmin(np.einsum("im,im->m", p, p)))
-        lo, hi = max(k - 1, 0) / (m - 1), min(k + 1, m - 1) / (m - 1)
+        lo, hi = max(k - 2, 0) / (m - 1), min(k + 2, m - 1) / (m - 1)
         x = np.linspace(lo, hi, 257)
         tb = tau * x
         ta = self.ta - tau + tb
@@ -152,8 +156,7 @@ def blend(a, b, tolerance: float, path: Limits, axes: list[Limits], order: int
     if tolerance <= 0 or c.window <= 0:
         return BlendResult(0.0, 0.0, c.window, "exact stop")
     grid = c.window * np.arange(1, GRID + 1) / GRID
-    dev, ex = c.both(grid)
-    ok = ex <= 1.0 - 1e-9  # (order, K)
+    dev, ok = c.deviation(grid), c.excess(grid) <= 1.0 - 1e-9  # (K,), (order, K)
     # the tolerance: the largest overlap with δ ≤ ε
     inside = np.flatnonzero(dev <= tolerance)
     if inside.size == GRID:
@@ -163,12 +166,10 @@ def blend(a, b, tolerance: float, path: Limits, axes: list[Limits], order: int
         hi = grid[inside[-1] + 1] if inside.size else grid[0]
         tau = _refine(lambda t: c.deviation(t) <= tolerance, lo, hi)
         bound = "tolerance"
+    known = None  # (τ, its exact deviation)
     if bound == "tolerance":  # the true closest approach must be within ε, not its estimate
-        for _ in range(30):
-            d = c.precise_deviation(tau)
-            if d <= tolerance:
-                break
-            tau *= max(0.5, min(0.9999, (tolerance / d) ** 0.5))
+        tau, d = _exact_root(c, tau, tolerance * (1 - ROOT_MARGIN))
+        known = (tau, d)
     trace = [("deviation", tau)]
     # each limit in turn lowers τ to its largest feasible value below
     now = c.excess(np.array([tau]))[:, 0]
@@ -197,7 +198,57 @@ def blend(a, b, tolerance: float, path: Limits, axes: list[Limits], order: int
             tau = 0.0
     if tau < 1e-12:
         return BlendResult(0.0, 0.0, c.window, bound, trace)
-    return BlendResult(tau, c.precise_deviation(tau), c.window, bound, trace)
+    deviation = known[1] if known and known[0] == tau else c.precise_deviation(tau)
+    return BlendResult(tau, deviation, c.window, bound, trace)
+
+
+def _exact_root(c: Corner, tau: float, tolerance: float) -> tuple[float, float]:
+    """The overlap whose exact deviation is just within ε (to 1e-4 of ε, or the window),
+    starting from the estimate ``tau``: bracket it, then regula falsi (Illinois); bounded.
+    Returns (τ, its exact deviation ≤ ε)."""
+    d = c.precise_deviation(tau)
+    if d <= tolerance:
+        lo, d_lo = tau, d
+        if tolerance - d <= ROOT_MARGIN * tolerance:
+            return lo, d_lo
+        hi = min(c.window, tau * 1.02 * (tolerance / max(d, 1e-300)) ** 0.5)
+        d_hi = c.precise_deviation(hi)
+        for _ in range(8):
+            if d_hi > tolerance:
+                break
+            if hi >= c.window:
+                return hi, d_hi
+            lo, d_lo = hi, d_hi
+            hi = min(c.window, hi * 1.5)
+            d_hi = c.precise_deviation(hi)
+        else:
+            return lo, d_lo
+    else:
+        hi, d_hi = tau, d
+        lo = tau * tolerance / d
+        d_lo = c.precise_deviation(lo)
+        for _ in range(8):
+            if d_lo <= tolerance:
+                break
+            hi, d_hi, lo = lo, d_lo, lo * 0.5
+            d_lo = c.precise_deviation(lo)
+        else:
+            return 0.0, 0.0
+    f_lo, f_hi = d_lo - tolerance, d_hi - tolerance
+    for _ in range(12):
+        if -f_lo <= ROOT_MARGIN * tolerance:
+            break
+        mid = lo - f_lo * (hi - lo) / (f_hi - f_lo)
+        if not lo < mid < hi:
+            mid = 0.5 * (lo + hi)
+        d = c.precise_deviation(mid)
+        if d <= tolerance:
+            lo, f_lo, d_lo = mid, d - tolerance, d
+            f_hi *= 0.5  # Illinois: do not let the far end stall the bracket
+        else:
+            hi, f_hi = mid, d - tolerance
+            f_lo *= 0.5
+    return lo, d_lo
 
 
 def _refine(feasible, lo: float, hi: float, below_of: float = np.inf) -> float:
