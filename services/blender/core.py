@@ -11,7 +11,7 @@ derivative is piecewise constant, so two overlapping moves could otherwise add u
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Optional
 
 from motion.profiles import Limits

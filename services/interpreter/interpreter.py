@@ -642,9 +642,7 @@ class Interpreter:
             else:
                 self.skip_branch(top, src)
         elif kw == "endif":
-            if top is None or top.kind != "if" or top.label != label:
-                raise GCodeError("flow", f"o{label} endif without a matching if", column=col,
-                                 fatal=True)
+            self._expect(top, "if", label, kw, col)
             self.stack.pop()
         elif kw == "while":
             self.while_(ow, top, src)
@@ -656,20 +654,11 @@ class Interpreter:
             else:
                 self.skip_to(label, ("endrepeat",), src)
         elif kw == "endwhile":
-            if top is None or top.kind != "while" or top.label != label:
-                raise GCodeError("flow", f"o{label} endwhile without a matching while",
-                                 column=col, fatal=True)
+            self._expect(top, "while", label, kw, col)
             self.cursor = top.resume  # back to the while line, which tests again
         elif kw == "endrepeat":
-            if top is None or top.kind != "repeat" or top.label != label:
-                raise GCodeError("flow", f"o{label} endrepeat without a matching repeat",
-                                 column=col, fatal=True)
-            self._iterate(top, col)
-            top.count -= 1
-            if top.count >= 1:
-                self.cursor = top.resume
-            else:
-                self.stack.pop()
+            self._expect(top, "repeat", label, kw, col)
+            self._repeat_again(top, col)
         elif kw in ("break", "continue"):
             self.break_continue(kw, label, col, src)
 
@@ -712,15 +701,25 @@ class Interpreter:
         elif loop.kind == "while":
             self.cursor = loop.resume
         elif loop.kind == "repeat":
-            self._iterate(loop, col)
-            loop.count -= 1
-            if loop.count >= 1:
-                self.cursor = loop.resume
-            else:
-                self.stack.pop()
+            if not self._repeat_again(loop, col):
                 self.skip_to(label, ("endrepeat",), src)
         else:  # do: go to its closing while, which tests
             self.skip_to(label, ("while",), src, land_on=True)
+
+    def _expect(self, top: Frame | None, kind: str, label: str, kw: str, col: int) -> None:
+        if top is None or top.kind != kind or top.label != label:
+            raise GCodeError("flow", f"o{label} {kw} without a matching {kind}", column=col,
+                             fatal=True)
+
+    def _repeat_again(self, loop: Frame, col: int) -> bool:
+        """Count a pass of a repeat loop: back to its body, or out (popped) when done."""
+        self._iterate(loop, col)
+        loop.count -= 1
+        if loop.count >= 1:
+            self.cursor = loop.resume
+            return True
+        self.stack.pop()
+        return False
 
     def _iterate(self, loop: Frame, col: int) -> None:
         loop.iterations += 1
