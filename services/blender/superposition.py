@@ -82,8 +82,9 @@ class Corner:
         """Where to check the limits, per overlap (K, m + knots): uniform fractions and
         every knot of both profiles inside the overlap (piecewise-polynomial peaks sit
         there or between, where the uniform samples are)."""
-        ka = (self.knots_a[None, :] - (self.ta - taus[:, None])) / taus[:, None]
-        kb = self.knots_b[None, :] / taus[:, None]
+        safe = np.where(taus > 0, taus, 1.0)[:, None]  # an empty overlap has no knots in it
+        ka = (self.knots_a[None, :] - (self.ta - taus[:, None])) / safe
+        kb = self.knots_b[None, :] / safe
         uniform = np.broadcast_to(np.linspace(0.0, 1.0, m), (len(taus), m))
         return np.clip(np.concatenate((uniform, ka, kb), axis=1), 0.0, 1.0)
 
@@ -172,8 +173,10 @@ def blend(a, b, tolerance: float, path: Limits, axes: list[Limits], order: int
         known = (tau, d)
     trace = [("deviation", tau)]
     # each limit in turn lowers τ to its largest feasible value below
-    now = c.excess(np.array([tau]))[:, 0]
+    now = c.excess(np.array([tau]))[:, 0] if tau > 0 else np.zeros(order)
     for r, family in enumerate(FAMILIES[:order]):
+        if tau <= 0:
+            break  # an exact stop: nothing left to check
         if now[r] <= 1.0 - 1e-9:
             continue
         below = np.flatnonzero(ok[r] & (grid < tau))
@@ -185,7 +188,7 @@ def blend(a, b, tolerance: float, path: Limits, axes: list[Limits], order: int
                       below_of=tau)
         trace.append((family, tau))
         bound = family
-        now = c.excess(np.array([tau]))[:, 0]
+        now = c.excess(np.array([tau]))[:, 0] if tau > 0 else np.zeros(order)
     if tau > 0 and c.final_excess(tau) > 1.0 - 1e-9:
         # the dense check found a peak the search missed: down a ladder fixed by the
         # window (not by τ, so the result still grows with the tolerance)
