@@ -244,3 +244,38 @@ def test_blended_run_matches_the_offline_plan(endpoint):
     assert [run["final_position"]["steps"][a] for a in "xyz"] == end.tolist()
     assert run["violations"] == [] and run["completed"]
     assert processes_using(endpoint) == []
+
+
+def test_an_error_part_way_ends_the_job_at_that_line(endpoint):
+    """validate: false streams at once; the blocks before the error run, then the job
+    ends with the error, and the machine is ready for the next program."""
+    up = _start(["services.launcher", "up"], endpoint)
+    try:
+        with Node("observer", CFG, endpoint) as node:
+            reports, errors = [], []
+
+            def on_event(sample):
+                msg = messages.decode(sample.payload.to_bytes(), (JobReport, Event))
+                (reports if isinstance(msg, JobReport) else errors).append(msg)
+            node.subscribe(keys.events_any(CFG.name), on_event)
+            node.wait_alive(keys.PROCESSES, 30)
+            time.sleep(0.5)
+            text = "G21 G90\nG1 X5 F600\nG1 Y5\nG1 X[1/0]\nG1 X0\n"
+            node.request("interpreter", "load", LoadProgram(7, "bad.ngc", text, "snap", 0.0))
+            deadline = time.monotonic() + 30
+            while not reports:
+                assert time.monotonic() < deadline and up.poll() is None
+                time.sleep(0.05)
+            rep = reports[0]
+            assert not rep.completed and "bad.ngc:4:" in rep.error
+            assert "Attempt to divide by zero" in rep.error
+            assert rep.final_steps == [800, 800, 0]  # X5 Y5 ran; nothing after line 4
+            assert any(e.process == "interpreter" and e.line == 4 for e in errors)
+            ok = node.request("interpreter", "load", LoadProgram(8, "ok.ngc", "G0 X1\n",
+                                                                  speed=0.0))
+            assert ok.ok
+    finally:
+        up.send_signal(signal.SIGINT)
+        up.communicate(timeout=20)
+    assert up.returncode == 0
+    assert processes_using(endpoint) == []

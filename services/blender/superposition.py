@@ -27,7 +27,7 @@ WINDOW_SAMPLES = 16  # samples of the overlap per candidate (limits; plus every 
 DEVIATION_WINDOW = 48  # samples of the overlap per candidate (position only: cheap)
 REFINE_ROUNDS = 2  # rounds of 8 candidates: a bracket shrinks 81x (to window/1296)
 FINAL_SAMPLES = 96  # limit checks: plus every knot, and fine windows around the worst
-DEVIATION_SAMPLES = 240  # the exact closest approach: then a fine window at the nearest
+DEVIATION_SAMPLES = 96  # the exact closest approach: then a fine window at the nearest
 ROOT_MARGIN = 1e-3  # the deviation lands in [ε(1 - 2e-3), ε(1 - 1e-3)]: the margin covers
 # what the sampled closest approach may miss
 FAMILIES = ("velocity", "acceleration", "jerk", "snap")
@@ -97,7 +97,7 @@ class Corner:
         p = self.states(np.array([tau]), m, 1)[0, :, 0, :]  # (3, m)
         k = int(np.argmin(np.einsum("im,im->m", p, p)))
         lo, hi = max(k - 2, 0) / (m - 1), min(k + 2, m - 1) / (m - 1)
-        x = np.linspace(lo, hi, 257)
+        x = np.linspace(lo, hi, 129)
         tb = tau * x
         ta = self.ta - tau + tb
         q = self.a.displacement(ta, 1)[0] + self.b.displacement(tb, 1)[0]
