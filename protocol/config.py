@@ -6,8 +6,9 @@ Defaults: Table 2 limits (50 mm/s, 1500 mm/s², 5000 mm/s³, 60000 mm/s⁴, tole
 0.1 mm), 1600 steps/rev on 10 mm/rev screws (6.25 µm a step), T_s = 125 µs, a 512-entry
 step buffer, 400-line quadrature encoders on X and Y.
 
-The link to the coprocessor: step frames of ``frame_entries`` (16 ms) in real time and
-``fast_frame_entries`` (256 ms) at ``--speed max``; ``link_frames`` frames may wait in
+The link to the coprocessor: step frames of ``frame_entries`` (16 ms) in real time,
+that many times more at ``--speed FACTOR``, and ``fast_frame_entries`` (256 ms) at
+``--speed max``; ``link_frames`` frames may wait in
 the coprocessor's receive FIFO ahead of the ring, so a bus round trip (0.2-0.8 ms
 measured here) does not stall the ring.  In real time that adds at most
 link_frames × frame_entries × T_s = 64 ms of lag behind the 64 ms ring.
@@ -96,9 +97,13 @@ class MachineConfig:
         return 4 * self.data["encoders"]["lines"] / self.data["axes"][axis]["screw_lead"]
 
     def frame_entries(self, speed: float) -> int:
-        """Entries per step frame: small in real time (lag), large at full speed (rate)."""
+        """Entries per step frame: small in real time (lag), large at full speed (rate);
+        a clock ``speed`` times real time gets frames ``speed`` times larger, so the link
+        holds the same wall time."""
         m = self.data["machine"]
-        return m["fast_frame_entries"] if speed <= 0 else m["frame_entries"]
+        if speed <= 0:
+            return m["fast_frame_entries"]
+        return min(m["fast_frame_entries"], m["frame_entries"] * max(1, math.ceil(speed)))
 
     def frame_window(self, speed: float) -> int:
         """Step frames in flight: the ring's worth plus the link FIFO ahead of it."""
