@@ -1,4 +1,4 @@
-"""Arcs and helices with every limit held on the true 3-D motion (MOTION.md §3).
+"""Arcs and helices with every limit held on the true 3-D motion (snap-limited thesis §4.2).
 
 The path is planned by arc length s.  In the helix's moving frame — τ the circle's
 tangent, ρ the outward radial, n the axis — with radius r, angular rate k = θ/L per unit

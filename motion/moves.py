@@ -1,4 +1,4 @@
-"""Straight 3-D moves with path and per-axis limits (snap-limited thesis §4.1, MOTION.md §2).
+"""Straight 3-D moves with path and per-axis limits (snap-limited thesis §4.1).
 
 The 1-D profile is planned along the path length s and axis i sits at start_i + û_i·s(t);
 this equals the seed's principal-axis construction (eqs. 4.2-4.8) and is simpler.

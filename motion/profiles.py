@@ -1,4 +1,4 @@
-"""Rest-to-rest 1-D profiles of order 2, 3 and 4 (snap-limited thesis ch. 3, MOTION.md §1).
+"""Rest-to-rest 1-D profiles of order 2, 3 and 4 (snap-limited thesis ch. 3).
 
 A profile is defined by a square wave in its highest limited derivative (acceleration,
 jerk or snap).  The period formulas give the piece durations; the polynomial is then built

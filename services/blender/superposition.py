@@ -1,4 +1,4 @@
-"""The thesis's local blend (§4.4, MOTION.md §4): overlap two moves by the largest time τ
+"""The thesis's local blend (§4.4): overlap two moves by the largest time τ
 whose corner deviation is within the tolerance and whose summed motion is within the limits.
 
 During the overlap the position is the sum of both moves' displacements, so every
