@@ -1,5 +1,5 @@
 """Writes examples/butterfly.ngc and examples/pocket.ngc (the programs of the thesis's
-T3 and T4, which the thesis does not publish): ``python examples/generate.py``.
+Tables 3 and 4, which it does not publish): ``python examples/generate.py``.
 
 butterfly: Fay's butterfly curve r = e^cos t − 2 cos 4t − sin⁵(t/12), scaled to about
 80 mm across, as arcs through consecutive triples of points: arcs of many radii.
