@@ -593,9 +593,7 @@ class Interpreter:
         label, kw, col = ow.label, ow.keyword, ow.column
         top = self.stack[-1] if self.stack else None
         if kw == "sub":
-            if label in self.subs and self.subs[label] != self.cursor:
-                pass  # redefinition: the later one wins, as LinuxCNC does
-            self.subs[label] = self.cursor
+            self.subs[label] = self.cursor  # a redefinition wins, as in LinuxCNC
             self.skip_to(label, ("endsub",), src, forbid_sub=True)
         elif kw == "endsub" or kw == "return":
             frame = self._pop_to(label, kw, col)

@@ -93,10 +93,11 @@ def start(node: Node) -> Callable[[], None]:
             except Exception as exc:  # a bug fails the job, never the process
                 node.report(f"job {msg.job}: internal error: {exc!r}\n"
                             f"{traceback.format_exc()}", job=msg.job)
-                try:
+                try:  # end the stream, so that nothing downstream waits for it
                     sender.finish(f"interpreter: internal error: {exc!r}")
-                except Exception:
-                    pass
+                except Exception as again:
+                    node.report(f"job {msg.job}: could not end the stream: {again!r}",
+                                job=msg.job)
             finally:
                 busy.release()
 
