@@ -1,14 +1,14 @@
 """Interpreter adapter: ``cmd/load`` starts a job; blocks stream lazily to the planner.
 
 Blocks go out as the program is interpreted, under the credit window, so the first block
-of a long program is out at once.  An error part-way ends the stream with the error (the
+of a long program is out at once.  Programs loaded while one streams wait their turn (up
+to eight), so a script may send the next one as soon as a job report arrives.  An error part-way ends the stream with the error (the
 blocks before it are valid, as in LinuxCNC); ``validate: true`` interprets the whole program
 first and refuses it, with the first error, before anything is sent.
 """
 from __future__ import annotations
 
 import queue
-import threading
 import traceback
 from typing import Callable
 
@@ -21,6 +21,7 @@ from services.interpreter.errors import GCodeError
 from services.interpreter.interpreter import Interpreter, Options
 
 WINDOW = 64
+QUEUED = 8  # programs accepted while one streams
 
 
 def _options(msg: LoadProgram) -> Options:
@@ -40,8 +41,7 @@ def validate(msg: LoadProgram) -> None:
 
 def start(node: Node) -> Callable[[], None]:
     sender = StreamSender(node, "blocks", WINDOW)
-    busy = threading.Lock()
-    jobs: queue.Queue = queue.Queue()
+    jobs: queue.Queue = queue.Queue(maxsize=QUEUED)
 
     def load(payload: bytes) -> Reply:
         msg = messages.decode(payload, LoadProgram)
@@ -56,9 +56,10 @@ def start(node: Node) -> Callable[[], None]:
                                 "(0 = as fast as possible)", field="speed")
         if msg.validate:
             validate(msg)
-        if not busy.acquire(blocking=False):
-            raise ProtocolError("refused", "a program is still streaming")
-        jobs.put(msg)
+        try:  # one program streams at a time; the next ones wait their turn
+            jobs.put_nowait(msg)
+        except queue.Full:
+            raise ProtocolError("refused", f"{QUEUED} programs are already waiting") from None
         node.stats["programs"] = node.stats.get("programs", 0) + 1
         return Reply(True, {"job": msg.job, "lines": msg.text.count("\n") + 1})
 
@@ -98,7 +99,6 @@ def start(node: Node) -> Callable[[], None]:
                 except Exception as again:
                     node.report(f"job {msg.job}: could not end the stream: {again!r}",
                                 job=msg.job)
-            finally:
-                busy.release()
+
 
     return loop
