@@ -15,9 +15,8 @@ bisect for the largest tangential limits whose bounds on |v|, |a|, |j|, |d| fit.
 bounds are rigorous — τ, ρ, n are orthonormal, |T| = |τ| = 1, and the 1-D profile never
 exceeds its own limits — so they verify the true vector magnitudes, and through them
 every axis component, since each moving axis's limits are folded into the arc's.  The
-exact sampler :func:`peak_values` checks the same independently (tests, ``plan
---verify``); :func:`limit_scale` turns any excess into a uniform time scaling, which
-scales derivative r by α^r exactly.  Every loop is bounded.
+exact sampler :func:`peak_values` checks the same independently (the tests).  Every loop
+is bounded.
 """
 from __future__ import annotations
 
@@ -293,16 +292,3 @@ def peak_values(move, order: int, limits: list[float] | None = None,
                          0.0, knots[-1])
             peaks[1:] = np.maximum(peaks[1:], frame_magnitudes(move, tt, order).max(axis=1))
     return peaks
-
-
-def limit_scale(move, order: int, lim: Limits) -> float:
-    """The time-scale factor α ≤ 1 that brings every exact peak within ``lim`` (the
-    arc's limits, into which every moving axis's limits are folded: a component never
-    exceeds the magnitude, so this holds each axis too)."""
-    limits = list(lim.as_tuple()[:order])
-    peaks = peak_values(move, order, limits)
-    alpha = 1.0
-    for r, (peak, limit) in enumerate(zip(peaks, limits)):
-        if peak > limit * (1 - 1e-9):
-            alpha = min(alpha, (limit * (1 - 1e-9) / peak) ** (1.0 / (r + 1)))
-    return alpha

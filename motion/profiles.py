@@ -34,9 +34,6 @@ class Limits:
     j: float = math.inf
     d: float = math.inf
 
-    def scaled(self, factors: "Limits") -> "Limits":
-        return Limits(*(min(s, f) for s, f in zip(self.as_tuple(), factors.as_tuple())))
-
     def as_tuple(self) -> tuple[float, float, float, float]:
         return (self.v, self.a, self.j, self.d)
 
@@ -65,23 +62,9 @@ class Profile:
         return float(self.knots[-1])  # the same float the evaluator uses as the end
 
     @property
-    def distance(self) -> float:
-        return float(self.evaluate(np.array([self.duration]))[0, 0])
-
-    @property
     def peak_velocity(self) -> float:
         mid = len(self.durations) // 2
         return float(self.coeffs[mid, 1]) if len(self.durations) else 0.0
-
-    def time_scaled(self, alpha: float) -> "Profile":
-        """The same motion run ``alpha`` times as fast: derivative r scales by alpha^r.
-
-        Planning is homogeneous in time, so this is exactly the profile for the limits
-        (alpha v, alpha^2 a, alpha^3 j, alpha^4 d) — no re-planning needed.
-        """
-        powers = alpha ** np.arange(N_DERIVS)
-        return Profile(self.order, self.durations / alpha, self.coeffs * powers,
-                       {k: v / alpha for k, v in self.periods.items()}, self.bound)
 
     @functools.cached_property
     def _columns(self) -> np.ndarray:

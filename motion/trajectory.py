@@ -66,11 +66,6 @@ class Trajectory:
             out += piece.move.displacement(t - piece.t0, nderiv)
         return out
 
-    def current_line(self, t: float) -> int:
-        """Source line of the move running at ``t`` (the latest started)."""
-        lines = [p.line for p in self.active if p.t0 <= t]
-        return lines[-1] if lines else 0
-
     def _retire(self, t: float) -> None:
         keep = []
         for piece in self.active:

@@ -194,13 +194,6 @@ def parse_machine(text: str = "", source: str = "<defaults>") -> MachineConfig:
     return MachineConfig(data, source)
 
 
-def from_dict(data: dict, source: str = "<bus>") -> MachineConfig:
-    """Validate a configuration tree received as data (e.g. over the bus)."""
-    merged = _merge(DEFAULTS, data, "", source)
-    _validate(merged, source)
-    return MachineConfig(merged, source)
-
-
 def load_machine(path: str | Path | None) -> MachineConfig:
     """The defaults, or the defaults overridden by the TOML file at ``path``."""
     if path is None:

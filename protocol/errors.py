@@ -14,6 +14,3 @@ class ProtocolError(ValueError):
         self.code = code
         self.message = message
         self.where = {k: v for k, v in where.items() if v is not None}
-
-    def as_dict(self) -> dict:
-        return {"code": self.code, "message": self.message, **self.where}

@@ -15,13 +15,13 @@ import math
 import types
 import typing
 from dataclasses import dataclass, field
-from typing import Any, Literal, Optional, Union
+from typing import Annotated, Any, Literal, Optional, Union
 
 from protocol import VERSION
 from protocol.errors import ProtocolError
 
 MAX_JSON_BYTES = 64 * 1024 * 1024  # a 3 MB CAM program fits with room to spare
-Vec3 = list[float]
+Vec3 = Annotated[list[float], "vec3"]  # exactly three numbers: x, y, z (mm or mm/s)
 REGISTRY: dict[str, type] = {}
 
 
@@ -316,7 +316,8 @@ def from_obj(obj: Any, expect: type | tuple[type, ...] | None = None) -> Any:
 
 @functools.lru_cache(maxsize=None)
 def _fields(cls: type) -> tuple[dict[str, Any], dict[str, dataclasses.Field]]:
-    return typing.get_type_hints(cls), {f.name: f for f in dataclasses.fields(cls)}
+    return (typing.get_type_hints(cls, include_extras=True),
+            {f.name: f for f in dataclasses.fields(cls)})
 
 
 def _build(cls: type, body: dict, where: str) -> Any:
@@ -342,6 +343,11 @@ def _check(tp: Any, value: Any, path: str) -> Any:
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if tp is Any:
         return value
+    if origin is Annotated:
+        out = _check(args[0], value, path)
+        if "vec3" in args[1:] and len(out) != 3:
+            raise _bad(path, "3 numbers", value)
+        return out
     if origin in (Union, types.UnionType):
         if value is None and type(None) in args:
             return None
@@ -354,10 +360,7 @@ def _check(tp: Any, value: Any, path: str) -> Any:
     if origin is list:
         if not isinstance(value, list):
             raise _bad(path, "a list", value)
-        out = [_check(args[0], v, f"{path}[{i}]") for i, v in enumerate(value)]
-        if tp == Vec3 and path.split(".")[-1] in _VEC3_FIELDS and len(out) != 3:
-            raise _bad(path, "3 numbers", value)
-        return out
+        return [_check(args[0], v, f"{path}[{i}]") for i, v in enumerate(value)]
     if origin is dict:
         if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
             raise _bad(path, "an object", value)
@@ -385,9 +388,6 @@ def _check(tp: Any, value: Any, path: str) -> Any:
         return _build(tp, {k: v for k, v in value.items() if k not in ("type", "v")}, path)
     raise TypeError(f"unsupported field type {tp!r} at {path}")
 
-
-_VEC3_FIELDS = {"origin", "end", "start", "position", "velocity", "final_position", "center",
-                "normal"}
 
 
 def _bad(path: str, want: str, value: Any) -> ProtocolError:
@@ -420,7 +420,7 @@ def json_schema(cls: type) -> dict:
 
 
 def _schema_of(cls: type) -> dict:
-    hints = typing.get_type_hints(cls)
+    hints = _fields(cls)[0]
     props, required = {}, []
     for f in dataclasses.fields(cls):
         props[f.name] = _schema_type(hints[f.name])
@@ -434,6 +434,11 @@ def _schema_type(tp: Any) -> dict:
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if tp is Any:
         return {}
+    if origin is Annotated:
+        out = _schema_type(args[0])
+        if "vec3" in args[1:]:
+            out.update(minItems=3, maxItems=3)
+        return out
     if origin in (Union, types.UnionType):
         inner = [_schema_type(a) for a in args if a is not type(None)]
         return {"anyOf": inner + [{"type": "null"}]}

@@ -42,6 +42,8 @@ def test_messages_round_trip_exactly():
      "invalid_field", "seconds"),
     (b'{"type": "block", "v": 1, "job": 1, "seq": 0, "kind": "feed", "line": 1, '
      b'"start": [0, 0, 0], "end": [1, 2, "x"]}', "invalid_field", "end[2]"),
+    (b'{"type": "block", "v": 1, "job": 1, "seq": 0, "kind": "dwell", "line": 1, '
+     b'"seconds": 1, "center": [1, 2]}', "invalid_field", "center"),
     (b'{"type": "block", "v": 1, "job": 1, "seq": 0, "kind": "feed", "line": true, '
      b'"end": [1, 2, 3]}', "invalid_field", "line"),
     (b'{"type": "block", "v": 1, "job": 1, "seq": 0, "kind": "feed", "line": 1, '
@@ -79,6 +81,8 @@ def test_json_schema_describes_every_type():
                                   "feed"]}} in s["allOf"]
     assert "arc" in s["properties"]["kind"]["enum"]
     assert schemas["piece"]["properties"]["move"]["properties"]["coeffs"]["type"] == "array"
+    assert s["properties"]["start"]["anyOf"][0] == {"type": "array", "items": {"type": "number"},
+                                                    "minItems": 3, "maxItems": 3}
     json.dumps(schemas)  # serialisable as published
 
 

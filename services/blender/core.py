@@ -17,9 +17,6 @@ from typing import Any, Optional
 from motion.profiles import Limits
 from services.blender.superposition import BlendResult, blend
 
-MODES = ("superposition", "none")
-
-
 @dataclass
 class PathControl:
     """What the program and the run say about blending, as the blocks go by."""

@@ -110,11 +110,6 @@ class Corner:
         n = self.order if upto is None else upto
         return self._excess(self.states(taus, self.limit_points(taus, m), n + 1), n)
 
-    def both(self, taus: np.ndarray, m: int = WINDOW_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
-        """Deviation and excess from one evaluation."""
-        s = self.states(taus, self.limit_points(taus, m), self.order + 1)
-        return _deviation(s[:, :, :, :m]), self._excess(s, self.order)
-
     def final_excess(self, tau: float) -> float:
         """The worst peak/limit ratio at one overlap: uniform samples, every knot of both
         profiles inside the overlap, and a fine window around each derivative's worst."""
