@@ -5,6 +5,11 @@ window); the coprocessor moves their entries into free ring slots one by one, so
 need not fit the ring.  The clock runs at ``speed`` × wall time (1 = real time) or, with
 speed 0, as fast as entries arrive; both take the same path: entries become due by the
 clock and run from the ring.  A frame's credit goes back once all its entries have run.
+An underrun is counted when entries arrive after the clock found the ring dry while the
+program went on (not when the ring empties at the end of a program, where the machine is
+at rest); ``late`` is the worst such wait, in seconds of machine time.  When the clock
+finds the ring dry while frames wait in this process's own queue, the simulator itself
+fell behind wall time (a pause of this process): that is a clock slip, not an underrun.
 """
 from __future__ import annotations
 
@@ -41,6 +46,7 @@ def start(node: Node) -> Callable[[], None]:
     enc_pub = node.declare_publisher(keys.encoders(node.machine))
     publish_every = max(1, round(0.032 / period))  # encoder batches of 32 ms machine time
     st: dict = {"job": None, "speed": 1.0, "t0": 0.0, "frames": 0, "underruns": 0,
+                "dry_since": None, "late": 0.0, "slips": 0,
                 "enc_seq": 0, "end": None, "samples": []}
     writing: collections.deque = collections.deque()  # [frame, entries written]
     running: collections.deque = collections.deque()  # [frame, entries not yet run]
@@ -53,8 +59,12 @@ def start(node: Node) -> Callable[[], None]:
 
     def run_clock() -> None:
         n = due()
-        if n > machine.ready and st["end"] is None and machine.entries and not writing:
-            st["underruns"] += 1
+        if n > machine.ready and st["end"] is None and machine.entries and not writing \
+                and st["dry_since"] is None:
+            if rx.q.qsize():  # the entries are here: this simulator fell behind its clock
+                st["slips"] += 1
+            else:
+                st["dry_since"] = machine.period + machine.ready  # the first period missing
         n = min(n, machine.ready)
         if n == 0:
             return
@@ -85,6 +95,7 @@ def start(node: Node) -> Callable[[], None]:
         names = [AXES[i] for i in enc_axes]
         return {"frames": st["frames"], "entries": machine.entries,
                 "steps": machine.steps.tolist(), "underruns": st["underruns"],
+                "late": st["late"], "clock_slips": st["slips"],
                 "duplicates": rx.duplicates,
                 "encoder_counts": {n: int(c) for n, c in zip(names, counts)},
                 "encoder_position": {n: float(c) / cfg.counts_per_mm(n)
@@ -95,7 +106,8 @@ def start(node: Node) -> Callable[[], None]:
             origin = np.rint(np.asarray(item.origin) * machine.steps_per_mm).astype(np.int64)
             machine.reset_job(origin)
             st.update(job=item.job, speed=item.speed, t0=time.monotonic(), frames=0,
-                      underruns=0, enc_seq=0, end=None, samples=[])
+                      underruns=0, enc_seq=0, end=None, samples=[], dry_since=None,
+                      late=0.0, slips=0)
             rx.window = cfg.frame_window(item.speed)  # credit cadence follows the frame size
             rx.done(item)
         elif isinstance(item, frames.Frame):
@@ -104,10 +116,16 @@ def start(node: Node) -> Callable[[], None]:
             if machine.entries == 0 and machine.ready == 0:
                 st["t0"] = time.monotonic()  # the clock starts with the first entry
             st["frames"] += 1
+            if st["dry_since"] is not None:  # the program went on: the ring ran dry on it
+                st["underruns"] += 1
+                late = due() + machine.period - st["dry_since"]
+                st["late"] = max(st["late"], late * period)
+                st["dry_since"] = None
             writing.append([item, 0])
             running.append([item, len(item.data)])
         elif isinstance(item, StreamEnd):
             st["end"] = item
+            st["dry_since"] = None  # at rest after the last entry: not an underrun
 
     def fill_ring() -> None:
         """Write entries from the link FIFO into free ring slots, in order."""

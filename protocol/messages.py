@@ -227,7 +227,9 @@ class JobReport:
     max_abs: dict[str, list[float]]  # v, a, j, d -> per axis
     axis_limits: dict[str, list[float]]  # v, a, j, d -> per axis
     violations: list[str]
-    underruns: int = 0  # times the machine clock found no ready entry mid-program
+    underruns: int = 0  # entries that reached the machine after their period, mid-program
+    late: float = 0.0  # s: the longest such wait
+    clock_slips: int = 0  # times the simulator itself fell behind its real-time clock
     limited: list[str] = field(default_factory=lambda: ["v", "a", "j", "d"])  # checked
     error: Optional[str] = None
 

@@ -101,6 +101,7 @@ def start(node: Node) -> Callable[[], None]:
             max_abs={n: st.max_abs[r].tolist() for r, n in enumerate(DERIVS)},
             axis_limits={n: axis_limits[r].tolist() for r, n in enumerate(DERIVS)},
             violations=violations, underruns=int(summary.get("underruns", 0)),
+            late=float(summary.get("late", 0.0)), clock_slips=int(summary.get("clock_slips", 0)),
             limited=list(DERIVS[:job.min_order]),
             error=job.error)
         node.emit_message(rep)

@@ -128,6 +128,8 @@ def summary(outcome: Outcome, program: str, speed: float) -> dict:
         "limited": r.limited,
         "violations": r.violations,
         "underruns": r.underruns,
+        "late": r.late,
+        "clock_slips": r.clock_slips,
         "messages": [{"line": e.line, "kind": e.kind, "text": e.message}
                      for e in outcome.events if e.process == "executor"],
         "error": r.error,
@@ -141,7 +143,8 @@ def print_summary(s: dict, out: TextIO = sys.stdout) -> None:
     out.write(f"  cycle time {s['cycle_time']:.4f} s planned, wall time "
               f"{s['wall_time']:.3f} s, planning {s['planning_time'] * 1e3:.1f} ms\n")
     out.write(f"  frames sent {s['frames_sent']}, received {s['frames_received']}, "
-              f"buffer underruns {s['underruns']}\n")
+              f"buffer underruns {s['underruns']} (worst {s['late'] * 1e3:.1f} ms late), "
+              f"simulator clock slips {s['clock_slips']}\n")
     fp = s["final_position"]
     out.write("  axis    steps      mm (steps)   encoder   mm (encoder)\n")
     for ax in ("x", "y", "z"):
