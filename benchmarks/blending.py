@@ -54,23 +54,11 @@ def figure10() -> dict:
 
 
 def corner_costs(text: str, cfg) -> dict:
-    """Plan a program with blending; time each corner's search."""
-    import services.blender.core as core
-    times = []
-    original = core.blend
-
-    def timed(*args, **kw):
-        t0 = time.perf_counter()
-        out = original(*args, **kw)
-        times.append(time.perf_counter() - t0)
-        return out
-    core.blend = timed
-    try:
-        t0 = time.perf_counter()
-        plan = plan_program(text, cfg, "snap")
-        total = time.perf_counter() - t0
-    finally:
-        core.blend = original
+    """Plan a program with blending; each corner's search reports its own time."""
+    t0 = time.perf_counter()
+    plan = plan_program(text, cfg, "snap")
+    total = time.perf_counter() - t0
+    times = [corner.seconds for _, _, corner in plan.corners]
     return {"corners": len(times), "median_ms": float(np.median(times)) * 1e3,
             "max_ms": float(np.max(times)) * 1e3, "plan_and_blend_s": total,
             "cycle_time_s": plan.cycle_time, "ahead_of_real_time": plan.cycle_time / total}

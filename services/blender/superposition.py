@@ -16,6 +16,7 @@ stretch below a violation.  A final dense check guards the result.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,6 +41,7 @@ class BlendResult:
     window: float  # the largest overlap the phases allow
     bound: str  # what set the overlap: tolerance, window, or a limit family
     trace: list[tuple[str, float]] = field(default_factory=list)
+    seconds: float = 0.0  # how long the search took
 
 
 def phase_times(move) -> tuple[float, float]:
@@ -148,6 +150,14 @@ def _deviation(s: np.ndarray) -> np.ndarray:
 def blend(a, b, tolerance: float, path: Limits, axes: list[Limits], order: int
           ) -> BlendResult:
     """The overlap for the corner between moves ``a`` and ``b`` (0: exact stop)."""
+    t0 = time.perf_counter()
+    result = _search(a, b, tolerance, path, axes, order)
+    result.seconds = time.perf_counter() - t0
+    return result
+
+
+def _search(a, b, tolerance: float, path: Limits, axes: list[Limits], order: int
+            ) -> BlendResult:
     c = Corner(a, b, path, axes, order)
     if tolerance <= 0 or c.window <= 0:
         return BlendResult(0.0, 0.0, c.window, "exact stop")

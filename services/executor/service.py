@@ -70,7 +70,9 @@ def start(node: Node) -> Callable[[], None]:
         job.pending_first += cut
 
     def produce(job: Job, count: int, final: bool = False) -> None:
-        while count > 0 or final:
+        """Evaluate ``count`` more entries in chunks and send them as frames fill (all of
+        them when ``final``)."""
+        while True:
             n = min(count, max(4096, job.frame_entries))
             first, steps = job.stepper.produce(n)
             if not len(job.pending):
@@ -79,7 +81,7 @@ def start(node: Node) -> Callable[[], None]:
             count -= n
             send_frames(job, final and count == 0)
             if count == 0:
-                break
+                return
 
     def report(job: Job, summary: dict) -> None:
         st = job.stepper
