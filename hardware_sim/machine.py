@@ -1,85 +1,187 @@
-"""The coprocessor and its plant, as plain data and functions (no I/O, no clock).
+"""The coprocessor and its machine, as plain data and functions (no I/O, no clock).
 
-The ring holds ``buffer_entries`` 16-byte entries (protocol.frames.ENTRY).  ``write``
-fills free entries and marks them ready; ``execute`` runs the oldest ready entries in
-order (executing, then free) and returns the encoder samples taken meanwhile.  The plant
-of this slice is ideal: the carriage is exactly where the summed steps put it.  Encoders
-read the carriage position (not the steps) at their own resolution.
+``run(ticks)`` executes up to ``ticks`` control periods from the ring (hardware_sim.ring):
+a motion entry moves the axes by its step counts over one period, a dwell entry holds
+them for its periods, a spindle or coolant entry switches its relays at once.  The summed
+steps drive each axis's plant (hardware_sim.plant); the carriage drives the encoders
+(hardware_sim.encoder), sampled every ``sample_every`` periods; the carriage also meets the
+limit switches, just outside the travel, and a switch stops step output at the end of the
+period it trips in: ESTOP.  ``stop`` is the e-stop input and the fault path: no step is
+output after it, the entries not yet run are dropped, the relays open, the plant keeps
+moving (a carriage does not stop dead) and the encoders keep counting it.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 
+from hardware_sim.encoder import QuadratureEncoder
+from hardware_sim.plant import AxisPlant
+from hardware_sim.ring import Overrun, StepRing  # noqa: F401  (Overrun is part of the API)
 from protocol import frames
 
+OK, ESTOP, FAULT = "ok", "estop", "fault"
+AXES = ("x", "y", "z")
 
-class Overrun(RuntimeError):
-    """More entries were written than the ring has free: the producer ignored its credits."""
+
+@dataclass(frozen=True)
+class MachineSpec:
+    """What the machine is built of (from the machine TOML)."""
+    buffer_entries: int
+    period: float
+    steps_per_mm: tuple[float, float, float]
+    travel: tuple[tuple[float, float], ...]  # (min, max) mm per axis
+    switch_overtravel: float
+    modes: tuple[list[tuple[float, float]], ...]  # per axis: (Hz, damping) in series
+    encoder_axes: tuple[int, ...]
+    counts_per_mm: tuple[float, ...]  # per encoder channel
+    sample_every: int  # periods between encoder samples
+    decoder_oversample: int  # decoder samples per period
+
+
+@dataclass
+class Ran:
+    """What one ``run`` did."""
+    ticks: int = 0
+    samples: list[np.ndarray] = field(default_factory=list)
+    io: list[dict] = field(default_factory=list)  # relay switches, in order
+    tripped: str | None = None  # the limit switch that stopped the machine
 
 
 class Machine:
-    def __init__(self, buffer_entries: int, steps_per_mm: np.ndarray,
-                 encoder_axes: list[int], counts_per_mm: np.ndarray,
-                 sample_every: int) -> None:
-        self.ring = np.zeros(buffer_entries, dtype=frames.ENTRY)
-        self.head = 0  # next entry to execute
-        self.ready = 0  # ready entries from head on
-        self.steps_per_mm = np.asarray(steps_per_mm, dtype=float)
-        self.encoder_axes = list(encoder_axes)
-        self.counts_per_mm = np.asarray(counts_per_mm, dtype=float)
-        self.sample_every = sample_every
+    def __init__(self, spec: MachineSpec) -> None:
+        self.spec = spec
+        self.ring = StepRing(spec.buffer_entries)
+        self.spm = np.asarray(spec.steps_per_mm, dtype=float)
+        self.state, self.reason = OK, ""
+        self.relays = {"spindle": 0, "ccw": 0, "rpm": 0.0, "flood": 0, "mist": 0}
         self.reset_job(np.zeros(3, dtype=np.int64))
 
     def reset_job(self, origin_steps: np.ndarray) -> None:
+        """A new job from ``origin_steps`` (absolute): the carriage at rest there."""
+        s = self.spec
         self.origin_steps = np.asarray(origin_steps, dtype=np.int64)
+        self.origin_mm = self.origin_steps / self.spm
         self.steps = np.zeros(frames.STEP_AXES, dtype=np.int64)  # summed this job
-        self.period = 0  # periods executed this job
-        self.entries = 0
+        self.period = 0  # periods run this job
+        self.entries = 0  # entries run this job
+        self.dwell_left = 0  # periods left of the dwell entry at the head
+        self.plants = [AxisPlant(s.modes[i], s.period) for i in range(3)]
+        self.carriage = self.origin_mm.copy()
+        self.encoders = [QuadratureEncoder(c, self.origin_mm[a], s.decoder_oversample)
+                         for a, c in zip(s.encoder_axes, s.counts_per_mm)]
+        self.counts = np.array([e.count for e in self.encoders], dtype=np.int64)
+        self.bounds = np.array([(lo - s.switch_overtravel, hi + s.switch_overtravel)
+                                for lo, hi in s.travel])
 
     @property
-    def free(self) -> int:
-        return len(self.ring) - self.ready
+    def illegal(self) -> int:
+        return sum(e.illegal for e in self.encoders)
 
     def write(self, entries: np.ndarray) -> None:
-        n = len(entries)
-        if n > self.free:
-            raise Overrun(f"{n} entries written with {self.free} free")
-        idx = (self.head + self.ready + np.arange(n)) % len(self.ring)
-        self.ring[idx] = entries
-        self.ring["state"][idx] = frames.WRITING
-        self.ring["state"][idx] = frames.READY
-        self.ready += n
+        self.ring.write(entries)
 
-    def execute(self, n: int) -> np.ndarray:
-        """Run up to ``n`` ready entries; encoder samples (period, counts) taken meanwhile."""
-        n = min(n, self.ready)
-        idx = (self.head + np.arange(n)) % len(self.ring)
-        self.ring["state"][idx] = frames.EXECUTING
-        batch = self.ring[idx]
-        motion = batch["cmd"] == frames.CMD_MOTION
-        steps = np.where(motion[:, None], batch["steps"], 0).astype(np.int64)
-        before = self.steps.copy()
-        cumulative = before[None, :] + np.cumsum(steps, axis=0)  # after each entry
-        self.steps = cumulative[-1] if n else before
+    def stop(self, state: str, reason: str) -> int:
+        """Stop step output now (e-stop, a limit switch, a fault): latch ``state``, drop
+        the entries not yet run and open the relays; returns the entries dropped."""
+        if self.state == OK:
+            self.state, self.reason = state, reason
+        self.dwell_left = 0
+        self.relays.update(spindle=0, ccw=0, rpm=0.0, flood=0, mist=0)
+        return self.ring.flush()
+
+    def reset(self) -> None:
+        """Clear a latched ESTOP or FAULT (the operator's reset)."""
+        self.state, self.reason = OK, ""
+
+    def run(self, ticks: int) -> Ran:
+        """Run up to ``ticks`` periods from the ring; fewer when it runs out of entries."""
+        out = Ran()
+        while out.ticks < ticks and self.ring.ready and self.state == OK:
+            cmd = self.ring.peek_cmd()
+            if cmd == frames.CMD_MOTION:
+                n = self.ring.motion_run(ticks - out.ticks)
+                steps = self.ring.take(n)["steps"].astype(np.int64)
+                done = self._advance(steps, out)
+                self.ring.release(done)
+                self.entries += done
+                out.ticks += done
+            elif cmd == frames.CMD_DWELL:
+                if self.dwell_left == 0:
+                    self.dwell_left = int(self.ring.take(1).view(frames.DWELL_ENTRY)["periods"][0])
+                k = min(ticks - out.ticks, self.dwell_left)
+                k = self._advance(np.zeros((k, frames.STEP_AXES), dtype=np.int64), out)
+                self.dwell_left -= k
+                out.ticks += k
+                if self.dwell_left == 0 and self.state == OK:
+                    self.ring.release(1)
+                    self.entries += 1
+            else:
+                self._switch(self.ring.take(1))
+                self.ring.release(1)
+                self.entries += 1
+                out.io.append({"period": self.period, **self.relays})
+            if out.tripped:
+                self.stop(ESTOP, f"hard limit {out.tripped} at period {self.period}")
+        return out
+
+    def idle(self, ticks: int) -> Ran:
+        """Let the plant run on with no step output (settling after a job or a stop)."""
+        out = Ran()
+        out.ticks = self._advance(np.zeros((ticks, frames.STEP_AXES), dtype=np.int64), out,
+                                  switches=False)
+        return out
+
+    def _switch(self, entry: np.ndarray) -> None:
+        if int(entry["cmd"][0]) == frames.CMD_SPINDLE:
+            e = entry.view(frames.SPINDLE_ENTRY)[0]
+            self.relays.update(spindle=int(e["on"]), ccw=int(e["ccw"]),
+                               rpm=float(e["rpm"]) if e["on"] else 0.0)
+        else:
+            e = entry.view(frames.COOLANT_ENTRY)[0]
+            self.relays.update(flood=int(e["flood"]), mist=int(e["mist"]))
+
+    def _advance(self, steps: np.ndarray, out: Ran, switches: bool = True) -> int:
+        """Periods with these step counts (N, 7) through plant, switches and encoders; the
+        periods actually run (fewer when a switch trips)."""
+        n = len(steps)
+        if n == 0:
+            return 0
+        summed = self.steps[None, :3] + np.cumsum(steps[:, :3], axis=0)
+        saved = [(p.state.copy(), p.last) for p in self.plants]
+        carriage = self._carriage(summed)
+        if switches:
+            outside = (carriage < self.bounds[:, :1]) | (carriage > self.bounds[:, 1:])
+            hit = np.flatnonzero(outside.any(axis=0))
+            if hit.size:  # step output stops at the end of the period the switch trips in
+                n = int(hit[0]) + 1
+                axis = int(np.flatnonzero(outside[:, hit[0]])[0])
+                side = "+" if carriage[axis, hit[0]] > self.bounds[axis, 1] else "-"
+                out.tripped = f"{AXES[axis]}{side}"
+                for p, (st, last) in zip(self.plants, saved):
+                    p.state, p.last = st, last
+                summed = summed[:n]
+                carriage = self._carriage(summed)
+        self.steps[:3] = summed[-1]
+        self.carriage = carriage[:, -1].copy()
         periods = self.period + 1 + np.arange(n)
-        take = periods % self.sample_every == 0
-        samples = np.zeros(int(take.sum()), dtype=frames.encoder_sample(len(self.encoder_axes)))
-        samples["period"] = periods[take]
-        samples["counts"] = self._counts(cumulative[take])
-        self.ring["state"][idx] = frames.FREE
-        self.head = (self.head + n) % len(self.ring)
-        self.ready -= n
+        if self.encoders:
+            counts = np.array([e.run(carriage[a]) for e, a in
+                               zip(self.encoders, self.spec.encoder_axes)])
+            self.counts = counts[:, -1].copy()
+            take = periods % self.spec.sample_every == 0
+            if take.any():
+                sample = np.zeros(int(take.sum()),
+                                  dtype=frames.encoder_sample(len(self.encoders)))
+                sample["period"] = periods[take]
+                sample["counts"] = counts[:, take].T
+                out.samples.append(sample)
         self.period += n
-        self.entries += n
-        return samples
+        return n
 
-    def carriage_mm(self, steps: np.ndarray) -> np.ndarray:
-        """Ideal plant: carriage position (mm) from summed steps, (N, 7) -> (N, 3)."""
-        return (self.origin_steps[None, :] + steps[:, :3]) / self.steps_per_mm[None, :]
-
-    def _counts(self, steps: np.ndarray) -> np.ndarray:
-        pos = self.carriage_mm(steps)[:, self.encoder_axes]
-        return np.rint(pos * self.counts_per_mm[self.encoder_axes][None, :]).astype(np.int32)
-
-    def encoder_counts(self) -> np.ndarray:
-        return self._counts(self.steps[None, :])[0]
+    def _carriage(self, summed: np.ndarray) -> np.ndarray:
+        """Carriage positions (3, N), mm absolute, for the summed steps after each period."""
+        command = summed.T / self.spm[:, None]
+        return np.array([self.origin_mm[i] + p.run(command[i])
+                         for i, p in enumerate(self.plants)])

@@ -1,31 +1,57 @@
-"""Machine adapter: consumes step frames on the machine clock and publishes encoder counts.
+"""Machine adapter: the coprocessor's loop around ``hardware_sim.machine`` on the bus.
 
 Frames arrive over the link into a FIFO (the stream's receive queue, bounded by the credit
-window); the coprocessor moves their entries into free ring slots one by one, so a frame
-need not fit the ring.  The clock runs at ``speed`` × wall time (1 = real time) or, with
-speed 0, as fast as entries arrive; both take the same path: entries become due by the
-clock and run from the ring.  A frame's credit goes back once all its entries have run.
-An underrun is counted when entries arrive after the clock found the ring dry while the
-program went on (not when the ring empties at the end of a program, where the machine is
-at rest); ``late`` is the worst such wait, in seconds of machine time.  When the clock
-finds the ring dry while frames wait in this process's own queue, the simulator itself
-fell behind wall time (a pause of this process): that is a clock slip, not an underrun.
+window); the coprocessor moves their entries into free ring slots in order, so a frame
+need not fit the ring, and a frame's credit goes back once all its entries have run.  The
+clock runs at ``speed`` × wall time (1 = real time) or, with speed 0, as fast as entries
+arrive; both take the same path: periods become due by the clock and run from the ring.
+
+- **Underrun**: the clock needs a period and no entry is ready while the program runs
+  (no end received): step output stops where it is (no jump later), the machine latches
+  FAULT and the rest of the job's frames are dropped, their credits returned.  If frames
+  are waiting in this process's own FIFO, the simulator itself fell behind wall time (a
+  pause of this process, which a real coprocessor cannot have): a clock slip, counted and
+  caught up, not a fault.
+- **E-stop** (``cmd/estop``) and **hard limits**: step output stops within the period,
+  the machine latches ESTOP; ``cmd/reset`` clears ESTOP or FAULT.  A job started while
+  latched is refused (its frames dropped, its end acknowledged with the reason).
+- After the last entry (or a stop) the plant runs on for ``plant.settle_time`` so the
+  final encoder counts show where the carriage came to rest.
+
+Encoder counts go out in batches of 32 ms of machine time, reliably (the executor
+measures contour error from them); the end of each job is acknowledged with a summary.
 """
 from __future__ import annotations
 
 import collections
+import threading
 import time
 from typing import Callable
 
 import numpy as np
 
-from hardware_sim.machine import Machine, Overrun
+from hardware_sim.machine import AXES, ESTOP, FAULT, OK, Machine, MachineSpec, Overrun, Ran
 from protocol import frames, keys, messages
 from protocol.bus import Node, StreamBroken, StreamReceiver
+from protocol.config import MachineConfig
 from protocol.errors import ProtocolError
-from protocol.messages import JobStart, StreamEnd
+from protocol.messages import JobStart, Reply, StreamEnd
 
-AXES = ("x", "y", "z")
+
+def machine_spec(cfg: MachineConfig) -> MachineSpec:
+    """The simulated machine the TOML describes."""
+    period = cfg.control_period
+    enc = cfg.section("encoders")
+    enc_axes = tuple(AXES.index(a) for a in cfg.encoder_axes)
+    return MachineSpec(
+        buffer_entries=cfg.section("machine")["buffer_entries"], period=period,
+        steps_per_mm=tuple(a.steps_per_mm for a in cfg.axes),
+        travel=tuple((a.travel_min, a.travel_max) for a in cfg.axes),
+        switch_overtravel=cfg.section("plant")["switch_overtravel"],
+        modes=tuple(cfg.plant_modes(a) for a in AXES), encoder_axes=enc_axes,
+        counts_per_mm=tuple(cfg.counts_per_mm(AXES[i]) for i in enc_axes),
+        sample_every=max(1, round(1.0 / (enc["rate"] * period))),
+        decoder_oversample=max(1, round(enc["decoder_rate"] * period)))
 
 
 def _decode(payload: bytes):
@@ -34,134 +60,268 @@ def _decode(payload: bytes):
     return messages.decode(payload, (JobStart, StreamEnd))
 
 
-def start(node: Node) -> Callable[[], None]:
-    cfg = node.cfg
-    m = cfg.section("machine")
-    period = cfg.control_period
-    enc_axes = [AXES.index(a) for a in cfg.encoder_axes]
-    machine = Machine(m["buffer_entries"], np.array([a.steps_per_mm for a in cfg.axes]),
-                      enc_axes, np.array([cfg.counts_per_mm(a) for a in AXES]),
-                      max(1, round(1.0 / (cfg.section("encoders")["rate"] * period))))
-    rx = StreamReceiver(node, "frames", cfg.frame_window(1.0), _decode)
-    enc_pub = node.declare_publisher(keys.encoders(node.machine))
-    publish_every = max(1, round(0.032 / period))  # encoder batches of 32 ms machine time
-    st: dict = {"job": None, "speed": 1.0, "t0": 0.0, "frames": 0, "underruns": 0,
-                "dry_since": None, "late": 0.0, "slips": 0,
-                "enc_seq": 0, "end": None, "samples": []}
-    writing: collections.deque = collections.deque()  # [frame, entries written]
-    running: collections.deque = collections.deque()  # [frame, entries not yet run]
+def _no_payload(name: str, payload: bytes) -> None:
+    if payload.strip():
+        raise ProtocolError("malformed", f"{name} takes no payload, got {len(payload)} bytes")
 
-    def due() -> int:
-        if st["speed"] <= 0:
-            return machine.ready
-        elapsed = (time.monotonic() - st["t0"]) * st["speed"]
-        return max(0, int(elapsed / period) - machine.period)
 
-    def run_clock() -> None:
-        n = due()
-        if n > machine.ready and st["end"] is None and machine.entries and not writing \
-                and st["dry_since"] is None:
-            if rx.q.qsize():  # the entries are here: this simulator fell behind its clock
-                st["slips"] += 1
-            else:
-                st["dry_since"] = machine.period + machine.ready  # the first period missing
-        n = min(n, machine.ready)
+class Coprocessor:
+    """The loop's state for the job it runs; methods are called with ``lock`` held."""
+
+    def __init__(self, node: Node) -> None:
+        self.node = node
+        cfg = node.cfg
+        self.period = cfg.control_period
+        self.machine = Machine(machine_spec(cfg))
+        self.settle = int(round(cfg.section("plant")["settle_time"] / self.period))
+        self.rx = StreamReceiver(node, "frames", cfg.frame_window(1.0), _decode)
+        self.enc_pub = node.declare_publisher(keys.encoders(node.machine))
+        self.publish_every = max(1, round(0.032 / self.period))
+        self.lock = threading.RLock()
+        self.writing: collections.deque = collections.deque()  # [frame, entries written]
+        self.running: collections.deque = collections.deque()  # [frame, entries not yet run]
+        self.new_job(None, 1.0)
+
+    # ---- job bookkeeping ------------------------------------------------------------
+    def new_job(self, job: int | None, speed: float) -> None:
+        self.job, self.speed, self.t0 = job, speed, time.monotonic()
+        self.frames = self.enc_seq = self.slips = self.dropped = 0
+        self.end: StreamEnd | None = None
+        self.samples: list[np.ndarray] = []
+        self.io: list[dict] = []
+        self.min_fill: int | None = None
+        self.refused: str | None = None
+        self.started = False  # the clock starts with the job's first entry
+        self.freed_seen = self.machine.ring.freed  # ring entries freed and credited
+
+    def start(self, item: JobStart) -> None:
+        m = self.machine
+        self.new_job(item.job, item.speed)
+        if m.state != OK:
+            self.refused = f"machine in {m.state.upper()} ({m.reason}): reset it first"
+        else:
+            m.reset_job(np.rint(np.asarray(item.origin) * m.spm).astype(np.int64))
+        self.rx.window = self.node.cfg.frame_window(item.speed)
+        self.rx.done(item)
+
+    def receive(self, frame: frames.Frame) -> None:
+        if frame.kind != frames.KIND_STEPS:
+            raise ProtocolError("malformed", "the frames stream carries step frames only")
+        self.frames += 1
+        if self.machine.state != OK or self.refused:
+            self.dropped += len(frame.data)
+            self.rx.done(frame)  # nothing runs after a stop: the credit goes straight back
+            return
+        if not self.started:
+            self.started, self.t0 = True, time.monotonic()
+        self.writing.append([frame, 0])
+        self.running.append([frame, len(frame.data)])
+
+    # ---- the clock --------------------------------------------------------------------
+    def due(self) -> int:
+        """Periods the clock has reached and the machine has not run (fast mode: every
+        period the ring holds)."""
+        if self.speed <= 0:
+            return 2**62 if self.machine.ring.ready else 0
+        elapsed = (time.monotonic() - self.t0) * self.speed
+        return max(0, int(elapsed / self.period) - self.machine.period)
+
+    def fill_ring(self) -> None:
+        """Write entries from the link FIFO into free ring slots, in order."""
+        m = self.machine
+        while self.writing and m.ring.free and m.state == OK:
+            frame, done = self.writing[0]
+            n = min(m.ring.free, len(frame.data) - done)
+            m.write(frame.data[done:done + n])
+            self.writing[0][1] += n
+            if self.writing[0][1] == len(frame.data):
+                self.writing.popleft()
+
+    def run_clock(self) -> None:
+        m = self.machine
+        if m.state != OK or not self.started:
+            return
+        n = self.due()
         if n == 0:
             return
-        samples = machine.execute(n)
-        while running and n > 0:
-            take = min(n, running[0][1])
-            running[0][1] -= take
-            n -= take
-            if running[0][1] == 0:
-                rx.done(running.popleft()[0])
-        if len(samples):
-            st["samples"].append(samples)
-        flush_encoders(force=False)
+        if self.end is None and self.speed > 0:
+            self.min_fill = m.ring.ready if self.min_fill is None else min(self.min_fill,
+                                                                           m.ring.ready)
+        ran = m.run(n)
+        self.account(ran)
+        if (ran.ticks < n and m.state == OK and self.end is None and not self.writing
+                and self.speed > 0):
+            if self.rx.q.qsize():  # the entries are here: this simulator fell behind
+                self.slips += 1
+                self.t0 += (n - ran.ticks) * self.period / self.speed
+            else:
+                self.stop(FAULT, f"underrun: no entry ready at period {m.period + 1}",
+                          "underrun")
 
-    def flush_encoders(force: bool) -> None:
-        pending = st["samples"]
-        if not pending or (not force and
-                           pending[-1]["period"][-1] - pending[0]["period"][0] < publish_every):
+    def account(self, ran: Ran) -> None:
+        """Credits for the entries run, encoder samples, relay and limit events."""
+        ring = self.machine.ring
+        self.release(ring.freed - self.freed_seen)
+        self.freed_seen = ring.freed
+        self.samples.extend(ran.samples)
+        for change in ran.io:
+            self.io.append(change)
+            self.node.emit("io", f"spindle {'on' if change['spindle'] else 'off'}"
+                           f"{' ccw' if change['ccw'] else ''} {change['rpm']:g} rpm, "
+                           f"flood {change['flood']}, mist {change['mist']} at period "
+                           f"{change['period']}", job=self.job, data=change)
+        if ran.tripped:
+            self.announce(ESTOP, "hard_limit")
+        self.flush_encoders(force=False)
+
+    def release(self, n: int) -> None:
+        """``n`` more ring entries are free: return the credits of frames fully run."""
+        while self.running and n > 0:
+            take = min(n, self.running[0][1])
+            self.running[0][1] -= take
+            n -= take
+            if self.running[0][1] == 0:
+                self.rx.done(self.running.popleft()[0])
+
+    def stop(self, state: str, reason: str, kind: str) -> None:
+        """Latch ``state``: no step after this period; the job's queued frames dropped."""
+        m = self.machine
+        m.stop(state, reason)
+        self.freed_seen = m.ring.freed
+        for frame, left in self.running:
+            self.dropped += left
+            self.rx.done(frame)
+        self.running.clear()
+        self.writing.clear()
+        self.announce(state, kind)
+
+    def announce(self, state: str, kind: str) -> None:
+        m = self.machine
+        self.node.emit(kind, f"machine {state.upper()}: {m.reason}", job=self.job,
+                       data={"state": m.state, "period": m.period})
+
+    def estop(self, reason: str) -> dict:
+        """The e-stop input: run what the clock has reached, then stop step output."""
+        m = self.machine
+        due = self.due() if self.started and self.speed > 0 and m.state == OK else 0
+        if due:
+            self.account(m.run(due))
+        if m.state == OK:
+            self.stop(ESTOP, f"{reason} at period {m.period}", "estop")
+        return {"state": m.state, "reason": m.reason, "period": m.period}
+
+    # ---- encoders and the end of a job ------------------------------------------------
+    def flush_encoders(self, force: bool) -> None:
+        pending = self.samples
+        if not pending or (not force and pending[-1]["period"][-1] - pending[0]["period"][0]
+                           < self.publish_every):
             return
         batch = np.concatenate(pending)
         pending.clear()
-        enc_pub.put(frames.encode(frames.KIND_ENCODERS, st["job"], st["enc_seq"],
-                                  int(batch["period"][0]), batch))
-        st["enc_seq"] += 1
+        self.enc_pub.put(frames.encode(frames.KIND_ENCODERS, self.job or 0, self.enc_seq,
+                                       int(batch["period"][0]), batch))
+        self.enc_seq += 1
 
-    def summary() -> dict:
-        counts = machine.encoder_counts()
-        names = [AXES[i] for i in enc_axes]
-        return {"frames": st["frames"], "entries": machine.entries,
-                "steps": machine.steps.tolist(), "underruns": st["underruns"],
-                "late": st["late"], "clock_slips": st["slips"],
-                "duplicates": rx.duplicates,
-                "encoder_counts": {n: int(c) for n, c in zip(names, counts)},
-                "encoder_position": {n: float(c) / cfg.counts_per_mm(n)
-                                     for n, c in zip(names, counts)}}
+    def finish(self) -> None:
+        """The program's last entry ran (or the machine stopped): settle, report."""
+        m = self.machine
+        if not self.refused and self.settle:
+            self.account(m.idle(self.settle))
+        self.flush_encoders(force=True)
+        self.rx.ack_end(self.end, self.summary())
+        self.end = None
+        self.node.stats["jobs"] = self.node.stats.get("jobs", 0) + 1
+
+    def summary(self) -> dict:
+        m = self.machine
+        names = [AXES[i] for i in m.spec.encoder_axes]
+        return {"frames": self.frames, "entries": m.entries, "periods": m.period,
+                "steps": m.steps.tolist(), "underruns": int(m.state == FAULT and
+                                                            "underrun" in m.reason),
+                "clock_slips": self.slips, "duplicates": self.rx.duplicates,
+                "state": m.state, "reason": self.refused or m.reason,
+                "refused": self.refused is not None, "dropped": self.dropped,
+                "min_fill": self.min_fill, "io": self.io, "relays": dict(m.relays),
+                "encoder_batches": self.enc_seq, "illegal_transitions": m.illegal,
+                "carriage": m.carriage.tolist(),
+                "encoder_counts": {n: int(c) for n, c in zip(names, m.counts)},
+                "encoder_position": {n: float(c) / cpm for n, c, cpm in
+                                     zip(names, m.counts, m.spec.counts_per_mm)}}
+
+    def state_reply(self) -> dict:
+        m = self.machine
+        return {"state": m.state, "reason": m.reason, "period": m.period,
+                "relays": dict(m.relays), "carriage": m.carriage.tolist(),
+                "ring_ready": m.ring.ready, "illegal_transitions": m.illegal}
+
+
+def start(node: Node) -> Callable[[], None]:
+    cp = Coprocessor(node)
+
+    def on_estop(payload: bytes) -> Reply:
+        _no_payload("estop", payload)
+        with cp.lock:
+            return Reply(True, cp.estop("e-stop input"))
+
+    def on_reset(payload: bytes) -> Reply:
+        _no_payload("reset", payload)
+        with cp.lock:
+            was = cp.machine.state
+            cp.machine.reset()
+            if was != OK:
+                node.emit("reset", f"machine {was.upper()} cleared", data={"state": OK})
+            return Reply(True, cp.state_reply())
+
+    def on_state(payload: bytes) -> Reply:
+        _no_payload("state", payload)
+        with cp.lock:
+            return Reply(True, cp.state_reply())
+
+    node.on_command("estop", on_estop)
+    node.on_command("reset", on_reset)
+    node.on_command("state", on_state)
 
     def handle(item) -> None:
         if isinstance(item, JobStart):
-            origin = np.rint(np.asarray(item.origin) * machine.steps_per_mm).astype(np.int64)
-            machine.reset_job(origin)
-            st.update(job=item.job, speed=item.speed, t0=time.monotonic(), frames=0,
-                      underruns=0, enc_seq=0, end=None, samples=[], dry_since=None,
-                      late=0.0, slips=0)
-            rx.window = cfg.frame_window(item.speed)  # credit cadence follows the frame size
-            rx.done(item)
+            cp.start(item)
         elif isinstance(item, frames.Frame):
-            if item.kind != frames.KIND_STEPS:
-                raise ProtocolError("malformed", "the frames stream carries step frames only")
-            if machine.entries == 0 and machine.ready == 0:
-                st["t0"] = time.monotonic()  # the clock starts with the first entry
-            st["frames"] += 1
-            if st["dry_since"] is not None:  # the program went on: the ring ran dry on it
-                st["underruns"] += 1
-                late = due() + machine.period - st["dry_since"]
-                st["late"] = max(st["late"], late * period)
-                st["dry_since"] = None
-            writing.append([item, 0])
-            running.append([item, len(item.data)])
+            cp.receive(item)
         elif isinstance(item, StreamEnd):
-            st["end"] = item
-            st["dry_since"] = None  # at rest after the last entry: not an underrun
-
-    def fill_ring() -> None:
-        """Write entries from the link FIFO into free ring slots, in order."""
-        while writing and machine.free:
-            frame, done = writing[0]
-            n = min(machine.free, len(frame.data) - done)
-            machine.write(frame.data[done:done + n])
-            writing[0][1] += n
-            if writing[0][1] == len(frame.data):
-                writing.popleft()
+            cp.end = item
 
     def receive_timeout() -> float:
-        if machine.ready:
-            return 0.0 if st["speed"] <= 0 else 0.001
-        return 0.001 if st["end"] is None and machine.entries else 0.05
+        m = cp.machine
+        if m.ring.ready:
+            return 0.0 if cp.speed <= 0 else 0.001
+        return 0.001 if cp.end is None and cp.started else 0.05
+
+    def step() -> None:
+        m = cp.machine
+        if not cp.writing and cp.end is None:
+            item = cp.rx.next(timeout=receive_timeout())
+            while item is not None:
+                with cp.lock:
+                    handle(item)
+                if isinstance(item, (frames.Frame, StreamEnd)):
+                    break
+                item = cp.rx.next(timeout=0.0)
+        elif cp.speed > 0 and not m.ring.free:
+            time.sleep(0.001)  # ring full: let the clock run
+        with cp.lock:
+            cp.fill_ring()
+            cp.run_clock()
+            if cp.end is not None and not cp.writing and (m.ring.ready == 0
+                                                          or m.state != OK):
+                cp.finish()
 
     def loop() -> None:
         while not node.stopping.is_set():
             try:
-                if not writing and st["end"] is None:
-                    item = rx.next(timeout=receive_timeout())
-                    while item is not None:
-                        handle(item)
-                        if isinstance(item, (frames.Frame, StreamEnd)):
-                            break
-                        item = rx.next(timeout=0.0)
-                elif st["speed"] > 0 and not machine.free:
-                    time.sleep(0.001)  # ring full: let the clock run
-                fill_ring()
-                run_clock()
-                if st["end"] is not None and not writing and machine.ready == 0:
-                    flush_encoders(force=True)
-                    rx.ack_end(st["end"], summary())
-                    st["end"] = None
-                    node.stats["jobs"] = node.stats.get("jobs", 0) + 1
+                step()
             except (Overrun, ProtocolError, StreamBroken) as exc:
-                node.report(f"job {st['job']}: {exc}", job=st["job"])
+                node.report(f"job {cp.job}: {exc}", job=cp.job)
+                with cp.lock:
+                    if cp.machine.state == OK:
+                        cp.stop(FAULT, str(exc), "fault")
 
     return loop

@@ -74,3 +74,16 @@ class Trajectory:
             else:
                 keep.append(piece)
         self.active = keep
+
+
+def positions(pieces: list[TimedMove], origin: np.ndarray, t: np.ndarray,
+              chunk: int = 65536) -> np.ndarray:
+    """Positions (N, 3) at increasing times ``t`` of the moves ``pieces`` from ``origin``,
+    on a trajectory of their own (evaluation retires moves, so it goes forward once)."""
+    traj = Trajectory(origin)
+    for p in pieces:
+        traj.append(p)
+    out = np.zeros((len(t), 3))
+    for lo in range(0, len(t), chunk):
+        out[lo:lo + chunk] = traj.evaluate(t[lo:lo + chunk], nderiv=1)[0].T
+    return out

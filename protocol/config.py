@@ -29,6 +29,16 @@ BLENDS = ("superposition", "none")
 _AXIS = {"travel_min": -150.0, "travel_max": 150.0, "steps_per_rev": 1600,
          "screw_lead": 10.0, "velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0,
          "snap": 60000.0}
+# The plant of each axis (hardware_sim.plant): the carriage follows the commanded (step)
+# position through a second-order mode, the motor against its magnetic stiffness and the
+# axis's inertia, and an optional second, structural mode (frequency 0 = none).  X is the
+# lighter axis; Y carries the gantry.  Lag at 50 mm/s: 2ζ/ω·v = 46 µm (X), 53 µm (Y).
+_PLANT = {"x": {"frequency": 120.0, "damping": 0.35, "mode2_frequency": 400.0,
+                "mode2_damping": 0.05},
+          "y": {"frequency": 90.0, "damping": 0.30, "mode2_frequency": 320.0,
+                "mode2_damping": 0.05},
+          "z": {"frequency": 150.0, "damping": 0.40, "mode2_frequency": 0.0,
+                "mode2_damping": 0.05}}
 DEFAULTS: dict[str, Any] = {
     "machine": {"name": "sim", "control_period": 125e-6, "buffer_entries": 512,
                 "frame_entries": 128, "fast_frame_entries": 2048, "link_frames": 4,
@@ -37,7 +47,9 @@ DEFAULTS: dict[str, Any] = {
     "limits": {"velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0, "snap": 60000.0},
     "axes": {"x": dict(_AXIS), "y": dict(_AXIS),
              "z": dict(_AXIS, travel_min=-50.0, travel_max=50.0)},
-    "encoders": {"axes": ["x", "y"], "lines": 400, "rate": 1000.0},
+    "plant": {"switch_overtravel": 1.0, "settle_time": 0.1,
+              **{n: dict(v) for n, v in _PLANT.items()}},
+    "encoders": {"axes": ["x", "y"], "lines": 400, "rate": 1000.0, "decoder_rate": 1.0e6},
     "bus": {"endpoint": "tcp/127.0.0.1:7447", "lease_ms": 1000},
 }
 
@@ -92,6 +104,14 @@ class MachineConfig:
     @property
     def encoder_axes(self) -> list[str]:
         return list(self.data["encoders"]["axes"])
+
+    def plant_modes(self, axis: str) -> list[tuple[float, float]]:
+        """(natural frequency Hz, damping) of each mode of ``axis``'s plant, in series."""
+        p = self.data["plant"][axis]
+        modes = [(p["frequency"], p["damping"])]
+        if p["mode2_frequency"] > 0:
+            modes.append((p["mode2_frequency"], p["mode2_damping"]))
+        return modes
 
     def counts_per_mm(self, axis: str) -> float:
         return 4 * self.data["encoders"]["lines"] / self.data["axes"][axis]["screw_lead"]
@@ -169,6 +189,21 @@ def _validate(d: dict, src: str) -> None:
                                 positive=not k.startswith("travel"))
         if ax["travel_min"] >= ax["travel_max"]:
             raise ConfigError(f"{src}: axes.{name}.travel_min must be below travel_max")
+    plant = d["plant"]
+    plant["switch_overtravel"] = _number(f"{src}: plant.switch_overtravel",
+                                         plant["switch_overtravel"], positive=False)
+    plant["settle_time"] = _number(f"{src}: plant.settle_time", plant["settle_time"],
+                                   positive=False)
+    if plant["switch_overtravel"] < 0 or plant["settle_time"] < 0:
+        raise ConfigError(f"{src}: plant.switch_overtravel and plant.settle_time must be "
+                          ">= 0")
+    for name in AXIS_NAMES:
+        for k, v in plant[name].items():
+            plant[name][k] = _number(f"{src}: plant.{name}.{k}", v,
+                                     positive=k != "mode2_frequency")
+        if plant[name]["mode2_frequency"] < 0:
+            raise ConfigError(f"{src}: plant.{name}.mode2_frequency must be >= 0 (0: no "
+                              f"second mode), got {plant[name]['mode2_frequency']!r}")
     enc = d["encoders"]
     if not isinstance(enc["axes"], list) or not set(enc["axes"]) <= set(AXIS_NAMES) \
             or len(set(enc["axes"])) != len(enc["axes"]):
@@ -176,6 +211,11 @@ def _validate(d: dict, src: str) -> None:
                           f"{', '.join(AXIS_NAMES)}, got {enc['axes']!r}")
     _number(f"{src}: encoders.lines", enc["lines"], integer=True)
     enc["rate"] = _number(f"{src}: encoders.rate", enc["rate"])
+    enc["decoder_rate"] = _number(f"{src}: encoders.decoder_rate", enc["decoder_rate"])
+    ticks = 1.0 / m["control_period"]
+    if enc["decoder_rate"] < ticks * (1 - 1e-9):
+        raise ConfigError(f"{src}: encoders.decoder_rate must be at least the control rate "
+                          f"{ticks:g} Hz, got {enc['decoder_rate']!r}")
     bus = d["bus"]
     if not isinstance(bus["endpoint"], str) or "/" not in bus["endpoint"]:
         raise ConfigError(f"{src}: bus.endpoint must look like 'tcp/127.0.0.1:7447', "

@@ -30,7 +30,7 @@ DWELL_ENTRY = np.dtype([("state", "u1"), ("cmd", "u1"), ("pad0", "V2"), ("period
 assert all(d.itemsize == 16 for d in (ENTRY, SPINDLE_ENTRY, COOLANT_ENTRY, DWELL_ENTRY))
 
 MAGIC = b"SNCF"
-KIND_STEPS, KIND_ENCODERS = 1, 2
+KIND_STEPS, KIND_ENCODERS, KIND_TRACE = 1, 2, 3
 HEADER = np.dtype([("magic", "S4"), ("version", "<u2"), ("kind", "<u2"), ("job", "<u4"),
                    ("count", "<u4"), ("seq", "<u8"), ("first_period", "<u8")])
 assert HEADER.itemsize == 32
@@ -40,6 +40,21 @@ MAX_FRAME_BYTES = 16 * 1024 * 1024
 def encoder_sample(channels: int) -> np.dtype:
     """One encoder sample: the control period it was taken at and the counts per channel."""
     return np.dtype([("period", "<u8"), ("counts", "<i4", (channels,))])
+
+
+def trace_sample(channels: int) -> np.dtype:
+    """One time-aligned measurement (motion.contour): the period, the free reference, the
+    commanded (quantised) reference and the encoder position per channel (mm), and the
+    contour and tracking errors (mm)."""
+    return np.dtype([("period", "<u8"), ("reference", "<f8", (channels,)),
+                     ("quantized", "<f8", (channels,)), ("measured", "<f8", (channels,)),
+                     ("contour", "<f8"), ("tracking", "<f8")])
+
+
+def _channels(payload: bytes, count: int, fixed: int, per_channel: int) -> int:
+    """Channels of a sample with ``fixed`` bytes plus ``per_channel`` bytes a channel."""
+    body = (len(payload) - HEADER.itemsize) // max(count, 1)
+    return max(0, (body - fixed) // per_channel)
 
 
 @dataclass(frozen=True)
@@ -58,6 +73,46 @@ def motion_entries(steps: np.ndarray) -> np.ndarray:
     entries["cmd"] = CMD_MOTION
     entries["steps"][:, : steps.shape[0]] = steps.T
     return entries
+
+
+def command_entry(cmd: int, **fields) -> np.ndarray:
+    """One ready non-motion entry: ``command_entry(CMD_SPINDLE, on=1, ccw=0, rpm=1000.0)``,
+    ``(CMD_COOLANT, flood=1, mist=0)`` or ``(CMD_DWELL, periods=n)``, viewed as ENTRY."""
+    dtype = {CMD_SPINDLE: SPINDLE_ENTRY, CMD_COOLANT: COOLANT_ENTRY, CMD_DWELL: DWELL_ENTRY}[cmd]
+    entry = np.zeros(1, dtype=dtype)
+    entry["state"], entry["cmd"] = READY, cmd
+    for k, v in fields.items():
+        entry[k] = v
+    return entry.view(ENTRY)
+
+
+def ticks(entries: np.ndarray) -> np.ndarray:
+    """Control periods each entry takes: a motion entry one, a dwell its ``periods``, a
+    spindle or coolant switch none (it acts at the start of the next period)."""
+    out = (entries["cmd"] == CMD_MOTION).astype(np.int64)
+    dwell = entries["cmd"] == CMD_DWELL
+    if dwell.any():
+        out[dwell] = entries[dwell].view(DWELL_ENTRY)["periods"]
+    return out
+
+
+def _check_commands(data: np.ndarray) -> None:
+    """Non-motion bodies: flags 0/1, a finite non-negative speed, a dwell of >= 1 period."""
+    cmd = data["cmd"]
+    checks = ((CMD_SPINDLE, SPINDLE_ENTRY,
+               lambda e: (e["on"] > 1) | (e["ccw"] > 1) | ~np.isfinite(e["rpm"])
+               | (e["rpm"] < 0), "spindle flags must be 0/1 and rpm finite and >= 0"),
+              (CMD_COOLANT, COOLANT_ENTRY, lambda e: (e["flood"] > 1) | (e["mist"] > 1),
+               "coolant flags must be 0/1"),
+              (CMD_DWELL, DWELL_ENTRY, lambda e: e["periods"] == 0,
+               "a dwell must last at least one period"))
+    for code, dtype, bad_of, what in checks:
+        where = np.flatnonzero(cmd == code)
+        if where.size:
+            bad = where[bad_of(data[where].view(dtype))]
+            if bad.size:
+                raise ProtocolError("malformed", f"entry {int(bad[0])}: {what}",
+                                    field="entries")
 
 
 def encode(kind: int, job: int, seq: int, first_period: int, data: np.ndarray) -> bytes:
@@ -86,8 +141,11 @@ def decode(payload: bytes, channels: int | None = None) -> Frame:
         dtype = ENTRY
     elif kind == KIND_ENCODERS:
         if channels is None:
-            channels = (len(payload) - HEADER.itemsize) // max(int(h["count"]), 1) // 4 - 2
+            channels = _channels(payload, int(h["count"]), 8, 4)
         dtype = encoder_sample(channels)
+    elif kind == KIND_TRACE:
+        dtype = trace_sample(channels if channels is not None
+                             else _channels(payload, int(h["count"]), 24, 24))
     else:
         raise ProtocolError("malformed", f"unknown frame kind {kind}", field="kind")
     count = int(h["count"])
@@ -102,4 +160,5 @@ def decode(payload: bytes, channels: int | None = None) -> Frame:
             raise ProtocolError("malformed", f"entry {int(bad[0])}: state "
                                 f"{int(data['state'][bad[0]])} cmd {int(data['cmd'][bad[0]])} "
                                 "is not a ready command", field="entries")
+        _check_commands(data)
     return Frame(kind, int(h["job"]), int(h["seq"]), int(h["first_period"]), data)

@@ -19,6 +19,7 @@ STREAMS = {
     "frames": ("executor", "hardware_sim"),
 }
 ENCODERS = "encoders"  # hardware_sim -> anyone: encoder counts at 1 kHz, in batches
+TRACE = "trace"  # executor -> anyone: reference, commanded and measured path of each job
 STATUS = "status"  # telemetry, latest wins
 EVENTS = "events"  # reliable: job reports, errors, state changes
 
@@ -72,6 +73,10 @@ def events_any(machine: str) -> str:
 
 def encoders(machine: str) -> str:
     return key(machine, "hardware_sim", ENCODERS)
+
+
+def trace(machine: str) -> str:
+    return key(machine, "executor", TRACE)
 
 
 def everything(machine: str | None = None) -> str:

@@ -227,10 +227,14 @@ class JobReport:
     max_abs: dict[str, list[float]]  # v, a, j, d -> per axis
     axis_limits: dict[str, list[float]]  # v, a, j, d -> per axis
     violations: list[str]
-    underruns: int = 0  # entries that reached the machine after their period, mid-program
-    late: float = 0.0  # s: the longest such wait
+    underruns: int = 0  # 1 when the ring ran dry mid-program (the machine then FAULTs)
     clock_slips: int = 0  # times the simulator itself fell behind its real-time clock
     limited: list[str] = field(default_factory=lambda: ["v", "a", "j", "d"])  # checked
+    machine_state: str = "ok"  # the machine after the job: ok, estop or fault
+    min_fill: Optional[int] = None  # fewest ring entries ready while the program ran
+    io: list[dict[str, Any]] = field(default_factory=list)  # relay switches, with periods
+    illegal_transitions: int = 0  # quadrature transitions the decoders could not count
+    contour: dict[str, Any] = field(default_factory=dict)  # motion.contour summary (mm)
     error: Optional[str] = None
 
 

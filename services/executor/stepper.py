@@ -51,6 +51,10 @@ class Stepper:
         return first, (np.concatenate(parts, axis=1) if parts
                        else np.zeros((3, 0), dtype=np.int16))
 
+    def skip(self, count: int) -> None:
+        """``count`` periods pass with the axes held (a dwell entry covers them)."""
+        self.next_period += count
+
     def remaining(self) -> int:
         """Entries left to reach the end of the trajectory."""
         end = int(math.ceil(self.trajectory.end_time / self.period - 1e-9))

@@ -128,7 +128,11 @@ def summary(outcome: Outcome, program: str, speed: float) -> dict:
         "limited": r.limited,
         "violations": r.violations,
         "underruns": r.underruns,
-        "late": r.late,
+        "machine_state": r.machine_state,
+        "min_buffer_fill": r.min_fill,
+        "io": r.io,
+        "illegal_transitions": r.illegal_transitions,
+        "contour": r.contour,
         "clock_slips": r.clock_slips,
         "messages": [{"line": e.line, "kind": e.kind, "text": e.message}
                      for e in outcome.events if e.process == "executor"],
@@ -143,8 +147,21 @@ def print_summary(s: dict, out: TextIO = sys.stdout) -> None:
     out.write(f"  cycle time {s['cycle_time']:.4f} s planned, wall time "
               f"{s['wall_time']:.3f} s, planning {s['planning_time'] * 1e3:.1f} ms\n")
     out.write(f"  frames sent {s['frames_sent']}, received {s['frames_received']}, "
-              f"buffer underruns {s['underruns']} (worst {s['late'] * 1e3:.1f} ms late), "
+              f"buffer underruns {s['underruns']}, minimum buffer fill "
+              f"{s['min_buffer_fill'] if s['min_buffer_fill'] is not None else '-'}, "
               f"simulator clock slips {s['clock_slips']}\n")
+    if s["machine_state"] != "ok":
+        out.write(f"  machine {s['machine_state'].upper()}\n")
+    c = s["contour"]
+    if c.get("samples"):
+        out.write(f"  contour error RMS {c['contour']['rms'] * 1e3:.2f} µm, max "
+                  f"{c['contour']['max'] * 1e3:.2f} µm; tracking error RMS "
+                  f"{c['tracking']['rms'] * 1e3:.2f} µm, max {c['tracking']['max'] * 1e3:.2f}"
+                  f" µm; corner error area {c['corner_area_mean']:.5f} mm² "
+                  f"(mean of {c['corners']}); {s['illegal_transitions']} illegal "
+                  "encoder transitions\n")
+    elif c.get("error"):
+        out.write(f"  contour: {c['error']}\n")
     fp = s["final_position"]
     out.write("  axis    steps      mm (steps)   encoder   mm (encoder)\n")
     for ax in ("x", "y", "z"):
