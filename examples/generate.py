@@ -3,8 +3,9 @@ Tables 3 and 4, which it does not publish): ``python examples/generate.py``.
 
 butterfly: Fay's butterfly curve r = e^cos t − 2 cos 4t − sin⁵(t/12), scaled to about
 80 mm across, as arcs through consecutive triples of points: arcs of many radii.
-pocket: a 60 mm square pocket cleared by concentric squares 5 mm apart, right-angle
-corners; G0 at the start and end, feed 40 mm/s (F2400).
+pocket: a 60 mm square pocket cleared by concentric squares 10 mm apart, right-angle
+corners; G0 at the start (to the first corner) and at the end (out and home), feed
+40 mm/s (F2400): 13-18 s with the three profiles, near the thesis's 10-15 s.
 """
 from __future__ import annotations
 
@@ -37,10 +38,10 @@ def butterfly(points: int = 481, scale: float = 10.0) -> str:
     return "\n".join(lines) + "\n"
 
 
-def pocket(size: float = 60.0, step: float = 5.0) -> str:
-    lines = ["(pocket.ngc: a square pocket of concentric squares; generate.py)",
-             "G21 G90 G17 G94", "G0 X0 Y0 Z2", "G1 Z0 F600", "F2400"]
+def pocket(size: float = 60.0, step: float = 10.0) -> str:
     h = size / 2
+    lines = ["(pocket.ngc: a square pocket of concentric squares; generate.py)",
+             "G21 G90 G17 G94", f"G0 X{-h:.3f} Y{-h:.3f} Z2", "G1 Z0 F600", "F2400"]
     while h > 0:
         lines += [f"G1 X{-h:.3f} Y{-h:.3f}", f"X{h:.3f}", f"Y{h:.3f}", f"X{-h:.3f}",
                   f"Y{-h:.3f}"]

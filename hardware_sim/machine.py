@@ -67,6 +67,8 @@ class Machine:
         self.period = 0  # periods run this job
         self.entries = 0  # entries run this job
         self.dwell_left = 0  # periods left of the dwell entry at the head
+        self.dropped = 0  # entries a stop dropped from the ring this job
+        self.stop_period: int | None = None  # the last period with steps, after a stop
         self.plants = [AxisPlant(s.modes[i], s.period) for i in range(3)]
         self.carriage = self.origin_mm.copy()
         self.encoders = [QuadratureEncoder(c, self.origin_mm[a], s.decoder_oversample)
@@ -87,9 +89,12 @@ class Machine:
         the entries not yet run and open the relays; returns the entries dropped."""
         if self.state == OK:
             self.state, self.reason = state, reason
+            self.stop_period = self.period
         self.dwell_left = 0
         self.relays.update(spindle=0, ccw=0, rpm=0.0, flood=0, mist=0)
-        return self.ring.flush()
+        n = self.ring.flush()
+        self.dropped += n
+        return n
 
     def reset(self) -> None:
         """Clear a latched ESTOP or FAULT (the operator's reset)."""

@@ -24,16 +24,21 @@ except ImportError:  # pragma: no cover - a scipy that moved it: the public call
 
 
 def mode_sections(modes: list[tuple[float, float]], period: float) -> np.ndarray:
-    """Second-order sections (scipy ``sos``) of the modes in series, each discretised
-    with a first-order hold at ``period``."""
-    rows = []
+    """Second-order sections (scipy ``sos``) of the modes in series, the whole chain
+    discretised with one first-order hold at ``period`` (discretising each mode apart
+    would not be exact: the signal between two modes is not piecewise linear)."""
+    poles, gain = [], 1.0
     for freq, damping in modes:
         w = 2 * math.pi * freq
-        num, den, _ = signal.cont2discrete(([w * w], [1.0, 2 * damping * w, w * w]), period,
-                                           method="foh")
-        num = np.atleast_1d(np.squeeze(num))
-        rows.append(np.concatenate((num / den[0], den / den[0])))
-    return np.array(rows)
+        poles += list(np.roots([1.0, 2 * damping * w, w * w]))
+        gain *= w * w
+    a, b, c, d = signal.zpk2ss([], poles, gain)
+    ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), period, method="foh")
+    z, p, k = signal.ss2zpk(ad, bd, cd, dd)
+    sos = signal.zpk2sos(z, p, k)
+    dc = np.prod(sos[:, :3].sum(axis=1) / sos[:, 3:].sum(axis=1))
+    sos[0, :3] /= dc  # unit DC gain to the last bit: at rest the carriage is on the steps
+    return sos
 
 
 class AxisPlant:

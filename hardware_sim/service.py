@@ -160,9 +160,7 @@ class Coprocessor:
 
     def account(self, ran: Ran) -> None:
         """Credits for the entries run, encoder samples, relay and limit events."""
-        ring = self.machine.ring
-        self.release(ring.freed - self.freed_seen)
-        self.freed_seen = ring.freed
+        self.credit_freed()
         self.samples.extend(ran.samples)
         for change in ran.io:
             self.io.append(change)
@@ -170,12 +168,16 @@ class Coprocessor:
                            f"{' ccw' if change['ccw'] else ''} {change['rpm']:g} rpm, "
                            f"flood {change['flood']}, mist {change['mist']} at period "
                            f"{change['period']}", job=self.job, data=change)
-        if ran.tripped:
+        if ran.tripped:  # the machine stopped itself: drop what it will not run
+            self.drop_queued()
             self.announce(ESTOP, "hard_limit")
         self.flush_encoders(force=False)
 
-    def release(self, n: int) -> None:
-        """``n`` more ring entries are free: return the credits of frames fully run."""
+    def credit_freed(self) -> None:
+        """Ring entries freed since the last call (run or dropped): return the credits of
+        the frames now fully out of the machine."""
+        ring = self.machine.ring
+        n, self.freed_seen = ring.freed - self.freed_seen, ring.freed
         while self.running and n > 0:
             take = min(n, self.running[0][1])
             self.running[0][1] -= take
@@ -183,16 +185,19 @@ class Coprocessor:
             if self.running[0][1] == 0:
                 self.rx.done(self.running.popleft()[0])
 
-    def stop(self, state: str, reason: str, kind: str) -> None:
-        """Latch ``state``: no step after this period; the job's queued frames dropped."""
-        m = self.machine
-        m.stop(state, reason)
-        self.freed_seen = m.ring.freed
+    def drop_queued(self) -> None:
+        """After a stop: the entries still in the link FIFO are dropped, credits returned."""
         for frame, left in self.running:
             self.dropped += left
             self.rx.done(frame)
         self.running.clear()
         self.writing.clear()
+
+    def stop(self, state: str, reason: str, kind: str) -> None:
+        """Latch ``state``: no step after this period; the job's queued entries dropped."""
+        self.machine.stop(state, reason)
+        self.credit_freed()
+        self.drop_queued()
         self.announce(state, kind)
 
     def announce(self, state: str, kind: str) -> None:
@@ -240,7 +245,8 @@ class Coprocessor:
                                                             "underrun" in m.reason),
                 "clock_slips": self.slips, "duplicates": self.rx.duplicates,
                 "state": m.state, "reason": self.refused or m.reason,
-                "refused": self.refused is not None, "dropped": self.dropped,
+                "refused": self.refused is not None,
+                "dropped": self.dropped + m.dropped, "stop_period": m.stop_period,
                 "min_fill": self.min_fill, "io": self.io, "relays": dict(m.relays),
                 "encoder_batches": self.enc_seq, "illegal_transitions": m.illegal,
                 "carriage": m.carriage.tolist(),

@@ -136,6 +136,10 @@ def start(node: Node) -> Callable[[], None]:
         samples = job.encoders.wait(int(summary.get("encoder_batches", 0)))
         if samples is None:
             return {"error": "encoder batches missing: no contour measurement"}
+        if summary.get("stop_period") is not None:  # the program stopped there
+            samples = samples[samples["period"] <= summary["stop_period"]]
+            if not len(samples):
+                return {}
         errors = measure(cfg, job.pieces, np.asarray(job.start.origin, float), samples)
         for payload in trace_frames(job.start.job, samples, errors):
             trace_pub.put(payload)
