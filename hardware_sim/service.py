@@ -90,8 +90,10 @@ class Coprocessor:
         self.samples: list[np.ndarray] = []
         self.io: list[dict] = []
         self.min_fill: int | None = None
+        self.program_periods = 0  # periods up to the last entry (before settling)
         self.refused: str | None = None
-        self.started = False  # the clock starts with the job's first entry
+        self.started = False  # the clock starts once the ring is primed
+        self.last_run = 0.0  # wall time the last period ran
         self.freed_seen = self.machine.ring.freed  # ring entries freed and credited
 
     def start(self, item: JobStart) -> None:
@@ -112,8 +114,6 @@ class Coprocessor:
             self.dropped += len(frame.data)
             self.rx.done(frame)  # nothing runs after a stop: the credit goes straight back
             return
-        if not self.started:
-            self.started, self.t0 = True, time.monotonic()
         self.writing.append([frame, 0])
         self.running.append([frame, len(frame.data)])
 
@@ -139,8 +139,12 @@ class Coprocessor:
 
     def run_clock(self) -> None:
         m = self.machine
-        if m.state != OK or not self.started:
+        if m.state != OK:
             return
+        if not self.started:  # primed: the ring full, or the whole program in it
+            if not (m.ring.ready and (m.ring.free == 0 or self.end is not None)):
+                return
+            self.started, self.t0 = True, time.monotonic()
         n = self.due()
         if n == 0:
             return
@@ -148,6 +152,8 @@ class Coprocessor:
             self.min_fill = m.ring.ready if self.min_fill is None else min(self.min_fill,
                                                                            m.ring.ready)
         ran = m.run(n)
+        if ran.ticks:
+            self.last_run = time.monotonic()
         self.account(ran)
         if (ran.ticks < n and m.state == OK and self.end is None and not self.writing
                 and self.speed > 0):
@@ -230,6 +236,7 @@ class Coprocessor:
     def finish(self) -> None:
         """The program's last entry ran (or the machine stopped): settle, report."""
         m = self.machine
+        self.program_periods = m.period
         if not self.refused and self.settle:
             self.account(m.idle(self.settle))
         self.flush_encoders(force=True)
@@ -250,6 +257,8 @@ class Coprocessor:
                 "min_fill": self.min_fill, "io": self.io, "relays": dict(m.relays),
                 "encoder_batches": self.enc_seq, "illegal_transitions": m.illegal,
                 "carriage": m.carriage.tolist(),
+                "clock_wall": self.last_run - self.t0 if self.started else 0.0,
+                "program_periods": self.program_periods,
                 "encoder_counts": {n: int(c) for n, c in zip(names, m.counts)},
                 "encoder_position": {n: float(c) / cpm for n, c, cpm in
                                      zip(names, m.counts, m.spec.counts_per_mm)}}

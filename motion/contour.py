@@ -22,8 +22,10 @@ import numpy as np
 from motion.arcs import ArcMove
 from motion.moves import LineMove
 
-WINDOW = 0.05  # s each side of a sample in which its nearest reference point is sought
-REF_STEP = 2.5e-4  # s between reference polyline points (12.5 µm apart at 50 mm/s)
+WINDOW = 0.02  # s each side of a sample where its nearest reference point is sought
+# (the plant lags by about 1 ms)
+REF_STEP = 5e-4  # s between reference polyline points: 25 µm apart at 50 mm/s, whose
+# chords stray 0.08 µm from a 1 mm radius
 CORNER_RADIUS = 1.0  # mm about a corner counted in its error area
 MIN_TURN = math.radians(30.0)  # a junction turning by more is a corner
 
@@ -77,19 +79,16 @@ def corners(moves: list, axes: list[int], min_turn: float = MIN_TURN) -> np.ndar
     return np.array(out).reshape(-1, len(axes))
 
 
-def _nearest(points: np.ndarray, poly: np.ndarray, allowed: np.ndarray
+def _nearest(points: np.ndarray, a: np.ndarray, b: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray]:
-    """Distance from each point (N, C) to the segments of polyline ``poly`` (M, C) that
-    ``allowed`` (N, M-1) permits, and the nearest point on them."""
-    a, b = poly[:-1], poly[1:]
+    """Distance from each point (N, C) to the nearest of its own segments a->b (N, K, C),
+    and the nearest point on them."""
     ab = b - a
-    den = np.einsum("ij,ij->i", ab, ab)
-    ap = points[:, None, :] - a[None, :, :]
-    u = np.einsum("nij,ij->ni", ap, ab) / np.where(den > 0, den, 1.0)
-    u = np.clip(u, 0.0, 1.0)
-    foot = a[None] + u[..., None] * ab[None]
-    off = points[:, None] - foot
-    d2 = np.where(allowed, np.einsum("nij,nij->ni", off, off), np.inf)
+    den = np.einsum("nkc,nkc->nk", ab, ab)
+    u = np.einsum("nkc,nkc->nk", points[:, None, :] - a, ab) / np.where(den > 0, den, 1.0)
+    foot = a + np.clip(u, 0.0, 1.0)[..., None] * ab
+    off = points[:, None, :] - foot
+    d2 = np.einsum("nkc,nkc->nk", off, off)
     best = np.argmin(d2, axis=1)
     rows = np.arange(len(points))
     return np.sqrt(d2[rows, best]), foot[rows, best]
@@ -98,26 +97,26 @@ def _nearest(points: np.ndarray, poly: np.ndarray, allowed: np.ndarray
 def contour_errors(path_times: np.ndarray, path: np.ndarray, times: np.ndarray,
                    reference: np.ndarray, quantized: np.ndarray, measured: np.ndarray,
                    corner_points: np.ndarray, *, window: float = WINDOW,
-                   radius: float = CORNER_RADIUS, chunk: int = 64) -> ContourErrors:
+                   radius: float = CORNER_RADIUS, chunk: int = 4096) -> ContourErrors:
     """Errors of ``measured`` (N, C) at ``times`` (increasing): ``path`` (M, C) is the
-    reference polyline at ``path_times`` (increasing, evenly spaced), ``reference`` and
+    reference polyline at ``path_times`` (evenly spaced from 0), ``reference`` and
     ``quantized`` (N, C) the free and the commanded positions at ``times``;
     ``corner_points`` (K, C) in the same axes."""
     times = np.asarray(times, float)
-    contour = np.zeros(len(times))
-    foot = np.zeros_like(measured, dtype=float)
+    measured = np.asarray(measured, float)
+    path = np.concatenate((path, path[-1:]))  # a last, empty segment: M >= 2 points
     step = float(path_times[1] - path_times[0]) if len(path_times) > 1 else 1.0
-    seg_t = path_times[:-1]
+    span = int(math.ceil(window / step))
+    offsets = np.arange(-span, span + 1)
+    last = len(path) - 2  # the last segment's index
+    contour = np.zeros(len(times))
+    foot = np.zeros_like(measured)
     for lo in range(0, len(times), chunk):
-        hi = min(lo + chunk, len(times))
-        j0 = max(0, int(np.searchsorted(seg_t, times[lo] - window - step)))
-        j1 = min(len(seg_t), int(np.searchsorted(seg_t, times[hi - 1] + window + step)) + 1)
-        if j1 <= j0:  # a single reference point: the distance to it
-            contour[lo:hi] = np.linalg.norm(measured[lo:hi] - path[-1:], axis=1)
-            foot[lo:hi] = path[-1]
-            continue
-        near = np.abs(seg_t[None, j0:j1] - times[lo:hi, None]) <= window + step
-        contour[lo:hi], foot[lo:hi] = _nearest(measured[lo:hi], path[j0:j1 + 1], near)
+        t = times[lo:lo + chunk]
+        centre = np.rint(t / step).astype(np.int64)
+        idx = np.clip(centre[:, None] + offsets[None, :], 0, last)
+        contour[lo:lo + chunk], foot[lo:lo + chunk] = _nearest(
+            measured[lo:lo + chunk], path[idx], path[idx + 1])
     tracking = np.linalg.norm(measured - quantized, axis=1)
     areas = _corner_areas(foot, contour, np.asarray(corner_points, float), radius)
     return ContourErrors(times, reference, quantized, measured, contour, tracking, areas)

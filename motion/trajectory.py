@@ -77,7 +77,7 @@ class Trajectory:
 
 
 def positions(pieces: list[TimedMove], origin: np.ndarray, t: np.ndarray,
-              chunk: int = 65536) -> np.ndarray:
+              chunk: int = 2048) -> np.ndarray:
     """Positions (N, 3) at increasing times ``t`` of the moves ``pieces`` from ``origin``,
     on a trajectory of their own (evaluation retires moves, so it goes forward once)."""
     traj = Trajectory(origin)

@@ -232,6 +232,8 @@ class JobReport:
     limited: list[str] = field(default_factory=lambda: ["v", "a", "j", "d"])  # checked
     machine_state: str = "ok"  # the machine after the job: ok, estop or fault
     min_fill: Optional[int] = None  # fewest ring entries ready while the program ran
+    clock_wall: float = 0.0  # s of wall time from the machine's first period to its last
+    machine_time: float = 0.0  # s of machine time (periods × T_s) up to the last entry
     io: list[dict[str, Any]] = field(default_factory=list)  # relay switches, with periods
     illegal_transitions: int = 0  # quadrature transitions the decoders could not count
     contour: dict[str, Any] = field(default_factory=dict)  # motion.contour summary (mm)

@@ -123,6 +123,8 @@ def start(node: Node) -> Callable[[], None]:
             clock_slips=int(summary.get("clock_slips", 0)),
             limited=list(DERIVS[:job.min_order]),
             machine_state=state, min_fill=summary.get("min_fill"),
+            clock_wall=float(summary.get("clock_wall", 0.0)),
+            machine_time=int(summary.get("program_periods", 0)) * job.period,
             io=summary.get("io", []),
             illegal_transitions=int(summary.get("illegal_transitions", 0)),
             contour=contour, error=job.error)

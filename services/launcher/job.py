@@ -130,6 +130,8 @@ def summary(outcome: Outcome, program: str, speed: float) -> dict:
         "underruns": r.underruns,
         "machine_state": r.machine_state,
         "min_buffer_fill": r.min_fill,
+        "machine_time": r.machine_time,
+        "machine_wall_time": r.clock_wall,
         "io": r.io,
         "illegal_transitions": r.illegal_transitions,
         "contour": r.contour,
@@ -150,6 +152,10 @@ def print_summary(s: dict, out: TextIO = sys.stdout) -> None:
               f"buffer underruns {s['underruns']}, minimum buffer fill "
               f"{s['min_buffer_fill'] if s['min_buffer_fill'] is not None else '-'}, "
               f"simulator clock slips {s['clock_slips']}\n")
+    if s["machine_wall_time"] > 0 and s["speed"] != "max":
+        out.write(f"  machine clock: {s['machine_time']:.4f} s of periods in "
+                  f"{s['machine_wall_time']:.4f} s of wall time "
+                  f"({(s['machine_wall_time'] / s['machine_time'] - 1) * 100:+.2f}%)\n")
     if s["machine_state"] != "ok":
         out.write(f"  machine {s['machine_state'].upper()}\n")
     c = s["contour"]
