@@ -212,14 +212,17 @@ class Coprocessor:
                        data={"state": m.state, "period": m.period})
 
     def estop(self, reason: str) -> dict:
-        """The e-stop input: run what the clock has reached, then stop step output."""
+        """The e-stop input: run what the clock has reached, then stop step output, so
+        the last period with steps is the one the command arrived in."""
         m = self.machine
         due = self.due() if self.started and self.speed > 0 and m.state == OK else 0
+        clock = m.period + due
         if due:
             self.account(m.run(due))
         if m.state == OK:
             self.stop(ESTOP, f"{reason} at period {m.period}", "estop")
-        return {"state": m.state, "reason": m.reason, "period": m.period}
+        return {"state": m.state, "reason": m.reason, "period": m.period,
+                "clock_period": clock if self.started and self.speed > 0 else m.period}
 
     # ---- encoders and the end of a job ------------------------------------------------
     def flush_encoders(self, force: bool) -> None:

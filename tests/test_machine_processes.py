@@ -83,6 +83,7 @@ def test_estop_stops_steps_latches_and_reset_clears_it(endpoint):
         reply = node.request("hardware_sim", "estop")
         stop = reply.data["period"]
         assert reply.data["state"] == "estop" and 8000 < stop < 16000
+        assert stop == reply.data["clock_period"]  # no step after the period it came in
         rep = _report(got, 1, up)
         assert not rep.completed and rep.machine_state == "estop"
         assert "e-stop input" in rep.error
