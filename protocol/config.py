@@ -32,7 +32,7 @@ _AXIS = {"travel_min": -150.0, "travel_max": 150.0, "steps_per_rev": 1600,
 # The plant of each axis (hardware_sim.plant): the carriage follows the commanded (step)
 # position through a second-order mode, the motor against its magnetic stiffness and the
 # axis's inertia, and an optional second, structural mode (frequency 0 = none).  X is the
-# lighter axis; Y carries the gantry.  Lag at 50 mm/s: 2ζ/ω·v = 46 µm (X), 53 µm (Y).
+# lighter axis; Y carries the gantry.  Lag at 50 mm/s: Σ 2ζ/ω·v = 48 µm (X), 56 µm (Y).
 _PLANT = {"x": {"frequency": 120.0, "damping": 0.35, "mode2_frequency": 400.0,
                 "mode2_damping": 0.05},
           "y": {"frequency": 90.0, "damping": 0.30, "mode2_frequency": 320.0,
