@@ -105,6 +105,7 @@ class Node:
         self._alive_cv = threading.Condition()
         self.session: zenoh.Session | None = None
         self._decls: list[Any] = []
+        self.options: argparse.Namespace | None = None  # process_main's parsed arguments
 
     # ---- lifecycle ------------------------------------------------------------------
     def __enter__(self) -> "Node":
@@ -434,7 +435,9 @@ def run_stage(node: Node, rx: StreamReceiver, handle: Callable[[Any], dict | Non
 # ---- process entry point ------------------------------------------------------------
 
 def process_main(process: str, start: Callable[[Node], Callable[[], None]],
-                 argv: list[str] | None = None) -> int:
+                 argv: list[str] | None = None,
+                 add_arguments: Callable[[argparse.ArgumentParser], None] | None = None
+                 ) -> int:
     """Run one process: parse its arguments, open the bus, run until SIGTERM/SIGINT.
 
     ``start(node)`` declares what the process needs and returns its main loop, which
@@ -447,6 +450,8 @@ def process_main(process: str, start: Callable[[Node], Callable[[], None]],
                         "else bus.endpoint of the machine file)")
     parser.add_argument("--listen", action="store_true",
                         help="listen on the endpoint instead of connecting to it")
+    if add_arguments is not None:  # a process's own options (the recorder's file)
+        add_arguments(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(asctime)s snapcnc %(levelname)s %(message)s")
@@ -456,6 +461,7 @@ def process_main(process: str, start: Callable[[Node], Callable[[], None]],
         print(f"snapcnc {process}: {exc}", file=sys.stderr)
         return 2
     node = Node(process, cfg, resolve_endpoint(args.endpoint, cfg), listen=args.listen)
+    node.options = args
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: node.stopping.set())
     with node:

@@ -10,6 +10,8 @@ import re
 ROOT = "snapcnc/@v1"
 PROCESSES = ("interpreter", "planner", "blender", "executor", "hardware_sim")
 LAUNCHER = "launcher"
+RECORDER = "recorder"  # records the bus to MCAP; not on the motion path
+REPLAY = "replay"  # republishes a recording
 
 # motion streams: topic -> (producer, consumer)
 STREAMS = {
@@ -81,6 +83,15 @@ def trace(machine: str) -> str:
 
 def everything(machine: str | None = None) -> str:
     return f"{ROOT}/{_check('machine', machine)}/**" if machine else f"{ROOT}/**"
+
+
+def with_machine(key_expr: str, machine: str) -> str:
+    """``key_expr`` (a snapcnc key) with its machine chunk replaced by ``machine``."""
+    parts = key_expr.split("/")
+    if len(parts) < 4 or parts[0] != "snapcnc" or parts[1] != "@v1":
+        raise ValueError(f"not a snapcnc key: {key_expr!r}")
+    parts[2] = _check("machine", machine)
+    return "/".join(parts)
 
 
 def process_of(key_expr: str) -> str:

@@ -61,6 +61,9 @@ def start(node: Node) -> Callable[[], None]:
         except queue.Full:
             raise ProtocolError("refused", f"{QUEUED} programs are already waiting") from None
         node.stats["programs"] = node.stats.get("programs", 0) + 1
+        node.emit("program", f"{msg.name} accepted as job {msg.job}", job=msg.job,
+                  data={"name": msg.name, "text": msg.text, "profile": msg.profile,
+                        "speed": msg.speed})  # what a recording keeps of the program
         return Reply(True, {"job": msg.job, "lines": msg.text.count("\n") + 1})
 
     node.on_command("load", load)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from protocol.bus import ENDPOINT_ENV, RequestFailed, free_endpoint, software_version
 from protocol.config import ConfigError, load_machine
-from services.launcher import offline
+from services.launcher import offline, recordings
 
 SERVICES = ("interpreter", "planner", "blender", "executor", "hardware_sim")
 
@@ -65,6 +65,7 @@ def _parser() -> argparse.ArgumentParser:
     _path_options(run)
     run.add_argument("--endpoint", help=f"zenoh endpoint to host (default: ${ENDPOINT_ENV} "
                      "or a free loopback port)")
+    recordings.add_record_option(run)
 
     up = sub.add_parser("up", help="start every process and stay up until Ctrl-C",
                         description="Start every process on the machine's endpoint and stay "
@@ -72,6 +73,8 @@ def _parser() -> argparse.ArgumentParser:
     up.add_argument("--machine", metavar="FILE", help="machine TOML")
     up.add_argument("--endpoint", help=f"zenoh endpoint to host (default: ${ENDPOINT_ENV} "
                     "or bus.endpoint)")
+    recordings.add_record_option(up)
+    recordings.add_parsers(sub)
 
     svc = sub.add_parser("service", help="run one process in the foreground",
                          description="Run one process (as `python -m services.NAME`).",
@@ -158,7 +161,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     progress = Progress(sys.stdout, len(text.splitlines()),
                         sys.stdout.isatty() and not args.json)
     try:
-        with Supervisor(cfg, endpoint, args.machine) as sup:
+        record = (recordings.record_path(args.record, args.program)
+                  if args.record is not None else None)
+        with Supervisor(cfg, endpoint, args.machine, record=record) as sup:
             outcome = run_job(sup, str(path), text, args.profile, args.speed, progress,
                               tolerance=args.tolerance, blend=args.blend)
     except RequestFailed as exc:
@@ -183,8 +188,9 @@ def cmd_up(args: argparse.Namespace) -> int:
     from services.launcher.supervisor import ProcessDied, Supervisor
     cfg = load_machine(args.machine)
     endpoint = resolve_endpoint(args.endpoint, cfg)
+    record = recordings.record_path(args.record, "up") if args.record is not None else None
     try:
-        with Supervisor(cfg, endpoint, args.machine) as sup:
+        with Supervisor(cfg, endpoint, args.machine, record=record) as sup:
             print(f"snapcnc up: machine {cfg.name} on {endpoint}; processes "
                   + ", ".join(f"{n} ({pid})" for n, pid in sup.pids().items())
                   + "; Ctrl-C to stop", flush=True)
@@ -216,7 +222,9 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         commands = {"run": cmd_run, "up": cmd_up, "service": cmd_service,
                     "check": offline.cmd_check, "profile": offline.cmd_profile,
-                    "plan": offline.cmd_plan, "spectrum": offline.cmd_spectrum}
+                    "plan": offline.cmd_plan, "spectrum": offline.cmd_spectrum,
+                    "recover": recordings.cmd_recover, "replay": recordings.cmd_replay,
+                    "report": recordings.cmd_report}
         return commands[args.command](args)
     except ConfigError as exc:
         print(f"snapcnc {args.command}: {exc}", file=sys.stderr)

@@ -41,8 +41,9 @@ class Supervisor:
     """The launcher's node (it listens on the endpoint) and its child processes."""
 
     def __init__(self, cfg: MachineConfig, endpoint: str, machine_file: str | None,
-                 log_dir: Path | None = None) -> None:
+                 log_dir: Path | None = None, record: Path | None = None) -> None:
         self.cfg, self.endpoint, self.machine_file = cfg, endpoint, machine_file
+        self.record = record  # an MCAP file: a recorder starts first and stops last
         self.node = Node(keys.LAUNCHER, cfg, endpoint, listen=True)
         self._tmp = None if log_dir else tempfile.TemporaryDirectory(prefix="snapcnc-")
         self.log_dir = Path(log_dir or self._tmp.name)
@@ -64,17 +65,24 @@ class Supervisor:
         root = str(Path(__file__).resolve().parents[2])
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(
             [root] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+        if self.record is not None:  # first, so that it hears everything
+            self._spawn(keys.RECORDER, "services.recorder", env,
+                        ["--out", str(self.record)])
+            self.node.wait_alive([keys.RECORDER], START_TIMEOUT_S, check=self._check_exited)
         for name, module in MODULES.items():
-            cmd = [sys.executable, "-m", module, "--endpoint", self.endpoint]
-            if self.machine_file:
-                cmd += ["--machine", self.machine_file]
-            self.logs[name] = self.log_dir / f"{name}.log"
-            with open(self.logs[name], "wb") as log:
-                self.procs[name] = subprocess.Popen(
-                    cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                    env=env, preexec_fn=_die_with_parent)
+            self._spawn(name, module, env)
         self.node.wait_alive(MODULES, START_TIMEOUT_S, check=self._check_exited)
         self.watching = True
+
+    def _spawn(self, name: str, module: str, env: dict, extra: list[str] = ()) -> None:
+        cmd = [sys.executable, "-m", module, "--endpoint", self.endpoint, *extra]
+        if self.machine_file:
+            cmd += ["--machine", self.machine_file]
+        self.logs[name] = self.log_dir / f"{name}.log"
+        with open(self.logs[name], "wb") as log:
+            self.procs[name] = subprocess.Popen(
+                cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                env=env, preexec_fn=_die_with_parent)
 
     def _check_exited(self) -> None:
         for name, proc in self.procs.items():
@@ -98,21 +106,28 @@ class Supervisor:
             return ""
         return ("; its last output:\n  " + "\n  ".join(text)) if text else ""
 
-    def pids(self) -> dict[str, int]:
-        return {n: p.pid for n, p in self.procs.items()}
-
-    def __exit__(self, *exc: object) -> None:
-        self.watching = False
-        for proc in self.procs.values():
+    @staticmethod
+    def _stop(procs: list[subprocess.Popen], grace: float) -> None:
+        for proc in procs:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + 5.0
-        for proc in self.procs.values():
+        deadline = time.monotonic() + grace
+        for proc in procs:
             try:
                 proc.wait(max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+
+    def pids(self) -> dict[str, int]:
+        return {n: p.pid for n, p in self.procs.items()}
+
+    def __exit__(self, *exc: object) -> None:
+        self.watching = False
+        others = [p for n, p in self.procs.items() if n != keys.RECORDER]
+        self._stop(others, 5.0)
+        if keys.RECORDER in self.procs:  # last: it records the others going
+            self._stop([self.procs[keys.RECORDER]], 30.0)
         self.node.__exit__(None, None, None)
         if self._tmp is not None:
             self._tmp.cleanup()
