@@ -176,3 +176,48 @@ def test_bad_recording_files_are_named(tmp_path):
     assert res.returncode == 2 and "junk.mcap: not an MCAP file" in res.stderr
     res = snapcnc("recover", str(tmp_path / "missing.mcap"))
     assert res.returncode == 2 and "missing.mcap: no such recording" in res.stderr
+
+
+def test_up_records_the_jobs_scripts_run(endpoint, tmp_path):
+    out = tmp_path / "up.mcap"
+    up = subprocess.Popen([sys.executable, "-m", "services.launcher", "up", "--record",
+                           str(out), "--endpoint", endpoint], cwd=ROOT,
+                          stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True)
+    try:
+        with Node("script", CFG, endpoint) as node:
+            reports = []
+            node.subscribe(keys.events(CFG.name, "executor"),
+                           lambda s: reports.append(messages.decode(s.payload.to_bytes())))
+            node.wait_alive(keys.PROCESSES + (keys.RECORDER,), 30)
+            time.sleep(0.5)
+            for job in (5, 6):
+                node.request("interpreter", "load", messages.LoadProgram(
+                    job, f"j{job}.ngc", f"G1 X{job} F3000\nG0 X0\n", speed=0.0))
+            deadline = time.monotonic() + 30
+            while sum(isinstance(r, messages.JobReport) for r in reports) < 2:
+                assert time.monotonic() < deadline and up.poll() is None
+                time.sleep(0.05)
+    finally:
+        up.send_signal(signal.SIGINT)
+        up.communicate(timeout=30)
+    res = snapcnc("report", str(out), "--json")
+    assert res.returncode == 0, res.stderr
+    jobs = json.loads(res.stdout)["jobs"]
+    assert [j["job"] for j in jobs] == [5, 6] and all(j["completed"] for j in jobs)
+    assert [j["path_length"] for j in jobs] == pytest.approx([10.0, 12.0])
+    assert processes_using(endpoint) == []
+
+
+@pytest.mark.parametrize("name", ["butterfly", "pocket"])
+def test_the_sample_recordings_report_what_their_runs_said(name):
+    """The committed samples stay readable, and their reports match the live summaries
+    printed beside them."""
+    path = ROOT / "recordings" / f"{name}.mcap"
+    rep = json.loads(snapcnc("report", str(path), "--json").stdout)
+    (job,) = rep["jobs"]
+    run = (ROOT / "recordings" / f"{name}.run.txt").read_text()
+    assert f"cycle time {job['cycle_time']:.4f} s planned" in run
+    c = job["contour"]
+    assert f"contour error RMS {c['contour']['rms'] * 1e3:.2f} µm" in run
+    assert f"corner error area {c['corner_area_mean']:.5f} mm²" in run

@@ -163,7 +163,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         record = (recordings.record_path(args.record, args.program)
                   if args.record is not None else None)
-        with Supervisor(cfg, endpoint, args.machine, record=record) as sup:
+        with Supervisor(cfg, endpoint, args.machine, record=record,
+                        record_exclude=args.record_exclude) as sup:
             outcome = run_job(sup, str(path), text, args.profile, args.speed, progress,
                               tolerance=args.tolerance, blend=args.blend)
     except RequestFailed as exc:
@@ -190,7 +191,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     endpoint = resolve_endpoint(args.endpoint, cfg)
     record = recordings.record_path(args.record, "up") if args.record is not None else None
     try:
-        with Supervisor(cfg, endpoint, args.machine, record=record) as sup:
+        with Supervisor(cfg, endpoint, args.machine, record=record,
+                        record_exclude=args.record_exclude) as sup:
             print(f"snapcnc up: machine {cfg.name} on {endpoint}; processes "
                   + ", ".join(f"{n} ({pid})" for n, pid in sup.pids().items())
                   + "; Ctrl-C to stop", flush=True)

@@ -27,6 +27,8 @@ def add_record_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--record", nargs="?", const="", default=None, metavar="FILE",
                    help="record all bus traffic to this MCAP file (default with no FILE: "
                    "recordings/<program>-<date>-<time>.mcap)")
+    p.add_argument("--record-exclude", action="append", default=[], metavar="TOPIC",
+                   help="with --record: leave out keys ending in /TOPIC (e.g. trace)")
 
 
 def add_parsers(sub) -> None:

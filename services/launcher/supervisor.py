@@ -41,9 +41,11 @@ class Supervisor:
     """The launcher's node (it listens on the endpoint) and its child processes."""
 
     def __init__(self, cfg: MachineConfig, endpoint: str, machine_file: str | None,
-                 log_dir: Path | None = None, record: Path | None = None) -> None:
+                 log_dir: Path | None = None, record: Path | None = None,
+                 record_exclude: list[str] = ()) -> None:
         self.cfg, self.endpoint, self.machine_file = cfg, endpoint, machine_file
         self.record = record  # an MCAP file: a recorder starts first and stops last
+        self.record_exclude = list(record_exclude)
         self.node = Node(keys.LAUNCHER, cfg, endpoint, listen=True)
         self._tmp = None if log_dir else tempfile.TemporaryDirectory(prefix="snapcnc-")
         self.log_dir = Path(log_dir or self._tmp.name)
@@ -67,7 +69,8 @@ class Supervisor:
             [root] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
         if self.record is not None:  # first, so that it hears everything
             self._spawn(keys.RECORDER, "services.recorder", env,
-                        ["--out", str(self.record)])
+                        ["--out", str(self.record)]
+                        + [a for t in self.record_exclude for a in ("--exclude", t)])
             self.node.wait_alive([keys.RECORDER], START_TIMEOUT_S, check=self._check_exited)
         for name, module in MODULES.items():
             self._spawn(name, module, env)

@@ -1,4 +1,5 @@
-"""Recorder adapter: subscribes to ``snapcnc/@v1/<machine>/**`` and writes MCAP.
+"""Recorder adapter: subscribes to everything of its machine (keys.everything) and
+writes MCAP.
 
 The zenoh callback only queues (key, payload, receive time); a writer thread writes and
 flushes the chunk in progress every ``FLUSH_S``, so a recorder killed without warning
@@ -25,6 +26,9 @@ FLUSH_S = 0.25
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="the MCAP file to write")
+    parser.add_argument("--exclude", action="append", default=[], metavar="TOPIC",
+                        help="leave out keys ending in /TOPIC (e.g. trace, which the "
+                        "report recomputes); repeatable")
 
 
 def metadata(node: Node) -> dict[str, dict[str, str]]:
@@ -38,9 +42,13 @@ def start(node: Node) -> Callable[[], None]:
     writer = RecordingWriter(node.options.out, metadata(node),
                              channels=len(node.cfg.encoder_axes))
     inbox: queue.SimpleQueue = queue.SimpleQueue()
-    node.subscribe(keys.everything(node.machine),
-                   lambda s: inbox.put((str(s.key_expr), s.payload.to_bytes(),
-                                        time.time_ns())))
+    skip = tuple("/" + t.strip("/") for t in node.options.exclude)
+
+    def on_sample(sample) -> None:
+        key = str(sample.key_expr)
+        if not (skip and key.endswith(skip)):
+            inbox.put((key, sample.payload.to_bytes(), time.time_ns()))
+    node.subscribe(keys.everything(node.machine), on_sample)
 
     def note_program(key: str, payload: bytes) -> None:
         if not key.endswith("/" + keys.EVENTS) or b'"kind":"program"' not in payload:
