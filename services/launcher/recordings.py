@@ -104,11 +104,15 @@ def cmd_report(args: argparse.Namespace) -> int:
         print(f"snapcnc report: {args.file}: {exc}", file=sys.stderr)
         return 2
     rep = report_of(args.file, cfg, meta, jobs)
-    if args.plot:
+    print(json.dumps(rep, indent=1) if args.json else "\n".join(print_report(rep)))
+    if args.plot:  # the numbers above never need matplotlib; the picture does
         from services.recorder.plot import plot
         if not jobs:
             print("snapcnc report: no job to plot", file=sys.stderr)
             return 1
-        plot(cfg, jobs[-1], args.plot)
-    print(json.dumps(rep, indent=1) if args.json else "\n".join(print_report(rep)))
+        try:
+            plot(cfg, jobs[-1], args.plot)
+        except RuntimeError as exc:
+            print(f"snapcnc report: {exc}", file=sys.stderr)
+            return 1
     return 0
