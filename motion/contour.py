@@ -21,6 +21,7 @@ import numpy as np
 
 from motion.arcs import ArcMove
 from motion.moves import LineMove
+from motion.polyblend import PolyMove, derivative
 
 WINDOW = 0.02  # s each side of a sample where its nearest reference point is sought
 # (the plant lags by about 1 ms)
@@ -61,15 +62,20 @@ def tangents(move) -> tuple[np.ndarray, np.ndarray]:
         end = move.radius * k * (-s * move.u + c * move.w) + hz * move.normal
         start = move.radius * k * move.w + hz * move.normal
         return start / np.linalg.norm(start), end / np.linalg.norm(end)
+    if isinstance(move, PolyMove):
+        d1 = derivative(move.poly, 1)
+        start, end = d1[:, 1], d1.sum(axis=1)
+        return start / np.linalg.norm(start), end / np.linalg.norm(end)
     raise TypeError(f"no tangent for {type(move).__name__}")
 
 
 def corners(moves: list, axes: list[int], min_turn: float = MIN_TURN) -> np.ndarray:
-    """Programmed junctions (K, len(axes)) between consecutive moves whose paths, seen in
-    the plane of ``axes``, turn by more than ``min_turn`` (a move with no motion in that
-    plane, a plunge, makes no corner there)."""
-    out = []
-    for a, b in zip(moves, moves[1:]):
+    """Programmed corners (K, len(axes)): junctions between consecutive moves whose
+    paths, seen in the plane of ``axes``, turn by more than ``min_turn`` (a move with no
+    motion in that plane, a plunge, makes no corner there), and the corners polynomial
+    blends round."""
+    out = [np.asarray(m.corner, float)[axes] for m in moves if isinstance(m, PolyMove)]
+    for a, b in zip(moves, moves[1:]):  # (a polynomial blend's ends are tangent)
         ta, tb = tangents(a)[1][axes], tangents(b)[0][axes]
         na, nb = float(np.linalg.norm(ta)), float(np.linalg.norm(tb))
         if na < 1e-9 or nb < 1e-9:

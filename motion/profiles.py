@@ -111,17 +111,21 @@ class Profile:
             for m in range(1, top + 1 - r):
                 acc += c[r + m] * powers[m]
             out[r] = acc
-        # at rest outside [0, duration): the piecewise-constant top derivative is 0 there
-        if nderiv > self.order:
-            out[self.order][(t < 0.0) | end] = 0.0
+        # outside [0, duration) the move contributes its end (or start) offset and no
+        # motion: at rest for a rest-to-rest profile, and a profile that ends at speed
+        # hands that speed to the move that starts there (superposition adds them)
+        outside = (t < 0.0) | end
+        if outside.any():
+            out[1:, outside] = 0.0
 
 
 def _integrate(order: int, durations: list[float], tops: list[float], cruise: int,
-               v_cruise: float) -> np.ndarray:
-    """Piece-start states from rest, integrating the constant top derivative exactly
-    (plain floats: this runs once per planned move)."""
+               v_cruise: float, v0: float = 0.0) -> np.ndarray:
+    """Piece-start states from speed ``v0`` (rest by default), integrating the constant
+    top derivative exactly (plain floats: this runs once per planned move)."""
     rows = []
-    x = v = a = j = 0.0
+    x = a = j = 0.0
+    v = v0
     for k, (dt, top) in enumerate(zip(durations, tops)):
         if k == cruise:  # re-anchor: exactly zero a and j at the cruise piece
             v, a, j = v_cruise, 0.0, 0.0
@@ -288,3 +292,97 @@ def profile_from_pieces(order: int, durations: list[float], coeffs: list[list[fl
     """Rebuild a profile sent over the bus (exact: JSON floats round-trip)."""
     c = np.asarray(coeffs, dtype=float).reshape(len(durations), N_DERIVS)
     return Profile(order, np.asarray(durations, dtype=float), c, dict(periods or {}), bound)
+
+
+# ---- profiles between speeds (the polynomial corner blend's lines) -------------------
+
+def _phase(order: int, dv: float, limits: Limits) -> tuple[list[float], list[float]]:
+    """Durations and top-derivative values of the time-optimal speed change by ``dv``
+    (> 0, rising): the acceleration half of a rest-to-rest profile whose peak is ``dv``."""
+    v, a, j, d = limits.as_tuple()
+    bound = dv / a + (a / j if math.isfinite(j) else 0.0) + (j / d if math.isfinite(d) else 0.0)
+    big = 16.0 * dv * bound + 1.0  # long enough that the profile cruises at dv
+    if order == 2:
+        return [dv / a], [a]
+    if order == 3:
+        t_j, t_a, _ = jerk_periods(big, dv, a, j)
+        return [t_j, t_a, t_j], [j, 0.0, -j]
+    t_d, t_j, t_a, _ = snap_periods(big, dv, a, j, d)
+    return [t_d, t_j, t_d, t_a, t_d, t_j, t_d], [d, 0.0, -d, 0.0, -d, 0.0, d]
+
+
+def change_distance(order: int, limits: Limits, v_from: float, v_to: float) -> float:
+    """Distance a time-optimal speed change from ``v_from`` to ``v_to`` covers (the
+    change is point-symmetric, so its mean speed is the mean of the two)."""
+    if v_from == v_to:
+        return 0.0
+    durations, _ = _phase(order, abs(v_to - v_from), limits)
+    return 0.5 * (v_from + v_to) * math.fsum(durations)
+
+
+def change_time(order: int, limits: Limits, v_from: float, v_to: float) -> float:
+    """Time a speed change takes beyond covering its distance at ``v_from``: what slowing
+    down to ``v_to`` and back costs, per change."""
+    if v_from == v_to or v_from <= 0:
+        return 0.0
+    durations, _ = _phase(order, abs(v_to - v_from), limits)
+    t = math.fsum(durations)
+    return t - 0.5 * (v_from + v_to) * t / v_from
+
+
+def _largest(ok, lo: float, hi: float, rounds: int = 64) -> float:
+    """The largest x in [lo, hi] with ok(x), ok monotone and ok(lo) true."""
+    if ok(hi):
+        return hi
+    for _ in range(rounds):
+        mid = 0.5 * (lo + hi)
+        if ok(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def reachable_speed(order: int, limits: Limits, v0: float, dx: float) -> float:
+    """The highest speed (≤ the v limit) reachable from ``v0`` within ``dx`` (≥ v0); from
+    rest it is also the highest speed that can stop within ``dx``."""
+    return _largest(lambda v1: change_distance(order, limits, v0, v1) <= dx, v0, limits.v)
+
+
+def plan_profile_between(order: int, dx: float, limits: Limits, v0: float, v1: float
+                         ) -> Profile:
+    """A profile over ``dx`` > 0 that starts at speed ``v0`` and ends at ``v1`` (both
+    ≤ the v limit): speed up to the highest cruise that fits, cruise, change to ``v1``;
+    exact piecewise polynomial like the rest-to-rest ones.  Raises InfeasibleProfile
+    when the speed change alone needs more than ``dx``."""
+    if not (dx > 0 and math.isfinite(dx)):
+        raise InfeasibleProfile(f"distance must be positive and finite, got {dx!r}")
+    vmax = limits.v
+    if not (0 <= v0 <= vmax * (1 + 1e-12) and 0 <= v1 <= vmax * (1 + 1e-12)):
+        raise InfeasibleProfile(f"end speeds {v0!r}, {v1!r} outside [0, {vmax!r}]")
+    v0, v1 = min(v0, vmax), min(v1, vmax)
+
+    def total(vc: float) -> float:
+        return change_distance(order, limits, v0, vc) + change_distance(order, limits, vc, v1)
+    lo = max(v0, v1)
+    if total(lo) > dx * (1 + 1e-12):
+        raise InfeasibleProfile(f"a speed change from {v0:.6g} to {v1:.6g} needs "
+                                f"{total(lo):.6g} > {dx:.6g}")
+    vc = _largest(lambda v: total(v) <= dx, lo, vmax)
+    durations: list[float] = []
+    tops: list[float] = []
+    if vc > v0:
+        d_a, t_a = _phase(order, vc - v0, limits)
+        durations += d_a
+        tops += t_a
+    cruise = len(durations)
+    durations.append(max(0.0, dx - total(vc)) / vc if vc > 0 else 0.0)
+    tops.append(0.0)
+    if vc > v1:
+        d_d, t_d = _phase(order, vc - v1, limits)
+        durations += d_d
+        tops += [-x for x in t_d]
+    coeffs = _integrate(order, durations, tops, cruise, vc, v0)
+    periods = {"v0": v0, "v1": v1, "v_cruise": vc}
+    return Profile(order, np.asarray(durations, dtype=float), coeffs, periods,
+                   "v" if vc >= vmax else "distance")

@@ -61,9 +61,13 @@ class Trajectory:
         out = np.zeros((nderiv, 3, t.size))
         out[0] += self.base[:, None]
         for piece in self.active:
-            if piece.t0 >= t[-1]:
+            if piece.t0 > t[-1]:  # (at its t0 a move may already have speed)
                 continue
-            out += piece.move.displacement(t - piece.t0, nderiv)
+            part = piece.move.displacement(t - piece.t0, nderiv)
+            # a move hands over at its end time, the very float the next one starts at:
+            # from there on it adds its offset and no motion (t − t0 may round past T)
+            part[1:, :, t >= piece.t1] = 0.0
+            out += part
         return out
 
     def _retire(self, t: float) -> None:

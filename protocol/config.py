@@ -24,7 +24,7 @@ from typing import Any
 
 AXIS_NAMES = ("x", "y", "z")
 PROFILES = ("trapezoid", "jerk", "snap")
-BLENDS = ("superposition", "none")
+BLENDS = ("superposition", "polynomial", "none")
 
 _AXIS = {"travel_min": -150.0, "travel_max": 150.0, "steps_per_rev": 1600,
          "screw_lead": 10.0, "velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0,

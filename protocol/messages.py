@@ -48,7 +48,7 @@ class LoadProgram:
     origin: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
     validate: bool = False  # interpret the whole program before streaming anything
     tolerance: Optional[float] = None  # mm; None: the machine's
-    blend: Optional[Literal["superposition", "none"]] = None  # None: the machine's
+    blend: Optional[Literal["superposition", "polynomial", "none"]] = None  # None: the machine's
 
 
 @message("job_start")
@@ -126,14 +126,17 @@ class Block:
 
 @message("move")
 class PlannedMove:
-    """One planned rest-to-rest motion: the exact piecewise polynomial of its path length.
+    """One planned motion: the exact piecewise polynomial of its path length.
 
     Arcs also carry their centre, normal and sweep; the executor rebuilds the helix from
-    them with the planner's own code."""
+    them with the planner's own code.  A polynomial corner blend (kind ``blend``, made by
+    the blender) carries its polynomial instead: ``durations`` [T], ``coeffs`` one row of
+    coefficients per axis (lowest power first, of the displacement from ``start`` in
+    σ = t/T), ``center`` the corner it rounds, ``periods`` its degree and deviation."""
     job: int
     seq: int
     line: int
-    kind: Literal["rapid", "feed", "arc"]
+    kind: Literal["rapid", "feed", "arc", "blend"]
     start: Vec3
     end: Vec3
     length: float

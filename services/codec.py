@@ -5,14 +5,21 @@ import numpy as np
 
 from motion.arcs import ArcMove, HelixGeometry, arc_move
 from motion.moves import LineMove
+from motion.polyblend import PolyMove
 from motion.profiles import Limits, profile_from_pieces
 from protocol.messages import Block, PlannedMove
 from services.interpreter import blocks
 
 
-def move_to_message(move: LineMove | ArcMove, job: int, line: int, kind: str,
+def move_to_message(move: LineMove | ArcMove | PolyMove, job: int, line: int, kind: str,
                     end=None) -> PlannedMove:
     """``end``: an arc's programmed end (the helix is rebuilt from it)."""
+    if isinstance(move, PolyMove):
+        return PlannedMove(job, 0, line, "blend", move.start.tolist(), move.end.tolist(),
+                           move.length, move.T, move.order, [move.T], move.poly.tolist(),
+                           {"degree": float(move.poly.shape[1] - 1),
+                            "deviation": move.deviation}, "blend",
+                           list(move.limits.as_tuple()), center=move.corner.tolist())
     p = move.profile
     arc = {}
     if isinstance(move, ArcMove):
@@ -24,7 +31,12 @@ def move_to_message(move: LineMove | ArcMove, job: int, line: int, kind: str,
                        dict(p.periods), p.bound, list(move.limits.as_tuple()), **arc)
 
 
-def move_from_message(msg: PlannedMove) -> LineMove | ArcMove:
+def move_from_message(msg: PlannedMove) -> LineMove | ArcMove | PolyMove:
+    if msg.kind == "blend":
+        return PolyMove(np.asarray(msg.start, float), np.asarray(msg.coeffs, float),
+                        msg.durations[0], np.asarray(msg.center, float), msg.order,
+                        Limits(*msg.limits), float(msg.periods.get("deviation", 0.0)),
+                        msg.length)
     profile = profile_from_pieces(msg.order, msg.durations, msg.coeffs, msg.periods,
                                   msg.bound)
     if msg.kind == "arc":

@@ -22,7 +22,7 @@ class PathControl:
     """What the program and the run say about blending, as the blocks go by."""
 
     tolerance: float  # mm
-    mode: str  # superposition | none
+    mode: str  # superposition | polynomial | none
     exact_stop: bool = False  # G61 / G61.1 in effect
 
     def update(self, mode: str, tolerance: Optional[float], default: float) -> None:
@@ -34,6 +34,12 @@ class PathControl:
     @property
     def blending(self) -> bool:
         return self.mode != "none" and not self.exact_stop and self.tolerance > 0
+
+    @property
+    def overlapping(self) -> bool:
+        """Moves may overlap their neighbours (superposition): plan them with half the
+        top derivative's limit."""
+        return self.blending and self.mode == "superposition"
 
 
 def top_share(limits: Limits, order: int, share: float) -> Limits:

@@ -1,5 +1,7 @@
 """Blender adapter: places each planned move on the clock with look-ahead of one move,
-overlapping corners within the path tolerance (core: ``services.blender.core``)."""
+blending corners within the path tolerance by superposition (``services.blender.core``)
+or by polynomials (``services.blender.polynomial``: the lines re-planned between speeds
+and the blends sent as moves of kind ``blend``)."""
 from __future__ import annotations
 
 from typing import Callable
@@ -7,7 +9,8 @@ from typing import Callable
 from protocol.bus import Node, StreamReceiver, StreamSender, decode_json_stream, run_stage
 from protocol.messages import Action, Block, JobStart, PlannedMove, StreamEnd, TrajectoryPiece
 from services.blender.core import Blender, PathControl
-from services.codec import move_from_message
+from services.blender.polynomial import PolyBlender, Replanned
+from services.codec import move_from_message, move_to_message
 from services.planner.planning import machine_limits
 
 WINDOW = 64
@@ -23,12 +26,17 @@ def start(node: Node) -> Callable[[], None]:
 
     def emit(placed) -> None:
         for p in placed:
-            tx.send_message(TrajectoryPiece(p.payload.job, 0, p.t0, p.committed, p.payload))
+            msg = p.payload
+            if isinstance(msg, Replanned):  # a line re-planned, or a polynomial blend
+                kind = msg.original.kind if msg.original is not None else "blend"
+                msg = move_to_message(p.move, state["job"].job, p.line, kind)
+            tx.send_message(TrajectoryPiece(msg.job, 0, p.t0, p.committed, msg))
 
     def handle(item) -> dict | None:
         if isinstance(item, JobStart):
-            state.update(job=item, blender=Blender(path, axes),
-                         path=PathControl(item.tolerance, item.blend))
+            control = PathControl(item.tolerance, item.blend)
+            kind = PolyBlender if control.mode == "polynomial" else Blender
+            state.update(job=item, blender=kind(path, axes), path=control)
             tx.begin(item)
         elif isinstance(item, PlannedMove):
             tol = state["path"].tolerance if state["path"].blending else 0.0

@@ -15,7 +15,9 @@ import numpy as np
 from motion.profiles import InfeasibleProfile
 from motion.trajectory import TimedMove, Trajectory
 from protocol.config import MachineConfig
+from motion.polyblend import PolyMove, max_norm, derivative
 from services.blender.core import Blender, PathControl
+from services.blender.polynomial import PolyBlender, Replanned
 from services.interpreter import blocks as b
 from services.interpreter.errors import GCodeError
 from services.interpreter.interpreter import Interpreter, Options
@@ -38,6 +40,7 @@ class Plan:
     blocks: list[PlannedBlock] = field(default_factory=list)
     moves: list[TimedMove] = field(default_factory=list)
     corners: list = field(default_factory=list)  # (line, t0 of the move after, BlendResult)
+    poly_corners: list = field(default_factory=list)  # PolyCorner, with --blend polynomial
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
     cycle_time: float = 0.0
     path_length: float = 0.0
@@ -72,6 +75,14 @@ class Plan:
         return t, out
 
 
+def peak_speed(move) -> float:
+    """The highest path speed of a planned move."""
+    if isinstance(move, PolyMove):
+        return max_norm(derivative(move.poly, 1)) / move.T
+    p = move.profile
+    return abs(p.periods.get("v_cruise", p.peak_velocity))
+
+
 class PlanError(ValueError):
     """A block that cannot be planned: names its file and line."""
 
@@ -85,16 +96,18 @@ def plan_program(text: str, cfg: MachineConfig, profile: str | None = None,
     default_tol = m["tolerance"] if tolerance is None else tolerance
     path_state = PathControl(default_tol, blend or m["blend"])
     path, axes = machine_limits(cfg)
-    blender = Blender(path, axes)
+    blender = (PolyBlender if path_state.mode == "polynomial" else Blender)(path, axes)
     plan = Plan(origin=tuple(origin))
     pos = np.asarray(origin, dtype=float)
 
     def place(placed) -> None:
         for p in placed:
+            if isinstance(p.payload, Replanned):  # made by the polynomial blender
+                p.payload = p.payload.original or ("blend", "blend")
             plan.moves.append(TimedMove(p.t0, p.move, p.line))
-            plan.blocks.append(PlannedBlock(p.line, p.payload[0], p.move.length,
-                                            p.move.duration, abs(p.move.profile.peak_velocity),
-                                            p.payload[1], p.t0))
+            kind, bound = p.payload
+            plan.blocks.append(PlannedBlock(p.line, kind, p.move.length, p.move.duration,
+                                            peak_speed(p.move), bound, p.t0))
             if p.corner is not None:
                 plan.corners.append((p.line, p.t0, p.corner))
 
@@ -111,7 +124,7 @@ def plan_program(text: str, cfg: MachineConfig, profile: str | None = None,
             end = np.asarray(block.end, dtype=float)
             try:
                 move = plan_block(cfg, order_name, kind, pos, end, block.feed, arc,
-                                  path_state.blending)
+                                  path_state.overlapping)
             except InfeasibleProfile as exc:
                 raise PlanError(f"{block.src.file}:{block.src.line}: {exc}") from None
             pos = end
@@ -127,6 +140,8 @@ def plan_program(text: str, cfg: MachineConfig, profile: str | None = None,
                 blender.wait(block.seconds)
     place(blender.flush())
     plan.cycle_time = blender.clock
+    if isinstance(blender, PolyBlender):
+        plan.poly_corners = blender.corners
     return plan
 
 

@@ -30,7 +30,7 @@ def start(node: Node) -> Callable[[], None]:
                if item.kind == "arc" else None)
         try:
             move = plan_block(node.cfg, state["profile"], item.kind, state["pos"], end,
-                              item.feed, arc, state["path"].blending)
+                              item.feed, arc, state["path"].overlapping)
         except InfeasibleProfile as exc:
             raise JobFailed(f"{item.file}:{item.line}: {exc}") from None
         state["busy"] += time.perf_counter() - t0
