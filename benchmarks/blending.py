@@ -41,6 +41,23 @@ def table1() -> dict:
     return {"rows": rows, "lower_bound": rows[0]["path_length"] / 10.0}
 
 
+def table1_polynomial() -> dict:
+    """The same program and limits with ``--blend polynomial``."""
+    cfg = parse_machine(T1_LIMITS, "T1 limits")
+    text = (ROOT / "examples/blend.ngc").read_text()
+    rows = []
+    for eps in T1_TOLERANCES:
+        plan = plan_program(text, cfg, "snap", tolerance=eps, blend="polynomial")
+        c = plan.poly_corners
+        rows.append({"tolerance": eps, "blended": len(c),
+                     "min_corner_speed": min((x.min_speed for x in c), default=0.0),
+                     "min_deviation": min((x.deviation for x in c), default=0.0),
+                     "max_deviation": max((x.deviation for x in c), default=0.0),
+                     "degrees": sorted({x.degree for x in c}),
+                     "cycle_time": plan.cycle_time})
+    return {"rows": rows}
+
+
 def figure10() -> dict:
     """One corner's search trace: ε 0.5, v̄ 30, ā 100, j̄ 1200 (the published pair is not
     given: a 90° corner between 20 mm lines, 15-segment profiles, d̄ 60000), T_s = 1 ms."""
@@ -53,12 +70,13 @@ def figure10() -> dict:
             "overlap": r.overlap, "deviation": r.deviation, "window": r.window}
 
 
-def corner_costs(text: str, cfg) -> dict:
+def corner_costs(text: str, cfg, blend: str = "superposition") -> dict:
     """Plan a program with blending; each corner's search reports its own time."""
     t0 = time.perf_counter()
-    plan = plan_program(text, cfg, "snap")
+    plan = plan_program(text, cfg, "snap", blend=blend)
     total = time.perf_counter() - t0
-    times = [corner.seconds for _, _, corner in plan.corners]
+    times = ([corner.seconds for _, _, corner in plan.corners] if blend == "superposition"
+             else [c.seconds for c in plan.poly_corners]) or [0.0]
     return {"corners": len(times), "median_ms": float(np.median(times)) * 1e3,
             "max_ms": float(np.max(times)) * 1e3, "plan_and_blend_s": total,
             "cycle_time_s": plan.cycle_time, "ahead_of_real_time": plan.cycle_time / total}
@@ -70,11 +88,15 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     cfg = parse_machine()
-    res = {"table1": table1(), "figure10": figure10(),
-           "contour": corner_costs((args.corpus / "trajectory-planner/performance/contour.ngc")
-                                   .read_text(), cfg),
+    contour = (args.corpus / "trajectory-planner/performance/contour.ngc").read_text()
+    pocket = (ROOT / "examples/pocket.ngc").read_text()
+    res = {"table1": table1(), "table1_polynomial": table1_polynomial(),
+           "figure10": figure10(),
+           "contour": corner_costs(contour, cfg),
            "butterfly": corner_costs((ROOT / "examples/butterfly.ngc").read_text(), cfg),
-           "pocket": corner_costs((ROOT / "examples/pocket.ngc").read_text(), cfg)}
+           "pocket": corner_costs(pocket, cfg),
+           "contour (polynomial)": corner_costs(contour, cfg, "polynomial"),
+           "pocket (polynomial)": corner_costs(pocket, cfg, "polynomial")}
     report(res, args.json, render)
 
 
@@ -87,10 +109,17 @@ def render(res: dict) -> list[str]:
         out.append(f"  {r['tolerance']:9.3f}  {r['min_corner_speed']:10.3f} mm/s  "
                    f"{r['min_deviation']:.4f}..{r['max_deviation']:.4f}  "
                    f"{r['cycle_time']:9.3f} s")
+    out.append("T1 with --blend polynomial:")
+    out.append("  tolerance  blended  lowest speed in a blend  deviation min..max  degrees  "
+               "cycle time")
+    for r in res["table1_polynomial"]["rows"]:
+        out.append(f"  {r['tolerance']:9.3f}  {r['blended']:7d}  {r['min_corner_speed']:10.3f} mm/s"
+                   f"           {r['min_deviation']:.4f}..{r['max_deviation']:.4f}  "
+                   f"{r['degrees']!s:8} {r['cycle_time']:9.3f} s")
     f10 = res["figure10"]
     out.append("F10 trace (90° corner, ε 0.5): " + " -> ".join(
         f"{name} {samples:.0f}" for name, _, samples in f10["trace"]) + " samples of 1 ms")
-    for k in ("contour", "butterfly", "pocket"):
+    for k in ("contour", "butterfly", "pocket", "contour (polynomial)", "pocket (polynomial)"):
         c = res[k]
         out.append(f"{k}: {c['corners']} corners, median {c['median_ms']:.2f} ms, max "
                    f"{c['max_ms']:.2f} ms; planned and blended in {c['plan_and_blend_s']:.2f} s "

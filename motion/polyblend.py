@@ -100,6 +100,10 @@ def max_norm(coeffs: np.ndarray) -> float:
     return _extreme_norm(coeffs, True)[0]
 
 
+def min_norm(coeffs: np.ndarray) -> float:
+    return _extreme_norm(coeffs, False)[0]
+
+
 def min_distance(coeffs: np.ndarray, point: np.ndarray) -> tuple[float, float]:
     """Closest approach of the curve to ``point`` (both relative to P_a): (distance, σ)."""
     c = np.array(coeffs, dtype=float)

@@ -24,13 +24,15 @@ cruising through: its own time plus the two speed changes to its end speed and b
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Any, Optional
 
 import numpy as np
 
 from motion.moves import LineMove
-from motion.polyblend import PolyMove, arc_length, corner_blend, shortest_time
+from motion.polyblend import (PolyMove, arc_length, corner_blend, derivative, min_norm,
+                              shortest_time)
 from motion.profiles import (InfeasibleProfile, Limits, change_time, plan_profile_between,
                              reachable_speed)
 from services.blender.core import Placed
@@ -69,6 +71,8 @@ class PolyCorner:
     deviation: float
     degree: int
     L: float
+    min_speed: float  # the lowest speed along the blend
+    seconds: float  # what choosing it cost
 
 
 class PolyBlender:
@@ -116,6 +120,7 @@ class PolyBlender:
     # ---- a corner -----------------------------------------------------------------
     def _corner(self, a: _Line, b: LineMove, order: int, tol: float, line: int,
                 payload: Any, b_tol: float) -> list[Placed] | None:
+        t_start = time.perf_counter()
         u1, u2 = a.move.unit, b.unit
         turn = math.acos(max(-1.0, min(1.0, float(u1 @ u2))))
         if turn > MAX_TURN:
@@ -143,7 +148,9 @@ class PolyBlender:
         first.committed = t_blend
         placed_blend = Placed(t_blend, t_blend + T, blend, order, line, Replanned(None))
         self.clock = t_blend + T
-        self.corners.append(PolyCorner(line, t_blend, v_b, cb.deviation, cb.degree, L))
+        lowest = min_norm(derivative(cb.poly, 1)) / T
+        self.corners.append(PolyCorner(line, t_blend, v_b, cb.deviation, cb.degree, L,
+                                       lowest, time.perf_counter() - t_start))
         self.pending = _Line(b, order, b_tol, line, payload, corner + L * u2, v_b, L)
         return [first, placed_blend]
 
@@ -154,6 +161,13 @@ class PolyBlender:
         speed changes down to its speed and back — or None when stopping costs less."""
         line = a.move
         stop = 2 * change_time(line.profile.order, line.limits, v_line, 0.0)
+        # no blend can beat the stop if even the fastest the two lines allow (L → 0)
+        # costs as much in speed changes alone (short CAM segments: nothing to gain)
+        cap = min(v_line, reachable_speed(line.profile.order, line.limits, a.v0, len_a),
+                  reachable_speed(b.profile.order, b.limits, 0.0,
+                                  (1 - SHARE) * b.length / STOP_MARGIN))
+        if 2 * change_time(line.profile.order, line.limits, v_line, cap) >= stop:
+            return None
         best = (stop, None, 0.0)
         for k in SHAPES:
             cb = corner_blend(u1, u2, tol, max_l, k)
