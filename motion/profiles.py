@@ -94,12 +94,15 @@ class Profile:
     def _evaluate_into(self, t: np.ndarray, out: np.ndarray, nderiv: int) -> None:
         knots = self._knots
         idx = np.searchsorted(knots, t, side="right") - 1
-        np.clip(idx, 0, len(self.durations) - 1, out=idx)
+        np.minimum(idx, len(self.durations) - 1, out=idx)  # (np.clip: 3x the overhead)
+        np.maximum(idx, 0, out=idx)
         dur = self.durations[idx]
         dt = t - knots[idx]
-        np.clip(dt, 0.0, dur, out=dt)
+        np.maximum(dt, 0.0, out=dt)
+        np.minimum(dt, dur, out=dt)
         end = t >= knots[-1]
-        dt[end] = dur[end]  # the end state, exactly
+        if end.any():
+            dt[end] = dur[end]  # the end state, exactly
         cols = self._columns
         top = min(self.order, N_DERIVS - 1)
         c = [cols[k][idx] for k in range(top + 1)]  # derivatives above the order are 0
@@ -107,14 +110,14 @@ class Profile:
         for m in range(2, top + 1):
             powers.append(powers[-1] * dt / m)
         for r in range(min(nderiv, top + 1)):
-            acc = c[r].copy()
+            acc = out[r]
+            acc[:] = c[r]
             for m in range(1, top + 1 - r):
                 acc += c[r + m] * powers[m]
-            out[r] = acc
         # outside [0, duration) the move contributes its end (or start) offset and no
         # motion: at rest for a rest-to-rest profile, and a profile that ends at speed
         # hands that speed to the move that starts there (superposition adds them)
-        outside = (t < 0.0) | end
+        outside = end | (t < 0.0)
         if outside.any():
             out[1:, outside] = 0.0
 

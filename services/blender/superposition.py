@@ -16,6 +16,7 @@ stretch below a violation.  A final dense check guards the result.
 """
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -33,6 +34,14 @@ ROOT_MARGIN = 1e-3  # the deviation lands in [ε(1 - 2e-3), ε(1 - 1e-3)]: the m
 # what the sampled closest approach may miss
 FAMILIES = ("velocity", "acceleration", "jerk", "snap")
 
+
+
+@functools.lru_cache(maxsize=None)
+def _grid(m: int) -> np.ndarray:
+    """m evenly spaced fractions of an overlap (shared, read-only)."""
+    g = np.linspace(0.0, 1.0, m)
+    g.flags.writeable = False
+    return g
 
 @dataclass
 class BlendResult:
@@ -70,7 +79,7 @@ class Corner:
     def states(self, taus: np.ndarray, m: int | np.ndarray, nderiv: int) -> np.ndarray:
         """Blended displacement from the corner and derivatives: (nderiv, 3, K, M); ``m``
         samples across each overlap, or the fractions to sample at, (M,) or (K, M)."""
-        x = np.linspace(0.0, 1.0, m) if np.isscalar(m) else np.asarray(m)
+        x = _grid(m) if np.isscalar(m) else np.asarray(m)
         x = np.broadcast_to(x, (len(taus), x.shape[-1]))
         tb = taus[:, None] * x
         ta = self.ta - taus[:, None] + tb
@@ -87,8 +96,10 @@ class Corner:
         safe = np.where(taus > 0, taus, 1.0)[:, None]  # an empty overlap has no knots in it
         ka = (self.knots_a[None, :] - (self.ta - taus[:, None])) / safe
         kb = self.knots_b[None, :] / safe
-        uniform = np.broadcast_to(np.linspace(0.0, 1.0, m), (len(taus), m))
-        return np.clip(np.concatenate((uniform, ka, kb), axis=1), 0.0, 1.0)
+        uniform = np.broadcast_to(_grid(m), (len(taus), m))
+        out = np.concatenate((uniform, ka, kb), axis=1)
+        np.maximum(out, 0.0, out=out)
+        return np.minimum(out, 1.0, out=out)
 
     def deviation(self, taus: np.ndarray, m: int = DEVIATION_WINDOW) -> np.ndarray:
         return _deviation(self.states(taus, m, 1))
