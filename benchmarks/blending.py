@@ -76,8 +76,9 @@ def corner_costs(text: str, cfg, blend: str = "superposition") -> dict:
     plan = plan_program(text, cfg, "snap", blend=blend)
     total = time.perf_counter() - t0
     times = ([corner.seconds for _, _, corner in plan.corners] if blend == "superposition"
-             else [c.seconds for c in plan.poly_corners]) or [0.0]
-    return {"corners": len(times), "median_ms": float(np.median(times)) * 1e3,
+             else [c.seconds for c in plan.poly_corners])
+    count, times = len(times), times or [0.0]
+    return {"corners": count, "median_ms": float(np.median(times)) * 1e3,
             "max_ms": float(np.max(times)) * 1e3, "plan_and_blend_s": total,
             "cycle_time_s": plan.cycle_time, "ahead_of_real_time": plan.cycle_time / total}
 
