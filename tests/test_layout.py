@@ -45,7 +45,10 @@ def test_dependencies_point_one_way(package, forbidden):
                                   "services/executor/stepper.py",
                                   "hardware_sim/machine.py", "hardware_sim/ring.py",
                                   "hardware_sim/plant.py", "hardware_sim/encoder.py",
-                                  "motion/contour.py", "services/executor/measure.py"])
+                                  "motion/contour.py", "services/executor/measure.py",
+                                  "motion/polyblend.py", "services/blender/polynomial.py",
+                                  "services/recorder/mcapio.py",
+                                  "services/recorder/report.py"])
 def test_cores_import_no_bus(core):
     tree = ast.parse((ROOT / core).read_text())
     mods = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
