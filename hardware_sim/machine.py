@@ -18,7 +18,7 @@ import numpy as np
 
 from hardware_sim.encoder import QuadratureEncoder
 from hardware_sim.plant import AxisPlant
-from hardware_sim.ring import Overrun, StepRing  # noqa: F401  (Overrun is part of the API)
+from hardware_sim.ring import StepRing
 from protocol import frames
 
 OK, ESTOP, FAULT = "ok", "estop", "fault"

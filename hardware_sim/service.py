@@ -30,7 +30,8 @@ from typing import Callable
 
 import numpy as np
 
-from hardware_sim.machine import AXES, ESTOP, FAULT, OK, Machine, MachineSpec, Overrun, Ran
+from hardware_sim.machine import AXES, ESTOP, FAULT, OK, Machine, MachineSpec, Ran
+from hardware_sim.ring import Overrun
 from protocol import frames, keys, messages
 from protocol.bus import Node, StreamBroken, StreamReceiver
 from protocol.config import MachineConfig

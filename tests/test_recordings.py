@@ -3,7 +3,6 @@ replay to a live subscriber, and the report's round trip against the live summar
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -11,7 +10,6 @@ import threading
 import time
 
 import jsonschema
-import numpy as np
 import pytest
 from mcap.reader import make_reader
 
