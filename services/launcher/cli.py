@@ -143,6 +143,10 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", metavar="FILE", help="the spectra as CSV")
     sp.add_argument("--json", action="store_true")
 
+    sch = sub.add_parser("schema", help="print the JSON Schema of every protocol message",
+                         description="Print the JSON Schema (draft 2020-12) of every "
+                         "protocol message, or of one type, as JSON.")
+    sch.add_argument("type", nargs="?", metavar="TYPE", help="one message type")
     sub.add_parser("version", help="print the version", description="Print the version.")
     return p
 
@@ -207,6 +211,19 @@ def cmd_up(args: argparse.Namespace) -> int:
         return 0
 
 
+def cmd_schema(args: argparse.Namespace) -> int:
+    from protocol.messages import REGISTRY, all_schemas, json_schema
+    if args.type is None:
+        print(json.dumps(all_schemas(), indent=1))
+        return 0
+    if args.type not in REGISTRY:
+        print(f"snapcnc schema: no message type {args.type!r} (there are "
+              f"{', '.join(sorted(REGISTRY))})", file=sys.stderr)
+        return 2
+    print(json.dumps(json_schema(REGISTRY[args.type]), indent=1))
+    return 0
+
+
 def cmd_service(args: argparse.Namespace) -> int:
     import runpy
     from services.launcher.supervisor import MODULES
@@ -222,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "version":
             print(f"snapcnc {software_version()} (protocol v1)")
             return 0
-        commands = {"run": cmd_run, "up": cmd_up, "service": cmd_service,
+        commands = {"run": cmd_run, "schema": cmd_schema, "up": cmd_up, "service": cmd_service,
                     "check": offline.cmd_check, "profile": offline.cmd_profile,
                     "plan": offline.cmd_plan, "spectrum": offline.cmd_spectrum,
                     "recover": recordings.cmd_recover, "replay": recordings.cmd_replay,

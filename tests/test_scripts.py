@@ -1,0 +1,61 @@
+"""The example scripts in examples/scripts/ against live processes (`snapcnc up`)."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from protocol.messages import REGISTRY
+from tests.conftest import EXAMPLES, ROOT, processes_using, snapcnc
+from tests.test_processes import _start
+
+pytestmark = pytest.mark.integration
+SCRIPTS = ROOT / "examples" / "scripts"
+
+
+def _script(name: str, *args: str, endpoint: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(SCRIPTS / name), "--endpoint", endpoint,
+                             *args], cwd=ROOT, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, PYTHONPATH=str(ROOT)))
+
+
+def test_scripts_run_a_program_and_watch_it(endpoint):
+    up = _start(["services.launcher", "up"], endpoint)
+    try:
+        watch = _script("watch_status.py", "--until-report", "--seconds", "60",
+                        endpoint=endpoint)
+        run = _script("run_program.py", str(EXAMPLES / "square.ngc"), "--speed", "2",
+                      endpoint=endpoint)
+        out, err = run.communicate(timeout=120)
+        assert run.returncode == 0, err
+        assert "completed" in out and "x=0.0000 y=0.0000 z=0.0000 mm" in out
+        assert "contour error RMS" in out
+        w_out, w_err = watch.communicate(timeout=60)
+        assert watch.returncode == 0, w_err
+        assert "status job" in w_out  # telemetry while it ran
+        assert "report job" in w_out and "completed" in w_out
+        assert "event interpreter program" in w_out
+        bad = _script("run_program.py", str(ROOT / "README.md"), endpoint=endpoint)
+        out, err = bad.communicate(timeout=60)
+        assert bad.returncode == 1 and "refused: bad_program" in err
+    finally:
+        up.send_signal(signal.SIGINT)
+        up.communicate(timeout=20)
+    assert processes_using(endpoint) == []
+
+
+def test_schema_prints_every_message_type():
+    res = snapcnc("schema")
+    assert res.returncode == 0
+    schemas = json.loads(res.stdout)
+    assert set(schemas) == set(REGISTRY)
+    assert all(s["type"] == "object" for s in schemas.values())
+    one = snapcnc("schema", "job_report")
+    assert json.loads(one.stdout)["title"] == "job_report"
+    res = snapcnc("schema", "nope")
+    assert res.returncode == 2 and "no message type 'nope'" in res.stderr
