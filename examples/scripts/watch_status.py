@@ -12,7 +12,6 @@ import argparse
 import os
 import sys
 import threading
-import time
 
 import zenoh
 
