@@ -108,8 +108,12 @@ def test_recover_keeps_every_complete_message_after_sigkill(endpoint, tmp_path):
                                               data={"i": sent})))
                 sent += 1
                 time.sleep(0.0005)
-            time.sleep(0.3)  # delivered and flushed at least once since the last tick
             at_kill = sent
+            deadline = time.monotonic() + 20
+            while node.request(keys.RECORDER, "info").stats.get("messages", 0) < at_kill:
+                assert time.monotonic() < deadline, "the recorder did not get every tick"
+                time.sleep(0.05)
+            time.sleep(0.6)  # every tick written, and a flush (each 0.25 s) since
             rec.send_signal(signal.SIGKILL)
             rec.wait(10)
     finally:
