@@ -22,6 +22,7 @@ from hardware_sim.ring import StepRing
 from protocol import frames
 
 OK, ESTOP, FAULT = "ok", "estop", "fault"
+DWELL_CHUNK = 65536  # periods of a dwell simulated at a time (bounded memory)
 AXES = ("x", "y", "z")
 
 
@@ -115,7 +116,7 @@ class Machine:
             elif cmd == frames.CMD_DWELL:
                 if self.dwell_left == 0:
                     self.dwell_left = int(self.ring.take(1).view(frames.DWELL_ENTRY)["periods"][0])
-                k = min(ticks - out.ticks, self.dwell_left)
+                k = min(ticks - out.ticks, self.dwell_left, DWELL_CHUNK)
                 k = self._advance(np.zeros((k, frames.STEP_AXES), dtype=np.int64), out)
                 self.dwell_left -= k
                 out.ticks += k

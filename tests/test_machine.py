@@ -235,3 +235,12 @@ def test_corner_area_integrates_the_error_about_each_corner():
     # 2 µm off over the 2 mm of path within 1 mm of the corner, minus the corner's square
     assert e.corner_areas[0] == pytest.approx(0.002 * 2.0, rel=0.01)
     assert e.contour.max() == pytest.approx(0.002, rel=1e-6)
+
+
+def test_a_long_dwell_runs_in_bounded_chunks():
+    m = _machine()
+    m.write(frames.command_entry(frames.CMD_DWELL, periods=1_000_000))  # 125 s
+    ran = m.run(2**62)
+    assert ran.ticks == 1_000_000 == m.period and m.entries == 1
+    assert sum(len(s) for s in ran.samples) == 1_000_000 // 8  # encoders sampled at 1 kHz
+    assert m.steps.tolist() == [0] * frames.STEP_AXES
