@@ -40,6 +40,7 @@ from services.blender.core import Placed
 SHARE = 0.4  # of each line a blend may use
 SHAPES = (2.0, 2.5, 3.0)  # end-derivative factors k tried at each corner
 STOP_MARGIN = 1.25
+STOP_PREFERENCE = 0.85  # blend only when its estimated cost is under this share of a stop
 MAX_TURN = math.radians(170.0)
 
 
@@ -168,7 +169,7 @@ class PolyBlender:
                                   (1 - SHARE) * b.length / STOP_MARGIN))
         if 2 * change_time(line.profile.order, line.limits, v_line, cap) >= stop:
             return None
-        best = (stop, None, 0.0)
+        best = (STOP_PREFERENCE * stop, None, 0.0)
         for k in SHAPES:
             cb = corner_blend(u1, u2, tol, max_l, k)
             v_b = self._speed(a, b, cb, order, v_line, len_a)
