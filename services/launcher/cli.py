@@ -89,11 +89,17 @@ def _parser() -> argparse.ArgumentParser:
     prof = sub.add_parser("profile", help="a 1-D rest-to-rest profile",
                           description="Plan a 1-D rest-to-rest profile and print its periods "
                           "and duration; with --samples, N evenly spaced exact samples.")
-    prof.add_argument("--order", type=int, choices=(2, 3, 4), required=True,
+    kind = prof.add_mutually_exclusive_group(required=True)
+    kind.add_argument("--order", type=int, choices=(2, 3, 4),
                       help="2 trapezoid, 3 seven segments (jerk), 4 fifteen segments (snap)")
-    prof.add_argument("--dx", type=float, required=True, help="distance (mm)")
-    prof.add_argument("--v", type=float, required=True, help="velocity limit (mm/s)")
-    prof.add_argument("--a", type=float, required=True, help="acceleration limit (mm/s²)")
+    kind.add_argument("--law", choices=("poly5", "poly7", "poly9"),
+                      help="a point-to-point polynomial law (3-4-5, 4-5-6-7, 9th order), its "
+                      "shortest duration within the limits given")
+    kind.add_argument("--laws-table", action="store_true",
+                      help="the laws' peak derivatives beside the published ones (P1, P2)")
+    prof.add_argument("--dx", type=float, help="distance (mm)")
+    prof.add_argument("--v", type=float, default=math.inf, help="velocity limit (mm/s)")
+    prof.add_argument("--a", type=float, default=math.inf, help="acceleration limit (mm/s²)")
     prof.add_argument("--j", type=float, default=math.inf, help="jerk limit (mm/s³)")
     prof.add_argument("--d", type=float, default=math.inf, help="snap limit (mm/s⁴)")
     prof.add_argument("--samples", type=int, metavar="N", help="N samples over the duration")

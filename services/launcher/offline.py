@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -18,6 +19,16 @@ AXES = ("x", "y", "z")
 
 
 def cmd_profile(args: argparse.Namespace) -> int:
+    if args.laws_table:
+        return _laws_table(args.json)
+    if args.dx is None:
+        print("snapcnc profile: --dx is required", file=sys.stderr)
+        return 2
+    if args.law:
+        return _law(args)
+    if not (math.isfinite(args.v) and math.isfinite(args.a)):
+        print("snapcnc profile: --order needs --v and --a", file=sys.stderr)
+        return 2
     try:
         p = plan_profile(args.order, args.dx, Limits(args.v, args.a, args.j, args.d))
     except InfeasibleProfile as exc:
@@ -46,6 +57,47 @@ def cmd_profile(args: argparse.Namespace) -> int:
         print(f"{'t':>12} {'x':>14} {'v':>14} {'a':>14} {'j':>14} {'snap':>14}")
         for row in samples.T:
             print(" ".join(f"{x:14.6g}" if i else f"{x:12.6g}" for i, x in enumerate(row)))
+    return 0
+
+
+def _laws_table(as_json: bool) -> int:
+    """P1, P2: the laws' peak derivatives beside the published ones."""
+    from motion.laws import LAWS, PUBLISHED, peak
+    rows = {n: {"computed": [peak(c, k) for k in (1, 2, 3, 4)], "published": PUBLISHED[n]}
+            for n, c in LAWS.items()}
+    if as_json:
+        print(json.dumps(rows))
+        return 0
+    print("law    max dS/dτ        max d2S/dτ2      max d3S/dτ3      max d4S/dτ4"
+          "   (published)")
+    for n, r in rows.items():
+        c, p = r["computed"], r["published"]
+        print(f"{n}  " + "  ".join(f"{c[k]:8.4f} ({p[k]:g})" for k in range(3))
+              + f"  {c[3]:10.4f}")
+    return 0
+
+
+def _law(args: argparse.Namespace) -> int:
+    from motion.laws import plan_law
+    try:
+        p = plan_law(args.law, args.dx, Limits(args.v, args.a, args.j, args.d))
+    except InfeasibleProfile as exc:
+        print(f"snapcnc profile: {exc}", file=sys.stderr)
+        return 2
+    out = {"law": args.law, "dx": args.dx, "duration": p.duration, "bound": p.bound}
+    if args.samples is not None:
+        if args.samples < 2:
+            print("snapcnc profile: --samples must be at least 2", file=sys.stderr)
+            return 2
+        t = np.linspace(0.0, p.duration, args.samples)
+        s = np.vstack((t, p.evaluate(t)))
+        out["samples"] = {k: s[i].tolist() for i, k in
+                          enumerate(("t", "x", "v", "a", "j", "snap"))}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{args.law} law, dx {args.dx:g}: duration {p.duration:.9g} s, bound by "
+              f"{p.bound}")
     return 0
 
 
