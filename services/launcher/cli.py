@@ -97,6 +97,9 @@ def _parser() -> argparse.ArgumentParser:
                       "shortest duration within the limits given")
     kind.add_argument("--laws-table", action="store_true",
                       help="the laws' peak derivatives beside the published ones (P1, P2)")
+    kind.add_argument("--hermite-tables", action="store_true",
+                      help="the three-piece Hermite trajectories beside the published "
+                      "tables (H44, H62)")
     prof.add_argument("--dx", type=float, help="distance (mm)")
     prof.add_argument("--v", type=float, default=math.inf, help="velocity limit (mm/s)")
     prof.add_argument("--a", type=float, default=math.inf, help="acceleration limit (mm/s²)")

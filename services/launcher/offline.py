@@ -21,6 +21,8 @@ AXES = ("x", "y", "z")
 def cmd_profile(args: argparse.Namespace) -> int:
     if args.laws_table:
         return _laws_table(args.json)
+    if args.hermite_tables:
+        return _hermite_tables(args.json)
     if args.dx is None:
         print("snapcnc profile: --dx is required", file=sys.stderr)
         return 2
@@ -74,6 +76,24 @@ def _laws_table(as_json: bool) -> int:
         c, p = r["computed"], r["published"]
         print(f"{n}  " + "  ".join(f"{c[k]:8.4f} ({p[k]:g})" for k in range(3))
               + f"  {c[3]:10.4f}")
+    return 0
+
+
+def _hermite_tables(as_json: bool) -> int:
+    """H44 and H62: three-piece Hermite trajectories against K, beside the published."""
+    from motion.hermite import tables
+    t = tables()
+    if as_json:
+        print(json.dumps(t))
+        return 0
+    print("H44: x -200 -> -350, dt 1, 1, 1 s     v_min (published)   max |a| (published)")
+    for r in t["H44"]:
+        print(f"  K = {r['K']:<4g}  {r['v_min']:10.2f} ({r['published'][0]:g})"
+              f"  {r['a_max']:10.2f} ({r['published'][1]:g})")
+    print("H62: x -100 -> 100, dt 1, 2.5, 1 s    v_max (published)   max |a| (published)")
+    for r in t["H62"]:
+        print(f"  K = {r['K']:<4g}  {r['v_max']:10.2f} ({r['published'][0]:g})"
+              f"  {r['a_max']:10.2f} ({r['published'][1]:g})")
     return 0
 
 

@@ -1,0 +1,155 @@
+"""Hermite cubic trajectories (Hermite thesis; MOTION.md §6), pure.
+
+A piece is a pair of cubic Hermite polynomials x(s), t(s), s ∈ [0, 1], fixed by their
+end values and end derivatives with respect to s; the motion is x against t:
+ẋ = x_s/t_s and ẍ = (t_s·x_ss − t_ss·x_s)/t_s³ (eqs. 3.1–3.4).  t(s) must increase,
+which for a cubic Hermite t with slopes dt₀, dt₁ over Δt needs dt₀, dt₁ ≤ 3Δt
+(eqs. 3.10, 3.13).
+
+The three-piece trajectory (lift-off, travel, set-down; at rest at both ends; ch. 4):
+the end pieces have linear t(s) and x a pure cubic from rest, x = Δx₁·s³ (so ẍ = 0 where
+it starts); equal mean speeds on the end pieces (4.9) and a travel mean speed K times
+theirs (4.16) give Δx₁ = Δx/(1 + K·Δt₂/Δt₁ + Δt₃/Δt₁); continuity of ẋ and ẍ at the
+junctions gives the travel piece's slopes dt₂₁² = (Δx₂Δt₁/Δx₁ − 3Δt₂)·Δt₁,
+dx₂₁ = 3Δx₁·dt₂₁/Δt₁, and the same at its other end (4.18–4.23).  It exists for
+3 ≤ K ≤ 3(3Δt₂/Δt₁ + 1).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class HermiteError(ValueError):
+    """A Hermite trajectory that does not exist for its parameters (K, or t(s) would not
+    increase)."""
+
+
+def _basis(s: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Cubic Hermite basis h00, h10, h01, h11 and their first and second derivatives."""
+    s2, s3 = s * s, s * s * s
+    h = (2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2)
+    d = (6 * s2 - 6 * s, 3 * s2 - 4 * s + 1, -6 * s2 + 6 * s, 3 * s2 - 2 * s)
+    dd = (12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2)
+    return h, d, dd
+
+
+@dataclass(frozen=True)
+class HermitePiece:
+    t0: float
+    t1: float
+    x0: float
+    x1: float
+    dt0: float  # t_s at s = 0 and 1
+    dt1: float
+    dx0: float  # x_s at s = 0 and 1
+    dx1: float
+
+    def check(self) -> None:
+        span = self.t1 - self.t0
+        if not (span > 0 and 0 <= self.dt0 <= 3 * span and 0 <= self.dt1 <= 3 * span):
+            raise HermiteError(f"t(s) must increase: dt {self.dt0:.6g}, {self.dt1:.6g} "
+                               f"over Δt {span:.6g} (each must lie in [0, 3Δt])")
+
+    def state(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(t, x, ẋ, ẍ) at parameters ``s`` (where t_s > 0)."""
+        h, d, dd = _basis(np.asarray(s, dtype=float))
+        tv = (self.t0, self.dt0, self.t1, self.dt1)
+        xv = (self.x0, self.dx0, self.x1, self.dx1)
+        t = sum(c * b for c, b in zip(tv, h))
+        x = sum(c * b for c, b in zip(xv, h))
+        ts, xs = sum(c * b for c, b in zip(tv, d)), sum(c * b for c, b in zip(xv, d))
+        tss, xss = sum(c * b for c, b in zip(tv, dd)), sum(c * b for c, b in zip(xv, dd))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            v = xs / ts
+            a = (ts * xss - tss * xs) / ts ** 3
+        return t, x, v, a
+
+
+def three_piece(x_start: float, x_end: float, durations: tuple[float, float, float],
+                K: float) -> list[HermitePiece]:
+    """The lift-off, travel and set-down pieces from rest to rest."""
+    t1, t2, t3 = durations
+    if min(durations) <= 0:
+        raise HermiteError(f"piece durations must be positive, got {durations!r}")
+    k_max = 3 * (3 * t2 / t1 + 1)
+    if not 3 <= K <= k_max:
+        raise HermiteError(f"K = {K:g} outside [3, {k_max:.6g}] for these durations")
+    dx = x_end - x_start
+    dx1 = dx / (1 + K * t2 / t1 + t3 / t1)
+    dx3 = dx1 * t3 / t1  # equal mean speeds on the end pieces
+    dx2 = dx - dx1 - dx3
+    ta = math.sqrt(max(0.0, (dx2 * t1 / dx1 - 3 * t2) * t1)) if dx1 else 0.0
+    tb = math.sqrt(max(0.0, (dx2 * t3 / dx3 - 3 * t2) * t3)) if dx3 else 0.0
+    xa, xb = x_start + dx1, x_end - dx3
+    pieces = [HermitePiece(0.0, t1, x_start, xa, t1, t1, 0.0, 3 * dx1),
+              HermitePiece(t1, t1 + t2, xa, xb, ta, tb, 3 * dx1 * ta / t1, 3 * dx3 * tb / t3),
+              HermitePiece(t1 + t2, t1 + t2 + t3, xb, x_end, t3, t3, 3 * dx3, 0.0)]
+    for p in pieces:
+        p.check()
+    return pieces
+
+
+def sample(pieces: list[HermitePiece], per_piece: int = 20001
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(t, x, ẋ, ẍ) densely along every piece, exact at each sample (by parameter s; the
+    points where t_s = 0 — K = 3's travel ends — are left to the neighbouring piece)."""
+    out = [[], [], [], []]
+    for p in pieces:
+        s = np.linspace(0.0, 1.0, per_piece)
+        t, x, v, a = p.state(s)
+        ok = np.isfinite(v) & np.isfinite(a)
+        for lst, arr in zip(out, (t, x, v, a)):
+            lst.append(arr[ok])
+    return tuple(np.concatenate(lst) for lst in out)
+
+
+def extremes(pieces: list[HermitePiece], per_piece: int = 4001) -> dict[str, float]:
+    """v_min, v_max and max |a| over the trajectory, each refined to 1e-12 in s around
+    the best sample of its piece (the published tables read them off sampled curves)."""
+    from scipy.optimize import minimize_scalar
+
+    def refine(p: HermitePiece, f, s0: float, step: float) -> float:
+        lo, hi = max(0.0, s0 - step), min(1.0, s0 + step)
+        r = minimize_scalar(lambda s: f(p.state(np.array([s]))), bounds=(lo, hi),
+                            method="bounded", options={"xatol": 1e-12})
+        return float(r.fun)
+    best = {"v_min": math.inf, "v_max": -math.inf, "a_max": 0.0}
+    s = np.linspace(0.0, 1.0, per_piece)
+    step = 2.0 / (per_piece - 1)
+    for p in pieces:
+        _, _, v, a = p.state(s)
+        ok = np.isfinite(v) & np.isfinite(a)
+        if not ok.any():
+            continue
+        idx = np.flatnonzero(ok)
+        i = idx[np.argmin(v[ok])]
+        best["v_min"] = min(best["v_min"], v[i], refine(p, lambda st: st[2][0], s[i], step))
+        i = idx[np.argmax(v[ok])]
+        best["v_max"] = max(best["v_max"], v[i], -refine(p, lambda st: -st[2][0], s[i], step))
+        i = idx[np.argmax(np.abs(a[ok]))]
+        best["a_max"] = max(best["a_max"], abs(a[i]),
+                            -refine(p, lambda st: -abs(st[3][0]), s[i], step))
+    return best
+
+
+H44 = {3: (-90.0, 180.0), 4: (-112.5, 150.0), 4.3: (-121.36, 143.32), 5: (-145.36, 213.27)}
+H62 = {3: (63.16, 126.32), 4: (71.12, 100.00), 5: (80.68, 82.76), 6: (90.89, 70.59),
+       7: (101.70, 72.94), 8: (113.26, 90.48)}  # EXPERIMENTS.md: v_max, a_max
+
+
+def tables() -> dict:
+    """H44 (x −200 → −350, Δt 1, 1, 1) and H62 (−100 → 100 in 4.5 s: Δt 1, 2.5, 1, the
+    split under which the published K = 3 row is the constant-speed travel it must be)."""
+    out = {"H44": [], "H62": []}
+    for K, (v, a) in H44.items():
+        e = extremes(three_piece(-200.0, -350.0, (1.0, 1.0, 1.0), K))
+        out["H44"].append({"K": K, "v_min": float(e["v_min"]), "a_max": float(e["a_max"]),
+                           "published": [v, a]})
+    for K, (v, a) in H62.items():
+        e = extremes(three_piece(-100.0, 100.0, (1.0, 2.5, 1.0), K))
+        out["H62"].append({"K": K, "v_max": float(e["v_max"]), "a_max": float(e["a_max"]),
+                           "published": [v, a]})
+    return out

@@ -1,0 +1,48 @@
+"""Three-piece Hermite trajectories (Hermite thesis ch. 4): H44 and H62, existence."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from motion.hermite import H44, H62, HermiteError, extremes, sample, three_piece
+
+# The two maxima that differ from the published last digit, and why: the exact maximum
+# of |a| on the travel piece (found to 1e-12 in s) is 213.288 and 90.486; the thesis read
+# them off sampled curves (a 10 ms grid gives 213.25 and 90.482).
+SAMPLED = {("H44", 5): 0.025, ("H62", 8): 0.01}
+
+
+@pytest.mark.parametrize("K", list(H44))
+def test_h44_three_pieces_against_k(K):
+    pieces = three_piece(-200.0, -350.0, (1.0, 1.0, 1.0), K)
+    e = extremes(pieces)
+    v, a = H44[K]
+    assert round(e["v_min"], 2) == v
+    assert e["a_max"] == pytest.approx(a, abs=SAMPLED.get(("H44", K), 0.005))
+    t, x, vel, acc = sample(pieces)
+    assert x[0] == -200.0 and x[-1] == pytest.approx(-350.0, abs=1e-12) and t[-1] == 3.0
+    assert abs(vel[0]) < 1e-12 and abs(vel[-1]) < 1e-12  # at rest at both ends
+    assert np.all(np.diff(t) >= 0)  # t(s) increases
+
+
+@pytest.mark.parametrize("K", list(H62))
+def test_h62_k_sweep(K):
+    e = extremes(three_piece(-100.0, 100.0, (1.0, 2.5, 1.0), K))
+    v, a = H62[K]
+    assert round(e["v_max"], 2) == pytest.approx(v, abs=1e-9)
+    assert e["a_max"] == pytest.approx(a, abs=SAMPLED.get(("H62", K), 0.005))
+
+
+def test_velocity_and_acceleration_are_continuous_at_the_junctions():
+    pieces = three_piece(0.0, 10.0, (0.7, 1.3, 0.9), 4.2)
+    for p, q in zip(pieces, pieces[1:]):
+        _, x0, v0, a0 = p.state(np.array([1.0]))
+        _, x1, v1, a1 = q.state(np.array([0.0]))
+        assert x0[0] == pytest.approx(x1[0]) and v0[0] == pytest.approx(v1[0], rel=1e-12)
+        assert a0[0] == pytest.approx(a1[0], rel=1e-9)
+
+
+@pytest.mark.parametrize("K", [2.9, 12.01])
+def test_k_outside_its_range_is_refused(K):
+    with pytest.raises(HermiteError, match="outside"):
+        three_piece(-200.0, -350.0, (1.0, 1.0, 1.0), K)  # K in [3, 12] for equal pieces
