@@ -140,10 +140,35 @@ H62 = {3: (63.16, 126.32), 4: (71.12, 100.00), 5: (80.68, 82.76), 6: (90.89, 70.
        7: (101.70, 72.94), 8: (113.26, 90.48)}  # EXPERIMENTS.md: v_max, a_max
 
 
+BASELINES = {  # (points, times, degrees): published (v, a); v is v_min (H61) or v_max (H62)
+    "H61": {"4-3-4": (-86.79, 156.24), "3-5-3": (-154.88, 697.63)},
+    "H62": {"4-3-4": (90.57, 89.14), "3-5-3": (99.37, 78.57)},
+}
+SAMPLE_DT = 0.02  # s: the grid that reproduces the thesis's baseline values exactly
+
+
+def baseline_rows() -> list[dict]:
+    """4-3-4 and 3-5-3: H61 (four points evenly from −200 to −350 in 3 s, 1 s each) and
+    H62 (−100, −90, 90, 100 in 4.5 s, 1, 2.5, 1 s), exact and on a 20 ms grid."""
+    from motion.baselines import extremes as exact, sampled_extremes, segments
+    cases = {"H61": ([-200.0, -250.0, -300.0, -350.0], [1.0, 1.0, 1.0], "v_min"),
+             "H62": ([-100.0, -90.0, 90.0, 100.0], [1.0, 2.5, 1.0], "v_max")}
+    rows = []
+    for table, (points, times, v_key) in cases.items():
+        for name, (v, a) in BASELINES[table].items():
+            segs = segments(points, times, (4, 3, 4) if name == "4-3-4" else (3, 5, 3))
+            e, g = exact(segs, times), sampled_extremes(segs, times, SAMPLE_DT)
+            rows.append({"table": table, "type": name, "v": float(e[v_key]),
+                         "a_max": float(e["a_max"]), "v_20ms": g[v_key],
+                         "a_max_20ms": g["a_max"], "published": [v, a]})
+    return rows
+
+
 def tables() -> dict:
     """H44 (x −200 → −350, Δt 1, 1, 1) and H62 (−100 → 100 in 4.5 s: Δt 1, 2.5, 1, the
-    split under which the published K = 3 row is the constant-speed travel it must be)."""
-    out = {"H44": [], "H62": []}
+    split under which the published K = 3 row is the constant-speed travel it must be),
+    and the baselines of H61 and H62."""
+    out = {"H44": [], "H62": [], "baselines": baseline_rows()}
     for K, (v, a) in H44.items():
         e = extremes(three_piece(-200.0, -350.0, (1.0, 1.0, 1.0), K))
         out["H44"].append({"K": K, "v_min": float(e["v_min"]), "a_max": float(e["a_max"]),

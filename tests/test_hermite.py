@@ -46,3 +46,36 @@ def test_velocity_and_acceleration_are_continuous_at_the_junctions():
 def test_k_outside_its_range_is_refused(K):
     with pytest.raises(HermiteError, match="outside"):
         three_piece(-200.0, -350.0, (1.0, 1.0, 1.0), K)  # K in [3, 12] for equal pieces
+
+
+def test_the_baselines_4_3_4_and_3_5_3():
+    """H61 and H62's 4-3-4 and 3-5-3 rows: read off a 20 ms grid (as the thesis evidently
+    did) they match the published values to within one unit of their last digit (H61 to
+    the digit); the exact extremes differ from them by at most 0.16 %."""
+    from motion.hermite import baseline_rows
+    for r in baseline_rows():
+        v, a = r["published"]
+        assert r["v_20ms"] == pytest.approx(v, abs=0.0101), r
+        assert r["a_max_20ms"] == pytest.approx(a, abs=0.0121), r
+        assert r["v"] == pytest.approx(v, rel=2e-3) and r["a_max"] == pytest.approx(a, rel=2e-3)
+
+
+def test_baseline_segments_meet_their_conditions():
+    from numpy.polynomial import polynomial as P
+
+    from motion.baselines import segments
+    points, times = [-200.0, -250.0, -300.0, -350.0], [1.0, 1.0, 1.0]
+    for degrees in ((4, 3, 4), (3, 5, 3)):
+        segs = segments(points, times, degrees)
+        assert [len(s) - 1 for s in segs] == list(degrees)
+        assert P.polyval(0.0, segs[0]) == pytest.approx(-200.0)
+        assert P.polyval(1.0, segs[2]) == pytest.approx(-350.0)
+        for k in (1, 2):  # at rest at both ends
+            assert P.polyval(0.0, P.polyder(segs[0], k)) == pytest.approx(0.0, abs=1e-9)
+            assert P.polyval(1.0, P.polyder(segs[2], k)) == pytest.approx(0.0, abs=1e-9)
+        for i in (0, 1):  # through the inner points, v and a continuous
+            assert P.polyval(1.0, segs[i]) == pytest.approx(points[i + 1])
+            assert P.polyval(0.0, segs[i + 1]) == pytest.approx(points[i + 1])
+            for k in (1, 2):
+                assert P.polyval(1.0, P.polyder(segs[i], k)) == pytest.approx(
+                    P.polyval(0.0, P.polyder(segs[i + 1], k)), abs=1e-9)

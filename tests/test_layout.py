@@ -49,7 +49,7 @@ def test_dependencies_point_one_way(package, forbidden):
                                   "motion/polyblend.py", "services/blender/polynomial.py",
                                   "services/recorder/mcapio.py",
                                   "services/recorder/report.py", "motion/laws.py",
-                                  "motion/hermite.py"])
+                                  "motion/hermite.py", "motion/baselines.py"])
 def test_cores_import_no_bus(core):
     tree = ast.parse((ROOT / core).read_text())
     mods = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
