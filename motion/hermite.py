@@ -92,6 +92,41 @@ def three_piece(x_start: float, x_end: float, durations: tuple[float, float, flo
     return pieces
 
 
+def four_piece(points: list[float], dt_mid: float) -> list[HermitePiece]:
+    """The four-piece trajectory through five points (§4.2): lift-off and set-down pieces
+    from rest with linear t(s) as in the three-piece one, two travel pieces of ``dt_mid``
+    each; the end pieces' durations follow from continuity of ẋ and ẍ (eqs. 4.32, 4.36):
+    Δt₁ = Δt₂·(3 + √(9 + 4r₁))/r₁ with r₁ = (3Δx₂ − Δx₃)/Δx₁, and likewise Δt₄.
+    **Erratum:** the printed eqs. 4.35 and 4.38 for the inner slopes contradict the
+    continuity conditions 4.27–4.29 they come from; the slopes here are solved from those
+    conditions directly (dx₂₂ = 3Δx₂ − 2dx₂₁ − 3Δx₁Δt₂²/Δt₁², dx₃₁ = dx₂₂, and dx₃₂ from
+    4.29), and every one of 4.26–4.31 then holds to rounding."""
+    if len(points) != 5 or not dt_mid > 0:
+        raise HermiteError("a four-piece trajectory needs five points and a positive "
+                           "middle duration")
+    dx = [points[i + 1] - points[i] for i in range(4)]
+    r1 = (3 * dx[1] - dx[2]) / dx[0] if dx[0] else 0.0
+    r4 = (3 * dx[2] - dx[1]) / dx[3] if dx[3] else 0.0
+    if not (r1 > 0 and r4 > 0):
+        raise HermiteError(f"no four-piece trajectory through {points}: r₁ = {r1:.6g}, "
+                           f"r₄ = {r4:.6g} must be positive (eqs. 4.33, 4.37)")
+    t1 = dt_mid * (3 + math.sqrt(9 + 4 * r1)) / r1
+    t4 = dt_mid * (3 + math.sqrt(9 + 4 * r4)) / r4
+    d21 = 3 * dx[0] * dt_mid / t1
+    d22 = 3 * dx[1] - 2 * d21 - 3 * dx[0] * dt_mid ** 2 / t1 ** 2
+    d31 = d22
+    d32 = 3 * dx[2] + 3 * dx[1] - d21 - 4 * d22
+    knots = [0.0, t1, t1 + dt_mid, t1 + 2 * dt_mid, t1 + 2 * dt_mid + t4]
+    x = points
+    pieces = [HermitePiece(knots[0], knots[1], x[0], x[1], t1, t1, 0.0, 3 * dx[0]),
+              HermitePiece(knots[1], knots[2], x[1], x[2], dt_mid, dt_mid, d21, d22),
+              HermitePiece(knots[2], knots[3], x[2], x[3], dt_mid, dt_mid, d31, d32),
+              HermitePiece(knots[3], knots[4], x[3], x[4], t4, t4, 3 * dx[3], 0.0)]
+    for p in pieces:
+        p.check()
+    return pieces
+
+
 def sample(pieces: list[HermitePiece], per_piece: int = 20001
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(t, x, ẋ, ẍ) densely along every piece, exact at each sample (by parameter s; the
@@ -168,7 +203,15 @@ def tables() -> dict:
     """H44 (x −200 → −350, Δt 1, 1, 1) and H62 (−100 → 100 in 4.5 s: Δt 1, 2.5, 1, the
     split under which the published K = 3 row is the constant-speed travel it must be),
     and the baselines of H61 and H62."""
-    out = {"H44": [], "H62": [], "baselines": baseline_rows()}
+    out = {"H44": [], "H62": [], "baselines": baseline_rows(), "PCH-4": []}
+    for table, points, dt, key, pub in (
+            ("H61", [-200.0, -237.5, -275.0, -312.5, -350.0], 0.329, "v_min",
+             (-121.37, 159.64)),
+            ("H62", [-100.0, -90.0, 0.0, 90.0, 100.0], 1.35, "v_max", (83.33, 74.07))):
+        pieces = four_piece(points, dt)
+        e = extremes(pieces)
+        out["PCH-4"].append({"table": table, "v": float(e[key]), "a_max": float(e["a_max"]),
+                             "duration": pieces[-1].t1, "published": list(pub)})
     for K, (v, a) in H44.items():
         e = extremes(three_piece(-200.0, -350.0, (1.0, 1.0, 1.0), K))
         out["H44"].append({"K": K, "v_min": float(e["v_min"]), "a_max": float(e["a_max"]),

@@ -79,3 +79,23 @@ def test_baseline_segments_meet_their_conditions():
             for k in (1, 2):
                 assert P.polyval(1.0, P.polyder(segs[i], k)) == pytest.approx(
                     P.polyval(0.0, P.polyder(segs[i + 1], k)), abs=1e-9)
+
+
+def test_four_pieces_h62_and_the_h61_timing():
+    """PCH-4: H62's row (−100, −90, 0, 90, 100 in 4.5 s: 1.35 s middle pieces) exactly;
+    H61's timing (five points evenly over −200…−350, 0.329 s middle pieces: 3.0015 s)
+    exactly, its extremes not (README: −122.97 / 163.87 against −121.37 / 159.64)."""
+    from motion.hermite import four_piece
+    pieces = four_piece([-100.0, -90.0, 0.0, 90.0, 100.0], 1.35)
+    e = extremes(pieces)
+    assert pieces[-1].t1 == pytest.approx(4.5, rel=1e-12)
+    assert round(e["v_max"], 2) == 83.33 and round(e["a_max"], 2) == 74.07
+    h61 = four_piece([-200.0, -237.5, -275.0, -312.5, -350.0], 0.329)
+    assert round(h61[-1].t1, 4) == 3.0015
+    for p, q in zip(h61, h61[1:]):  # ẋ and ẍ continuous at every junction
+        _, x0, v0, a0 = p.state(np.array([1.0]))
+        _, x1, v1, a1 = q.state(np.array([0.0]))
+        assert x0[0] == pytest.approx(x1[0]) and v0[0] == pytest.approx(v1[0], rel=1e-12)
+        assert a0[0] == pytest.approx(a1[0], rel=1e-9)
+    with pytest.raises(HermiteError, match="must be positive"):
+        four_piece([0.0, 10.0, 100.0, 110.0, 111.0], 1.0)  # r₁ < 0: no solution

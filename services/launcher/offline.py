@@ -94,6 +94,9 @@ def _hermite_tables(as_json: bool) -> int:
     for r in t["H62"]:
         print(f"  K = {r['K']:<4g}  {r['v_max']:10.2f} ({r['published'][0]:g})"
               f"  {r['a_max']:10.2f} ({r['published'][1]:g})")
+    for r in t["PCH-4"]:
+        print(f"  {r['table']} PCH-4 ({r['duration']:.4f} s)  v {r['v']:9.2f} "
+              f"({r['published'][0]:g})   max |a| {r['a_max']:9.2f} ({r['published'][1]:g})")
     print("baselines          v exact  v on a 20 ms grid (published)   max |a| exact  20 ms "
           "(published)")
     for r in t["baselines"]:
