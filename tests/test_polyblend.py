@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from motion.moves import plan_line
@@ -121,6 +121,8 @@ def _polyline(spec, order, path, axes, feed):
 scale = st.floats(-0.5, 0.5).map(lambda e: 10.0 ** e)
 
 
+@example(spec=[(10.0, 0.0), (10.0, 6.710172382777586e-07)], order=2, tol=1.0,
+         scales=(1.0, 1.0, 1.0, 1.0), axis_f=(1.0, 1.0, 1.0), feed=1.0)  # nearly straight
 @settings(max_examples=60, deadline=None)
 @given(spec=st.lists(st.tuples(st.floats(-2, 2).map(lambda e: 10.0 ** e), st.floats(0, 175)),
                      min_size=2, max_size=6),
@@ -155,7 +157,8 @@ def test_property_polynomial_blends_hold_tolerance_and_limits(spec, order, tol, 
         near = np.linspace(c.t0, c.t0 + blend.move.duration, 4001)
         pts = _evaluate(placed, near, 1)[0]
         dist = np.linalg.norm(pts - blend.move.corner[:, None], axis=0).min()
-        assert dist == pytest.approx(c.deviation, rel=1e-3, abs=1e-9)
+        # (a nearly straight corner passes within rounding of it: nanometres)
+        assert dist == pytest.approx(c.deviation, rel=1e-3, abs=1e-8 * max(1.0, c.L))
     # the speed is continuous: no jump at any junction
     v = np.linalg.norm(s[1], axis=0)
     assert np.abs(np.diff(v)).max() <= path.a * (t[1:] - t[:-1]).max() * 1.01 + 1e-9
