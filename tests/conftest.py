@@ -37,6 +37,19 @@ def processes_using(endpoint: str) -> list[str]:
     return found
 
 
+def pid_of(endpoint: str, module: str, run, timeout: float = 30.0) -> int:
+    """The pid of the process running ``module`` among those started with ``endpoint``,
+    once it is up (``run``: the launcher, which must stay alive meanwhile)."""
+    import time
+    deadline = time.monotonic() + timeout
+    while True:
+        assert time.monotonic() < deadline and run.poll() is None
+        for line in processes_using(endpoint):
+            if module in line:
+                return int(line.split(":")[0])
+        time.sleep(0.1)
+
+
 def snapcnc(*args: str, timeout: float = 120, env: dict | None = None
             ) -> subprocess.CompletedProcess:
     """Run the real CLI as a separate process."""

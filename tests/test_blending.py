@@ -78,6 +78,16 @@ def _closest(placed, point, t0, t1):
     return float(np.linalg.norm(_evaluate(placed, fine, 1)[0] - point[:, None], axis=0).min())
 
 
+def assert_within_limits_and_ends(s, order, path, axes, final, end) -> None:
+    """Sampled motion ``s`` (5, 3, N) within 1e-6 of every path and axis limit up to the
+    profiles' order, and the program's ``final`` point exactly at its ``end``."""
+    for k, name in enumerate(("v", "a", "j", "d")[:order], start=1):
+        assert np.linalg.norm(s[k], axis=0).max() <= getattr(path, name) * (1 + 1e-6), name
+        for i in range(3):
+            assert np.abs(s[k, i]).max() <= getattr(axes[i], name) * (1 + 1e-6), (name, i)
+    assert np.abs(final - end).max() <= 1e-9 * max(1.0, np.abs(end).max())
+
+
 spec = st.lists(st.tuples(st.floats(-2, 2).map(lambda e: 10.0 ** e), st.floats(1, 179),
                           st.booleans()), min_size=2, max_size=5)
 scale = st.floats(-0.5, 0.5).map(lambda e: 10.0 ** e)
@@ -97,12 +107,8 @@ def test_property_blends_hold_tolerance_and_limits(spec, order, tol, scales, axi
     t = np.sort(np.concatenate([np.linspace(0, total, 20000)] +
                                [p.t0 + p.move.profile.knots for p in placed]))
     s = _evaluate(placed, t)
-    for k, name in enumerate(("v", "a", "j", "d")[:order], start=1):
-        assert np.linalg.norm(s[k], axis=0).max() <= getattr(path, name) * (1 + 1e-6), name
-        for i in range(3):
-            assert np.abs(s[k, i]).max() <= getattr(axes[i], name) * (1 + 1e-6), (name, i)
-    final = _evaluate(placed, np.array([total]), 1)[0, :, 0]
-    assert np.abs(final - end).max() <= 1e-9 * max(1.0, np.abs(end).max())
+    assert_within_limits_and_ends(s, order, path, axes,
+                                  _evaluate(placed, np.array([total]), 1)[0, :, 0], end)
     for c, corner, nxt in zip(blender.corners, corners, placed[1:]):
         if c.overlap == 0:
             continue

@@ -15,7 +15,7 @@ from protocol.bus import Node
 from protocol.config import parse_machine
 from protocol.messages import Event, JobReport, LoadProgram
 from services.planner.offline import plan_program
-from tests.conftest import EXAMPLES, processes_using, snapcnc
+from tests.conftest import EXAMPLES, pid_of, processes_using, snapcnc
 from tests.test_processes import _start
 
 pytestmark = pytest.mark.integration
@@ -133,13 +133,7 @@ def test_an_underrun_faults_the_machine_without_a_step_jump(endpoint):
     run = _start(["services.launcher", "run", str(EXAMPLES / "zigzag.ngc"), "--json"],
                  endpoint)
     try:
-        deadline = time.monotonic() + 30
-        victim = None
-        while victim is None:
-            assert time.monotonic() < deadline and run.poll() is None
-            victim = next((int(line.split(":")[0]) for line in processes_using(endpoint)
-                           if "services.executor" in line), None)
-            time.sleep(0.1)
+        victim = pid_of(endpoint, "services.executor", run)
         time.sleep(2.5)
         os.kill(victim, signal.SIGSTOP)
         time.sleep(0.5)  # half the liveliness lease: hung, not yet declared dead

@@ -16,7 +16,7 @@ from motion.profiles import (InfeasibleProfile, Limits, change_distance, plan_pr
 from numpy.polynomial import polynomial as P
 from services.blender.polynomial import PolyBlender
 from motion.trajectory import TimedMove, Trajectory
-from tests.test_blending import TABLE2, _rotate
+from tests.test_blending import TABLE2, _rotate, assert_within_limits_and_ends
 
 LIMITS = Limits(40, 1500, 5000, 60000)
 
@@ -145,12 +145,8 @@ def test_property_polynomial_blends_hold_tolerance_and_limits(spec, order, tol, 
     knots = [p.t0 + np.linspace(0, p.move.duration, 100) for p in placed]
     t = np.sort(np.concatenate([np.linspace(0, total, 8000)] + knots))
     s = _evaluate(placed, t)
-    for k, name in enumerate(("v", "a", "j", "d")[:order], start=1):
-        assert np.linalg.norm(s[k], axis=0).max() <= getattr(path, name) * (1 + 1e-6), name
-        for i in range(3):
-            assert np.abs(s[k, i]).max() <= getattr(axes[i], name) * (1 + 1e-6), (name, i)
-    final = _evaluate(placed, np.array([total]), 1)[0, :, 0]
-    assert np.abs(final - end).max() <= 1e-9 * max(1.0, np.abs(end).max())
+    assert_within_limits_and_ends(s, order, path, axes,
+                                  _evaluate(placed, np.array([total]), 1)[0, :, 0], end)
     for c in b.corners:  # each blend's closest approach to its corner: within ε
         assert c.deviation <= tol * (1 + 1e-6)
         blend = next(p for p in placed if p.t0 == c.t0)

@@ -18,7 +18,7 @@ from protocol.config import parse_machine
 from protocol.messages import ErrorReply, Event, JobReport, LoadProgram
 from services.interpreter.blocks import MOTION
 from services.interpreter.interpreter import Interpreter
-from tests.conftest import EXAMPLES, ROOT, processes_using, snapcnc
+from tests.conftest import EXAMPLES, ROOT, pid_of, processes_using, snapcnc
 
 pytestmark = pytest.mark.integration
 CFG = parse_machine()
@@ -195,14 +195,7 @@ def test_service_help_and_version():
 def test_launcher_names_a_process_that_dies(endpoint):
     run = _start(["services.launcher", "run", str(EXAMPLES / "zigzag.ngc")], endpoint)
     try:
-        deadline = time.monotonic() + 30
-        victim = None
-        while victim is None:
-            assert time.monotonic() < deadline and run.poll() is None
-            for line in processes_using(endpoint):
-                if "services.executor" in line:
-                    victim = int(line.split(":")[0])
-            time.sleep(0.1)
+        victim = pid_of(endpoint, "services.executor", run)
         time.sleep(2.0)  # the job is running in real time (19 s)
         os.kill(victim, signal.SIGKILL)
         out, err = run.communicate(timeout=20)

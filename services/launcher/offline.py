@@ -38,15 +38,9 @@ def cmd_profile(args: argparse.Namespace) -> int:
         return 2
     out = {"order": args.order, "name": ORDER_NAMES[args.order], **p.periods,
            "duration": p.duration, "bound": p.bound}
-    samples = None
-    if args.samples is not None:
-        if args.samples < 2:
-            print("snapcnc profile: --samples must be at least 2", file=sys.stderr)
-            return 2
-        t = np.linspace(0.0, p.duration, args.samples)
-        samples = np.vstack((t, p.evaluate(t)))
-        out["samples"] = {k: samples[i].tolist() for i, k in
-                          enumerate(("t", "x", "v", "a", "j", "snap"))}
+    samples = _samples(p, args.samples, out)
+    if samples is False:
+        return 2
     if args.json:
         print(json.dumps(out))
         return 0
@@ -60,6 +54,21 @@ def cmd_profile(args: argparse.Namespace) -> int:
         for row in samples.T:
             print(" ".join(f"{x:14.6g}" if i else f"{x:12.6g}" for i, x in enumerate(row)))
     return 0
+
+
+def _samples(p, count: int | None, out: dict):
+    """``--samples N``: N evenly spaced exact samples of t, x, v, a, j, snap added to
+    ``out`` (and returned as rows); None without the option, False (reported) if N < 2."""
+    if count is None:
+        return None
+    if count < 2:
+        print("snapcnc profile: --samples must be at least 2", file=sys.stderr)
+        return False
+    t = np.linspace(0.0, p.duration, count)
+    samples = np.vstack((t, p.evaluate(t)))
+    out["samples"] = {k: samples[i].tolist() for i, k in
+                      enumerate(("t", "x", "v", "a", "j", "snap"))}
+    return samples
 
 
 def _laws_table(as_json: bool) -> int:
@@ -114,14 +123,8 @@ def _law(args: argparse.Namespace) -> int:
         print(f"snapcnc profile: {exc}", file=sys.stderr)
         return 2
     out = {"law": args.law, "dx": args.dx, "duration": p.duration, "bound": p.bound}
-    if args.samples is not None:
-        if args.samples < 2:
-            print("snapcnc profile: --samples must be at least 2", file=sys.stderr)
-            return 2
-        t = np.linspace(0.0, p.duration, args.samples)
-        s = np.vstack((t, p.evaluate(t)))
-        out["samples"] = {k: s[i].tolist() for i, k in
-                          enumerate(("t", "x", "v", "a", "j", "snap"))}
+    if _samples(p, args.samples, out) is False:
+        return 2
     if args.json:
         print(json.dumps(out))
     else:

@@ -3,12 +3,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
 
-from protocol.bus import ENDPOINT_ENV
+from protocol.bus import ENDPOINT_ENV, resolve_endpoint
+from protocol.config import parse_machine
 
 DEFAULT_DIR = Path("recordings")
 
@@ -83,7 +83,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from services.recorder.replay import replay
     if not _exists(args.file):
         return 2
-    endpoint = args.endpoint or os.environ.get(ENDPOINT_ENV) or "tcp/127.0.0.1:7447"
+    endpoint = resolve_endpoint(args.endpoint, parse_machine())  # as `snapcnc up` does
     try:
         r = replay(args.file, endpoint, args.speed, args.machine, args.wait)
     except ValueError as exc:
