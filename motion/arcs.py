@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion.profiles import InfeasibleProfile, Limits, Profile, plan_profile
+from motion.profiles import InfeasibleProfile, Limits, Profile
 
 CAP_FRACTION = 0.8  # of the centripetal caps, when they (not the feed) set the cruise speed
 BISECTIONS = 24  # the tangential fraction to 6e-8
@@ -185,9 +185,16 @@ class HelixGeometry:
         return cls(start, center, n, u, w, r, sweep, rise, length, end - circle_end)
 
 
-def plan_arc(start, center, normal, sweep: float, end, order: int, path: Limits,
+def plan_arc(start, center, normal, sweep: float, end, order: int | str, path: Limits,
              axes: list[Limits], feed: float = math.inf) -> ArcMove:
-    """Plan a rest-to-rest circle or helix from ``start`` around ``center``."""
+    """Plan a rest-to-rest circle or helix from ``start`` around ``center``; ``order``:
+    a profile order, or any profile name of :mod:`motion.families` (a law's tangential
+    limits are allocated as for the profile order it bounds)."""
+    from motion.moves import plan_path
+    law = order
+    if isinstance(order, str):
+        from motion.families import order_of
+        order = order_of(order)
     g = HelixGeometry.build(start, center, normal, sweep, end)
     r, length = g.radius, g.length
     k, hz = g.sweep / length, g.rise / length
@@ -210,11 +217,11 @@ def plan_arc(start, center, normal, sweep: float, end, order: int, path: Limits,
         raise InfeasibleProfile(f"arc end is {dl * length:.6g} mm off its circle")
     vc = min(feed, lim.v * (1 - 1e-9) / (1.0 + dl), CAP_FRACTION * cap)
     tangential = _allocate(order, vc, lim, k2, k3, k4, dl)
-    profile = plan_profile(order, length, tangential)
+    profile = plan_path(law, length, tangential)
     reached = abs(profile.peak_velocity)
     if 0 < reached < 0.95 * vc:  # too short to cruise: the bounds may use the speed reached
         retry = _allocate(order, reached, lim, k2, k3, k4, dl)
-        second = plan_profile(order, length, retry)
+        second = plan_path(law, length, retry)
         if second.duration < profile.duration:
             profile, tangential = second, retry
     return arc_move(g, profile, tangential, cap)

@@ -15,6 +15,7 @@ maxima are exact (roots of the next derivative).
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -44,16 +45,52 @@ def peak(coeffs: np.ndarray, k: int) -> float:
     return float(np.max(np.abs(P.polyval(np.array(cand), dk))))
 
 
+@functools.lru_cache(maxsize=None)
+def law_peak(law: str, k: int) -> float:
+    return peak(LAWS[law], k)
+
+
+ORDER = {"poly5": 3, "poly7": 4, "poly9": 4}  # derivatives bounded: 3-4-5's jerk steps
+# at its ends (an impulse of snap), the others' jerk starts at zero and their snap is finite
+
+
 @dataclass(frozen=True)
 class LawProfile:
-    """A law scaled to ``dx`` over ``duration``; ``bound`` names the limit that set T."""
+    """A law scaled to ``dx`` over ``duration``; ``bound`` names the limit that set T.
+    Offers the interface of :class:`motion.profiles.Profile` the planner and the
+    executor use (one piece; its message rows are [dx])."""
     law: str
     dx: float
     duration: float
     bound: str
 
+    @property
+    def order(self) -> int:
+        return ORDER[self.law]
+
+    @property
+    def knots(self) -> np.ndarray:
+        return np.array([0.0, self.duration])
+
+    @property
+    def durations(self) -> np.ndarray:
+        return np.array([self.duration])
+
+    @property
+    def coeffs(self) -> np.ndarray:
+        return np.array([[self.dx]])
+
+    @property
+    def periods(self) -> dict[str, float]:
+        return {}
+
+    @property
+    def peak_velocity(self) -> float:
+        return self.dx * law_peak(self.law, 1) / self.duration if self.duration else 0.0
+
     def evaluate(self, t: np.ndarray, nderiv: int = 5) -> np.ndarray:
-        """x and its derivatives at times ``t`` (clamped to [0, T], at rest outside)."""
+        """x and its derivatives at times ``t`` (clamped to [0, T]; no motion outside
+        [0, T), like a profile)."""
         t = np.asarray(t, dtype=float)
         tau = np.clip(t / self.duration, 0.0, 1.0) if self.duration > 0 else np.ones_like(t)
         c = LAWS[self.law]
@@ -61,13 +98,14 @@ class LawProfile:
         for k in range(nderiv):
             dk = P.polyder(c, k) if k else c
             out[k] = self.dx * P.polyval(tau, dk) / (self.duration ** k if k else 1.0)
-        outside = (t <= 0.0) | (t >= self.duration)
+        outside = (t < 0.0) | (t >= self.duration)
         out[1:, outside] = 0.0
         return out
 
 
 def plan_law(law: str, dx: float, limits: Limits) -> LawProfile:
-    """The shortest duration of ``law`` over ``dx`` within the limits (those finite)."""
+    """The shortest duration of ``law`` over ``dx`` within the limits (those finite, up
+    to the law's order: 3-4-5 leaves snap unbounded, as a trapezoid leaves jerk)."""
     if law not in LAWS:
         raise InfeasibleProfile(f"unknown law {law!r} (one of {', '.join(LAWS)})")
     if not math.isfinite(dx):
@@ -76,12 +114,12 @@ def plan_law(law: str, dx: float, limits: Limits) -> LawProfile:
     if dist == 0:
         return LawProfile(law, dx, 0.0, "distance")
     best, bound = 0.0, "distance"
-    for k, name in enumerate(("v", "a", "j", "d"), start=1):
+    for k, name in enumerate(("v", "a", "j", "d")[:ORDER[law]], start=1):
         lim = getattr(limits, name)
         if not (lim > 0):
             raise InfeasibleProfile(f"limit {name} must be positive, got {lim!r}")
         if math.isfinite(lim):
-            t = (dist * peak(LAWS[law], k) / lim) ** (1.0 / k)
+            t = (dist * law_peak(law, k) / lim) ** (1.0 / k)
             if t > best:
                 best, bound = t, name
     if best == 0.0:

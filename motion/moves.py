@@ -49,9 +49,10 @@ def line_limits(unit: np.ndarray, path: Limits, axes: list[Limits]) -> Limits:
     return Limits(*out)
 
 
-def plan_line(start: np.ndarray, end: np.ndarray, order: int, path: Limits,
+def plan_line(start: np.ndarray, end: np.ndarray, order: int | str, path: Limits,
               axes: list[Limits], feed: float = math.inf) -> LineMove:
-    """Plan a rest-to-rest line from ``start`` to ``end`` at most at ``feed`` mm/s."""
+    """Plan a rest-to-rest line from ``start`` to ``end`` at most at ``feed`` mm/s;
+    ``order``: a profile order, or any profile name of :mod:`motion.families`."""
     start = np.asarray(start, dtype=float)
     delta = np.asarray(end, dtype=float) - start
     dx, dy, dz = delta.tolist()
@@ -60,4 +61,12 @@ def plan_line(start: np.ndarray, end: np.ndarray, order: int, path: Limits,
     lim = line_limits(unit, path, axes)
     if feed < lim.v:
         lim = Limits(feed, lim.a, lim.j, lim.d)
-    return LineMove(start, unit, length, plan_profile(order, length, lim), lim)
+    return LineMove(start, unit, length, plan_path(order, length, lim), lim)
+
+
+def plan_path(order: int | str, length: float, lim: Limits):
+    """The 1-D profile along the path: an order (2–4) or a profile name."""
+    if isinstance(order, str):
+        from motion.families import plan_1d
+        return plan_1d(order, length, lim)
+    return plan_profile(order, length, lim)

@@ -17,13 +17,26 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 AXIS_NAMES = ("x", "y", "z")
-PROFILES = ("trapezoid", "jerk", "snap")
+PROFILES = ("trapezoid", "jerk", "snap", "poly5", "poly7", "poly9", "hermite3")
+# a profile name on the wire and in files: one of PROFILES, hermite3 optionally with its K
+PROFILE_RE = r"^(trapezoid|jerk|snap|poly5|poly7|poly9|hermite3(:[0-9]+(\.[0-9]+)?)?)$"
+PROFILE_HELP = "trapezoid, jerk, snap, poly5, poly7, poly9 or hermite3[:K] (3 <= K <= 12)"
+
+
+def profile_error(name: Any) -> str | None:
+    """Why ``name`` is not a profile name (None when it is one)."""
+    if not isinstance(name, str) or not re.match(PROFILE_RE, name):
+        return f"unknown profile {name!r} (one of {PROFILE_HELP})"
+    if ":" in name and not 3 <= float(name.split(":")[1]) <= 12:
+        return f"profile {name!r}: K must lie in [3, 12]"
+    return None
 BLENDS = ("superposition", "polynomial", "none")
 
 _AXIS = {"travel_min": -150.0, "travel_max": 150.0, "steps_per_rev": 1600,
@@ -42,7 +55,7 @@ _PLANT = {"x": {"frequency": 120.0, "damping": 0.35, "mode2_frequency": 400.0,
 DEFAULTS: dict[str, Any] = {
     "machine": {"name": "sim", "control_period": 125e-6, "buffer_entries": 512,
                 "frame_entries": 128, "fast_frame_entries": 2048, "link_frames": 4,
-                "profile": "snap", "rapid_velocity": 50.0,
+                "profile": "snap", "rapid_profile": "", "rapid_velocity": 50.0,
                 "tolerance": 0.1, "blend": "superposition"},
     "limits": {"velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0, "snap": 60000.0},
     "axes": {"x": dict(_AXIS), "y": dict(_AXIS),
@@ -175,9 +188,10 @@ def _validate(d: dict, src: str) -> None:
     if m["blend"] not in BLENDS:
         raise ConfigError(f"{src}: machine.blend must be one of {', '.join(BLENDS)}, "
                           f"got {m['blend']!r}")
-    if m["profile"] not in PROFILES:
-        raise ConfigError(f"{src}: machine.profile must be one of {', '.join(PROFILES)}, "
-                          f"got {m['profile']!r}")
+    for key in ("profile", "rapid_profile"):
+        problem = profile_error(m[key]) if m[key] or key == "profile" else None
+        if problem:
+            raise ConfigError(f"{src}: machine.{key}: {problem}")
     for k in d["limits"]:
         d["limits"][k] = _number(f"{src}: limits.{k}", d["limits"][k])
     for name, ax in d["axes"].items():

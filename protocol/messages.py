@@ -18,10 +18,12 @@ from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal, Optional, Union
 
 from protocol import VERSION
+from protocol.config import PROFILE_RE, profile_error
 from protocol.errors import ProtocolError
 
 MAX_JSON_BYTES = 64 * 1024 * 1024  # a 3 MB CAM program fits with room to spare
 Vec3 = Annotated[list[float], "vec3"]  # exactly three numbers: x, y, z (mm or mm/s)
+ProfileName = Annotated[str, "profile"]  # protocol.config.PROFILE_RE
 REGISTRY: dict[str, type] = {}
 
 
@@ -43,12 +45,13 @@ class LoadProgram:
     job: int
     name: str
     text: str
-    profile: Optional[Literal["trapezoid", "jerk", "snap"]] = None  # None: machine default
+    profile: Optional[ProfileName] = None  # None: machine default
     speed: float = 1.0  # machine clock: 1 = real time, 0 = as fast as possible
     origin: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
     validate: bool = False  # interpret the whole program before streaming anything
     tolerance: Optional[float] = None  # mm; None: the machine's
     blend: Optional[Literal["superposition", "polynomial", "none"]] = None  # None: the machine's
+    rapid_profile: Optional[ProfileName] = None  # None: the machine's ("" there: = profile)
 
 
 @message("job_start")
@@ -57,12 +60,13 @@ class JobStart:
     job: int
     seq: int
     name: str
-    profile: Literal["trapezoid", "jerk", "snap"]
+    profile: ProfileName
     speed: float
     origin: Vec3
     lines: int = 0
     tolerance: float = 0.1  # mm, the path tolerance until the program sets one (G64 P)
     blend: str = "superposition"
+    rapid_profile: str = ""  # G0's profile; "" = the same as ``profile``
 
 
 BLOCK_KINDS = Literal["rapid", "feed", "arc", "dwell", "spindle", "coolant", "tool_change",
@@ -151,6 +155,8 @@ class PlannedMove:
     normal: Optional[Vec3] = None
     sweep: Optional[float] = None
     cruise_cap: Optional[float] = None  # arcs: the speed the centripetal rules allow
+    law: str = ""  # "" : pieces as above; a point-to-point law (poly5|7|9: coeffs [[Δs]];
+    # hermite3:K: one row per piece, t0 t1 s0 s1 dt0 dt1 ds0 ds1): never blended
 
 
 @message("piece")
@@ -358,6 +364,9 @@ def _check(tp: Any, value: Any, path: str) -> Any:
         out = _check(args[0], value, path)
         if "vec3" in args[1:] and len(out) != 3:
             raise _bad(path, "3 numbers", value)
+        if "profile" in args[1:] and profile_error(out):
+            raise ProtocolError("invalid_field", f"{path}: {profile_error(out)}",
+                                field=path.split(".", 1)[-1])
         return out
     if origin in (Union, types.UnionType):
         if value is None and type(None) in args:
@@ -449,6 +458,8 @@ def _schema_type(tp: Any) -> dict:
         out = _schema_type(args[0])
         if "vec3" in args[1:]:
             out.update(minItems=3, maxItems=3)
+        if "profile" in args[1:]:
+            out["pattern"] = PROFILE_RE
         return out
     if origin in (Union, types.UnionType):
         inner = [_schema_type(a) for a in args if a is not type(None)]

@@ -6,7 +6,8 @@ import numpy as np
 from motion.arcs import ArcMove, HelixGeometry, arc_move
 from motion.moves import LineMove
 from motion.polyblend import PolyMove
-from motion.profiles import Limits, profile_from_pieces
+from motion.families import from_rows, name_of, point_to_point
+from motion.profiles import Limits, Profile
 from protocol.messages import Block, PlannedMove
 from services.interpreter import blocks
 
@@ -26,9 +27,11 @@ def move_to_message(move: LineMove | ArcMove | PolyMove, job: int, line: int, ki
         arc = {"center": move.center.tolist(), "normal": move.normal.tolist(),
                "sweep": move.sweep, "cruise_cap": move.cruise_cap}
     stop = list(end) if end is not None else move.end.tolist()
+    law = "" if isinstance(p, Profile) else name_of(p)
     return PlannedMove(job, 0, line, kind, move.start.tolist(), stop, move.length,
                        p.duration, p.order, p.durations.tolist(), p.coeffs.tolist(),
-                       dict(p.periods), p.bound, list(move.limits.as_tuple()), **arc)
+                       dict(p.periods), p.bound, list(move.limits.as_tuple()), **arc,
+                       law=law)
 
 
 def move_from_message(msg: PlannedMove) -> LineMove | ArcMove | PolyMove:
@@ -37,8 +40,8 @@ def move_from_message(msg: PlannedMove) -> LineMove | ArcMove | PolyMove:
                         msg.durations[0], np.asarray(msg.center, float), msg.order,
                         Limits(*msg.limits), float(msg.periods.get("deviation", 0.0)),
                         msg.length)
-    profile = profile_from_pieces(msg.order, msg.durations, msg.coeffs, msg.periods,
-                                  msg.bound)
+    profile = from_rows(msg.law, msg.order, msg.durations, msg.coeffs, msg.periods,
+                        msg.bound)
     if msg.kind == "arc":
         geometry = HelixGeometry.build(msg.start, msg.center, msg.normal, msg.sweep, msg.end)
         return arc_move(geometry, profile, Limits(*msg.limits), msg.cruise_cap or 0.0)
@@ -78,3 +81,8 @@ def block_to_message(block, job: int) -> Block:
     if isinstance(block, blocks.ProfileChoice):
         return Block(kind="profile", mode=block.profile, **base)
     return Block(kind="end", **base)
+
+
+def blendable(msg: PlannedMove) -> bool:
+    """May this move be blended with its neighbours?  Point-to-point laws stop at rest."""
+    return not (msg.law and point_to_point(msg.law))

@@ -46,7 +46,7 @@ def test_property_the_duration_respects_every_limit(law, dx, sign, lim):
     t = np.linspace(0, p.duration, 20001)
     s = p.evaluate(t)
     assert s[0, -1] == pytest.approx(sign * dx, rel=1e-12)
-    peaks = [np.abs(s[k]).max() for k in (1, 2, 3, 4)]
+    peaks = [np.abs(s[k]).max() for k in (1, 2, 3, 4)][:p.order]  # what the law bounds
     for m, l in zip(peaks, limits.as_tuple()):
         assert m <= l * (1 + 1e-9)
     k = "vajd".index(p.bound)  # the bounding limit is reached (to sampling)

@@ -10,7 +10,7 @@ from protocol.bus import Node, StreamReceiver, StreamSender, decode_json_stream,
 from protocol.messages import Action, Block, JobStart, PlannedMove, StreamEnd, TrajectoryPiece
 from services.blender.core import Blender, PathControl
 from services.blender.polynomial import PolyBlender, Replanned
-from services.codec import move_from_message, move_to_message
+from services.codec import blendable, move_from_message, move_to_message
 from services.planner.planning import machine_limits
 
 WINDOW = 64
@@ -39,7 +39,8 @@ def start(node: Node) -> Callable[[], None]:
             state.update(job=item, blender=kind(path, axes), path=control)
             tx.begin(item)
         elif isinstance(item, PlannedMove):
-            tol = state["path"].tolerance if state["path"].blending else 0.0
+            tol = state["path"].tolerance if state["path"].blending and blendable(item) \
+                else 0.0
             emit(state["blender"].add(move_from_message(item), item.order, tol, item.line,
                                       item))
         elif isinstance(item, Block):

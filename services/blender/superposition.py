@@ -169,8 +169,10 @@ def blend(a, b, tolerance: float, path: Limits, axes: list[Limits], order: int
 
 def _search(a, b, tolerance: float, path: Limits, axes: list[Limits], order: int
             ) -> BlendResult:
+    if tolerance <= 0:  # (no phases needed: a point-to-point law has none)
+        return BlendResult(0.0, 0.0, 0.0, "exact stop")
     c = Corner(a, b, path, axes, order)
-    if tolerance <= 0 or c.window <= 0:
+    if c.window <= 0:
         return BlendResult(0.0, 0.0, c.window, "exact stop")
     grid = c.window * np.arange(1, GRID + 1) / GRID
     dev, ok = c.deviation(grid), c.excess(grid) <= 1.0 - 1e-9  # (K,), (order, K)

@@ -13,6 +13,7 @@ import re
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
+from protocol.config import PROFILE_HELP, profile_error
 from services.interpreter.errors import GCodeError, unsupported
 
 MAX_PARAMETER = 5601  # LinuxCNC: RS274NGC_MAX_PARAMETERS = 5602
@@ -191,8 +192,8 @@ class _Reader:
             text = rest.strip()
             if kind in ("debug", "print"):
                 text = self.substitute(text)
-            if kind == "profile" and text.lower() not in ("trapezoid", "jerk", "snap"):
-                raise GCodeError("word", f"Unknown profile '{text}' (trapezoid, jerk or snap)",
+            if kind == "profile" and profile_error(text.lower()):
+                raise GCodeError("word", f"Unknown profile '{text}' ({PROFILE_HELP})",
                                  column=self.column(start - 1))
             items.comments.append((kind, text.lower() if kind == "profile" else text))
 

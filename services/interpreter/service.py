@@ -73,7 +73,9 @@ def start(node: Node) -> Callable[[], None]:
         sender.begin(JobStart(msg.job, 0, msg.name, msg.profile or m["profile"], msg.speed,
                               msg.origin, msg.text.count("\n") + 1,
                               m["tolerance"] if msg.tolerance is None else msg.tolerance,
-                              msg.blend or m["blend"]))
+                              msg.blend or m["blend"],
+                              m["rapid_profile"] if msg.rapid_profile is None
+                              else msg.rapid_profile))
         error = None
         try:
             for block in Interpreter(msg.text, _options(msg)).blocks():

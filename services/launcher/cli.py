@@ -39,6 +39,23 @@ def _tolerance(text: str) -> float:
     return value
 
 
+def _profile_name(text: str) -> str:
+    from protocol.config import profile_error
+    problem = profile_error(text)
+    if problem:
+        raise argparse.ArgumentTypeError(problem)
+    return text
+
+
+def _profile_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--profile", type=_profile_name, metavar="NAME",
+                   help="the moves' profile for this run: trapezoid, jerk, snap (blended "
+                   "piecewise profiles), poly5, poly7, poly9, hermite3[:K] (point-to-point "
+                   "laws, exact stop at each move); default: the machine's")
+    p.add_argument("--rapid-profile", type=_profile_name, metavar="NAME",
+                   help="G0's profile (default: the machine's rapid_profile, else --profile)")
+
+
 def _path_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tolerance", type=_tolerance, metavar="MM",
                    help="path tolerance for blending corners (default: the machine's; "
@@ -57,8 +74,7 @@ def _parser() -> argparse.ArgumentParser:
                          "simulated machine, print the summary, stop them.")
     run.add_argument("program", metavar="PROGRAM", help="G-code file")
     run.add_argument("--machine", metavar="FILE", help="machine TOML (defaults: thesis prototype)")
-    run.add_argument("--profile", choices=("trapezoid", "jerk", "snap"),
-                     help="profile order for this run (default: the machine's)")
+    _profile_options(run)
     run.add_argument("--speed", type=_speed, default=1.0, metavar="max|FACTOR",
                      help="machine clock: 1 = real time (default), max = as fast as possible")
     run.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -92,14 +108,15 @@ def _parser() -> argparse.ArgumentParser:
     kind = prof.add_mutually_exclusive_group(required=True)
     kind.add_argument("--order", type=int, choices=(2, 3, 4),
                       help="2 trapezoid, 3 seven segments (jerk), 4 fifteen segments (snap)")
-    kind.add_argument("--law", choices=("poly5", "poly7", "poly9"),
-                      help="a point-to-point polynomial law (3-4-5, 4-5-6-7, 9th order), its "
-                      "shortest duration within the limits given")
+    kind.add_argument("--law", type=_profile_name, metavar="LAW",
+                      help="a point-to-point law: poly5, poly7, poly9 (3-4-5, 4-5-6-7, 9th "
+                      "order) or hermite3[:K] (three Hermite pieces), at its shortest "
+                      "duration within the limits given")
     kind.add_argument("--laws-table", action="store_true",
                       help="the laws' peak derivatives beside the published ones (P1, P2)")
     kind.add_argument("--hermite-tables", action="store_true",
-                      help="the three-piece Hermite trajectories beside the published "
-                      "tables (H44, H62)")
+                      help="the Hermite trajectories and their baselines beside the "
+                      "published tables (H44, H61, H62, H53)")
     prof.add_argument("--dx", type=float, help="distance (mm)")
     prof.add_argument("--v", type=float, default=math.inf, help="velocity limit (mm/s)")
     prof.add_argument("--a", type=float, default=math.inf, help="acceleration limit (mm/s²)")
@@ -121,7 +138,7 @@ def _parser() -> argparse.ArgumentParser:
                         "per block and the totals; --out writes exactly evaluated samples.")
     pl.add_argument("program", metavar="PROGRAM")
     pl.add_argument("--machine", metavar="FILE", help="machine TOML")
-    pl.add_argument("--profile", choices=("trapezoid", "jerk", "snap"))
+    _profile_options(pl)
     pl.add_argument("--json", action="store_true", help="print JSON")
     _path_options(pl)
     pl.add_argument("--samples", type=float, metavar="RATE",
@@ -138,7 +155,7 @@ def _parser() -> argparse.ArgumentParser:
                         "stays under --threshold.")
     sp.add_argument("program", nargs="?", metavar="PROGRAM")
     sp.add_argument("--machine", metavar="FILE")
-    sp.add_argument("--profile", choices=("trapezoid", "jerk", "snap"))
+    _profile_options(sp)
     _path_options(sp)
     sp.add_argument("--order", type=int, choices=(2, 3, 4))
     sp.add_argument("--dx", type=float)
@@ -179,7 +196,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         with Supervisor(cfg, endpoint, args.machine, record=record,
                         record_exclude=args.record_exclude) as sup:
             outcome = run_job(sup, str(path), text, args.profile, args.speed, progress,
-                              tolerance=args.tolerance, blend=args.blend)
+                              tolerance=args.tolerance, blend=args.blend,
+                              rapid_profile=args.rapid_profile)
     except RequestFailed as exc:
         progress.clear()
         e = exc.error

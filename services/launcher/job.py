@@ -47,7 +47,7 @@ class Progress:
 
 def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: float,
             progress: Progress, timeout: float | None = None, tolerance: float | None = None,
-            blend: str | None = None) -> Outcome:
+            blend: str | None = None, rapid_profile: str | None = None) -> Outcome:
     """Load ``text`` into the interpreter and wait for the executor's job report."""
     node = sup.node
     inbox: queue.Queue = queue.Queue()
@@ -68,7 +68,8 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
     t0 = time.monotonic()
     node.request("interpreter", "load",
                  LoadProgram(job, name, text, profile, speed, validate=True,
-                             tolerance=tolerance, blend=blend), timeout=60.0)
+                             tolerance=tolerance, blend=blend, rapid_profile=rapid_profile),
+                 timeout=60.0)
     out = Outcome(None, 0.0)
     while out.report is None:
         sup.check()

@@ -89,7 +89,7 @@ def _laws_table(as_json: bool) -> int:
 
 
 def _hermite_tables(as_json: bool) -> int:
-    """H44 and H62: three-piece Hermite trajectories against K, beside the published."""
+    """H44, H61, H62, H53: the Hermite trajectories and baselines beside the published."""
     from motion.hermite import tables
     t = tables()
     if as_json:
@@ -106,6 +106,17 @@ def _hermite_tables(as_json: bool) -> int:
     for r in t["PCH-4"]:
         print(f"  {r['table']} PCH-4 ({r['duration']:.4f} s)  v {r['v']:9.2f} "
               f"({r['published'][0]:g})   max |a| {r['a_max']:9.2f} ({r['published'][1]:g})")
+    for r in t["formulations"]:
+        spans = ", ".join(f"{d:.3f}" for d in r["durations"])
+        print(f"  {r['table']} {r['type']} (pieces {spans} s)  v {r['v']:9.2f} "
+              f"({r['published'][0]:g})   max |a| {r['a_max']:9.2f} ({r['published'][1]:g})")
+    print("H53: re-targeting at t_B = 2 s of -100 -> 100 (generic through -90, 90; 4.5 s)")
+    for r in t["H53"]:
+        d = r["max_diff_from_original"]
+        print(f"  goal {r['goal']:6g}: ends at t {r['t_end']:.4f} s, x {r['x_end']:.12g}, "
+              f"v {r['v_end']:.2e}, a {r['a_end']:.2e}; steps at t_B x {r['x_step']:.1e} "
+              f"v {r['v_step']:.1e}, a {r['a_branch'][0]:.2f} -> {r['a_branch'][1]:.2f}; "
+              f"from the original |x|,|v|,|a| <= {d[0]:.1e}, {d[1]:.1e}, {d[2]:.1e}")
     print("baselines          v exact  v on a 20 ms grid (published)   max |a| exact  20 ms "
           "(published)")
     for r in t["baselines"]:
@@ -116,9 +127,12 @@ def _hermite_tables(as_json: bool) -> int:
 
 
 def _law(args: argparse.Namespace) -> int:
-    from motion.laws import plan_law
+    from motion.families import plan_1d
+    if args.dx is None:
+        print("snapcnc profile: --law needs --dx", file=sys.stderr)
+        return 2
     try:
-        p = plan_law(args.law, args.dx, Limits(args.v, args.a, args.j, args.d))
+        p = plan_1d(args.law, args.dx, Limits(args.v, args.a, args.j, args.d))
     except InfeasibleProfile as exc:
         print(f"snapcnc profile: {exc}", file=sys.stderr)
         return 2
@@ -196,7 +210,8 @@ def _plan(args: argparse.Namespace):
         return None
     try:
         return plan_program(text, load_machine(args.machine), args.profile, args.program,
-                            tolerance=args.tolerance, blend=args.blend)
+                            tolerance=args.tolerance, blend=args.blend,
+                            rapid_profile=args.rapid_profile)
     except (GCodeError, PlanError) as exc:
         print(str(exc), file=sys.stderr)
         return None

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from motion.families import point_to_point
 from motion.profiles import InfeasibleProfile
 from motion.trajectory import TimedMove, Trajectory
 from protocol.config import MachineConfig
@@ -21,7 +22,7 @@ from services.blender.polynomial import PolyBlender, Replanned
 from services.interpreter import blocks as b
 from services.interpreter.errors import GCodeError
 from services.interpreter.interpreter import Interpreter, Options
-from services.planner.planning import bound_of, machine_limits, plan_block
+from services.planner.planning import bound_of, machine_limits, plan_block, profile_for
 
 
 @dataclass
@@ -89,10 +90,12 @@ class PlanError(ValueError):
 
 def plan_program(text: str, cfg: MachineConfig, profile: str | None = None,
                  file: str = "<program>", origin=(0.0, 0.0, 0.0),
-                 tolerance: float | None = None, blend: str | None = None) -> Plan:
+                 tolerance: float | None = None, blend: str | None = None,
+                 rapid_profile: str | None = None) -> Plan:
     """Interpret (raising GCodeError), plan and blend every block of ``text``."""
     m = cfg.section("machine")
     order_name = profile or m["profile"]
+    rapid_name = m["rapid_profile"] if rapid_profile is None else rapid_profile
     default_tol = m["tolerance"] if tolerance is None else tolerance
     path_state = PathControl(default_tol, blend or m["blend"])
     path, axes = machine_limits(cfg)
@@ -122,14 +125,16 @@ def plan_program(text: str, cfg: MachineConfig, profile: str | None = None,
             arc = ({"center": block.center, "normal": block.normal, "sweep": block.sweep}
                    if kind == "arc" else None)
             end = np.asarray(block.end, dtype=float)
+            name = profile_for(kind, order_name, rapid_name)
             try:
-                move = plan_block(cfg, order_name, kind, pos, end, block.feed, arc,
+                move = plan_block(cfg, name, kind, pos, end, block.feed, arc,
                                   path_state.overlapping)
             except InfeasibleProfile as exc:
                 raise PlanError(f"{block.src.file}:{block.src.line}: {exc}") from None
             pos = end
             if move.length > 0:
-                tol = path_state.tolerance if path_state.blending else 0.0
+                tol = path_state.tolerance if path_state.blending and \
+                    not point_to_point(name) else 0.0
                 place(blender.add(move, move.profile.order, tol, block.src.line,
                                   (kind, bound_of(move, block.feed))))
                 plan.path_length += move.length

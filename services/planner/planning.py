@@ -7,6 +7,7 @@ import math
 
 from motion.arcs import CAP_FRACTION, ArcMove, plan_arc
 from motion.moves import LineMove, plan_line
+from motion.families import point_to_point
 from motion.profiles import ORDERS, Limits
 from protocol.config import MachineConfig
 from services.blender.core import top_share
@@ -21,19 +22,25 @@ def plan_block(cfg: MachineConfig, profile: str, kind: str, start: np.ndarray,
                blending: bool = False) -> LineMove | ArcMove:
     """A rest-to-rest line or arc; rapids run at the machine's rapid velocity.
 
-    ``arc``: center, normal, sweep of an arc block.  ``blending``: the move may overlap
-    its neighbours, so its top derivative gets half the limit (see services.blender.core).
-    """
+    ``profile``: any profile name (motion.families).  ``arc``: center, normal, sweep of an
+    arc block.  ``blending``: the move may overlap its neighbours, so its top derivative
+    gets half the limit (see services.blender.core) — never for a point-to-point law,
+    which is not blended."""
     path, axes = machine_limits(cfg)
-    if blending:
-        order = ORDERS[profile]
-        path = top_share(path, order, 0.5)
-        axes = [top_share(ax, order, 0.5) for ax in axes]
+    law: int | str = ORDERS[profile] if profile in ORDERS else profile
+    if blending and not point_to_point(profile):
+        path = top_share(path, law, 0.5)
+        axes = [top_share(ax, law, 0.5) for ax in axes]
     if kind == "arc":
-        return plan_arc(start, arc["center"], arc["normal"], arc["sweep"], end,
-                        ORDERS[profile], path, axes, feed)
+        return plan_arc(start, arc["center"], arc["normal"], arc["sweep"], end, law, path,
+                        axes, feed)
     speed = cfg.section("machine")["rapid_velocity"] if kind == "rapid" else feed
-    return plan_line(start, end, ORDERS[profile], path, axes, speed)
+    return plan_line(start, end, law, path, axes, speed)
+
+
+def profile_for(kind: str, profile: str, rapid_profile: str) -> str:
+    """The profile a block's move follows: rapids may have their own."""
+    return rapid_profile if kind == "rapid" and rapid_profile else profile
 
 
 def bound_of(move: LineMove | ArcMove, feed: float | None) -> str:

@@ -12,7 +12,7 @@ from protocol.bus import (JobFailed, Node, StreamBroken, StreamReceiver, StreamS
 from protocol.messages import Block, JobStart, StreamEnd
 from services.blender.core import PathControl
 from services.codec import move_to_message
-from services.planner.planning import plan_block
+from services.planner.planning import plan_block, profile_for
 
 WINDOW = 64
 MOTION_KINDS = ("rapid", "feed", "arc")
@@ -29,8 +29,9 @@ def start(node: Node) -> Callable[[], None]:
         arc = ({"center": item.center, "normal": item.normal, "sweep": item.sweep}
                if item.kind == "arc" else None)
         try:
-            move = plan_block(node.cfg, state["profile"], item.kind, state["pos"], end,
-                              item.feed, arc, state["path"].overlapping)
+            profile = profile_for(item.kind, state["profile"], state["rapid"])
+            move = plan_block(node.cfg, profile, item.kind, state["pos"], end, item.feed,
+                              arc, state["path"].overlapping)
         except InfeasibleProfile as exc:
             raise JobFailed(f"{item.file}:{item.line}: {exc}") from None
         state["busy"] += time.perf_counter() - t0
@@ -41,7 +42,8 @@ def start(node: Node) -> Callable[[], None]:
     def handle(item) -> dict | None:
         if isinstance(item, JobStart):
             state.update(job=item, pos=np.asarray(item.origin, dtype=float), busy=0.0,
-                         profile=item.profile, path=PathControl(item.tolerance, item.blend))
+                         profile=item.profile, rapid=item.rapid_profile,
+                         path=PathControl(item.tolerance, item.blend))
             tx.begin(item)
         elif isinstance(item, Block):
             if item.kind in MOTION_KINDS:
