@@ -246,6 +246,7 @@ class Coprocessor:
         self.flush_encoders(force=True)
         self.rx.ack_end(self.end, self.summary())
         self.end = None
+        self.started = False  # the clock stops with the job: idle is not an underrun
         self.node.stats["jobs"] = self.node.stats.get("jobs", 0) + 1
 
     def summary(self) -> dict:

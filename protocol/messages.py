@@ -52,6 +52,7 @@ class LoadProgram:
     tolerance: Optional[float] = None  # mm; None: the machine's
     blend: Optional[Literal["superposition", "polynomial", "none"]] = None  # None: the machine's
     rapid_profile: Optional[ProfileName] = None  # None: the machine's ("" there: = profile)
+    start: bool = True  # False: the machine waits for the executor's ``start`` command
 
 
 @message("job_start")
@@ -67,6 +68,7 @@ class JobStart:
     tolerance: float = 0.1  # mm, the path tolerance until the program sets one (G64 P)
     blend: str = "superposition"
     rapid_profile: str = ""  # G0's profile; "" = the same as ``profile``
+    autostart: bool = True  # False: the executor waits for ``start`` before any motion
 
 
 BLOCK_KINDS = Literal["rapid", "feed", "arc", "dwell", "spindle", "coolant", "tool_change",
@@ -207,16 +209,33 @@ class Credit:
 
 @message("status")
 class Status:
-    """Executor telemetry (may drop; latest wins)."""
+    """Executor telemetry at 50 Hz (may drop; latest wins): the machine state, and the
+    motion the machine runs now (not what is being computed ahead of it): path time
+    ``t``, position and its derivatives per axis, the operator's feed override and the
+    path clock's rate, step frames in flight, and which processes are alive."""
     machine: str
     job: int
-    state: str
+    state: str  # idle | auto | hold | manual | estop | fault
     line: int
     t: float
     duration: float
     position: Vec3
     velocity: Vec3
     frames_sent: int
+    acceleration: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    jerk: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    snap: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    feed: float = 1.0
+    rate: float = 1.0
+    frames_in_flight: int = 0
+    health: dict[str, bool] = field(default_factory=dict)
+    machine_time: float = 0.0  # s of machine clock the machine has run
+
+
+@message("feed_override")
+class FeedOverride:
+    """Command payload of the executor's ``feed``: 0 … 2 (1 = the programmed feed)."""
+    override: float
 
 
 @message("job_report")
@@ -247,6 +266,7 @@ class JobReport:
     illegal_transitions: int = 0  # quadrature transitions the decoders could not count
     contour: dict[str, Any] = field(default_factory=dict)  # motion.contour summary (mm)
     error: Optional[str] = None
+    path_time: Optional[float] = None  # s of the trajectory run (less than cycle_time if stopped)
 
 
 @message("event")
@@ -276,6 +296,7 @@ class ErrorReply:
     field: Optional[str] = None
     line: Optional[int] = None
     column: Optional[int] = None
+    state: Optional[str] = None  # refused in this machine state (executor commands)
 
 
 @message("info")
@@ -420,7 +441,7 @@ def _bad(path: str, want: str, value: Any) -> ProtocolError:
 def error_reply(exc: ProtocolError, process: str) -> ErrorReply:
     w = exc.where
     return ErrorReply(exc.code, exc.message, process, w.get("field"), w.get("line"),
-                      w.get("column"))
+                      w.get("column"), w.get("state"))
 
 
 # ---- JSON Schema --------------------------------------------------------------------

@@ -1,38 +1,66 @@
-"""Executor adapter: evaluates the trajectory every T_s, streams step frames to the
-machine, publishes status, and reports each job once the machine acknowledges its end.
+"""Executor adapter: owns the machine state, evaluates the trajectory every T_s on the
+path clock, streams step frames to the machine, publishes status, and reports each job
+once the machine acknowledges its end.
+
+Two threads share a job under one condition variable: the receiver (the trajectory
+stream) appends pieces and non-motion blocks, staying at most ``LOOKAHEAD`` s of path
+time ahead of production so a hold always has the path it ramps along; the producer
+evaluates frame after frame up to what is committed, sends them (blocking on the
+machine's credits: that paces it in real time), and applies the operator's rate changes
+as ramps of the path clock (``motion.timescale``) fitted to the limits.
+
+Operator commands (``cmd/<name>``; ``services.executor.control`` says which state allows
+which): ``start`` (a program loaded with ``start: false``), ``hold`` (decelerate along the
+path and stop), ``resume``, ``stop`` (hold, then end the job: the rest of the program is
+dropped), ``estop`` (the machine's e-stop: step output stops in the period it arrives),
+``reset``, ``feed`` {"override": 0…2}, ``motion`` (position, v, a, j, snap per axis),
+``position``, ``time``, ``version``, ``config``, ``states``.
 
 Spindle, coolant and dwell blocks (which the blender places at rest) become the
-coprocessor's own command entries, in order with the motion: a switch takes no period, a
-dwell one entry for all its periods.  The job report carries the machine's account
-(state, fault, relays, minimum buffer fill) and the contour error measured from the
-encoder batches (services.executor.measure); the time-aligned trace goes out on
-``executor/trace``."""
+coprocessor's own command entries, in order with the motion: a switch takes no period,
+a dwell one entry for all its periods (at feed 100 %; under an override or a hold a
+dwell runs in path time, as still entries).  The job report carries the machine's
+account and the contour error measured from the encoder batches; the time-aligned trace
+goes out on ``executor/trace``."""
 from __future__ import annotations
 
 import bisect
 import threading
-from typing import Callable
+import time
+from typing import Any, Callable
 
 import numpy as np
 
 from motion.steps import StepOverflow
-from motion.trajectory import TimedMove
+from motion.timescale import PathClock, allowed_rate, compose, fit_ramp
+from motion.trajectory import TimedMove, Trajectory
 from protocol import frames, keys, messages
+from protocol.bus import (JobFailed, Node, RequestFailed, StreamBroken, StreamReceiver,
+                          StreamSender, decode_json_stream, run_stage, software_version)
 from protocol.errors import ProtocolError
-from protocol.bus import Node, StreamBroken, StreamReceiver, StreamSender, decode_json_stream, run_stage
-from protocol.messages import Action, JobReport, JobStart, Status, StreamEnd, TrajectoryPiece
+from protocol.messages import (Action, FeedOverride, JobReport, JobStart, Reply, Status,
+                               StreamEnd, TrajectoryPiece)
 from services.codec import move_from_message
+from services.executor import control
+from services.executor.control import AUTO, ESTOP, FAULT, HOLD, IDLE
 from services.executor.measure import EncoderLog, measure, trace_frames
 from services.executor.stepper import DERIVS, Stepper
 
 WINDOW = 64
-STATUS_HZ = 10.0
+STATUS_HZ = 50.0
+LOOKAHEAD = 2.0  # s of path time the receiver may get ahead of production
+MAX_OVERRIDE = 2.0
+
+
+class Stopped(JobFailed):
+    """The operator stopped the job: the rest of its stream is dropped."""
 
 
 class Job:
     """What the executor keeps of the job it is running."""
 
-    def __init__(self, start: JobStart, node: Node) -> None:
+    def __init__(self, start: JobStart, node: Node, autostart: bool, feed: float = 1.0
+                 ) -> None:
         cfg = node.cfg
         self.start = start
         self.period = cfg.control_period
@@ -43,71 +71,298 @@ class Job:
         self.pending_first = 0  # the period the first pending entry runs in
         self.frame_ends: list[int] = [0]  # period after each stream item (item 0: start)
         self.pieces: list[TimedMove] = []
+        self.actions: list[Action] = []  # non-motion blocks waiting for their path time
         self.encoders = EncoderLog(start.job)
         self.t0s: list[float] = []
         self.lines: list[int] = []
         self.frames = 0
         self.min_order = 4  # the lowest profile order of the job's moves: what is limited
         self.error: str | None = None
+        self.horizon = 0.0  # path time up to which the trajectory is final
+        self.end: StreamEnd | None = None
+        self.started = autostart
+        self.rate_changed = False  # the path clock left τ = t
+        self.target = feed  # the rate the operator asked for (hold: 0)
+        if feed != 1.0:  # the override set before the job: its clock starts at that rate
+            self.stepper.clock = PathClock(min(feed, 1.0))
+            self.rate_changed = True
+        self.stopping: str | None = None  # why the job ends once the clock stands still
+        self.finished = threading.Event()
+        self.failed_fit: tuple | None = None
 
     def line_at(self, t: float) -> int:
         i = bisect.bisect_right(self.t0s, t) - 1
         return self.lines[i] if i >= 0 else 0
 
+    def lookahead(self) -> Trajectory:
+        """A copy of the trajectory to evaluate ahead of production (it retires moves)."""
+        tr = Trajectory(self.stepper.trajectory.base)
+        for p in self.stepper.trajectory.active:
+            tr.append(p)
+        tr.end_time = self.stepper.trajectory.end_time
+        return tr
 
-def start(node: Node) -> Callable[[], None]:
-    cfg = node.cfg
-    rx = StreamReceiver(node, "trajectory", WINDOW,
-                        decode_json_stream(JobStart, TrajectoryPiece, Action, StreamEnd))
-    tx = StreamSender(node, "frames", cfg.frame_window(1.0))
-    status_pub = node.declare_publisher(keys.status(node.machine, "executor"), reliable=False)
-    trace_pub = node.declare_publisher(keys.trace(node.machine))
-    axis_limits = np.array([a.limits for a in cfg.axes]).T  # (4, 3)
-    path_limits = np.array(cfg.path_limits)
-    current: dict[str, Job | None] = {"job": None}
+    def known_until(self) -> float:
+        return self.stepper.trajectory.end_time if self.end is not None else self.horizon
 
-    def send_frames(job: Job, final: bool) -> None:
+
+class Executor:
+    """The machine state and the job, shared by the receiver, the producer, the commands
+    and the status thread (all under ``cv``)."""
+
+    def __init__(self, node: Node) -> None:
+        self.node = node
+        cfg = node.cfg
+        self.cfg = cfg
+        self.cv = threading.Condition()
+        self.state = IDLE
+        self.reason = ""
+        self.feed = 1.0
+        self.job: Job | None = None
+        self.axis_limits = np.array([a.limits for a in cfg.axes]).T  # (4, 3)
+        self.path_limits = np.array(cfg.path_limits)
+        self.tx = StreamSender(node, "frames", cfg.frame_window(1.0))
+        self.trace_pub = node.declare_publisher(keys.trace(node.machine))
+        self.status_pub = node.declare_publisher(keys.status(node.machine, "executor"),
+                                                 reliable=False)
+
+    # ---- state ----------------------------------------------------------------------
+    def set_state(self, state: str, reason: str = "") -> None:
+        if state != self.state:
+            old, self.state, self.reason = self.state, state, reason
+            job = self.job.start.job if self.job else None
+            self.node.emit("state", f"{old.upper()} -> {state.upper()}"
+                           + (f": {reason}" if reason else ""), job=job,
+                           data={"from": old, "to": state, "reason": reason})
+
+    # ---- receiver side --------------------------------------------------------------
+    def begin(self, item: JobStart) -> None:
+        with self.cv:
+            job = Job(item, self.node, item.autostart, self.feed)
+            self.job = job
+            if self.state not in (ESTOP, FAULT):  # (latched: the machine refuses the job)
+                self.set_state(AUTO if job.started else IDLE, "" if job.started else
+                               f"job {item.job} loaded, waiting for start")
+        self.tx.window = self.cfg.frame_window(item.speed)
+        self.tx.begin(item)
+        with self.cv:
+            self.cv.notify_all()
+
+    def add_piece(self, item: TrajectoryPiece) -> None:
+        job = self._job_of(item.job)
+        move = move_from_message(item.move)
+        with self.cv:
+            job.min_order = min(job.min_order, item.move.order)
+            piece = TimedMove(item.t0, move, item.move.line)
+            job.stepper.add(piece)
+            job.pieces.append(piece)
+            job.t0s.append(item.t0)
+            job.lines.append(item.move.line)
+            job.horizon = max(job.horizon, item.committed)
+            self.cv.notify_all()
+            while (job.horizon - job.stepper.tau > LOOKAHEAD and not job.finished.is_set()
+                   and not self.node.stopping.is_set()):
+                self.cv.wait(0.1)
+        self._job_of(item.job)
+
+    def add_action(self, item: Action) -> None:
+        job = self._job_of(item.job)
+        with self.cv:
+            job.actions.append(item)
+            job.horizon = max(job.horizon, item.t)
+            self.cv.notify_all()
+
+    def end(self, item: StreamEnd) -> dict:
+        job = self._job_of(item.job)
+        with self.cv:
+            job.end = item
+            job.error = job.error or item.error
+            self.cv.notify_all()
+        while not job.finished.wait(0.1):
+            if self.node.stopping.is_set():
+                raise StreamBroken("executor: stopping")
+        return {}
+
+    def _job_of(self, job_id: int) -> Job:
+        job = self.job
+        if job is None or job.start.job != job_id:
+            raise JobFailed(f"job {job_id} is not the running job")
+        if job.finished.is_set():
+            raise Stopped(job.error or "stopped")
+        return job
+
+    def failed(self, item: Any, exc: Exception) -> None:
+        """A stream error fails the job: the producer ends it (if it is the one running)."""
+        job = self.job
+        if job is not None and job.start.job == item.job and not job.finished.is_set() \
+                and not isinstance(exc, Stopped):
+            with self.cv:
+                job.error = job.error or str(exc)
+                job.stopping = job.error
+                job.target = 0.0
+                self.cv.notify_all()
+
+    # ---- producer -------------------------------------------------------------------
+    def produce_forever(self) -> None:
+        while not self.node.stopping.is_set():
+            with self.cv:
+                job = self.job
+                if job is None or job.finished.is_set() or not job.started:
+                    self.cv.wait(0.05)
+                    continue
+            try:
+                self.produce_step(job)
+            except (StreamBroken, StepOverflow) as exc:
+                self.node.report(f"job {job.start.job}: {exc}", job=job.start.job)
+                job.error = job.error or str(exc)
+                self.finish(job, {})
+            except Exception as exc:  # a bug fails the job, never the process
+                import traceback
+                self.node.report(f"job {job.start.job}: internal error {exc!r}\n"
+                                 + traceback.format_exc(), job=job.start.job)
+                job.error = job.error or f"executor: internal error: {exc!r}"
+                self.finish(job, {})
+
+    def produce_step(self, job: Job) -> None:
+        """One frame's worth of entries (or less, up to the committed horizon), an action
+        whose time has come, or the job's end."""
+        with self.cv:
+            st = job.stepper
+            self.apply_rate(job)
+            if job.actions and st.count_until(job.actions[0].t, 1) == 0:
+                self.act(job, job.actions.pop(0))  # the path has reached it
+                return
+            limit = job.actions[0].t if job.actions else job.known_until()
+            ended = job.end is not None and not job.actions
+            held = st.clock.rate_after() == 0.0 and st.clock.ramping_until() <= \
+                st.next_period * st.period
+            done = (job.stopping is not None and held) or \
+                (ended and not held and st.tau >= st.trajectory.end_time)
+            if not done:
+                n = st.count_until(limit, job.frame_entries, crossing=ended)
+                if n == 0:
+                    self.cv.wait(0.01)
+                    return
+                _, steps = st.produce(n)
+                job.pending = np.concatenate((job.pending, frames.motion_entries(steps)))
+        if not done:
+            self.send_frames(job, final=False)
+            return
+        if job.stopping is not None and job.error is None:
+            job.error = job.stopping
+        self.send_frames(job, final=True)
+        self.finish(job, self.tx.finish(job.error))
+
+    def apply_rate(self, job: Job) -> None:
+        """Start a ramp to the rate asked for once the last one has run, fitted to the
+        limits on the path known ahead (retried every frame until one fits)."""
+        st = job.stepper
+        clock = st.clock
+        now = st.next_period * st.period
+        if clock.ramping_until() > now + 1e-12:
+            return
+        target = job.target
+        if target > 1.0:
+            target = min(target, self.rate_cap(job))
+        if target == clock.rate_after():
+            return
+        attempt = (target, job.known_until(), job.end is not None)
+        if job.failed_fit == attempt:
+            return  # no ramp fitted on this path yet: wait until more of it is known
+        tr = job.lookahead()
+        tau0 = float(clock.at(np.array([now]))[0, 0])
+        T = fit_ramp(tr.evaluate, now, tau0, clock.rate_after(), target, st.period,
+                     self.axis_limits, self.path_limits, job.min_order,
+                     known_until=job.known_until() + (1e9 if job.end is not None else 0))
+        job.failed_fit = attempt if T is None else None
+        if T is not None:
+            clock.change(now, target, T)
+            job.rate_changed = True
+            self.node.emit("rate", f"feed rate {clock.rate_after() * 100:.0f} % in "
+                           f"{T * 1000:.0f} ms from t={now:.3f} s", job=job.start.job,
+                           data={"rate": target, "ramp": T, "t": now})
+
+    def rate_cap(self, job: Job) -> float:
+        """The highest constant rate the next ``LOOKAHEAD`` s of path allow (an override
+        above 100 %): 1 where that much of the path is not known yet."""
+        st = job.stepper
+        tau = st.tau
+        until = tau + LOOKAHEAD
+        if job.end is None and job.horizon < until:
+            return 1.0
+        grid = tau + st.period * np.arange(1, int(LOOKAHEAD / st.period) + 1)
+        d = np.zeros((5, grid.size))
+        d[0], d[1] = grid, 1.0
+        state = compose(job.lookahead().evaluate(grid), d)
+        return max(1.0, allowed_rate(state, self.axis_limits, self.path_limits,
+                                     job.min_order) * (1 - 1e-9))
+
+    def act(self, job: Job, item: Action) -> None:
+        """Non-motion blocks, at rest at ``item.t``: spindle, coolant and dwell become
+        command entries, the others events."""
+        b = item.block
+        st = job.stepper
+        if b.kind == "dwell":
+            st.trajectory.hold_until(item.t + b.seconds)
+            n = st.periods_until(item.t + b.seconds, limit=job.frame_entries * 64)
+            if n and st.clock.rate_after() == 1.0 and st.clock.ramping_until() <= \
+                    st.next_period * st.period:
+                job.pending = np.concatenate((job.pending, frames.command_entry(
+                    frames.CMD_DWELL, periods=n)))
+                st.skip(n)
+            return  # otherwise in path time: the held trajectory makes still entries
+        if b.kind == "spindle":
+            job.pending = np.concatenate((job.pending, frames.command_entry(
+                frames.CMD_SPINDLE, on=int(b.on), ccw=int(b.ccw), rpm=float(b.rpm))))
+        elif b.kind == "coolant":
+            job.pending = np.concatenate((job.pending, frames.command_entry(
+                frames.CMD_COOLANT, flood=int(b.flood), mist=int(b.mist))))
+        text = b.text if b.kind == "message" else f"{b.kind.replace('_', ' ')} at t={item.t:.3f} s"
+        self.node.emit(b.kind, text, job=item.job, line=b.line,
+                       data={k: v for k, v in messages.to_obj(b).items()
+                             if v is not None and k not in ("type", "v", "job", "seq")})
+
+    def send_frames(self, job: Job, final: bool) -> None:
         """Send every full frame of pending entries (and the rest when ``final``)."""
         fe = job.frame_entries
-        n_full = len(job.pending) // fe
-        cut = len(job.pending) if final else n_full * fe
-        for lo in range(0, cut, fe):
-            chunk = job.pending[lo:lo + fe]
-            first = job.pending_first
-            tx.send(lambda seq: frames.encode(frames.KIND_STEPS, job.start.job, seq, first,
-                                              chunk))
-            job.pending_first += int(frames.ticks(chunk).sum())
-            job.frame_ends.append(job.pending_first)
-            job.frames += 1
-        job.pending = job.pending[cut:]
-
-    def append(job: Job, entries: np.ndarray) -> None:
-        job.pending = np.concatenate((job.pending, entries))
-
-    def produce(job: Job, count: int, final: bool = False) -> None:
-        """Evaluate ``count`` more entries in chunks and send them as frames fill (all of
-        them when ``final``)."""
         while True:
-            n = min(count, max(4096, job.frame_entries))
-            _, steps = job.stepper.produce(n)
-            append(job, frames.motion_entries(steps))
-            count -= n
-            send_frames(job, final and count == 0)
-            if count == 0:
-                return
+            with self.cv:
+                if len(job.pending) < (1 if final else fe):
+                    return
+                chunk = job.pending[:fe]
+                job.pending = job.pending[len(chunk):]
+                first = job.pending_first
+                job.pending_first += int(frames.ticks(chunk).sum())
+                job.frame_ends.append(job.pending_first)
+                job.frames += 1
+            self.tx.send(lambda seq: frames.encode(frames.KIND_STEPS, job.start.job, seq,
+                                                   first, chunk))
 
-    def report(job: Job, summary: dict) -> None:
+    def finish(self, job: Job, summary: dict) -> None:
+        self.report(job, summary)
+        with self.cv:
+            job.finished.set()
+            state = summary.get("state", "ok") if summary else "ok"
+            if state == "estop":
+                self.set_state(ESTOP, summary.get("reason", ""))
+            elif state == "fault":
+                self.set_state(FAULT, summary.get("reason", ""))
+            elif self.state not in (ESTOP, FAULT):
+                self.set_state(IDLE, job.error or f"job {job.start.job} done")
+            self.cv.notify_all()
+
+    def report(self, job: Job, summary: dict) -> None:
         st = job.stepper
         spm = st.steps_per_mm
         own = (st.last_abs - st.origin_steps).tolist()
         summed = [int(s) for s in summary.get("steps", [0, 0, 0])[:3]]
-        violations = st.violations(axis_limits, path_limits, order=job.min_order)
+        violations = st.violations(self.axis_limits, self.path_limits, order=job.min_order)
         state = summary.get("state", "ok")
         if summary and state == "ok" and summed != own:
             violations.append(f"machine summed steps {summed} != commanded {own}")
         if summary and state != "ok" and job.error is None:
             job.error = f"machine {state.upper()}: {summary.get('reason', '')}"
-        contour = measured(job, summary)
+        contour = self.measured(job, summary)
         final_steps = [int(o) + s for o, s in zip(st.origin_steps, summed)]
         rep = JobReport(
             job=job.start.job, completed=job.error is None, name=job.start.name,
@@ -118,7 +373,7 @@ def start(node: Node) -> Callable[[], None]:
             encoder_counts=summary.get("encoder_counts", {}),
             encoder_position=summary.get("encoder_position", {}),
             max_abs={n: st.max_abs[r].tolist() for r, n in enumerate(DERIVS)},
-            axis_limits={n: axis_limits[r].tolist() for r, n in enumerate(DERIVS)},
+            axis_limits={n: self.axis_limits[r].tolist() for r, n in enumerate(DERIVS)},
             violations=violations, underruns=int(summary.get("underruns", 0)),
             clock_slips=int(summary.get("clock_slips", 0)),
             limited=list(DERIVS[:job.min_order]),
@@ -127,12 +382,13 @@ def start(node: Node) -> Callable[[], None]:
             machine_time=int(summary.get("program_periods", 0)) * job.period,
             io=summary.get("io", []),
             illegal_transitions=int(summary.get("illegal_transitions", 0)),
-            contour=contour, error=job.error)
-        node.emit_message(rep)
-        node.stats["jobs"] = node.stats.get("jobs", 0) + 1
+            contour=contour, error=job.error, path_time=st.tau)
+        self.node.emit_message(rep)
+        self.node.stats["jobs"] = self.node.stats.get("jobs", 0) + 1
 
-    def measured(job: Job, summary: dict) -> dict:
+    def measured(self, job: Job, summary: dict) -> dict:
         """Contour and tracking errors from the job's encoder batches; the trace published."""
+        cfg = self.cfg
         if not summary or not cfg.encoder_axes:
             return {}
         samples = job.encoders.wait(int(summary.get("encoder_batches", 0)))
@@ -142,13 +398,146 @@ def start(node: Node) -> Callable[[], None]:
             samples = samples[samples["period"] <= summary["stop_period"]]
             if not len(samples):
                 return {}
+        if job.rate_changed:  # (measure() compares with X(t), not X(τ(t)))
+            return {"error": "the feed rate changed during the job: no contour measurement"}
         errors = measure(cfg, job.pieces, np.asarray(job.start.origin, float), samples)
         for payload in trace_frames(job.start.job, samples, errors):
-            trace_pub.put(payload)
+            self.trace_pub.put(payload)
         return errors.summary()
 
+    # ---- operator commands ------------------------------------------------------------
+    def command(self, name: str, payload: bytes) -> Reply:
+        if name == "feed":
+            msg = messages.decode(payload, FeedOverride)
+            if not 0.0 <= msg.override <= MAX_OVERRIDE:
+                raise ProtocolError("invalid_field", f"feed_override.override must lie in "
+                                    f"[0, {MAX_OVERRIDE:g}], got {msg.override!r}",
+                                    field="override")
+        elif payload.strip():
+            raise ProtocolError("malformed", f"{name} takes no payload, got {len(payload)} "
+                                "bytes")
+        with self.cv:
+            control.check(name, self.state)
+            job = self.job
+            if name == "start":
+                if job is None or job.finished.is_set() or job.started:
+                    raise ProtocolError("refused", "start: no program is loaded and waiting "
+                                        "(load one with start: false)", state=self.state)
+                job.started = True
+                self.set_state(AUTO, f"job {job.start.job} started")
+            elif name == "hold":
+                job.target = 0.0
+                self.set_state(HOLD, "operator hold")
+            elif name == "resume":
+                job.target = self.feed
+                self.set_state(AUTO, "operator resume")
+            elif name == "stop":
+                if job is None or job.finished.is_set():
+                    raise ProtocolError("refused", "stop: no program to stop",
+                                        state=self.state)
+                job.target = 0.0
+                job.stopping = "stopped by the operator"
+                if not job.started:  # never moved: end it where it stands
+                    job.stepper.clock.freeze(job.stepper.next_period * job.period)
+                    job.started = True
+            elif name == "feed":
+                self.feed = msg.override
+                if job is not None and self.state == AUTO:
+                    job.target = self.feed
+            self.cv.notify_all()
+            return Reply(True, self.snapshot())
+
+    def estop(self, payload: bytes) -> Reply:
+        if payload.strip():
+            raise ProtocolError("malformed", f"estop takes no payload, got {len(payload)} "
+                                "bytes")
+        try:
+            reply = self.node.request("hardware_sim", "estop", timeout=2.0)
+        except (RequestFailed, TimeoutError) as exc:
+            raise ProtocolError("refused", f"the machine did not take the e-stop: {exc}",
+                                state=self.state) from None
+        with self.cv:
+            job = self.job
+            if job is not None and not job.finished.is_set():
+                job.stopping = job.error = job.error or "e-stop"
+                job.target = 0.0  # the machine drops whatever still comes: end at once
+                job.stepper.clock.freeze(job.stepper.next_period * job.period)
+                job.started = job.rate_changed = True
+            self.set_state(ESTOP, "e-stop")
+            self.cv.notify_all()
+            return Reply(True, {**self.snapshot(), "machine": reply.data})
+
+    def reset(self, payload: bytes) -> Reply:
+        if payload.strip():
+            raise ProtocolError("malformed", f"reset takes no payload, got {len(payload)} "
+                                "bytes")
+        with self.cv:
+            control.check("reset", self.state)
+            if self.job is not None and not self.job.finished.is_set():
+                raise ProtocolError("refused", "reset: the job is still ending",
+                                    state=self.state)
+        reply = self.node.request("hardware_sim", "reset", timeout=2.0)
+        with self.cv:
+            self.set_state(IDLE, "reset")
+            return Reply(True, {**self.snapshot(), "machine": reply.data})
+
+    def machine_event(self, kind: str, text: str) -> None:
+        """The machine latched a stop by itself (e-stop input, hard limit, underrun, a
+        fault): the state follows at once and the job ends where it stands."""
+        state = FAULT if kind in ("fault", "underrun") else ESTOP
+        with self.cv:
+            job = self.job
+            if job is not None and not job.finished.is_set():
+                job.stopping = job.error = job.error or text
+                job.target = 0.0
+                job.stepper.clock.freeze(job.stepper.next_period * job.period)
+                job.started = job.rate_changed = True
+            self.set_state(state, text)
+            self.cv.notify_all()
+
+    def snapshot(self) -> dict:
+        """State, feed, and the motion the machine is running now (called with cv held)."""
+        job = self.job
+        out: dict[str, Any] = {"state": self.state, "reason": self.reason,
+                               "feed": self.feed, "job": job.start.job if job else None}
+        if job is not None:
+            done = min(self.tx.consumed, len(job.frame_ends)) - 1
+            period = job.frame_ends[max(done, 0)]
+            row = job.stepper.state_at(period)
+            out.update(period=int(period), t=period * job.period, path_time=float(row[1]),
+                       rate=float(job.stepper.clock.at(np.array([period * job.period]))[1, 0]),
+                       **{n: row[2 + 3 * i:5 + 3 * i].tolist() for i, n in
+                          enumerate(("position", "velocity", "acceleration", "jerk", "snap"))})
+        return out
+
+    def publish_status(self) -> None:
+        alive = keys.PROCESSES
+        while not self.node.stopping.wait(1.0 / STATUS_HZ):
+            with self.cv:
+                job = self.job
+                if job is None:
+                    continue
+                snap = self.snapshot()
+                st = job.stepper
+                line = job.line_at(snap["path_time"])
+                in_flight = self.tx.sent - self.tx.consumed
+                health = {p: self.node.alive(p) for p in alive if p != "executor"}
+            self.status_pub.put(messages.encode(Status(
+                self.node.machine, job.start.job, self.state, line, snap["path_time"],
+                st.trajectory.end_time, snap["position"], snap["velocity"], job.frames,
+                acceleration=snap["acceleration"], jerk=snap["jerk"], snap=snap["snap"],
+                feed=self.feed, rate=snap["rate"], frames_in_flight=in_flight,
+                health=health, machine_time=snap["t"])))
+
+
+def start(node: Node) -> Callable[[], None]:
+    cfg = node.cfg
+    ex = Executor(node)
+    rx = StreamReceiver(node, "trajectory", WINDOW,
+                        decode_json_stream(JobStart, TrajectoryPiece, Action, StreamEnd))
+
     def on_encoders(sample) -> None:
-        job = current["job"]
+        job = ex.job
         if job is None:
             return
         try:
@@ -157,75 +546,63 @@ def start(node: Node) -> Callable[[], None]:
         except ProtocolError as exc:
             node.report(f"bad encoder batch: {exc.message}", level="warning")
 
-    def handle(item) -> dict | None:
-        job = current["job"]
-        if isinstance(item, JobStart):
-            job = current["job"] = Job(item, node)
-            tx.window = cfg.frame_window(item.speed)
-            tx.begin(item)
-        elif isinstance(item, TrajectoryPiece):
-            move = move_from_message(item.move)
-            job.min_order = min(job.min_order, item.move.order)
-            piece = TimedMove(item.t0, move, item.move.line)
-            job.stepper.add(piece)
-            job.pieces.append(piece)
-            job.t0s.append(item.t0)
-            job.lines.append(item.move.line)
-            produce(job, job.stepper.periods_until(item.committed))
-        elif isinstance(item, Action):
-            act(job, item)
-        elif isinstance(item, StreamEnd):
-            produce(job, job.stepper.remaining(), final=True)
-            job.error = item.error
-            report(job, tx.finish(item.error))
-        return None
-
-    def act(job: Job, item: Action) -> None:
-        """Non-motion blocks, at rest at ``item.t``: what comes before runs first; spindle,
-        coolant and dwell become command entries, the others events."""
-        b = item.block
-        produce(job, job.stepper.periods_until(item.t))
-        if b.kind == "dwell":
-            job.stepper.trajectory.hold_until(item.t + b.seconds)
-            n = job.stepper.periods_until(item.t + b.seconds)
-            if n:
-                append(job, frames.command_entry(frames.CMD_DWELL, periods=n))
-                job.stepper.skip(n)
-            return
-        if b.kind == "spindle":
-            append(job, frames.command_entry(frames.CMD_SPINDLE, on=int(b.on),
-                                             ccw=int(b.ccw), rpm=float(b.rpm)))
-        elif b.kind == "coolant":
-            append(job, frames.command_entry(frames.CMD_COOLANT, flood=int(b.flood),
-                                             mist=int(b.mist)))
-        text = b.text if b.kind == "message" else f"{b.kind.replace('_', ' ')} at t={item.t:.3f} s"
-        node.emit(b.kind, text, job=item.job, line=b.line,
-                  data={k: v for k, v in messages.to_obj(b).items()
-                        if v is not None and k not in ("type", "v", "job", "seq")})
-
-    def failed(item, exc: Exception) -> None:
-        job = current["job"]
-        if job is not None and job.start.job == item.job:
-            job.error = str(exc)
-            report(job, {})
-
-    def publish_status() -> None:
-        while not node.stopping.wait(1.0 / STATUS_HZ):
-            job = current["job"]
-            if job is None:
-                continue
-            done = min(tx.consumed, len(job.frame_ends)) - 1
-            t = job.frame_ends[max(done, 0)] * job.period
-            st = job.stepper
-            status_pub.put(messages.encode(Status(
-                node.machine, job.start.job, "running" if tx.ack is None else "idle",
-                job.line_at(t), t, st.trajectory.end_time, st.position.tolist(),
-                st.velocity.tolist(), job.frames)))
-
     node.subscribe(keys.encoders(node.machine), on_encoders)
 
+    def handle(item) -> dict | None:
+        if isinstance(item, JobStart):
+            ex.begin(item)
+        elif isinstance(item, TrajectoryPiece):
+            ex.add_piece(item)
+        elif isinstance(item, Action):
+            ex.add_action(item)
+        elif isinstance(item, StreamEnd):
+            return ex.end(item)
+        return None
+
+    for name in ("start", "hold", "resume", "stop", "feed"):
+        node.on_command(name, lambda payload, name=name: ex.command(name, payload))
+    node.on_command("estop", ex.estop)
+    node.on_command("reset", ex.reset)
+    node.on_command("motion", lambda p: _no_payload("motion", p) or Reply(True, _locked(ex)))
+    node.on_command("position", lambda p: _no_payload("position", p) or Reply(
+        True, {k: v for k, v in _locked(ex).items() if k in ("position", "period", "t")}))
+    node.on_command("time", lambda p: _no_payload("time", p) or Reply(
+        True, {"wall": time.time(), "monotonic": time.monotonic(),
+               **{k: v for k, v in _locked(ex).items() if k in ("t", "path_time", "period")}}))
+    node.on_command("version", lambda p: _no_payload("version", p) or Reply(
+        True, {"software": software_version(), "protocol": messages.VERSION}))
+    node.on_command("config", lambda p: _no_payload("config", p) or Reply(True, cfg.data))
+    node.on_command("states", lambda p: _no_payload("states", p) or Reply(
+        True, {"states": list(control.STATES), "commands": control.table()}))
+    def on_machine_event(sample) -> None:
+        try:
+            ev = messages.decode(sample.payload.to_bytes())
+        except ProtocolError as exc:
+            node.report(f"bad machine event: {exc.message}", level="warning")
+            return
+        kind = getattr(ev, "kind", None)
+        if kind in ("estop", "hard_limit", "fault", "underrun"):
+            ex.machine_event(kind, ev.message)
+        elif kind == "reset":
+            with ex.cv:
+                if ex.state in (ESTOP, FAULT):
+                    ex.set_state(IDLE, "the machine was reset")
+
+    node.subscribe(keys.events(node.machine, "hardware_sim"), on_machine_event)
+
     def loop() -> None:
-        threading.Thread(target=publish_status, daemon=True).start()
-        run_stage(node, rx, handle, (StreamBroken, StepOverflow), failed)
+        threading.Thread(target=ex.publish_status, daemon=True).start()
+        threading.Thread(target=ex.produce_forever, daemon=True).start()
+        run_stage(node, rx, handle, (StreamBroken, StepOverflow, JobFailed), ex.failed)
 
     return loop
+
+
+def _locked(ex: Executor) -> dict:
+    with ex.cv:
+        return ex.snapshot()
+
+
+def _no_payload(name: str, payload: bytes) -> None:
+    if payload.strip():
+        raise ProtocolError("malformed", f"{name} takes no payload, got {len(payload)} bytes")

@@ -63,7 +63,7 @@ def start(node: Node) -> Callable[[], None]:
         node.stats["programs"] = node.stats.get("programs", 0) + 1
         node.emit("program", f"{msg.name} accepted as job {msg.job}", job=msg.job,
                   data={"name": msg.name, "text": msg.text, "profile": msg.profile,
-                        "speed": msg.speed})  # what a recording keeps of the program
+                        "speed": msg.speed, "start": msg.start})  # what a recording keeps of the program
         return Reply(True, {"job": msg.job, "lines": msg.text.count("\n") + 1})
 
     node.on_command("load", load)
@@ -75,7 +75,7 @@ def start(node: Node) -> Callable[[], None]:
                               m["tolerance"] if msg.tolerance is None else msg.tolerance,
                               msg.blend or m["blend"],
                               m["rapid_profile"] if msg.rapid_profile is None
-                              else msg.rapid_profile))
+                              else msg.rapid_profile, msg.start))
         error = None
         try:
             for block in Interpreter(msg.text, _options(msg)).blocks():

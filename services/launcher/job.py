@@ -138,7 +138,8 @@ def summary(outcome: Outcome, program: str, speed: float) -> dict:
         "contour": r.contour,
         "clock_slips": r.clock_slips,
         "messages": [{"line": e.line, "kind": e.kind, "text": e.message}
-                     for e in outcome.events if e.process == "executor"],
+                     for e in outcome.events if e.process == "executor"
+                     and e.kind not in ("state", "rate")],  # the program's own messages
         "error": r.error,
     }
 

@@ -1,0 +1,44 @@
+"""The machine's operating states and which operator command each allows (pure).
+
+    IDLE   no program moving (a loaded program may wait for ``start``)
+    AUTO   a program moving
+    HOLD   a program held on its path (ramping down, stopped, or ramping back up)
+    MANUAL jogging (reserved: the jog commands are not implemented yet)
+    ESTOP  the e-stop latched in the machine: ``reset`` clears it
+    FAULT  a fault latched (underrun, a process lost, a machine fault): ``reset`` clears it
+
+A command in a state that does not allow it is refused with code ``refused`` and the
+state named, and nothing changes.
+"""
+from __future__ import annotations
+
+from protocol.errors import ProtocolError
+
+IDLE, AUTO, HOLD, MANUAL, ESTOP, FAULT = "idle", "auto", "hold", "manual", "estop", "fault"
+STATES = (IDLE, AUTO, HOLD, MANUAL, ESTOP, FAULT)
+MOVING = (AUTO, HOLD, MANUAL)
+
+ALLOWED: dict[str, tuple[str, ...]] = {  # command -> the states it is accepted in
+    "start": (IDLE,),
+    "hold": (AUTO,),
+    "resume": (HOLD,),
+    "stop": (IDLE, AUTO, HOLD),  # IDLE: a loaded program waiting for start
+    "estop": STATES,  # always: a latched e-stop answers with its state
+    "reset": (IDLE, ESTOP, FAULT),
+    "feed": (IDLE, AUTO, HOLD),
+}
+AFTER = {"start": AUTO, "hold": HOLD, "resume": AUTO, "estop": ESTOP, "reset": IDLE}
+
+
+def check(command: str, state: str) -> None:
+    """Raise the refusal for ``command`` in ``state`` (no-op when it is allowed)."""
+    allowed = ALLOWED[command]
+    if state not in allowed:
+        raise ProtocolError("refused", f"{command} is refused in state {state.upper()} "
+                            f"(allowed in {', '.join(s.upper() for s in allowed)})",
+                            state=state)
+
+
+def table() -> list[dict]:
+    """The transition table, for the docs and ``snapcnc states``."""
+    return [{"command": c, "allowed": list(a), "then": AFTER.get(c)} for c, a in ALLOWED.items()]

@@ -1,0 +1,204 @@
+"""The control plane on the real process chain (``snapcnc up`` on a loopback bus): the
+machine states, start / hold / resume / stop / feed override / e-stop / reset, refusals
+naming the state, and the status telemetry."""
+from __future__ import annotations
+
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from protocol import keys, messages
+from protocol.bus import RequestFailed
+from protocol.messages import FeedOverride, LoadProgram, Status
+from services.planner.offline import plan_program
+from tests.conftest import processes_using
+from tests.test_machine_processes import CFG, _observer_on_up, _report
+
+pytestmark = pytest.mark.integration
+LONG = "G21 G90\nG1 X100 F3000\nG1 X0\nM30\n"  # two 2.2 s moves at 50 mm/s
+END = 0.0
+
+
+@pytest.fixture
+def machine(endpoint):
+    up, node, got = _observer_on_up(endpoint)
+    status: list[Status] = []
+    lock = threading.Lock()
+
+    def on_status(sample):
+        with lock:
+            status.append(messages.decode(sample.payload.to_bytes(), Status))
+    node.subscribe(keys.status(CFG.name, "executor"), on_status)
+    try:
+        yield node, got, status, up
+    finally:
+        node.__exit__(None, None, None)
+        up.send_signal(signal.SIGINT)
+        up.communicate(timeout=20)
+        assert up.returncode == 0
+        assert processes_using(endpoint) == []
+
+
+def _cmd(node, name, msg=None):
+    return node.request("executor", name, msg, timeout=5.0).data
+
+
+def _wait_state(status, state, timeout=10.0) -> Status:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if status and status[-1].state == state:
+            return status[-1]
+        time.sleep(0.02)
+    raise AssertionError(f"state {state} not reached: last {status[-1] if status else None}")
+
+
+def _speed(s: Status) -> float:
+    return float(np.linalg.norm(s.velocity))
+
+
+def test_hold_stops_on_the_path_within_the_limits_and_resume_finishes(machine):
+    node, got, status, up = machine
+    node.request("interpreter", "load", LoadProgram(1, "long.ngc", LONG, "snap", 1.0))
+    _wait_state(status, "auto")
+    time.sleep(1.0)  # cruising at 50 mm/s on the first 100 mm move (2.2 s)
+    t_cmd = time.monotonic()
+    held = _cmd(node, "hold")
+    assert held["state"] == "hold"
+    while _speed(status[-1]) > 1e-9 or status[-1].state != "hold":
+        assert time.monotonic() - t_cmd < 3.0
+        time.sleep(0.01)
+    stopped = status[-1]
+    x_stop = stopped.position[0]
+    assert 0 < x_stop < 100 and stopped.position[1] == 0.0  # on the path, mid-move
+    stop_time = time.monotonic() - t_cmd
+    assert stop_time < 1.2  # well before the 2.2 s move could have ended
+    time.sleep(0.5)
+    assert status[-1].position[0] == x_stop and _speed(status[-1]) == 0.0  # held still
+    with pytest.raises(RequestFailed, match="hold is refused in state HOLD") as exc:
+        _cmd(node, "hold")
+    assert exc.value.error.state == "hold" and exc.value.error.code == "refused"
+    assert _cmd(node, "resume")["state"] == "auto"
+    rep = _report(got, 1, up)
+    assert rep.completed and rep.violations == [] and rep.machine_state == "ok"
+    assert rep.final_steps == [0, 0, 0]
+    for axis, count in rep.encoder_counts.items():  # steps and encoders agree
+        assert abs(count - rep.final_steps["xyz".index(axis)]) <= 1
+    assert "feed rate changed" in rep.contour.get("error", "")
+    assert rep.limited == ["v", "a", "j", "d"]
+    assert _wait_state(status, "idle").state == "idle"
+
+
+def test_feed_override_slows_the_motion_within_the_limits(machine):
+    node, got, status, up = machine
+    assert _cmd(node, "feed", FeedOverride(0.5))["feed"] == 0.5
+    node.request("interpreter", "load", LoadProgram(2, "long.ngc", LONG, "snap", 1.0))
+    _wait_state(status, "auto")
+    time.sleep(1.5)
+    assert _speed(status[-1]) == pytest.approx(25.0, rel=1e-6)  # half the programmed 50
+    _cmd(node, "feed", FeedOverride(2.0))  # above 100 %: only where the limits allow
+    time.sleep(1.0)
+    assert _speed(status[-1]) <= 50.0 * (1 + 1e-9)
+    rep = _report(got, 2, up)
+    assert rep.completed and rep.violations == []
+    assert rep.final_steps == [0, 0, 0]
+    # a slow feed has room: 200 % doubles it in the cruise and brings it back for the stop
+    node.request("interpreter", "load", LoadProgram(22, "slow.ngc", "G1 X60 F600\nM30\n",
+                                                    "snap", 1.0))
+    _wait_state(status, "auto")
+    top, deadline = 0.0, time.monotonic() + 8.0
+    while time.monotonic() < deadline and status[-1].state == "auto":
+        top = max(top, _speed(status[-1]))
+        time.sleep(0.02)
+    assert top == pytest.approx(20.0, rel=1e-6)
+    rep = _report(got, 22, up)
+    assert rep.completed and rep.violations == [] and rep.final_steps == [9600, 0, 0]
+    with pytest.raises(RequestFailed, match=r"override must lie in \[0, 2\]"):
+        _cmd(node, "feed", FeedOverride(2.5))
+    _cmd(node, "feed", FeedOverride(1.0))
+
+
+def test_stop_ends_the_job_at_rest_and_drops_the_rest(machine):
+    node, got, status, up = machine
+    node.request("interpreter", "load", LoadProgram(3, "long.ngc", LONG, "snap", 1.0))
+    _wait_state(status, "auto")
+    time.sleep(1.0)
+    _cmd(node, "stop")
+    rep = _report(got, 3, up)
+    assert not rep.completed and "stopped by the operator" in rep.error
+    assert rep.violations == [] and rep.machine_state == "ok"
+    x = rep.final_steps[0] / 160
+    assert 40 < x < 100 and rep.final_steps[1:] == [0, 0]
+    for axis, count in rep.encoder_counts.items():
+        assert abs(count - rep.final_steps["xyz".index(axis)]) <= 1
+    assert rep.path_time < rep.cycle_time
+    _wait_state(status, "idle")
+    # the next program runs from where the machine is
+    node.request("interpreter", "load", LoadProgram(4, "back.ngc", "G0 X0\n", speed=0.0,
+                                                    origin=[x, 0.0, 0.0]))
+    assert _report(got, 4, up).completed
+
+
+def test_a_program_loaded_without_start_waits_for_start(machine):
+    node, got, status, up = machine
+    with pytest.raises(RequestFailed, match="start is refused|no program is loaded"):
+        _cmd(node, "start")
+    node.request("interpreter", "load", LoadProgram(5, "short.ngc", "G1 X5 F600\n",
+                                                    speed=0.0, start=False))
+    s = _wait_state(status, "idle")
+    time.sleep(0.5)
+    assert status[-1].job == 5 and status[-1].position == [0.0, 0.0, 0.0]  # not moving
+    with pytest.raises(RequestFailed, match="resume is refused in state IDLE"):
+        _cmd(node, "resume")
+    assert _cmd(node, "start")["state"] == "auto"
+    rep = _report(got, 5, up)
+    assert rep.completed and rep.final_steps == [800, 0, 0]
+    assert s.state == "idle"
+
+
+def test_estop_through_the_executor_latches_and_reset_clears(machine):
+    node, got, status, up = machine
+    node.request("interpreter", "load", LoadProgram(6, "long.ngc", LONG, "snap", 1.0))
+    _wait_state(status, "auto")
+    time.sleep(0.8)
+    reply = _cmd(node, "estop")
+    assert reply["state"] == "estop" and reply["machine"]["state"] == "estop"
+    stop = reply["machine"]["period"]
+    assert stop == reply["machine"]["clock_period"]  # step output stopped in that period
+    rep = _report(got, 6, up)
+    assert not rep.completed and rep.machine_state == "estop"
+    traj = plan_program(LONG, CFG).trajectory()
+    want = np.rint(traj.evaluate(np.array([stop * CFG.control_period]), 1)[0][:, 0] * 160)
+    assert rep.final_steps == want.astype(int).tolist()
+    for name in ("hold", "resume", "start", "feed"):
+        with pytest.raises(RequestFailed, match="refused in state ESTOP"):
+            _cmd(node, name, FeedOverride(1.0) if name == "feed" else None)
+    assert _cmd(node, "reset")["state"] == "idle"
+    node.request("interpreter", "load", LoadProgram(7, "x.ngc", "G0 X3\n", speed=0.0,
+                                                    origin=[rep.final_position[0], 0, 0]))
+    assert _report(got, 7, up).completed
+
+
+def test_status_runs_at_50_hz_with_the_motion_and_health(machine):
+    node, got, status, up = machine
+    node.request("interpreter", "load", LoadProgram(8, "long.ngc", LONG, "snap", 1.0))
+    _wait_state(status, "auto")
+    n0, t0 = len(status), time.monotonic()
+    time.sleep(1.0)
+    rate = (len(status) - n0) / (time.monotonic() - t0)
+    assert rate >= 45  # 50 Hz nominal, best effort on a shared machine
+    s = status[-1]
+    assert s.health == {"interpreter": True, "planner": True, "blender": True,
+                        "hardware_sim": True}
+    assert len(s.acceleration) == len(s.jerk) == len(s.snap) == 3 and s.feed == 1.0
+    m = _cmd(node, "motion")
+    assert m["state"] == "auto" and len(m["snap"]) == 3
+    assert _cmd(node, "version")["protocol"] == messages.VERSION
+    assert _cmd(node, "config")["machine"]["name"] == CFG.name
+    table = _cmd(node, "states")
+    assert {c["command"] for c in table["commands"]} >= {"hold", "resume", "stop", "estop"}
+    with pytest.raises(RequestFailed, match="takes no payload"):
+        _cmd(node, "hold", FeedOverride(1.0))
+    _report(got, 8, up)
