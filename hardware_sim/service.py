@@ -33,7 +33,7 @@ import numpy as np
 from hardware_sim.machine import AXES, ESTOP, FAULT, OK, Machine, MachineSpec, Ran
 from hardware_sim.ring import Overrun
 from protocol import frames, keys, messages
-from protocol.bus import Node, StreamBroken, StreamReceiver
+from protocol.bus import Node, StreamBroken, StreamReceiver, no_payload
 from protocol.config import MachineConfig
 from protocol.errors import ProtocolError
 from protocol.messages import JobStart, Reply, StreamEnd
@@ -59,11 +59,6 @@ def _decode(payload: bytes):
     if frames.is_frame(payload):
         return frames.decode(payload)
     return messages.decode(payload, (JobStart, StreamEnd))
-
-
-def _no_payload(name: str, payload: bytes) -> None:
-    if payload.strip():
-        raise ProtocolError("malformed", f"{name} takes no payload, got {len(payload)} bytes")
 
 
 class Coprocessor:
@@ -270,7 +265,10 @@ class Coprocessor:
 
     def state_reply(self) -> dict:
         m = self.machine
+        names = [AXES[i] for i in m.spec.encoder_axes]
         return {"state": m.state, "reason": m.reason, "period": m.period,
+                "steps": (m.origin_steps + m.steps[:3]).tolist(),  # absolute
+                "encoder_counts": {n: int(c) for n, c in zip(names, m.counts)},
                 "relays": dict(m.relays), "carriage": m.carriage.tolist(),
                 "ring_ready": m.ring.ready, "illegal_transitions": m.illegal}
 
@@ -279,12 +277,12 @@ def start(node: Node) -> Callable[[], None]:
     cp = Coprocessor(node)
 
     def on_estop(payload: bytes) -> Reply:
-        _no_payload("estop", payload)
+        no_payload("estop", payload)
         with cp.lock:
             return Reply(True, cp.estop("e-stop input"))
 
     def on_reset(payload: bytes) -> Reply:
-        _no_payload("reset", payload)
+        no_payload("reset", payload)
         with cp.lock:
             was = cp.machine.state
             cp.machine.reset()
@@ -293,7 +291,7 @@ def start(node: Node) -> Callable[[], None]:
             return Reply(True, cp.state_reply())
 
     def on_state(payload: bytes) -> Reply:
-        _no_payload("state", payload)
+        no_payload("state", payload)
         with cp.lock:
             return Reply(True, cp.state_reply())
 

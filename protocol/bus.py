@@ -84,6 +84,12 @@ class StreamBroken(RuntimeError):
     """A stream's peer vanished, a gap appeared, or the process is stopping."""
 
 
+def no_payload(name: str, payload: bytes) -> None:
+    """Refuse a payload sent to a command that takes none."""
+    if payload.strip():
+        raise ProtocolError("malformed", f"{name} takes no payload, got {len(payload)} bytes")
+
+
 class JobFailed(RuntimeError):
     """A stage cannot go on with a job (e.g. an infeasible block); the message says why."""
 
@@ -204,6 +210,7 @@ class Node:
             query.reply_err(messages.encode(ErrorReply("internal", repr(exc), self.process)))
 
     def _info(self, payload: bytes) -> Info:
+        no_payload("info", payload)
         return Info(self.process, software_version(), os.getpid(), dict(self.stats))
 
     def request(self, process: str, name: str, msg: Any = None, timeout: float = 10.0) -> Any:

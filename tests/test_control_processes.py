@@ -3,6 +3,7 @@ machine states, start / hold / resume / stop / feed override / e-stop / reset, r
 naming the state, and the status telemetry."""
 from __future__ import annotations
 
+import json
 import signal
 import threading
 import time
@@ -14,7 +15,7 @@ from protocol import keys, messages
 from protocol.bus import RequestFailed
 from protocol.messages import FeedOverride, LoadProgram, Status
 from services.planner.offline import plan_program
-from tests.conftest import processes_using
+from tests.conftest import processes_using, snapcnc
 from tests.test_machine_processes import CFG, _observer_on_up, _report
 
 pytestmark = pytest.mark.integration
@@ -202,3 +203,49 @@ def test_status_runs_at_50_hz_with_the_motion_and_health(machine):
     with pytest.raises(RequestFailed, match="takes no payload"):
         _cmd(node, "hold", FeedOverride(1.0))
     _report(got, 8, up)
+    env = {"SNAPCNC_ENDPOINT": node.endpoint}
+    res = snapcnc("ctl", "hold", env=env)
+    assert res.returncode == 1 and "hold is refused in state IDLE" in res.stderr
+    res = snapcnc("ctl", "feed", "50", env=env)
+    assert res.returncode == 0 and json.loads(res.stdout)["feed"] == 0.5
+    res = snapcnc("ctl", "version", env=env)
+    assert res.returncode == 0 and json.loads(res.stdout)["protocol"] == messages.VERSION
+
+
+MALFORMED = [b"{", b"null", b"[]", b"\xff\xfe\x00garbage", b'"text"', b"{}",
+             b'{"type":"nope","v":1}', b'{"type":"feed_override","v":99,"override":1}',
+             b'{"type":"feed_override","v":1,"override":"fast"}',
+             b'{"type":"feed_override","v":1,"override":1,"extra":2}',
+             b'{"type":"load_program","v":1,"job":-1}',
+             b'{"type":"load_program","v":1,"job":1,"name":"x","text":"G1 X1","profile":7}',
+             bytes(range(256)) * 64, b"a" * 2_000_000]
+
+
+def _commands_of(node, process) -> list[str]:
+    """The process's own list of commands, from the refusal of one it does not have."""
+    with pytest.raises(RequestFailed) as exc:
+        node.request(process, "no_such_command", timeout=5.0)
+    assert exc.value.error.code == "unknown_command"
+    return exc.value.error.message.split("(it has ", 1)[1].rstrip(")").split(", ")
+
+
+def test_fuzzing_every_command_with_malformed_payloads_kills_nothing(machine):
+    """Every command of every process, each malformed payload: a structured error reply
+    (never silence, never an ok), and every process still alive and working after."""
+    node, got, status, up = machine
+    seen = 0
+    for process in keys.PROCESSES:
+        for name in _commands_of(node, process):
+            for payload in MALFORMED:
+                replies = list(node.session.get(keys.command(CFG.name, process, name),
+                                                payload=payload, timeout=10.0))
+                assert len(replies) == 1 and replies[0].err is not None, (process, name)
+                err = messages.decode(replies[0].err.payload.to_bytes())
+                assert err.code in ("malformed", "unknown_type", "unsupported_version",
+                                    "invalid_field", "oversized", "refused"), (process, name,
+                                                                                err)
+                seen += 1
+    assert seen >= 20 * len(MALFORMED)
+    assert set(keys.PROCESSES) <= node.alive_set()
+    node.request("interpreter", "load", LoadProgram(9, "x.ngc", "G0 X3\n", speed=0.0))
+    assert _report(got, 9, up).completed

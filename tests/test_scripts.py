@@ -49,6 +49,29 @@ def test_scripts_run_a_program_and_watch_it(endpoint):
     assert processes_using(endpoint) == []
 
 
+def test_the_hold_and_resume_script_stops_on_the_path_and_finishes(endpoint, tmp_path):
+    prog = tmp_path / "line.ngc"
+    prog.write_text("G21 G90\nG1 X80 F3000\nG1 X0\nM30\n")
+    up = _start(["services.launcher", "up"], endpoint)
+    try:
+        run = _script("hold_resume.py", str(prog), "--hold-after", "1.0", "--hold-for",
+                      "0.5", endpoint=endpoint)
+        out, err = run.communicate(timeout=120)
+        assert run.returncode == 0, err
+        assert "hold: hold" in out and "resume: auto" in out
+        stopped = out.split("position x=", 1)[1].split()[0]
+        assert 0 < float(stopped) < 80  # held mid-move, on the path
+        assert "completed: final position x=0.0000 y=0.0000 z=0.0000 mm" in out
+        again = _script("hold_resume.py", str(prog), "--hold-after", "0.1", "--feed", "250",
+                        endpoint=endpoint)
+        out, err = again.communicate(timeout=60)
+        assert again.returncode != 0 and "feed refused: invalid_field" in err
+    finally:
+        up.send_signal(signal.SIGINT)
+        up.communicate(timeout=20)
+    assert processes_using(endpoint) == []
+
+
 def test_schema_prints_every_message_type():
     res = snapcnc("schema")
     assert res.returncode == 0

@@ -36,7 +36,8 @@ from motion.timescale import PathClock, allowed_rate, compose, fit_ramp
 from motion.trajectory import TimedMove, Trajectory
 from protocol import frames, keys, messages
 from protocol.bus import (JobFailed, Node, RequestFailed, StreamBroken, StreamReceiver,
-                          StreamSender, decode_json_stream, run_stage, software_version)
+                          StreamSender, decode_json_stream, no_payload, run_stage,
+                          software_version)
 from protocol.errors import ProtocolError
 from protocol.messages import (Action, FeedOverride, JobReport, JobStart, Reply, Status,
                                StreamEnd, TrajectoryPiece)
@@ -89,6 +90,7 @@ class Job:
         self.stopping: str | None = None  # why the job ends once the clock stands still
         self.finished = threading.Event()
         self.failed_fit: tuple | None = None
+        self.lost: str | None = None  # a process on the motion path that went away
 
     def line_at(self, t: float) -> int:
         i = bisect.bisect_right(self.t0s, t) - 1
@@ -152,6 +154,8 @@ class Executor:
         job = self._job_of(item.job)
         move = move_from_message(item.move)
         with self.cv:
+            if job.stopping is not None:
+                return  # stopping: the path ends with what is known
             job.min_order = min(job.min_order, item.move.order)
             piece = TimedMove(item.t0, move, item.move.line)
             job.stepper.add(piece)
@@ -176,6 +180,8 @@ class Executor:
         job = self._job_of(item.job)
         with self.cv:
             job.end = item
+            # an upstream error (a bad line, a failed stage): the moves before it run out
+            # (they end at rest), then the job ends with it; a lost process is watch()'s
             job.error = job.error or item.error
             self.cv.notify_all()
         while not job.finished.wait(0.1):
@@ -215,6 +221,9 @@ class Executor:
             except (StreamBroken, StepOverflow) as exc:
                 self.node.report(f"job {job.start.job}: {exc}", job=job.start.job)
                 job.error = job.error or str(exc)
+                if not self.node.alive("hardware_sim"):
+                    job.lost = job.lost or "hardware_sim lost during the job"
+                    job.error = job.lost
                 self.finish(job, {})
             except Exception as exc:  # a bug fails the job, never the process
                 import traceback
@@ -234,10 +243,14 @@ class Executor:
                 return
             limit = job.actions[0].t if job.actions else job.known_until()
             ended = job.end is not None and not job.actions
+            if job.stopping is not None and not job.actions:
+                # stopping and no ramp fits the path known: run the known moves out (each
+                # ends at rest by itself), never past them
+                limit, ended = st.trajectory.end_time, True
             held = st.clock.rate_after() == 0.0 and st.clock.ramping_until() <= \
                 st.next_period * st.period
             done = (job.stopping is not None and held) or \
-                (ended and not held and st.tau >= st.trajectory.end_time)
+                (ended and st.tau >= st.trajectory.end_time)
             if not done:
                 n = st.count_until(limit, job.frame_entries, crossing=ended)
                 if n == 0:
@@ -347,6 +360,8 @@ class Executor:
                 self.set_state(ESTOP, summary.get("reason", ""))
             elif state == "fault":
                 self.set_state(FAULT, summary.get("reason", ""))
+            elif job.lost:
+                self.set_state(FAULT, job.lost)
             elif self.state not in (ESTOP, FAULT):
                 self.set_state(IDLE, job.error or f"job {job.start.job} done")
             self.cv.notify_all()
@@ -413,9 +428,8 @@ class Executor:
                 raise ProtocolError("invalid_field", f"feed_override.override must lie in "
                                     f"[0, {MAX_OVERRIDE:g}], got {msg.override!r}",
                                     field="override")
-        elif payload.strip():
-            raise ProtocolError("malformed", f"{name} takes no payload, got {len(payload)} "
-                                "bytes")
+        else:
+            no_payload(name, payload)
         with self.cv:
             control.check(name, self.state)
             job = self.job
@@ -448,9 +462,7 @@ class Executor:
             return Reply(True, self.snapshot())
 
     def estop(self, payload: bytes) -> Reply:
-        if payload.strip():
-            raise ProtocolError("malformed", f"estop takes no payload, got {len(payload)} "
-                                "bytes")
+        no_payload("estop", payload)
         try:
             reply = self.node.request("hardware_sim", "estop", timeout=2.0)
         except (RequestFailed, TimeoutError) as exc:
@@ -468,9 +480,7 @@ class Executor:
             return Reply(True, {**self.snapshot(), "machine": reply.data})
 
     def reset(self, payload: bytes) -> Reply:
-        if payload.strip():
-            raise ProtocolError("malformed", f"reset takes no payload, got {len(payload)} "
-                                "bytes")
+        no_payload("reset", payload)
         with self.cv:
             control.check("reset", self.state)
             if self.job is not None and not self.job.finished.is_set():
@@ -480,6 +490,32 @@ class Executor:
         with self.cv:
             self.set_state(IDLE, "reset")
             return Reply(True, {**self.snapshot(), "machine": reply.data})
+
+    def watch(self) -> None:
+        """Liveliness of every process on the motion path while a job runs: one that dies
+        (its token goes at once) or hangs (at the lease) stops the job — on the path
+        within the limits if the machine is there, else at once — and latches FAULT."""
+        path = [p for p in keys.PROCESSES if p != "executor"]
+        while not self.node.stopping.wait(0.02):
+            with self.cv:
+                job = self.job
+                if job is None or job.finished.is_set() or not job.started:
+                    continue
+            lost = [p for p in path if not self.node.alive(p)]
+            if not lost:
+                continue
+            reason = f"{', '.join(lost)} lost during the job"
+            with self.cv:
+                if job.finished.is_set() or job.lost:
+                    continue
+                job.lost = reason
+                if job.stopping is None:
+                    job.error = job.stopping = reason
+                    job.target = 0.0
+                if "hardware_sim" in lost:  # nothing to stop on: end now
+                    job.stepper.clock.freeze(job.stepper.next_period * job.period)
+                self.set_state(FAULT, reason)
+                self.cv.notify_all()
 
     def machine_event(self, kind: str, text: str) -> None:
         """The machine latched a stop by itself (e-stop input, hard limit, underrun, a
@@ -563,16 +599,16 @@ def start(node: Node) -> Callable[[], None]:
         node.on_command(name, lambda payload, name=name: ex.command(name, payload))
     node.on_command("estop", ex.estop)
     node.on_command("reset", ex.reset)
-    node.on_command("motion", lambda p: _no_payload("motion", p) or Reply(True, _locked(ex)))
-    node.on_command("position", lambda p: _no_payload("position", p) or Reply(
+    node.on_command("motion", lambda p: no_payload("motion", p) or Reply(True, _locked(ex)))
+    node.on_command("position", lambda p: no_payload("position", p) or Reply(
         True, {k: v for k, v in _locked(ex).items() if k in ("position", "period", "t")}))
-    node.on_command("time", lambda p: _no_payload("time", p) or Reply(
+    node.on_command("time", lambda p: no_payload("time", p) or Reply(
         True, {"wall": time.time(), "monotonic": time.monotonic(),
                **{k: v for k, v in _locked(ex).items() if k in ("t", "path_time", "period")}}))
-    node.on_command("version", lambda p: _no_payload("version", p) or Reply(
+    node.on_command("version", lambda p: no_payload("version", p) or Reply(
         True, {"software": software_version(), "protocol": messages.VERSION}))
-    node.on_command("config", lambda p: _no_payload("config", p) or Reply(True, cfg.data))
-    node.on_command("states", lambda p: _no_payload("states", p) or Reply(
+    node.on_command("config", lambda p: no_payload("config", p) or Reply(True, cfg.data))
+    node.on_command("states", lambda p: no_payload("states", p) or Reply(
         True, {"states": list(control.STATES), "commands": control.table()}))
     def on_machine_event(sample) -> None:
         try:
@@ -593,6 +629,7 @@ def start(node: Node) -> Callable[[], None]:
     def loop() -> None:
         threading.Thread(target=ex.publish_status, daemon=True).start()
         threading.Thread(target=ex.produce_forever, daemon=True).start()
+        threading.Thread(target=ex.watch, daemon=True).start()
         run_stage(node, rx, handle, (StreamBroken, StepOverflow, JobFailed), ex.failed)
 
     return loop
@@ -603,6 +640,3 @@ def _locked(ex: Executor) -> dict:
         return ex.snapshot()
 
 
-def _no_payload(name: str, payload: bytes) -> None:
-    if payload.strip():
-        raise ProtocolError("malformed", f"{name} takes no payload, got {len(payload)} bytes")

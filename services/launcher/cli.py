@@ -11,7 +11,7 @@ from pathlib import Path
 
 from protocol.bus import ENDPOINT_ENV, RequestFailed, free_endpoint, software_version
 from protocol.config import ConfigError, load_machine
-from services.launcher import offline, recordings
+from services.launcher import offline, operate, recordings
 
 SERVICES = ("interpreter", "planner", "blender", "executor", "hardware_sim")
 
@@ -91,6 +91,7 @@ def _parser() -> argparse.ArgumentParser:
                     "or bus.endpoint)")
     recordings.add_record_option(up)
     recordings.add_parsers(sub)
+    operate.add_parser(sub)
 
     svc = sub.add_parser("service", help="run one process in the foreground",
                          description="Run one process (as `python -m services.NAME`).",
@@ -270,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
                     "check": offline.cmd_check, "profile": offline.cmd_profile,
                     "plan": offline.cmd_plan, "spectrum": offline.cmd_spectrum,
                     "recover": recordings.cmd_recover, "replay": recordings.cmd_replay,
-                    "report": recordings.cmd_report}
+                    "report": recordings.cmd_report, "ctl": operate.cmd_ctl}
         return commands[args.command](args)
     except ConfigError as exc:
         print(f"snapcnc {args.command}: {exc}", file=sys.stderr)

@@ -1,0 +1,87 @@
+"""Faults on the motion path: SIGKILL (dies: its liveliness token goes at once) and
+SIGSTOP (hangs: its token goes at the lease) of each process during a run in real time —
+the outcome, the reason the executor reports, and that commanded steps and encoder counts
+still agree.  The processes are started as `snapcnc run` starts them, but nothing tears
+the rest down when one goes, so the survivors can be asked what happened."""
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from protocol import keys, messages
+from protocol.config import parse_machine
+from protocol.messages import Event, JobReport, LoadProgram, Status
+from services.launcher.supervisor import Supervisor
+from tests.conftest import processes_using
+
+pytestmark = pytest.mark.integration
+CFG = parse_machine()
+LONG = "G21 G90\nG1 X100 F3000\nG1 X0\nM30\n"  # 4.5 s in real time
+
+
+def _run_and_signal(endpoint: str, victim: str, sig: int):
+    reports: queue.Queue = queue.Queue()
+    status: list[Status] = []
+    with Supervisor(CFG, endpoint, None) as sup:
+        node = sup.node
+
+        def on_event(sample):
+            msg = messages.decode(sample.payload.to_bytes(), (JobReport, Event))
+            if isinstance(msg, JobReport):
+                reports.put(msg)
+        node.subscribe(keys.events_any(CFG.name), on_event)
+        node.subscribe(keys.status(CFG.name, "executor"), lambda s: status.append(
+            messages.decode(s.payload.to_bytes(), Status)))
+        time.sleep(0.3)
+        node.request("interpreter", "load", LoadProgram(1, "long.ngc", LONG, "snap", 1.0))
+        time.sleep(1.2)  # mid-way through the first 100 mm move, at 50 mm/s
+        pid = sup.pids()[victim]
+        os.kill(pid, sig)
+        try:
+            rep = reports.get(timeout=20)
+            time.sleep(0.3)
+            machine = None
+            if victim != "hardware_sim":
+                machine = node.request("hardware_sim", "state", timeout=5).data
+            state = status[-1].state if status else None
+        finally:
+            if sig == signal.SIGSTOP:
+                os.kill(pid, signal.SIGCONT)
+    return rep, machine, state
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGSTOP], ids=["kill", "hang"])
+@pytest.mark.parametrize("victim", ["interpreter", "planner", "blender"])
+def test_an_upstream_process_lost_stops_on_the_path_and_latches_fault(endpoint, victim,
+                                                                      sig):
+    """The machine is fine, so the executor stops along the path within the limits
+    (a hold ramp), ends the job and latches FAULT naming the process."""
+    rep, machine, state = _run_and_signal(endpoint, victim, sig)
+    assert not rep.completed and f"{victim} lost during the job" in rep.error
+    assert rep.machine_state == "ok" and rep.violations == []
+    x = rep.final_steps[0] / 160
+    assert 0 < x <= 100 and rep.final_steps[1:] == [0, 0]  # on the path, not at its end
+    assert rep.path_time < rep.cycle_time
+    for axis, count in rep.encoder_counts.items():
+        assert abs(count - rep.final_steps["xyz".index(axis)]) <= 1
+    assert machine["steps"] == rep.final_steps  # the machine agrees, and stands there
+    for axis, count in machine["encoder_counts"].items():
+        assert abs(count - machine["steps"]["xyz".index(axis)]) <= 1
+    assert state == "fault"
+    assert processes_using(endpoint) == []
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGSTOP], ids=["kill", "hang"])
+def test_the_machine_lost_ends_the_job_at_once_and_latches_fault(endpoint, sig):
+    """Nothing can be stopped along the path without the machine: the job ends, FAULT
+    names the machine (a real coprocessor stops stepping when its link goes quiet, as the
+    simulated one does on an underrun)."""
+    rep, _, state = _run_and_signal(endpoint, "hardware_sim", sig)
+    assert not rep.completed and "hardware_sim lost during the job" in rep.error
+    assert state == "fault"
+    assert processes_using(endpoint) == []
