@@ -53,7 +53,9 @@ def run(holds: int, queries: int) -> dict:
                 time.sleep(0.005)
             stop_ms.append((time.perf_counter() - t_cmd) * 1e3)
             node.request("executor", "resume")
-            _next(events, lambda e: isinstance(e, JobReport) and e.job == job)
+            rep = _next(events, lambda e: isinstance(e, JobReport) and e.job == job)
+            if not rep.completed:
+                raise SystemExit(f"job {job} failed: {rep.error}")
     return {"queries": queries, "rtt_median_ms": statistics.median(rtt),
             "rtt_p99_ms": float(np.percentile(rtt, 99)), "holds": holds,
             "reaction_median_ms": statistics.median(reaction),

@@ -101,6 +101,16 @@ class Machine:
         """Clear a latched ESTOP or FAULT (the operator's reset)."""
         self.state, self.reason = OK, ""
 
+    def ring_end_period(self) -> int:
+        """The period after the last one the ring's entries cover (where the next entry
+        written would run): the head dwell's periods left, the others' ticks."""
+        ring = self.ring
+        idx = (ring.head + np.arange(ring.ready)) % len(ring.slots)
+        t = frames.ticks(ring.slots[idx])
+        if self.dwell_left and len(t):
+            t[0] = self.dwell_left
+        return self.period + int(t.sum())
+
     def run(self, ticks: int) -> Ran:
         """Run up to ``ticks`` periods from the ring; fewer when it runs out of entries."""
         out = Ran()

@@ -73,6 +73,20 @@ class StepRing:
         self.ready -= n
         self.freed += n
 
+    def truncate(self, keep: int) -> int:
+        """Drop the newest ready entries beyond the ``keep`` oldest (a cut: the producer
+        replaces them); they never ran, so they are not counted as freed."""
+        keep = max(keep, 1 if self.ready and self.slots["state"][self.head] == frames.EXECUTING
+                   else 0)
+        n = max(0, self.ready - keep)
+        idx = (self.head + keep + np.arange(n)) % len(self.slots)
+        if np.any(self.slots["state"][idx] != frames.READY):
+            raise RuntimeError("a cut would drop an entry that is executing")
+        self.slots["state"][idx] = frames.FREE
+        self.ready -= n
+        self.written -= n
+        return n
+
     def flush(self) -> int:
         """Drop every entry not yet run (a stop): they are freed without executing."""
         n = self.ready

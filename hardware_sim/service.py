@@ -91,6 +91,7 @@ class Coprocessor:
         self.started = False  # the clock starts once the ring is primed
         self.last_run = 0.0  # wall time the last period ran
         self.freed_seen = self.machine.ring.freed  # ring entries freed and credited
+        self.cut_through = -1  # frames up to this seq were cut: dropped when they arrive
 
     def start(self, item: JobStart) -> None:
         m = self.machine
@@ -106,7 +107,7 @@ class Coprocessor:
         if frame.kind != frames.KIND_STEPS:
             raise ProtocolError("malformed", "the frames stream carries step frames only")
         self.frames += 1
-        if self.machine.state != OK or self.refused:
+        if self.machine.state != OK or self.refused or frame.seq <= self.cut_through:
             self.dropped += len(frame.data)
             self.rx.done(frame)  # nothing runs after a stop: the credit goes straight back
             return
@@ -220,6 +221,37 @@ class Coprocessor:
         return {"state": m.state, "reason": m.reason, "period": m.period,
                 "clock_period": clock if self.started and self.speed > 0 else m.period}
 
+    def cut(self, through_seq: int, keep: int) -> dict:
+        """Drop what the executor replaces: the link FIFO's entries, every frame up to
+        ``through_seq`` still to arrive, and the ring's entries beyond its ``keep`` oldest
+        (the margin the executor needs to send the new ones).  Returns the period the
+        next entry written will run in."""
+        for frame, done in self.writing:
+            unwritten = len(frame.data) - done
+            self.dropped += unwritten
+            for run in self.running:
+                if run[0] is frame:
+                    run[1] -= unwritten
+        cut = self.machine.ring.truncate(keep)  # the newest: the last frames' entries
+        self.dropped += cut
+        for run in reversed(self.running):
+            take = min(cut, run[1])
+            run[1] -= take
+            cut -= take
+            if cut == 0:
+                break
+        kept = collections.deque()
+        for run in self.running:
+            if run[1] > 0:
+                kept.append(run)
+            else:
+                self.rx.done(run[0])
+        self.running = kept
+        self.writing.clear()
+        self.cut_through = max(self.cut_through, through_seq)
+        return {"period": self.machine.ring_end_period(), "machine_period":
+                self.machine.period, "ring_ready": self.machine.ring.ready}
+
     # ---- encoders and the end of a job ------------------------------------------------
     def flush_encoders(self, force: bool) -> None:
         pending = self.samples
@@ -295,6 +327,14 @@ def start(node: Node) -> Callable[[], None]:
         with cp.lock:
             return Reply(True, cp.state_reply())
 
+    def on_cut(payload: bytes) -> Reply:
+        msg = messages.decode(payload, messages.Cut)
+        with cp.lock:
+            if cp.job != msg.job:
+                raise ProtocolError("refused", f"cut: job {msg.job} is not the running job")
+            return Reply(True, cp.cut(msg.through_seq, msg.keep))
+
+    node.on_command("cut", on_cut)
     node.on_command("estop", on_estop)
     node.on_command("reset", on_reset)
     node.on_command("state", on_state)

@@ -116,6 +116,10 @@ class PathClock:
         self.segments = [s for s in self.segments if s.t0 < t0]
         self.segments.append(Segment(t0, tau0, 0.0, 0.0))
 
+    def truncate(self, t: float) -> None:
+        """Forget the segments that start after ``t`` (production rewound to ``t``)."""
+        self.segments = [s for s in self.segments if s.t0 <= t] or self.segments[:1]
+
     def prune(self, t: float) -> None:
         """Forget the segments that ended before ``t``."""
         while len(self.segments) > 1 and self.segments[1].t0 <= t:
@@ -162,12 +166,21 @@ def fit_ramp(evaluate: Callable[[np.ndarray], np.ndarray], t0: float, tau0: floa
         if seg.tau_end() > known_until:
             return None
         n = max(2, int(math.ceil(T / period)) + 1)
-        t = t0 + period * np.arange(n)
-        d = seg.at(t)
-        state = compose(evaluate(d[0]), d)
-        if excess(state, axis_limits, path_limits, order) <= 1 + slack:
+        # every COARSE-th period first: a rung that fails there fails (a subset of the
+        # periods); only one that passes is checked at every period
+        if all(_within(seg, evaluate, t0 + period * np.arange(0, n, step), axis_limits,
+                       path_limits, order, slack) for step in (COARSE, 1)):
             return T
     return None
+
+
+COARSE = 16
+
+
+def _within(seg: Segment, evaluate, t: np.ndarray, axis_limits, path_limits, order: int,
+            slack: float) -> bool:
+    d = seg.at(t)
+    return excess(compose(evaluate(d[0]), d), axis_limits, path_limits, order) <= 1 + slack
 
 
 def allowed_rate(state_at_unit_rate: np.ndarray, axis_limits: np.ndarray,

@@ -232,6 +232,17 @@ class Status:
     machine_time: float = 0.0  # s of machine clock the machine has run
 
 
+@message("cut")
+class Cut:
+    """Command payload of the machine's ``cut``: drop the job's step frames that have not
+    reached the ring, every frame up to ``through_seq`` still on its way, and the ring's
+    entries beyond its ``keep`` oldest (the executor replaces them all: a hold reaches
+    the machine within ``keep`` entries)."""
+    job: int
+    through_seq: int
+    keep: int = 1 << 30  # ring entries to keep (the rest is dropped too)
+
+
 @message("feed_override")
 class FeedOverride:
     """Command payload of the executor's ``feed``: 0 … 2 (1 = the programmed feed)."""

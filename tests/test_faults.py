@@ -10,7 +10,6 @@ import queue
 import signal
 import time
 
-import numpy as np
 import pytest
 
 from protocol import keys, messages

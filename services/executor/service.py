@@ -32,15 +32,15 @@ from typing import Any, Callable
 import numpy as np
 
 from motion.steps import StepOverflow
-from motion.timescale import PathClock, allowed_rate, compose, fit_ramp
+from motion.timescale import RAMP_LADDER, PathClock, allowed_rate, compose, fit_ramp
 from motion.trajectory import TimedMove, Trajectory
 from protocol import frames, keys, messages
 from protocol.bus import (JobFailed, Node, RequestFailed, StreamBroken, StreamReceiver,
                           StreamSender, decode_json_stream, no_payload, run_stage,
                           software_version)
 from protocol.errors import ProtocolError
-from protocol.messages import (Action, FeedOverride, JobReport, JobStart, Reply, Status,
-                               StreamEnd, TrajectoryPiece)
+from protocol.messages import (Action, Cut, FeedOverride, JobReport, JobStart, Reply,
+                               Status, StreamEnd, TrajectoryPiece)
 from services.codec import move_from_message
 from services.executor import control
 from services.executor.control import AUTO, ESTOP, FAULT, HOLD, IDLE
@@ -51,6 +51,9 @@ WINDOW = 64
 STATUS_HZ = 50.0
 LOOKAHEAD = 2.0  # s of path time the receiver may get ahead of production
 MAX_OVERRIDE = 2.0
+CAP_EVERY = 0.064  # s: how often the override cap above 100 % is recomputed
+CUT_MARGIN = 0.032  # s of wall time a cut leaves in the machine's ring: the time the
+# executor has to fit the ramp and send the first new frame
 
 
 class Stopped(JobFailed):
@@ -73,6 +76,10 @@ class Job:
         self.frame_ends: list[int] = [0]  # period after each stream item (item 0: start)
         self.pieces: list[TimedMove] = []
         self.actions: list[Action] = []  # non-motion blocks waiting for their path time
+        self.done_actions: list[tuple[int, Action]] = []  # (period, action) performed
+        self.last_cut: dict | None = None  # the machine's answer to the last cut
+        self.cap: tuple[float, float] | None = None  # (valid until t, rate cap)
+        self.urgent = False  # the operator's hold or stop: cut what is in flight
         self.encoders = EncoderLog(start.job)
         self.t0s: list[float] = []
         self.lines: list[int] = []
@@ -234,10 +241,15 @@ class Executor:
 
     def produce_step(self, job: Job) -> None:
         """One frame's worth of entries (or less, up to the committed horizon), an action
-        whose time has come, or the job's end."""
+        whose time has come, or the job's end.  Frames go out as credits allow, never
+        blocking: so a command reaches production within a couple of milliseconds."""
+        self.send_frames(job, final=False)
         with self.cv:
             st = job.stepper
             self.apply_rate(job)
+            if len(job.pending) >= job.frame_entries and job.stopping is None:
+                self.cv.wait(0.002)  # a frame waits for its credit
+                return
             if job.actions and st.count_until(job.actions[0].t, 1) == 0:
                 self.act(job, job.actions.pop(0))  # the path has reached it
                 return
@@ -282,22 +294,76 @@ class Executor:
         attempt = (target, job.known_until(), job.end is not None)
         if job.failed_fit == attempt:
             return  # no ramp fitted on this path yet: wait until more of it is known
-        tr = job.lookahead()
-        tau0 = float(clock.at(np.array([now]))[0, 0])
-        T = fit_ramp(tr.evaluate, now, tau0, clock.rate_after(), target, st.period,
-                     self.axis_limits, self.path_limits, job.min_order,
-                     known_until=job.known_until() + (1e9 if job.end is not None else 0))
+        known = job.known_until() + (1e9 if job.end is not None else 0)
+        T = self.fit(job, now, target, known, RAMP_LADDER)  # first here: a cut leaves
+        # the machine only its margin to wait; the operator's hold or stop is worth it, an
+        # override change or a stop for a lost process (the bus may be struggling) starts
+        # after the frames in flight
+        if T is not None and target == 0.0 and job.urgent and self.cut(job):
+            now = st.next_period * st.period  # the ramp starts where the ring ends now
+            T = self.fit(job, now, target, known, tuple(r for r in RAMP_LADDER if r >= T))
         job.failed_fit = attempt if T is None else None
         if T is not None:
             clock.change(now, target, T)
             job.rate_changed = True
             self.node.emit("rate", f"feed rate {clock.rate_after() * 100:.0f} % in "
                            f"{T * 1000:.0f} ms from t={now:.3f} s", job=job.start.job,
-                           data={"rate": target, "ramp": T, "t": now})
+                           data={"rate": target, "ramp": T, "t": now,
+                                 "cut": job.last_cut})
+
+    def fit(self, job: Job, now: float, target: float, known: float,
+            ladder: tuple[float, ...]) -> float | None:
+        st = job.stepper
+        tau0 = float(st.clock.at(np.array([now]))[0, 0])
+        return fit_ramp(job.lookahead().evaluate, now, tau0, st.clock.rate_after(), target,
+                        st.period, self.axis_limits, self.path_limits, job.min_order,
+                        known_until=known, ladder=ladder)
+
+    def cut(self, job: Job) -> bool:
+        """Have the machine drop the frames that have not reached its ring and rewind
+        production to where the ring ends (called by the producer, the only sender, so
+        nothing is being sent meanwhile)."""
+        st = job.stepper
+        if self.tx.sent <= 1 or job.start.speed <= 0:
+            return False  # nothing sent yet; at full speed the link is the pace
+        reach = self.tx.window * job.frame_entries * st.period  # how far back a cut goes
+        if st.clock.ramping_until() > st.next_period * st.period - reach:
+            return False  # it could land inside the last ramp: start after it instead
+        keep = int(CUT_MARGIN * job.start.speed / st.period)
+        try:
+            reply = self.node.request("hardware_sim", "cut", Cut(job.start.job,
+                                                                 self.tx.sent - 1, keep),
+                                      timeout=2.0)
+        except (RequestFailed, TimeoutError) as exc:
+            self.node.report(f"job {job.start.job}: the machine did not cut: {exc}",
+                             level="warning")
+            return False
+        period = int(reply.data["period"])
+        job.last_cut = dict(reply.data, producing=st.next_period)
+        if period >= st.next_period - len(job.pending):
+            return False  # nothing the machine has not got yet
+        st.rewind(period, job.pieces, np.asarray(job.start.origin, float))
+        job.pending = np.zeros(0, dtype=frames.ENTRY)
+        job.pending_first = period
+        job.frame_ends = [min(f, period) for f in job.frame_ends]
+        redo = [a for p, a in job.done_actions if p >= period]
+        job.done_actions = [(p, a) for p, a in job.done_actions if p < period]
+        job.actions = redo + job.actions
+        return True
 
     def rate_cap(self, job: Job) -> float:
         """The highest constant rate the next ``LOOKAHEAD`` s of path allow (an override
-        above 100 %): 1 where that much of the path is not known yet."""
+        above 100 %): 1 where that much of the path is not known yet.  Recomputed every
+        ``CAP_EVERY`` s of production (the window is 2 s ahead: a phase entering it is
+        still ≥ 1 s of machine time away at 200 %)."""
+        st = job.stepper
+        if job.cap is not None and st.next_period * st.period < job.cap[0]:
+            return job.cap[1]
+        cap = self._rate_cap(job)
+        job.cap = (st.next_period * st.period + CAP_EVERY, cap)
+        return cap
+
+    def _rate_cap(self, job: Job) -> float:
         st = job.stepper
         tau = st.tau
         until = tau + LOOKAHEAD
@@ -315,6 +381,7 @@ class Executor:
         command entries, the others events."""
         b = item.block
         st = job.stepper
+        job.done_actions.append((st.next_period, item))  # (redone if production rewinds)
         if b.kind == "dwell":
             st.trajectory.hold_until(item.t + b.seconds)
             n = st.periods_until(item.t + b.seconds, limit=job.frame_entries * 64)
@@ -338,10 +405,13 @@ class Executor:
     def send_frames(self, job: Job, final: bool) -> None:
         """Send every full frame of pending entries (and the rest when ``final``)."""
         fe = job.frame_entries
+        tx = self.tx
         while True:
             with self.cv:
                 if len(job.pending) < (1 if final else fe):
                     return
+                if not final and tx.sent >= tx.consumed + tx.window:
+                    return  # no credit yet: the producer comes back
                 chunk = job.pending[:fe]
                 job.pending = job.pending[len(chunk):]
                 first = job.pending_first
@@ -440,7 +510,7 @@ class Executor:
                 job.started = True
                 self.set_state(AUTO, f"job {job.start.job} started")
             elif name == "hold":
-                job.target = 0.0
+                job.target, job.urgent = 0.0, True
                 self.set_state(HOLD, "operator hold")
             elif name == "resume":
                 job.target = self.feed
@@ -449,7 +519,7 @@ class Executor:
                 if job is None or job.finished.is_set():
                     raise ProtocolError("refused", "stop: no program to stop",
                                         state=self.state)
-                job.target = 0.0
+                job.target, job.urgent = 0.0, True
                 job.stopping = "stopped by the operator"
                 if not job.started:  # never moved: end it where it stands
                     job.stepper.clock.freeze(job.stepper.next_period * job.period)

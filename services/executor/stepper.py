@@ -20,6 +20,7 @@ from motion.trajectory import TimedMove, Trajectory
 DERIVS = ("v", "a", "j", "d")
 HISTORY = 8192  # status samples kept (one per ``HISTORY_EVERY`` periods)
 HISTORY_EVERY = 8
+REWIND_PERIODS = 65536  # how far back production can be rewound (8 s at 125 µs)
 
 
 class Stepper:
@@ -42,6 +43,7 @@ class Stepper:
         # (period, τ, x, v, a, j, snap per axis) every HISTORY_EVERY periods, for status
         self.history = np.zeros((HISTORY, 17))
         self.history_n = 0
+        self.abs_log: list[tuple[int, np.ndarray]] = []  # (first period, absolute steps)
 
     def add(self, piece: TimedMove) -> None:
         self.trajectory.append(piece)
@@ -76,7 +78,7 @@ class Stepper:
             k = np.arange(first + lo + 1, first + lo + 1 + n)
             parts.append(self._steps_at(k))
         self.next_period += count
-        self.clock.prune(self.next_period * self.period)
+        self.clock.prune(self.next_period * self.period - REWIND_PERIODS * self.period)
         return first, (np.concatenate(parts, axis=1) if parts
                        else np.zeros((3, 0), dtype=np.int16))
 
@@ -115,7 +117,46 @@ class Stepper:
         absolute = absolute_steps(state[0], self.steps_per_mm)
         inc = step_increments(absolute, self.last_abs)
         self.last_abs = absolute[:, -1]
+        self.abs_log.append((int(k[0]) - 1, absolute))
+        while len(self.abs_log) > 2 and self.abs_log[1][0] < k[0] - REWIND_PERIODS:
+            self.abs_log.pop(0)
         return inc
+
+    def rewind(self, period: int, pieces: list[TimedMove], origin: np.ndarray) -> None:
+        """Back to the end of entry ``period`` − 1 (the machine's ring ends there; what
+        came after was cut): the trajectory, the clock, the steps and the status history
+        as they were then, so production continues from there exactly."""
+        if period >= self.next_period:
+            return
+        t = period * self.period
+        self.clock.truncate(t)
+        tau = float(self.clock.at(np.array([t]))[0, 0])
+        end_time = self.trajectory.end_time
+        self.trajectory = Trajectory(origin)
+        for p in pieces:
+            if p.t1 <= tau:
+                self.trajectory.base += p.move.end - p.move.start
+            else:
+                self.trajectory.append(p)
+        self.trajectory.end_time = end_time
+        self.last_abs = self._abs_at(period)
+        self.next_period, self.tau = period, tau
+        state = self.trajectory.evaluate(np.array([tau]), 2)
+        self.position, self.velocity = state[0, :, 0].copy(), np.zeros(3)
+        n = min(self.history_n, HISTORY)
+        if n:  # drop the status rows of the periods cut
+            rows = (self.history_n - 1 - np.arange(n)) % HISTORY  # newest first
+            newer = self.history[rows, 0] > period
+            self.history_n -= n if newer.all() else int(np.argmin(newer))
+
+    def _abs_at(self, period: int) -> np.ndarray:
+        """Absolute steps after ``period`` entries, from the log of what was produced."""
+        if period == 0:
+            return self.origin_steps.copy()
+        for first, absolute in reversed(self.abs_log):
+            if first <= period - 1 < first + absolute.shape[1]:
+                return absolute[:, period - 1 - first].copy()
+        raise RuntimeError(f"cannot rewind to period {period}: no longer logged")
 
     def _record(self, k: np.ndarray, tau: np.ndarray, state: np.ndarray) -> None:
         pick = np.flatnonzero(k % HISTORY_EVERY == 0)[-HISTORY:]
