@@ -101,3 +101,40 @@ def test_every_command_in_every_state_is_allowed_or_refused_naming_the_state():
                 assert exc.value.code == "refused" and exc.value.where["state"] == state
                 assert state.upper() in exc.value.message
     assert {r["command"] for r in control.table()} == set(control.ALLOWED)
+
+
+def test_a_rewound_stepper_produces_exactly_what_it_produced_before():
+    """The executor's cut: production rewound to a period re-makes the same step counts
+    (from its log of absolute steps, the rebuilt trajectory and the clock)."""
+    from services.executor.stepper import Stepper
+    from motion.trajectory import TimedMove
+    a = plan_line(np.zeros(3), np.array([30.0, 10.0, 0.0]), 4, L, [L] * 3, 50.0)
+    b = plan_line(a.end, np.array([0.0, 25.0, 0.0]), 4, L, [L] * 3, 50.0)
+    pieces = [TimedMove(0.0, a), TimedMove(a.duration, b)]
+    st = Stepper(np.zeros(3), np.array([160.0] * 3), T_S, chunk=1000)
+    for p in pieces:
+        st.add(p)
+    st.clock.change(0.3, 0.5, 0.2)
+    _, first = st.produce(9000)
+    st.rewind(6123, pieces, np.zeros(3))
+    assert st.next_period == 6123
+    _, again = st.produce(2877)
+    assert np.array_equal(again, first[:, 6123:])
+    st.rewind(9000 - 1, pieces, np.zeros(3))  # and the ramp is applied after a rewind
+    st.clock.change(st.next_period * T_S, 0.0, 0.3)
+    _, rest = st.produce(int(0.4 / T_S))
+    assert not rest[:, -100:].any()  # stands still at the end of the ramp
+
+
+def test_the_ring_truncates_its_newest_entries_only():
+    from hardware_sim.ring import StepRing
+    from protocol import frames
+    ring = StepRing(16)
+    ring.write(frames.motion_entries(np.ones((3, 10), dtype=np.int16)))
+    ring.take(2)
+    ring.release(2)
+    ring.take(1)  # one executing
+    assert ring.truncate(3) == 5 and ring.ready == 3
+    assert ring.truncate(0) == 2 and ring.ready == 1  # never the executing entry
+    ring.write(frames.motion_entries(np.ones((3, 15), dtype=np.int16)))
+    assert ring.ready == 16 and ring.free == 0
