@@ -404,14 +404,17 @@ def decode_json_stream(*types: type) -> Callable[[bytes], Any]:
 
 def run_stage(node: Node, rx: StreamReceiver, handle: Callable[[Any], dict | None],
               errors: tuple[type[Exception], ...] = (StreamBroken,),
-              on_error: Callable[[Any, Exception], None] | None = None) -> None:
+              on_error: Callable[[Any, Exception], None] | None = None,
+              downstream: "StreamSender | None" = None) -> None:
     """The loop of a stage between two streams, until the node stops.
 
     ``handle(item)`` processes one in-order item and returns, for the stream's end, the
     summary to acknowledge it with.  An error — one of ``errors``, or any other exception,
     reported with its traceback as an internal error — fails the rest of that job: its
     items are credited unhandled and its end is still acknowledged (with the error), so
-    nothing upstream waits forever and the process keeps serving.
+    nothing upstream waits forever and the process keeps serving; the ``downstream``
+    stream of that job, if begun, is ended with the error too, so nothing downstream
+    waits forever either (what was sent before it still runs).
     """
     failed: dict[int, str] = {}
     while not node.stopping.is_set():
@@ -433,6 +436,12 @@ def run_stage(node: Node, rx: StreamReceiver, handle: Callable[[Any], dict | Non
                     "" if expected else "\n" + traceback.format_exc()), job=item.job)
                 if on_error is not None:
                     on_error(item, exc)
+                if downstream is not None and downstream.job == item.job and \
+                        downstream.ack is None and downstream.sent > 0:
+                    try:
+                        downstream.finish(failed[item.job])
+                    except StreamBroken as broken:
+                        node.report(f"job {item.job}: {broken}", job=item.job)
         if isinstance(item, StreamEnd):
             rx.ack_end(item, summary or {})
         else:

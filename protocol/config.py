@@ -56,7 +56,7 @@ DEFAULTS: dict[str, Any] = {
     "machine": {"name": "sim", "control_period": 125e-6, "buffer_entries": 512,
                 "frame_entries": 128, "fast_frame_entries": 2048, "link_frames": 4,
                 "profile": "snap", "rapid_profile": "", "rapid_velocity": 50.0,
-                "tolerance": 0.1, "blend": "superposition"},
+                "tolerance": 0.1, "blend": "superposition", "soft_limits": True},
     "limits": {"velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0, "snap": 60000.0},
     "axes": {"x": dict(_AXIS), "y": dict(_AXIS),
              "z": dict(_AXIS, travel_min=-50.0, travel_max=50.0)},
@@ -138,6 +138,12 @@ class MachineConfig:
             return m["fast_frame_entries"]
         return min(m["fast_frame_entries"], m["frame_entries"] * max(1, math.ceil(speed)))
 
+    def soft_travel(self) -> list[tuple[float, float]] | None:
+        """Each axis's travel, where programs must stay (None: soft limits off)."""
+        if not self.data["machine"]["soft_limits"]:
+            return None
+        return [(a.travel_min, a.travel_max) for a in self.axes]
+
     def frame_window(self, speed: float) -> int:
         """Step frames in flight: the ring's worth plus the link FIFO ahead of it."""
         m = self.data["machine"]
@@ -185,6 +191,9 @@ def _validate(d: dict, src: str) -> None:
         raise ConfigError(f"{src}: machine.tolerance must be >= 0, got {m['tolerance']!r}")
     for k in ("buffer_entries", "frame_entries", "fast_frame_entries", "link_frames"):
         _number(f"{src}: machine.{k}", m[k], integer=True)
+    if not isinstance(m["soft_limits"], bool):
+        raise ConfigError(f"{src}: machine.soft_limits must be true or false, got "
+                          f"{m['soft_limits']!r}")
     if m["blend"] not in BLENDS:
         raise ConfigError(f"{src}: machine.blend must be one of {', '.join(BLENDS)}, "
                           f"got {m['blend']!r}")

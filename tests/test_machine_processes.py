@@ -114,8 +114,16 @@ def test_estop_stops_steps_latches_and_reset_clears_it(endpoint):
 
 
 def test_a_hard_limit_latches_estop_and_stops_the_job(endpoint, tmp_path):
+    """With soft limits on, the program is refused before it moves; with them off (a
+    machine whose travel is wrong), the switch past the travel stops it."""
     machine = tmp_path / "short.toml"
     machine.write_text("[axes.x]\ntravel_max = 5.0\n[plant]\nswitch_overtravel = 0.5\n")
+    res = snapcnc("run", str(EXAMPLES / "square.ngc"), "--json", "--speed", "max",
+                  "--machine", str(machine), env={"SNAPCNC_ENDPOINT": endpoint})
+    assert res.returncode == 1 and "square.ngc:3: the move leaves the travel: x reaches " \
+        "10.0000 mm, beyond its travel 5 mm" in res.stderr
+    machine.write_text("[machine]\nsoft_limits = false\n[axes.x]\ntravel_max = 5.0\n"
+                       "[plant]\nswitch_overtravel = 0.5\n")
     res = snapcnc("run", str(EXAMPLES / "square.ngc"), "--json", "--speed", "max",
                   "--machine", str(machine), env={"SNAPCNC_ENDPOINT": endpoint})
     assert res.returncode == 1
@@ -124,6 +132,27 @@ def test_a_hard_limit_latches_estop_and_stops_the_job(endpoint, tmp_path):
     x = s["final_position"]["steps"]["x"]
     assert 5.5 * 160 < x < 5.6 * 160  # stopped just past the switch (the carriage lags)
     assert abs(s["final_position"]["encoder_counts"]["x"] - x) <= 1
+    assert processes_using(endpoint) == []
+
+
+def test_soft_limits_stop_a_streamed_program_at_the_line(endpoint):
+    """validate: false streams at once: the planner ends the job at the line that would
+    leave the travel; the moves before it run."""
+    up, node, got = _observer_on_up(endpoint)
+    try:
+        text = "G21 G90\nG1 X20 F3000\nG1 X160\nG1 X0\n"
+        node.request("interpreter", "load", LoadProgram(1, "far.ngc", text, speed=0.0))
+        rep = _report(got, 1, up)
+        assert not rep.completed and "far.ngc:3: the move leaves the travel: x reaches " \
+            "160.0000 mm, beyond its travel 150 mm" in rep.error
+        assert rep.final_steps == [3200, 0, 0]
+        with pytest.raises(Exception, match="leaves the travel"):
+            node.request("interpreter", "load", LoadProgram(2, "far.ngc", text, speed=0.0,
+                                                            validate=True))
+    finally:
+        node.__exit__(None, None, None)
+        up.send_signal(signal.SIGINT)
+        up.communicate(timeout=20)
     assert processes_using(endpoint) == []
 
 

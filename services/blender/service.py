@@ -57,4 +57,4 @@ def start(node: Node) -> Callable[[], None]:
             return {"cycle_time": state["blender"].clock, **tx.finish(item.error)}
         return None
 
-    return lambda: run_stage(node, rx, handle)
+    return lambda: run_stage(node, rx, handle, downstream=tx)

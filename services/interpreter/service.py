@@ -16,7 +16,9 @@ from protocol import messages
 from protocol.bus import Node, StreamBroken, StreamSender
 from protocol.errors import ProtocolError
 from protocol.messages import JobStart, LoadProgram, Reply
+from motion.travel import move_outside
 from services.codec import block_to_message
+from services.interpreter import blocks
 from services.interpreter.errors import GCodeError
 from services.interpreter.interpreter import Interpreter, Options
 
@@ -28,15 +30,31 @@ def _options(msg: LoadProgram) -> Options:
     return Options(file=msg.name, origin=tuple(msg.origin))
 
 
-def validate(msg: LoadProgram) -> None:
-    """Interpret the whole program; raise the first error as a refusal."""
+def validate(msg: LoadProgram, travel: list[tuple[float, float]] | None) -> None:
+    """Interpret the whole program; raise the first error as a refusal — a G-code error,
+    or a move that would leave the machine's travel (refused before anything moves)."""
     interp = Interpreter(msg.text, _options(msg))
-    for _ in interp.check():
-        pass
+    for block in interp.check():
+        problem = leaves_travel(block, travel) if travel else None
+        if problem and not interp.errors:
+            raise ProtocolError("bad_program", f"{block.src.file}:{block.src.line}: "
+                                f"the move leaves the travel: {problem}",
+                                line=block.src.line)
     if interp.errors:
         e = interp.errors[0]
         more = f" (and {len(interp.errors) - 1} more)" if len(interp.errors) > 1 else ""
         raise ProtocolError("bad_program", f"{e}{more}", line=e.line, column=e.column)
+
+
+def leaves_travel(block, travel: list[tuple[float, float]]) -> str | None:
+    """Why a motion block would leave the travel (None: inside, or not a move)."""
+    if isinstance(block, blocks.ArcMove):
+        return move_outside(block.start, block.end, {"center": block.center, "normal":
+                                                     block.normal, "sweep": block.sweep},
+                            travel)
+    if isinstance(block, blocks.LineMove):
+        return move_outside(block.start, block.end, None, travel)
+    return None
 
 
 def start(node: Node) -> Callable[[], None]:
@@ -55,7 +73,7 @@ def start(node: Node) -> Callable[[], None]:
             raise ProtocolError("invalid_field", "load_program.speed must be >= 0 "
                                 "(0 = as fast as possible)", field="speed")
         if msg.validate:
-            validate(msg)
+            validate(msg, node.cfg.soft_travel())
         try:  # one program streams at a time; the next ones wait their turn
             jobs.put_nowait(msg)
         except queue.Full:

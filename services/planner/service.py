@@ -7,6 +7,7 @@ from typing import Callable
 import numpy as np
 
 from motion.profiles import InfeasibleProfile
+from motion.travel import move_outside
 from protocol.bus import (JobFailed, Node, StreamBroken, StreamReceiver, StreamSender,
                           decode_json_stream, run_stage)
 from protocol.messages import Block, JobStart, StreamEnd
@@ -28,6 +29,10 @@ def start(node: Node) -> Callable[[], None]:
         end = np.asarray(item.end, dtype=float)
         arc = ({"center": item.center, "normal": item.normal, "sweep": item.sweep}
                if item.kind == "arc" else None)
+        travel = state["travel"]
+        problem = move_outside(state["pos"], end, arc, travel) if travel else None
+        if problem:
+            raise JobFailed(f"{item.file}:{item.line}: the move leaves the travel: {problem}")
         try:
             profile = profile_for(item.kind, state["profile"], state["rapid"])
             move = plan_block(node.cfg, profile, item.kind, state["pos"], end, item.feed,
@@ -42,6 +47,7 @@ def start(node: Node) -> Callable[[], None]:
     def handle(item) -> dict | None:
         if isinstance(item, JobStart):
             state.update(job=item, pos=np.asarray(item.origin, dtype=float), busy=0.0,
+                         travel=node.cfg.soft_travel(),
                          profile=item.profile, rapid=item.rapid_profile,
                          path=PathControl(item.tolerance, item.blend))
             tx.begin(item)
@@ -62,4 +68,4 @@ def start(node: Node) -> Callable[[], None]:
             return {"planning_time": state["busy"]}
         return None
 
-    return lambda: run_stage(node, rx, handle, (StreamBroken, JobFailed))
+    return lambda: run_stage(node, rx, handle, (StreamBroken, JobFailed), downstream=tx)
