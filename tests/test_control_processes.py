@@ -4,7 +4,6 @@ naming the state, and the status telemetry."""
 from __future__ import annotations
 
 import json
-import signal
 import threading
 import time
 
@@ -15,8 +14,8 @@ from protocol import keys, messages
 from protocol.bus import RequestFailed
 from protocol.messages import FeedOverride, LoadProgram, Status
 from services.planner.offline import plan_program
-from tests.conftest import processes_using, snapcnc
-from tests.test_machine_processes import CFG, _observer_on_up, _report
+from tests.conftest import snapcnc
+from tests.test_machine_processes import CFG, _observer_on_up, _report, _stop_up
 
 pytestmark = pytest.mark.integration
 LONG = "G21 G90\nG1 X100 F3000\nG1 X0\nM30\n"  # two 2.2 s moves at 50 mm/s
@@ -36,11 +35,7 @@ def machine(endpoint):
     try:
         yield node, got, status, up
     finally:
-        node.__exit__(None, None, None)
-        up.send_signal(signal.SIGINT)
-        up.communicate(timeout=20)
-        assert up.returncode == 0
-        assert processes_using(endpoint) == []
+        _stop_up(node, up, endpoint)
 
 
 def _cmd(node, name, msg=None):

@@ -63,6 +63,15 @@ def _observer_on_up(endpoint):
     return up, node, got
 
 
+def _stop_up(node, up, endpoint) -> None:
+    """Close the observer, stop `snapcnc up` as Ctrl-C does, and check nothing is left."""
+    node.__exit__(None, None, None)
+    up.send_signal(signal.SIGINT)
+    up.communicate(timeout=20)
+    assert up.returncode == 0
+    assert processes_using(endpoint) == []
+
+
 def _report(got, job, up, timeout=60.0) -> JobReport:
     deadline = time.monotonic() + timeout
     while True:
@@ -106,11 +115,7 @@ def test_estop_stops_steps_latches_and_reset_clears_it(endpoint):
         rows = sum(len(f.data) for f in got["trace"] if f.job == 3)
         assert rows == ok.contour["samples"]
     finally:
-        node.__exit__(None, None, None)
-        up.send_signal(signal.SIGINT)
-        up.communicate(timeout=20)
-    assert up.returncode == 0
-    assert processes_using(endpoint) == []
+        _stop_up(node, up, endpoint)
 
 
 def test_a_hard_limit_latches_estop_and_stops_the_job(endpoint, tmp_path):

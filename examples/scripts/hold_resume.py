@@ -10,8 +10,6 @@ the status shows the machine standing still, keeps it held for --hold-for s, sen
 """
 from __future__ import annotations
 
-import argparse
-import os
 import queue
 import sys
 import time
@@ -22,7 +20,7 @@ import zenoh
 from protocol import keys, messages
 from protocol.bus import zenoh_config
 from protocol.messages import ErrorReply, FeedOverride, JobReport, LoadProgram, Status
-from run_program import wait_alive  # (this directory is on the path when run)
+from run_program import program_arguments, wait_alive  # (this directory is on the path)
 
 
 def command(session: zenoh.Session, machine: str, process: str, name: str, msg=None):
@@ -39,11 +37,7 @@ def command(session: zenoh.Session, machine: str, process: str, name: str, msg=N
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("program")
-    ap.add_argument("--endpoint", default=os.environ.get("SNAPCNC_ENDPOINT",
-                                                         "tcp/127.0.0.1:7447"))
-    ap.add_argument("--machine", default="sim")
+    ap = program_arguments(__doc__)
     ap.add_argument("--hold-after", type=float, default=1.0)
     ap.add_argument("--hold-for", type=float, default=1.0)
     ap.add_argument("--feed", type=float, default=100.0, help="feed override, percent")

@@ -35,14 +35,21 @@ def wait_alive(session: zenoh.Session, machine: str, processes, timeout: float) 
     return False
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def program_arguments(doc: str) -> argparse.ArgumentParser:
+    """PROGRAM, --endpoint and --machine: what every script here takes."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("program")
     ap.add_argument("--endpoint", default=os.environ.get("SNAPCNC_ENDPOINT",
                                                          "tcp/127.0.0.1:7447"))
     ap.add_argument("--machine", default="sim")
+    return ap
+
+
+def main() -> int:
+    ap = program_arguments(__doc__)
     ap.add_argument("--speed", default="1", help="max or a factor of real time")
-    ap.add_argument("--profile", choices=("trapezoid", "jerk", "snap"))
+    ap.add_argument("--profile", help="trapezoid, jerk, snap, poly5, poly7, poly9 or "
+                    "hermite3[:K] (default: the machine's)")
     args = ap.parse_args()
     text = Path(args.program).read_text()
     speed = 0.0 if args.speed == "max" else float(args.speed)
