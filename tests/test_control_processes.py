@@ -182,9 +182,9 @@ def test_status_runs_at_50_hz_with_the_motion_and_health(machine):
     node.request("interpreter", "load", LoadProgram(8, "long.ngc", LONG, "snap", 1.0))
     _wait_state(status, "auto")
     n0, t0 = len(status), time.monotonic()
-    time.sleep(1.0)
+    time.sleep(2.0)
     rate = (len(status) - n0) / (time.monotonic() - t0)
-    assert rate >= 45  # 50 Hz nominal, best effort on a shared machine
+    assert rate >= 45  # 50 Hz on a fixed grid; best effort delivery on a shared machine
     s = status[-1]
     assert s.health == {"interpreter": True, "planner": True, "blender": True,
                         "hardware_sim": True}

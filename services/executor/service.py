@@ -618,7 +618,11 @@ class Executor:
 
     def publish_status(self) -> None:
         alive = keys.PROCESSES
-        while not self.node.stopping.wait(1.0 / STATUS_HZ):
+        next_at = time.monotonic()
+        while True:  # on a fixed grid: the rate does not sag with the work per sample
+            next_at = max(next_at + 1.0 / STATUS_HZ, time.monotonic() - 1.0 / STATUS_HZ)
+            if self.node.stopping.wait(max(0.0, next_at - time.monotonic())):
+                return
             with self.cv:
                 job = self.job
                 if job is None:
