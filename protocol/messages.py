@@ -41,10 +41,11 @@ def message(name: str):
 
 @message("load_program")
 class LoadProgram:
-    """Command payload: interpret ``text`` and stream its blocks as job ``job``."""
+    """Command payload: interpret ``text`` — or the file at ``path`` on the interpreter's
+    host — and stream its blocks as job ``job``."""
     job: int
     name: str
-    text: str
+    text: str = ""
     profile: Optional[ProfileName] = None  # None: machine default
     speed: float = 1.0  # machine clock: 1 = real time, 0 = as fast as possible
     origin: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
@@ -53,6 +54,7 @@ class LoadProgram:
     blend: Optional[Literal["superposition", "polynomial", "none"]] = None  # None: the machine's
     rapid_profile: Optional[ProfileName] = None  # None: the machine's ("" there: = profile)
     start: bool = True  # False: the machine waits for the executor's ``start`` command
+    path: Optional[str] = None  # a G-code file to read instead of ``text``
 
 
 @message("job_start")

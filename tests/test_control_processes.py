@@ -205,6 +205,28 @@ def test_status_runs_at_50_hz_with_the_motion_and_health(machine):
     assert res.returncode == 0 and json.loads(res.stdout)["feed"] == 0.5
     res = snapcnc("ctl", "version", env=env)
     assert res.returncode == 0 and json.loads(res.stdout)["protocol"] == messages.VERSION
+    log = _cmd(node, "command_log")["entries"]  # the thesis's command log (§5.3)
+    assert [e["command"] for e in log][-3:] == ["hold", "hold", "feed"]
+    assert log[-2]["outcome"].startswith("refused: hold is refused in state IDLE")
+    assert log[-1]["outcome"] == "ok" and log[-1]["state_before"] == "idle"
+    pos = _cmd(node, "position_log")  # and its position log: what the machine ran
+    rows = np.array(pos["rows"])
+    assert pos["job"] == 8 and pos["columns"] == ["period", "path_time", "x", "y", "z"]
+    assert len(rows) > 1000 and np.all(np.diff(rows[:, 0]) > 0)
+    assert rows[-1, 2] == pytest.approx(0.0, abs=1e-9) and rows[:, 2].max() > 50
+
+
+def test_a_program_loads_from_a_path_on_the_machine(machine, tmp_path):
+    node, got, status, up = machine
+    prog = tmp_path / "p.ngc"
+    prog.write_text("G21 G90\nG1 X4 F600\nM30\n")
+    node.request("interpreter", "load", LoadProgram(10, "", path=str(prog), speed=0.0))
+    rep = _report(got, 10, up)
+    assert rep.completed and rep.name == "p.ngc" and rep.final_steps == [640, 0, 0]
+    with pytest.raises(RequestFailed, match="load_program.path: cannot read"):
+        node.request("interpreter", "load", LoadProgram(11, "x", path=str(tmp_path / "no")))
+    with pytest.raises(RequestFailed, match="give text or path, not both"):
+        node.request("interpreter", "load", LoadProgram(12, "x", "G0 X1", path=str(prog)))
 
 
 MALFORMED = [b"{", b"null", b"[]", b"\xff\xfe\x00garbage", b'"text"', b"{}",

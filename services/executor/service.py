@@ -14,7 +14,8 @@ which): ``start`` (a program loaded with ``start: false``), ``hold`` (decelerate
 path and stop), ``resume``, ``stop`` (hold, then end the job: the rest of the program is
 dropped), ``estop`` (the machine's e-stop: step output stops in the period it arrives),
 ``reset``, ``feed`` {"override": 0…2}, ``motion`` (position, v, a, j, snap per axis),
-``position``, ``time``, ``version``, ``config``, ``states``.
+``position``, ``time``, ``version``, ``config``, ``states``, ``command_log``,
+``position_log``.
 
 Spindle, coolant and dwell blocks (which the blender places at rest) become the
 coprocessor's own command entries, in order with the motion: a switch takes no period,
@@ -25,6 +26,7 @@ goes out on ``executor/trace``."""
 from __future__ import annotations
 
 import bisect
+import collections
 import threading
 import time
 from typing import Any, Callable
@@ -52,6 +54,7 @@ STATUS_HZ = 50.0
 LOOKAHEAD = 2.0  # s of path time the receiver may get ahead of production
 MAX_OVERRIDE = 2.0
 CAP_EVERY = 0.064  # s: how often the override cap above 100 % is recomputed
+HISTORY_ROWS = 2000  # position_log: 2 s of the status history (a row per ms)
 CUT_MARGIN = 0.032  # s of wall time a cut leaves in the machine's ring: the time the
 # executor has to fit the ramp and send the first new frame
 
@@ -131,6 +134,7 @@ class Executor:
         self.axis_limits = np.array([a.limits for a in cfg.axes]).T  # (4, 3)
         self.path_limits = np.array(cfg.path_limits)
         self.tx = StreamSender(node, "frames", cfg.frame_window(1.0))
+        self.command_log: collections.deque = collections.deque(maxlen=256)
         self.trace_pub = node.declare_publisher(keys.trace(node.machine))
         self.status_pub = node.declare_publisher(keys.status(node.machine, "executor"),
                                                  reliable=False)
@@ -491,6 +495,38 @@ class Executor:
         return errors.summary()
 
     # ---- operator commands ------------------------------------------------------------
+    def logged(self, name: str, handler: Callable[[bytes], Reply]) -> Callable[[bytes], Reply]:
+        """``handler`` with every call kept in the command log: when, what, the state
+        before and after, and the outcome."""
+        def run(payload: bytes) -> Reply:
+            entry = {"wall": time.time(), "command": name, "state_before": self.state}
+            try:
+                reply = handler(payload)
+                entry["outcome"] = "ok"
+                return reply
+            except ProtocolError as exc:
+                entry["outcome"] = f"{exc.code}: {exc.message}"
+                raise
+            finally:
+                entry["state_after"] = self.state
+                self.command_log.append(entry)
+        return run
+
+    def position_log(self) -> dict:
+        """The motion the machine ran, every ms for the last 2 s of the current or last
+        job: period, path time, position."""
+        with self.cv:
+            job = self.job
+            if job is None:
+                return {"job": None, "rows": []}
+            st = job.stepper
+            n = min(st.history_n, HISTORY_ROWS)
+            rows = st.history[(st.history_n - n + np.arange(n)) % len(st.history)]
+            done = job.frame_ends[max(min(self.tx.consumed, len(job.frame_ends)) - 1, 0)]
+            rows = rows[rows[:, 0] <= done]
+            return {"job": job.start.job, "columns": ["period", "path_time", "x", "y", "z"],
+                    "rows": rows[:, :5].tolist()}
+
     def command(self, name: str, payload: bytes) -> Reply:
         if name == "feed":
             msg = messages.decode(payload, FeedOverride)
@@ -670,9 +706,14 @@ def start(node: Node) -> Callable[[], None]:
         return None
 
     for name in ("start", "hold", "resume", "stop", "feed"):
-        node.on_command(name, lambda payload, name=name: ex.command(name, payload))
-    node.on_command("estop", ex.estop)
-    node.on_command("reset", ex.reset)
+        node.on_command(name, ex.logged(name, lambda payload, name=name:
+                                        ex.command(name, payload)))
+    node.on_command("estop", ex.logged("estop", ex.estop))
+    node.on_command("reset", ex.logged("reset", ex.reset))
+    node.on_command("command_log", lambda p: no_payload("command_log", p) or Reply(
+        True, {"entries": list(ex.command_log)}))
+    node.on_command("position_log", lambda p: no_payload("position_log", p) or Reply(
+        True, ex.position_log()))
     node.on_command("motion", lambda p: no_payload("motion", p) or Reply(True, _locked(ex)))
     node.on_command("position", lambda p: no_payload("position", p) or Reply(
         True, {k: v for k, v in _locked(ex).items() if k in ("position", "period", "t")}))

@@ -8,8 +8,10 @@ first and refuses it, with the first error, before anything is sent.
 """
 from __future__ import annotations
 
+import dataclasses
 import queue
 import traceback
+from pathlib import Path
 from typing import Callable
 
 from protocol import messages
@@ -28,6 +30,21 @@ QUEUED = 8  # programs accepted while one streams
 
 def _options(msg: LoadProgram) -> Options:
     return Options(file=msg.name, origin=tuple(msg.origin))
+
+
+def _with_text(msg: LoadProgram) -> LoadProgram:
+    """The program's text: given, or read from ``path`` (on this host)."""
+    if msg.path is None:
+        return msg
+    if msg.text:
+        raise ProtocolError("invalid_field", "load_program: give text or path, not both",
+                            field="path")
+    try:
+        text = Path(msg.path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ProtocolError("invalid_field", f"load_program.path: cannot read "
+                            f"{msg.path}: {exc}", field="path") from None
+    return dataclasses.replace(msg, text=text, name=msg.name or Path(msg.path).name)
 
 
 def validate(msg: LoadProgram, travel: list[tuple[float, float]] | None) -> None:
@@ -72,6 +89,7 @@ def start(node: Node) -> Callable[[], None]:
         if msg.speed < 0:
             raise ProtocolError("invalid_field", "load_program.speed must be >= 0 "
                                 "(0 = as fast as possible)", field="speed")
+        msg = _with_text(msg)
         if msg.validate:
             validate(msg, node.cfg.soft_travel())
         try:  # one program streams at a time; the next ones wait their turn
