@@ -205,6 +205,8 @@ def test_status_runs_at_50_hz_with_the_motion_and_health(machine):
     assert res.returncode == 0 and json.loads(res.stdout)["feed"] == 0.5
     res = snapcnc("ctl", "version", env=env)
     assert res.returncode == 0 and json.loads(res.stdout)["protocol"] == messages.VERSION
+    res = snapcnc("ctl", "command_log", env=env)
+    assert res.returncode == 0 and json.loads(res.stdout)["entries"][-1]["command"] == "feed"
     log = _cmd(node, "command_log")["entries"]  # the thesis's command log (§5.3)
     assert [e["command"] for e in log][-3:] == ["hold", "hold", "feed"]
     assert log[-2]["outcome"].startswith("refused: hold is refused in state IDLE")

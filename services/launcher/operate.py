@@ -11,7 +11,8 @@ from protocol.config import load_machine
 from protocol.messages import FeedOverride
 
 COMMANDS = ("start", "hold", "resume", "stop", "estop", "reset", "feed", "motion",
-            "position", "time", "version", "config", "states")
+            "position", "time", "version", "config", "states", "command_log",
+            "position_log")
 
 
 def add_parser(sub) -> None:
