@@ -54,7 +54,7 @@ _PLANT = {"x": {"frequency": 120.0, "damping": 0.35, "mode2_frequency": 400.0,
                 "mode2_damping": 0.05}}
 DEFAULTS: dict[str, Any] = {
     "machine": {"name": "sim", "control_period": 125e-6, "buffer_entries": 512,
-                "frame_entries": 128, "fast_frame_entries": 2048, "link_frames": 4,
+                "frame_entries": 128, "fast_frame_entries": 2048, "link_frames": 8,
                 "profile": "snap", "rapid_profile": "", "rapid_velocity": 50.0,
                 "tolerance": 0.1, "blend": "superposition", "soft_limits": True},
     "limits": {"velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0, "snap": 60000.0},
