@@ -88,6 +88,10 @@ class PathClock:
     def ramping_until(self) -> float:
         return self.last.t1
 
+    def steady(self, t: float) -> float | None:
+        """The constant rate from ``t`` on (None while a ramp still runs then)."""
+        return self.last.r1 if self.last.t1 <= t else None
+
     def at(self, t: np.ndarray) -> np.ndarray:
         """τ and its time derivatives at increasing times ``t``: (5, N)."""
         t = np.asarray(t, dtype=float)

@@ -16,7 +16,6 @@ from protocol.errors import ProtocolError
 
 IDLE, AUTO, HOLD, MANUAL, ESTOP, FAULT = "idle", "auto", "hold", "manual", "estop", "fault"
 STATES = (IDLE, AUTO, HOLD, MANUAL, ESTOP, FAULT)
-MOVING = (AUTO, HOLD, MANUAL)
 
 ALLOWED: dict[str, tuple[str, ...]] = {  # command -> the states it is accepted in
     "start": (IDLE,),

@@ -263,8 +263,7 @@ class Executor:
                 # stopping and no ramp fits the path known: run the known moves out (each
                 # ends at rest by itself), never past them
                 limit, ended = st.trajectory.end_time, True
-            held = st.clock.rate_after() == 0.0 and st.clock.ramping_until() <= \
-                st.next_period * st.period
+            held = st.clock.steady(st.next_period * st.period) == 0.0
             done = (job.stopping is not None and held) or \
                 (ended and st.tau >= st.trajectory.end_time)
             if not done:
@@ -389,8 +388,7 @@ class Executor:
         if b.kind == "dwell":
             st.trajectory.hold_until(item.t + b.seconds)
             n = st.periods_until(item.t + b.seconds, limit=job.frame_entries * 64)
-            if n and st.clock.rate_after() == 1.0 and st.clock.ramping_until() <= \
-                    st.next_period * st.period:
+            if n and st.clock.steady(st.next_period * st.period) == 1.0:
                 job.pending = np.concatenate((job.pending, frames.command_entry(
                     frames.CMD_DWELL, periods=n)))
                 st.skip(n)
