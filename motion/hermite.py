@@ -239,7 +239,8 @@ def _generic_speeds(dx: np.ndarray, h: np.ndarray) -> np.ndarray:
         try:
             step = np.linalg.solve(J, -r)
         except np.linalg.LinAlgError:
-            raise HermiteError("the generic trajectory's system is singular") from None
+            raise HermiteError("no generic trajectory: its system is singular for these points "
+                              "and spans") from None
         lam = 1.0
         while lam > 1e-6:
             trial = ends + lam * step

@@ -50,6 +50,21 @@ class Trajectory:
         """The machine stays where it is until ``t`` (a dwell)."""
         self.end_time = max(self.end_time, t)
 
+    def replace(self, t: float, position: np.ndarray, pieces: list[TimedMove]) -> None:
+        """From ``t`` on, ``pieces`` are the motion, the machine being at ``position`` at
+        ``t`` (a jog re-planned: :mod:`motion.jog`); evaluate only at times ≥ ``t`` after."""
+        self.active = list(pieces)
+        self.base = np.zeros(3)
+        self.base = np.asarray(position, dtype=float) - self.position_at(t)
+        self.end_time = max([t] + [p.t1 for p in pieces])
+
+    def position_at(self, t: float) -> np.ndarray:
+        """The position at ``t`` (≥ the last evaluated time), without retiring anything."""
+        out = self.base.copy()
+        for p in self.active:
+            out += p.move.displacement(np.array([min(t - p.t0, p.move.duration)]), 1)[0, :, 0]
+        return out
+
     def evaluate(self, t: np.ndarray, nderiv: int = 5) -> np.ndarray:
         """Position and derivatives at increasing times ``t``: shape (nderiv, 3, N).
 

@@ -55,7 +55,7 @@ _PLANT = {"x": {"frequency": 120.0, "damping": 0.35, "mode2_frequency": 400.0,
 DEFAULTS: dict[str, Any] = {
     "machine": {"name": "sim", "control_period": 125e-6, "buffer_entries": 512,
                 "frame_entries": 128, "fast_frame_entries": 2048, "link_frames": 8,
-                "profile": "snap", "rapid_profile": "", "rapid_velocity": 50.0,
+                "profile": "snap", "rapid_profile": "", "rapid_velocity": 50.0, "jog_velocity": 20.0,
                 "tolerance": 0.1, "blend": "superposition", "soft_limits": True},
     "limits": {"velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0, "snap": 60000.0},
     "axes": {"x": dict(_AXIS), "y": dict(_AXIS),
@@ -63,7 +63,12 @@ DEFAULTS: dict[str, Any] = {
     "plant": {"switch_overtravel": 1.0, "settle_time": 0.1,
               **{n: dict(v) for n, v in _PLANT.items()}},
     "encoders": {"axes": ["x", "y"], "lines": 400, "rate": 1000.0, "decoder_rate": 1.0e6},
-    "bus": {"endpoint": "tcp/127.0.0.1:7447", "lease_ms": 1000},
+    # access (docs/scripting.md "Access"): mode "client" joins a router at the endpoint
+    # (processes on several hosts); user/password authenticate this process, credentials
+    # (a user:password file) is what it checks others against, and with operators listed
+    # every other user may read and query but not command (a zenoh ACL on each process)
+    "bus": {"endpoint": "tcp/127.0.0.1:7447", "lease_ms": 1000, "mode": "peer",
+            "user": "", "password": "", "credentials": "", "operators": []},
 }
 
 
@@ -149,6 +154,13 @@ class MachineConfig:
         m = self.data["machine"]
         return -(-m["buffer_entries"] // self.frame_entries(speed)) + m["link_frames"]
 
+    def public(self) -> dict[str, Any]:
+        """The tree as it may be shown and recorded: the bus password replaced."""
+        out = copy.deepcopy(self.data)
+        if out["bus"]["password"]:
+            out["bus"]["password"] = "(set)"
+        return out
+
     def section(self, name: str) -> dict[str, Any]:
         return self.data[name]
 
@@ -184,7 +196,7 @@ def _validate(d: dict, src: str) -> None:
             .isalnum():
         raise ConfigError(f"{src}: machine.name must be letters, digits, '_' or '-', "
                           f"got {m['name']!r}")
-    for k in ("control_period", "rapid_velocity"):
+    for k in ("control_period", "rapid_velocity", "jog_velocity"):
         m[k] = _number(f"{src}: machine.{k}", m[k])
     m["tolerance"] = _number(f"{src}: machine.tolerance", m["tolerance"], positive=False)
     if m["tolerance"] < 0:
@@ -244,6 +256,23 @@ def _validate(d: dict, src: str) -> None:
         raise ConfigError(f"{src}: bus.endpoint must look like 'tcp/127.0.0.1:7447', "
                           f"got {bus['endpoint']!r}")
     _number(f"{src}: bus.lease_ms", bus["lease_ms"], integer=True)
+    if bus["mode"] not in ("peer", "client"):
+        raise ConfigError(f"{src}: bus.mode must be 'peer' or 'client' (joining a router), "
+                          f"got {bus['mode']!r}")
+    for k in ("user", "password", "credentials"):
+        if not isinstance(bus[k], str):
+            raise ConfigError(f"{src}: bus.{k} must be a string, got {bus[k]!r}")
+    if bool(bus["user"]) != bool(bus["password"]):
+        raise ConfigError(f"{src}: bus.user and bus.password go together")
+    if not isinstance(bus["operators"], list) or \
+            not all(isinstance(u, str) and u for u in bus["operators"]):
+        raise ConfigError(f"{src}: bus.operators must be a list of user names, got "
+                          f"{bus['operators']!r}")
+    if bus["operators"] and not bus["credentials"]:
+        raise ConfigError(f"{src}: bus.operators needs bus.credentials (who the users are)")
+    if bus["credentials"] and not Path(bus["credentials"]).is_absolute() \
+            and Path(src).is_file():  # relative to the machine file
+        bus["credentials"] = str(Path(src).resolve().parent / bus["credentials"])
 
 
 def parse_machine(text: str = "", source: str = "<defaults>") -> MachineConfig:

@@ -48,7 +48,10 @@ class LoadProgram:
     text: str = ""
     profile: Optional[ProfileName] = None  # None: machine default
     speed: float = 1.0  # machine clock: 1 = real time, 0 = as fast as possible
-    origin: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # machine position the program starts from; None: where the machine stands (after a
+    # jog or the last program); the default, machine zero, places the simulated carriage
+    # there first (as homing would)
+    origin: Optional[Vec3] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     validate: bool = False  # interpret the whole program before streaming anything
     tolerance: Optional[float] = None  # mm; None: the machine's
     blend: Optional[Literal["superposition", "polynomial", "none"]] = None  # None: the machine's
@@ -249,6 +252,33 @@ class Cut:
 class FeedOverride:
     """Command payload of the executor's ``feed``: 0 … 2 (1 = the programmed feed)."""
     override: float
+
+
+@message("jog")
+class Jog:
+    """Command payload of the executor's ``jog`` (machine coordinates, mm, mm/s).
+
+    ``continuous``: ``axis`` moves in ``direction`` (+1, −1) until the travel's end, 0
+    brings it to rest (the thesis's flag 0→1 and 1→0; several axes: along their sum);
+    ``increment``: ``axis`` by ``distance`` from where the jog under way goes (clipped to
+    the travel when soft limits are on); ``to``: to ``target`` (refused outside the
+    travel).  ``speed`` None: ``machine.jog_velocity``.  A jog during a jog continues
+    into the new motion without stopping (``motion.jog``)."""
+    mode: Literal["continuous", "increment", "to"]
+    axis: Optional[Literal["x", "y", "z"]] = None
+    direction: int = 0
+    distance: float = 0.0
+    target: Optional[Vec3] = None
+    speed: Optional[float] = None
+
+
+@message("configure")
+class Configure:
+    """Command payload of the launcher's ``configure`` (the thesis's "send a
+    configuration"): a machine file's TOML to run with from now on.  Validated first;
+    then, in IDLE only, every process restarts with it (``machine.name`` and ``[bus]``
+    stay: they are how the clients reach the machine)."""
+    toml: str
 
 
 @message("job_report")

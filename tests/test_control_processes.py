@@ -22,16 +22,22 @@ LONG = "G21 G90\nG1 X100 F3000\nG1 X0\nM30\n"  # two 2.2 s moves at 50 mm/s
 END = 0.0
 
 
-@pytest.fixture
-def machine(endpoint):
-    up, node, got = _observer_on_up(endpoint)
+def collect_status(node, machine: str = CFG.name) -> list[Status]:
+    """Every executor status from now on, appended as it arrives."""
     status: list[Status] = []
     lock = threading.Lock()
 
     def on_status(sample):
         with lock:
             status.append(messages.decode(sample.payload.to_bytes(), Status))
-    node.subscribe(keys.status(CFG.name, "executor"), on_status)
+    node.subscribe(keys.status(machine, "executor"), on_status)
+    return status
+
+
+@pytest.fixture
+def machine(endpoint):
+    up, node, got = _observer_on_up(endpoint)
+    status = collect_status(node)
     try:
         yield node, got, status, up
     finally:

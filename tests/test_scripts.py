@@ -82,3 +82,23 @@ def test_schema_prints_every_message_type():
     assert json.loads(one.stdout)["title"] == "job_report"
     res = snapcnc("schema", "nope")
     assert res.returncode == 2 and "no message type 'nope'" in res.stderr
+
+
+def test_the_jog_script_jogs_steps_and_retargets(endpoint):
+    up = _start(["services.launcher", "up"], endpoint)
+    try:
+        run = _script("jog.py", "--axis", "y", "--hold", "0.4", "--step", "2.5",
+                      "--to", "20,-10,5", endpoint=endpoint)
+        out, err = run.communicate(timeout=120)
+        assert run.returncode == 0, err
+        lines = out.splitlines()
+        assert lines[0] == "continuous y+: manual"
+        released = float(lines[1].split("y=")[1].split()[0])
+        assert 0 < released < 20 and "x=0.0000" in lines[1] and "within" in lines[1]
+        assert f"y={released + 5:.4f}" in lines[2]  # two increments from there
+        assert lines[3] == "re-targeted mid-move to [20.0, -10.0, 5.0]"
+        assert "at rest at x=20.0000 y=-10.0000 z=5.0000 mm, within the limits" in lines[4]
+    finally:
+        up.send_signal(signal.SIGINT)
+        up.communicate(timeout=20)
+    assert processes_using(endpoint) == []

@@ -3,7 +3,7 @@
     IDLE   no program moving (a loaded program may wait for ``start``)
     AUTO   a program moving
     HOLD   a program held on its path (ramping down, stopped, or ramping back up)
-    MANUAL jogging (reserved: the jog commands are not implemented yet)
+    MANUAL jogging: ``stop`` brings every jog to rest; IDLE again once at rest
     ESTOP  the e-stop latched in the machine: ``reset`` clears it
     FAULT  a fault latched (underrun, a process lost, a machine fault): ``reset`` clears it
 
@@ -21,12 +21,14 @@ ALLOWED: dict[str, tuple[str, ...]] = {  # command -> the states it is accepted 
     "start": (IDLE,),
     "hold": (AUTO,),
     "resume": (HOLD,),
-    "stop": (IDLE, AUTO, HOLD),  # IDLE: a loaded program waiting for start
+    "stop": (IDLE, AUTO, HOLD, MANUAL),  # IDLE: a loaded program waiting for start
     "estop": STATES,  # always: a latched e-stop answers with its state
     "reset": (IDLE, ESTOP, FAULT),
-    "feed": (IDLE, AUTO, HOLD),
+    "feed": (IDLE, AUTO, HOLD, MANUAL),  # MANUAL: for the next program (a jog has a speed)
+    "jog": (IDLE, MANUAL),
 }
-AFTER = {"start": AUTO, "hold": HOLD, "resume": AUTO, "estop": ESTOP, "reset": IDLE}
+AFTER = {"start": AUTO, "hold": HOLD, "resume": AUTO, "estop": ESTOP, "reset": IDLE,
+         "jog": MANUAL}
 
 
 def check(command: str, state: str) -> None:

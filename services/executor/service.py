@@ -45,7 +45,8 @@ from protocol.messages import (Action, Cut, FeedOverride, JobReport, JobStart, R
                                Status, StreamEnd, TrajectoryPiece)
 from services.codec import move_from_message
 from services.executor import control
-from services.executor.control import AUTO, ESTOP, FAULT, HOLD, IDLE
+from services.executor.control import AUTO, ESTOP, FAULT, HOLD, IDLE, MANUAL
+from services.executor.jogging import JOG_LINK_FRAMES, Jogger
 from services.executor.measure import EncoderLog, measure, trace_frames
 from services.executor.stepper import DERIVS, Stepper
 
@@ -101,6 +102,8 @@ class Job:
         self.finished = threading.Event()
         self.failed_fit: tuple | None = None
         self.lost: str | None = None  # a process on the motion path that went away
+        self.jog = False  # the executor's own jog (services.executor.jogging)
+        self.closing = False  # the producer reached the end: the job is finishing
 
     def line_at(self, t: float) -> int:
         i = bisect.bisect_right(self.t0s, t) - 1
@@ -131,6 +134,7 @@ class Executor:
         self.reason = ""
         self.feed = 1.0
         self.job: Job | None = None
+        self.here = np.zeros(3)  # where the machine stands after the last job (mm)
         self.axis_limits = np.array([a.limits for a in cfg.axes]).T  # (4, 3)
         self.path_limits = np.array(cfg.path_limits)
         self.tx = StreamSender(node, "frames", cfg.frame_window(1.0))
@@ -138,6 +142,7 @@ class Executor:
         self.trace_pub = node.declare_publisher(keys.trace(node.machine))
         self.status_pub = node.declare_publisher(keys.status(node.machine, "executor"),
                                                  reliable=False)
+        self.jogger = Jogger(self)
 
     # ---- state ----------------------------------------------------------------------
     def set_state(self, state: str, reason: str = "") -> None:
@@ -151,6 +156,9 @@ class Executor:
     # ---- receiver side --------------------------------------------------------------
     def begin(self, item: JobStart) -> None:
         with self.cv:
+            if self.job is not None and self.job.jog and not self.job.finished.is_set():
+                raise JobFailed(f"refused: the machine is jogging (job {self.job.start.job},"
+                                " state MANUAL): stop the jog, then load the program")
             job = Job(item, self.node, item.autostart, self.feed)
             self.job = job
             if self.state not in (ESTOP, FAULT):  # (latched: the machine refuses the job)
@@ -159,6 +167,22 @@ class Executor:
         self.tx.window = self.cfg.frame_window(item.speed)
         self.tx.begin(item)
         with self.cv:
+            self.cv.notify_all()
+
+    def begin_jog(self, item: JobStart, prepare: Callable[[Job], None]) -> None:
+        """Start a jog job (``prepare`` gives it its motion before the producer sees it)."""
+        with self.cv:
+            if self.job is not None and not self.job.finished.is_set():
+                raise ProtocolError("refused", f"jog: job {self.job.start.job} is running",
+                                    state=self.state)
+            job = Job(item, self.node, True)
+            prepare(job)
+        ring = -(-self.cfg.data["machine"]["buffer_entries"] // job.frame_entries)
+        self.tx.window = ring + JOG_LINK_FRAMES
+        self.tx.begin(item)
+        with self.cv:
+            self.job = job
+            self.set_state(MANUAL, f"jog {item.job}")
             self.cv.notify_all()
 
     def add_piece(self, item: TrajectoryPiece) -> None:
@@ -266,6 +290,7 @@ class Executor:
             held = st.clock.steady(st.next_period * st.period) == 0.0
             done = (job.stopping is not None and held) or \
                 (ended and st.tau >= st.trajectory.end_time)
+            job.closing = done
             if not done:
                 n = st.count_until(limit, job.frame_entries, crossing=ended)
                 if n == 0:
@@ -426,6 +451,12 @@ class Executor:
     def finish(self, job: Job, summary: dict) -> None:
         self.report(job, summary)
         with self.cv:
+            st = job.stepper
+            steps = summary.get("steps") if summary else None
+            self.here = (np.asarray(st.origin_steps) + np.asarray(steps[:3])) \
+                / st.steps_per_mm if steps else st.last_abs / st.steps_per_mm
+            if job.jog:
+                self.jogger.flags = {}
             job.finished.set()
             state = summary.get("state", "ok") if summary else "ok"
             if state == "estop":
@@ -476,7 +507,7 @@ class Executor:
     def measured(self, job: Job, summary: dict) -> dict:
         """Contour and tracking errors from the job's encoder batches; the trace published."""
         cfg = self.cfg
-        if not summary or not cfg.encoder_axes:
+        if not summary or not cfg.encoder_axes or job.jog:
             return {}
         samples = job.encoders.wait(int(summary.get("encoder_batches", 0)))
         if samples is None:
@@ -549,6 +580,8 @@ class Executor:
             elif name == "resume":
                 job.target = self.feed
                 self.set_state(AUTO, "operator resume")
+            elif name == "stop" and self.state == MANUAL:
+                pass  # the jog's own stop, below (it plans outside the lock)
             elif name == "stop":
                 if job is None or job.finished.is_set():
                     raise ProtocolError("refused", "stop: no program to stop",
@@ -563,7 +596,9 @@ class Executor:
                 if job is not None and self.state == AUTO:
                     job.target = self.feed
             self.cv.notify_all()
-            return Reply(True, self.snapshot())
+            if not (name == "stop" and self.state == MANUAL):
+                return Reply(True, self.snapshot())
+        return self.jogger.stop()
 
     def estop(self, payload: bytes) -> Reply:
         no_payload("estop", payload)
@@ -605,7 +640,8 @@ class Executor:
                 job = self.job
                 if job is None or job.finished.is_set() or not job.started:
                     continue
-            lost = [p for p in path if not self.node.alive(p)]
+            lost = [p for p in (["hardware_sim"] if job.jog else path)
+                    if not self.node.alive(p)]
             if not lost:
                 continue
             reason = f"{', '.join(lost)} lost during the job"
@@ -639,7 +675,8 @@ class Executor:
         """State, feed, and the motion the machine is running now (called with cv held)."""
         job = self.job
         out: dict[str, Any] = {"state": self.state, "reason": self.reason,
-                               "feed": self.feed, "job": job.start.job if job else None}
+                               "feed": self.feed, "job": job.start.job if job else None,
+                               "here": self.here.tolist(), "jog": dict(self.jogger.flags)}
         if job is not None:
             done = min(self.tx.consumed, len(job.frame_ends)) - 1
             period = job.frame_ends[max(done, 0)]
@@ -706,6 +743,7 @@ def start(node: Node) -> Callable[[], None]:
     for name in ("start", "hold", "resume", "stop", "feed"):
         node.on_command(name, ex.logged(name, lambda payload, name=name:
                                         ex.command(name, payload)))
+    node.on_command("jog", ex.logged("jog", ex.jogger.command))
     node.on_command("estop", ex.logged("estop", ex.estop))
     node.on_command("reset", ex.logged("reset", ex.reset))
     node.on_command("command_log", lambda p: no_payload("command_log", p) or Reply(
@@ -714,13 +752,13 @@ def start(node: Node) -> Callable[[], None]:
         True, ex.position_log()))
     node.on_command("motion", lambda p: no_payload("motion", p) or Reply(True, _locked(ex)))
     node.on_command("position", lambda p: no_payload("position", p) or Reply(
-        True, {k: v for k, v in _locked(ex).items() if k in ("position", "period", "t")}))
+        True, {k: v for k, v in _locked(ex).items() if k in ("position", "period", "t", "here")}))
     node.on_command("time", lambda p: no_payload("time", p) or Reply(
         True, {"wall": time.time(), "monotonic": time.monotonic(),
                **{k: v for k, v in _locked(ex).items() if k in ("t", "path_time", "period")}}))
     node.on_command("version", lambda p: no_payload("version", p) or Reply(
         True, {"software": software_version(), "protocol": messages.VERSION}))
-    node.on_command("config", lambda p: no_payload("config", p) or Reply(True, cfg.data))
+    node.on_command("config", lambda p: no_payload("config", p) or Reply(True, cfg.public()))
     node.on_command("states", lambda p: no_payload("states", p) or Reply(
         True, {"states": list(control.STATES), "commands": control.table()}))
     def on_machine_event(sample) -> None:

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Callable
 
 from protocol import messages
-from protocol.bus import Node, StreamBroken, StreamSender
+from protocol.bus import Node, RequestFailed, StreamBroken, StreamSender
 from protocol.errors import ProtocolError
 from protocol.messages import JobStart, LoadProgram, Reply
 from motion.travel import move_outside
@@ -30,6 +30,16 @@ QUEUED = 8  # programs accepted while one streams
 
 def _options(msg: LoadProgram) -> Options:
     return Options(file=msg.name, origin=tuple(msg.origin))
+
+
+def _where_the_machine_stands(node: Node) -> list[float]:
+    """``origin: null``: the executor's position now (after a jog or the last program)."""
+    try:
+        return list(node.request("executor", "position", timeout=2.0).data["here"])
+    except (RequestFailed, TimeoutError) as exc:
+        raise ProtocolError("refused", "load_program.origin null: the executor did not say "
+                            f"where the machine stands ({exc}); give the origin",
+                            field="origin") from None
 
 
 def _with_text(msg: LoadProgram) -> LoadProgram:
@@ -80,9 +90,9 @@ def start(node: Node) -> Callable[[], None]:
 
     def load(payload: bytes) -> Reply:
         msg = messages.decode(payload, LoadProgram)
-        if not 0 <= msg.job < 2**32:
-            raise ProtocolError("invalid_field", "load_program.job must be in [0, 2^32)",
-                                field="job")
+        if not 0 <= msg.job < 2**31:
+            raise ProtocolError("invalid_field", "load_program.job must be in [0, 2^31) "
+                                "(from 2^31 on: the executor's jogs)", field="job")
         if msg.tolerance is not None and msg.tolerance < 0:
             raise ProtocolError("invalid_field", "load_program.tolerance must be >= 0 (mm)",
                                 field="tolerance")
@@ -90,6 +100,8 @@ def start(node: Node) -> Callable[[], None]:
             raise ProtocolError("invalid_field", "load_program.speed must be >= 0 "
                                 "(0 = as fast as possible)", field="speed")
         msg = _with_text(msg)
+        if msg.origin is None:
+            msg = dataclasses.replace(msg, origin=_where_the_machine_stands(node))
         if msg.validate:
             validate(msg, node.cfg.soft_travel())
         try:  # one program streams at a time; the next ones wait their turn
