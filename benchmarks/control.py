@@ -1,9 +1,11 @@
 """Control-plane benchmarks on a real bus (all processes, loopback, real time):
-command round trip (``motion`` query to the executor: median, p99) and hold reaction —
+command round trip (``motion`` query to the executor: median, p99), hold reaction —
 from the command to the first period of the deceleration, in machine time, against the
-step buffer's depth (goal ≤ 64 ms).
+step buffer's depth (goal ≤ 64 ms) — and jog reaction: releasing a continuous jog at
+50 mm/s, from the command to the re-plan's first period, and the command's round trip
+(it plans the stop before it replies).
 
-    python -m benchmarks.control [--holds N] [--queries N] [--json]
+    python -m benchmarks.control [--holds N] [--jogs N] [--queries N] [--json]
 """
 from __future__ import annotations
 
@@ -18,13 +20,13 @@ from benchmarks.common import report
 from protocol import keys, messages
 from protocol.bus import free_endpoint
 from protocol.config import parse_machine
-from protocol.messages import Event, JobReport, LoadProgram
+from protocol.messages import Event, JobReport, Jog, LoadProgram
 from services.launcher.supervisor import Supervisor
 
 LONG = "G21 G90\nG1 X100 F3000\nG1 X0\nM30\n"
 
 
-def run(holds: int, queries: int) -> dict:
+def run(holds: int, queries: int, jogs: int) -> dict:
     cfg = parse_machine()
     events: queue.Queue = queue.Queue()
     with Supervisor(cfg, free_endpoint(), None) as sup:
@@ -56,7 +58,23 @@ def run(holds: int, queries: int) -> dict:
             rep = _next(events, lambda e: isinstance(e, JobReport) and e.job == job)
             if not rep.completed:
                 raise SystemExit(f"job {job} failed: {rep.error}")
-    return {"queries": queries, "rtt_median_ms": statistics.median(rtt),
+        jog_reaction, jog_rtt = [], []
+        for k in range(jogs):
+            direction = 1 if k % 2 == 0 else -1
+            node.request("executor", "jog", Jog("continuous", "x", direction, speed=50.0))
+            time.sleep(0.6 + 0.03 * k)  # cruising
+            before = node.request("hardware_sim", "state").data["period"]
+            t0 = time.perf_counter()
+            r = node.request("executor", "jog", Jog("continuous", "x", 0)).data
+            jog_rtt.append((time.perf_counter() - t0) * 1e3)
+            jog_reaction.append((r["replanned_at"] - before * cfg.control_period) * 1e3)
+            rep = _next(events, lambda e: isinstance(e, JobReport) and e.job >= 2**31)
+            if not rep.completed or rep.violations:
+                raise SystemExit(f"jog {rep.job} failed: {rep.error} {rep.violations}")
+    return {"jogs": jogs, "jog_reaction_median_ms": statistics.median(jog_reaction or [0]),
+            "jog_reaction_max_ms": max(jog_reaction or [0]),
+            "jog_rtt_median_ms": statistics.median(jog_rtt or [0]),
+            "jog_rtt_max_ms": max(jog_rtt or [0]),"queries": queries, "rtt_median_ms": statistics.median(rtt),
             "rtt_p99_ms": float(np.percentile(rtt, 99)), "holds": holds,
             "reaction_median_ms": statistics.median(reaction),
             "reaction_max_ms": max(reaction), "ramp_median_ms": statistics.median(ahead),
@@ -82,16 +100,22 @@ def render(r: dict) -> list[str]:
             f"of machine time after the command (goal <= {r['buffer_ms']:.0f} ms, the step "
             f"buffer); {r['frames_ahead']} frames of {r['frame_ms']:.0f} ms are in flight",
             f"  ramp to rest {r['ramp_median_ms']:.0f} ms; standing still "
-            f"{r['stopped_median_ms']:.0f} ms after the command (median)"]
+            f"{r['stopped_median_ms']:.0f} ms after the command (median)",
+            f"jog reaction ({r['jogs']} releases of a continuous jog at 50 mm/s): the stop "
+            f"starts {r['jog_reaction_median_ms']:.1f} ms (median), "
+            f"{r['jog_reaction_max_ms']:.1f} ms (max) of machine time after the command; "
+            f"the command (planning the stop) takes {r['jog_rtt_median_ms']:.0f} ms "
+            f"(median), {r['jog_rtt_max_ms']:.0f} ms (max)"]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--holds", type=int, default=10)
     ap.add_argument("--queries", type=int, default=1000)
+    ap.add_argument("--jogs", type=int, default=10)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    report(run(args.holds, args.queries), args.json, render)
+    report(run(args.holds, args.queries, args.jogs), args.json, render)
 
 
 if __name__ == "__main__":

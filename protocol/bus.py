@@ -58,18 +58,54 @@ def resolve_endpoint(given: str | None, cfg: MachineConfig) -> str:
     return given or os.environ.get(ENDPOINT_ENV) or cfg.section("bus")["endpoint"]
 
 
-def zenoh_config(endpoint: str, listen: bool, lease_ms: int) -> zenoh.Config:
+def zenoh_config(endpoint: str, listen: bool, lease_ms: int,
+                 access: dict[str, Any] | None = None) -> zenoh.Config:
+    """A session on ``endpoint``: a peer on loopback with multicast scouting off (listening
+    on the endpoint, or connecting to it and listening on a free port of its host), or
+    with ``access["mode"] == "client"`` a client of the router there (several hosts).
+    ``access`` (the machine file's ``[bus]``) adds user/password authentication and the
+    access control rule set of :func:`acl`."""
+    access = access or {}
     conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
+    client = access.get("mode") == "client"
+    conf.insert_json5("mode", '"client"' if client else '"peer"')
     conf.insert_json5("scouting/multicast/enabled", "false")
     host = endpoint.split("/", 1)[1].rsplit(":", 1)[0]
-    own = [endpoint] if listen else [f"tcp/{host}:0"]
+    own = [] if client else [endpoint] if listen else [f"tcp/{host}:0"]
     conf.insert_json5("listen/endpoints", json.dumps(own))
-    if not listen:
+    if not listen or client:
         conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
         conf.insert_json5("connect/timeout_ms", "-1")  # keep retrying until the hub is up
     conf.insert_json5("transport/link/tx/lease", str(lease_ms))
+    auth = {k: access[k] for k in ("user", "password") if access.get(k)}
+    if access.get("credentials"):
+        auth["dictionary_file"] = access["credentials"]
+    if auth:
+        conf.insert_json5("transport/auth/usrpwd", json.dumps(auth))
+    if access.get("operators"):
+        conf.insert_json5("access_control", json.dumps(
+            acl(access["operators"], _users(access["credentials"]))))
     return conf
+
+
+def acl(operators: list[str], users: list[str]) -> dict[str, Any]:
+    """Zenoh access control: the ``users`` that are not ``operators`` may subscribe and
+    query everything but the operator commands (``keys.OPERATOR_COMMANDS``).  Each process
+    applies it to what comes in, so the first snapcnc process a message reaches stops it;
+    a client without valid credentials does not get a connection at all."""
+    observers = [u for u in users if u not in operators]
+    return {"enabled": True, "default_permission": "allow",
+            "rules": [{"id": "operator-commands", "permission": "deny",
+                       "flows": ["ingress"], "messages": ["query"],
+                       "key_exprs": keys.operator_commands()}],
+            "subjects": [{"id": "observers", "usernames": observers or ["-"]}],
+            "policies": [{"rules": ["operator-commands"], "subjects": ["observers"]}]}
+
+
+def _users(path: str) -> list[str]:
+    """The user names of a zenoh credentials file (``user:password`` lines)."""
+    with open(path, encoding="utf-8") as f:
+        return [line.split(":", 1)[0].strip() for line in f if ":" in line]
 
 
 class RequestFailed(RuntimeError):
@@ -116,7 +152,8 @@ class Node:
     # ---- lifecycle ------------------------------------------------------------------
     def __enter__(self) -> "Node":
         lease = self.cfg.section("bus")["lease_ms"]
-        self.session = zenoh.open(zenoh_config(self.endpoint, self.listen, lease))
+        self.session = zenoh.open(zenoh_config(self.endpoint, self.listen, lease,
+                                               self.cfg.section("bus")))
         self._decls.append(self.session.liveliness().declare_subscriber(
             keys.alive_any(self.machine), self._guard(self._on_alive), history=True))
         self._decls.append(self.session.declare_queryable(

@@ -25,6 +25,15 @@ TRACE = "trace"  # executor -> anyone: reference, commanded and measured path of
 STATUS = "status"  # telemetry, latest wins
 EVENTS = "events"  # reliable: job reports, errors, state changes
 
+# the commands that move or change the machine: with access control on, only operators
+# may send them (every other command is a read: motion, position, config, info, ...)
+OPERATOR_COMMANDS = {
+    "interpreter": ("load",),
+    "executor": ("start", "hold", "resume", "stop", "feed", "jog", "estop", "reset"),
+    "hardware_sim": ("cut", "estop", "reset"),
+    "launcher": ("configure",),
+}
+
 _CHUNK = re.compile(r"^[A-Za-z0-9_\-]+$")
 
 
@@ -51,6 +60,11 @@ def credit(machine: str, topic: str) -> str:
 def command(machine: str, process: str, name: str) -> str:
     """A process's queryable for one command (``name`` may be ``*`` to declare all)."""
     return key(machine, process, f"cmd/{name}")
+
+
+def operator_commands() -> list[str]:
+    """Key expressions of every operator command, on any machine."""
+    return [f"{ROOT}/*/{p}/cmd/{n}" for p, names in OPERATOR_COMMANDS.items() for n in names]
 
 
 def alive(machine: str, process: str) -> str:

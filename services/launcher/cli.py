@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+from protocol import keys
 from protocol.bus import ENDPOINT_ENV, RequestFailed, free_endpoint, software_version
 from protocol.config import ConfigError, load_machine
 from services.launcher import offline, operate, recordings
@@ -89,6 +90,18 @@ def _parser() -> argparse.ArgumentParser:
     up.add_argument("--machine", metavar="FILE", help="machine TOML")
     up.add_argument("--endpoint", help=f"zenoh endpoint to host (default: ${ENDPOINT_ENV} "
                     "or bus.endpoint)")
+    up.add_argument("--only", type=_process_list, metavar="P,Q",
+                    help="start only these processes (the others run on another host, "
+                    "joined through a router: bus.mode = \"client\"); one of "
+                    + ", ".join(keys.PROCESSES))
+    rt = sub.add_parser("router", help="a zenoh router joining processes on several hosts",
+                        description="Run a zenoh router (a Python process in router mode) "
+                        "until Ctrl-C; hosts whose machine file says bus.mode = \"client\" "
+                        "and bus.endpoint = one of its endpoints join through it.  The "
+                        "machine file's credentials and operators apply here too.")
+    rt.add_argument("--listen", action="append", required=True, metavar="ENDPOINT",
+                    help="an endpoint to listen on, e.g. tcp/10.0.0.1:7447 (repeatable)")
+    rt.add_argument("--machine", metavar="FILE", help="machine TOML (its [bus] access)")
     recordings.add_record_option(up)
     recordings.add_parsers(sub)
     operate.add_parser(sub)
@@ -216,6 +229,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0 if s["completed"] else 1
 
 
+def _process_list(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    bad = [n for n in names if n not in keys.PROCESSES]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"unknown process {', '.join(bad) or text!r}; "
+                                         f"choose from {', '.join(keys.PROCESSES)}")
+    return names
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from services.launcher.router import run_router
+    return run_router(load_machine(args.machine), args.listen)
+
+
 def cmd_up(args: argparse.Namespace) -> int:
     from protocol.bus import resolve_endpoint
     from services.launcher.supervisor import ProcessDied, Supervisor
@@ -224,7 +251,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     record = recordings.record_path(args.record, "up") if args.record is not None else None
     try:
         with Supervisor(cfg, endpoint, args.machine, record=record,
-                        record_exclude=args.record_exclude) as sup:
+                        record_exclude=args.record_exclude, only=args.only) as sup:
             print(f"snapcnc up: machine {cfg.name} on {endpoint}; processes "
                   + ", ".join(f"{n} ({pid})" for n, pid in sup.pids().items())
                   + "; Ctrl-C to stop", flush=True)
@@ -271,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
                     "check": offline.cmd_check, "profile": offline.cmd_profile,
                     "plan": offline.cmd_plan, "spectrum": offline.cmd_spectrum,
                     "recover": recordings.cmd_recover, "replay": recordings.cmd_replay,
-                    "report": recordings.cmd_report, "ctl": operate.cmd_ctl}
+                    "report": recordings.cmd_report, "ctl": operate.cmd_ctl, "router": cmd_router}
         return commands[args.command](args)
     except ConfigError as exc:
         print(f"snapcnc {args.command}: {exc}", file=sys.stderr)

@@ -4,15 +4,25 @@ from __future__ import annotations
 
 import argparse
 import json
+import queue
 import sys
+import time
+from pathlib import Path
 
+from protocol import keys, messages
 from protocol.bus import Node, RequestFailed, resolve_endpoint
 from protocol.config import load_machine
-from protocol.messages import FeedOverride
+from protocol.messages import Configure, Event, FeedOverride, JobReport, Jog, LoadProgram
 
-COMMANDS = ("start", "hold", "resume", "stop", "estop", "reset", "feed", "motion",
-            "position", "time", "version", "config", "states", "command_log",
+COMMANDS = ("start", "hold", "resume", "stop", "estop", "reset", "feed", "jog", "run",
+            "configure",
+            "motion", "position", "time", "version", "config", "states", "command_log",
             "position_log")
+USAGE = {"feed": "feed PERCENT (0-200)",
+         "jog": "jog AXIS MM (increment) | jog AXIS + / - / 0 (continuous, 0 stops) | "
+                "jog to X,Y,Z",
+         "run": "run PROGRAM (load it from where the machine stands, wait for its report)",
+         "configure": "configure MACHINE.toml (every process restarts with it; IDLE only)"}
 
 
 def add_parser(sub) -> None:
@@ -23,32 +33,83 @@ def add_parser(sub) -> None:
                          "the machine state.")
     ctl.add_argument("name", choices=COMMANDS, metavar="COMMAND",
                      help="one of " + ", ".join(COMMANDS))
-    ctl.add_argument("value", nargs="?", type=float,
-                     help="feed: the override in percent (0-200)")
+    ctl.add_argument("args", nargs="*", metavar="ARG", help="; ".join(USAGE.values()))
+    ctl.add_argument("--speed", type=float, default=1.0,
+                     help="run: the machine clock (1 = real time, 0 = as fast as possible)")
     ctl.add_argument("--machine", metavar="FILE", help="machine TOML")
     ctl.add_argument("--endpoint", help="the machine's zenoh endpoint (default: "
                      "$SNAPCNC_ENDPOINT or bus.endpoint)")
 
 
+def _message(name: str, args: list[str]):
+    """The command's payload from its arguments (ValueError: they do not fit)."""
+    if name == "feed":
+        (percent,) = args
+        return FeedOverride(float(percent) / 100.0)
+    if name == "jog":
+        what, value = args
+        if what == "to":
+            return Jog("to", target=[float(v) for v in value.split(",")])
+        if value in ("+", "-", "0"):
+            return Jog("continuous", what, {"+": 1, "-": -1, "0": 0}[value])
+        return Jog("increment", what, distance=float(value))
+    if name == "run":
+        (program,) = args
+        return program
+    if name == "configure":
+        (path,) = args
+        return Configure(Path(path).read_text(encoding="utf-8"))
+    if args:
+        raise ValueError(f"{name} takes no argument")
+    return None
+
+
 def cmd_ctl(args: argparse.Namespace) -> int:
     cfg = load_machine(args.machine)
-    if args.name == "feed" and args.value is None:
-        print("snapcnc ctl: feed needs the override in percent, e.g. `feed 80`",
-              file=sys.stderr)
+    try:
+        msg = _message(args.name, args.args)
+    except OSError as exc:
+        print(f"snapcnc ctl: {exc}", file=sys.stderr)
         return 2
-    msg = FeedOverride(args.value / 100.0) if args.name == "feed" else None
+    except ValueError:
+        print(f"snapcnc ctl: usage: {USAGE.get(args.name, args.name)}", file=sys.stderr)
+        return 2
     with Node("ctl", cfg, resolve_endpoint(args.endpoint, cfg)) as node:
         try:
-            node.wait_alive(["executor"], 10.0)
+            node.wait_alive(["executor"] if args.name != "run" else keys.PROCESSES, 10.0)
         except TimeoutError:
-            print(f"snapcnc ctl: no executor of machine {cfg.name} answers",
+            print(f"snapcnc ctl: the processes of machine {cfg.name} do not answer",
                   file=sys.stderr)
             return 2
         try:
-            reply = node.request("executor", args.name, msg, timeout=10.0)
+            if args.name == "run":
+                return _run(node, msg, args.speed)
+            process = keys.LAUNCHER if args.name == "configure" else "executor"
+            reply = node.request(process, args.name, msg, timeout=10.0)
         except RequestFailed as exc:
             e = exc.error
             print(f"snapcnc ctl: {args.name}: {e.message} [{e.code}]", file=sys.stderr)
             return 1
     print(json.dumps(reply.data, indent=1))
     return 0
+
+
+def _run(node: Node, program: str, speed: float) -> int:
+    """Load ``program`` from where the machine stands and print its job report."""
+    reports: queue.Queue = queue.Queue()
+    job = int(time.time() * 1000) % 2**31
+
+    def on_event(sample) -> None:
+        msg = messages.decode(sample.payload.to_bytes(), (JobReport, Event))
+        if msg.job == job and (isinstance(msg, JobReport) or msg.kind == "error"):
+            reports.put(msg)
+    node.subscribe(keys.events_any(node.machine), on_event)
+    node.request("interpreter", "load", LoadProgram(job, Path(program).name, speed=speed,
+                                                    origin=None,
+                                                    path=str(Path(program).resolve())))
+    msg = reports.get(timeout=3600)  # the report, or the first error of the job
+    if isinstance(msg, Event):
+        print(f"snapcnc ctl: run: {msg.message}", file=sys.stderr)
+        return 1
+    print(json.dumps(messages.to_obj(msg), indent=1))
+    return 0 if msg.completed else 1

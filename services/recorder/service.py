@@ -35,7 +35,7 @@ def metadata(node: Node) -> dict[str, dict[str, str]]:
     cfg = node.cfg
     return {"snapcnc": {"version": software_version(), "protocol": f"v{VERSION}",
                         "machine": node.machine, "mcap": mcap.__version__},
-            "machine_config": {"source": cfg.source, "data": json.dumps(cfg.data)}}
+            "machine_config": {"source": cfg.source, "data": json.dumps(cfg.public())}}
 
 
 def start(node: Node) -> Callable[[], None]:
