@@ -4,11 +4,12 @@ limits as a program (the motion math is :mod:`motion.jog`).
 A jog from rest is a job of the executor's own (id ``JOG_BASE`` + n, from where the
 machine stands) whose trajectory is one line; it ends, and the state returns to IDLE,
 when the motion is at rest with no continuous jog held.  A jog command during a jog
-re-plans from ``PLAN_GUARD`` s of path time past what has been produced, outside the
-lock (the producer goes on meanwhile), and replaces the trajectory from there if
+re-plans from ``PLAN_GUARD`` s of path time past what has been produced (twice that on
+each retry), outside the lock (the producer goes on meanwhile), and replaces the trajectory from there if
 production has not reached that time yet (else it plans again from later).  What the
 machine does differently starts once the frames in flight have run: a jog runs with
-``JOG_LINK_FRAMES`` link frames beyond the ring, so that is ≈ 100 ms.
+``JOG_LINK_FRAMES`` link frames beyond the ring (≈ 100 ms at real time), so a jog
+change reaches the machine ≈ 130 ms after the command (``benchmarks.control``).
 """
 from __future__ import annotations
 
@@ -31,7 +32,8 @@ if TYPE_CHECKING:
     from services.executor.service import Executor, Job
 
 JOG_BASE = 2**31  # job ids from here on are the executor's jogs; programs use those below
-PLAN_GUARD = 0.1  # s: a re-plan starts this far past production (the time to plan it)
+PLAN_GUARD = 0.03  # s: a re-plan starts this far past production (the time to plan it;
+# doubled on each retry when production got there first)
 JOG_LINK_FRAMES = 2  # frames in flight beyond the ring while jogging: the reaction time
 ATTEMPTS = 8
 
@@ -61,7 +63,7 @@ class Jogger:
 
     def _command(self, msg: Jog, speed: float) -> Reply:
         ex = self.ex
-        for _ in range(ATTEMPTS):
+        for attempt in range(ATTEMPTS):
             with ex.cv:
                 control.check("jog", ex.state)
                 job = ex.job
@@ -72,7 +74,7 @@ class Jogger:
                 if not active:
                     begin = self._from_rest(msg, speed)
                 elif not job.closing:
-                    plan = self._snapshot(job, msg)
+                    plan = self._snapshot(job, msg, PLAN_GUARD * 2 ** attempt)
             if not active:
                 if isinstance(begin, Reply):
                     return begin  # nothing to move
@@ -171,11 +173,11 @@ class Jogger:
 
         return start, prepare, target, flags
 
-    def _snapshot(self, job: "Job", msg: Jog):
+    def _snapshot(self, job: "Job", msg: Jog, guard: float):
         """What a re-plan starts from (lock held): its time, the position then, the moves
         under way, the new target and flags."""
         st = job.stepper
-        t = st.next_period * st.period + PLAN_GUARD
+        t = st.next_period * st.period + guard
         traj = st.trajectory
         here = traj.position_at(t)
         going = traj.position_at(max(t, traj.end_time))
