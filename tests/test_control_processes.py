@@ -259,7 +259,7 @@ def test_fuzzing_every_command_with_malformed_payloads_kills_nothing(machine):
     (never silence, never an ok), and every process still alive and working after."""
     node, got, status, up = machine
     seen = 0
-    for process in keys.PROCESSES:
+    for process in (*keys.PROCESSES, keys.LAUNCHER):
         for name in _commands_of(node, process):
             for payload in MALFORMED:
                 replies = list(node.session.get(keys.command(CFG.name, process, name),

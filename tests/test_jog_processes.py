@@ -141,6 +141,26 @@ def test_jog_refusals_and_stop_in_manual(machine):
     rep = _jog_report(got, up)
     assert rep.completed and rep.violations == [] and rep.final_position[0] < 0
     assert _wait_state(status, "idle")
+    # no jog while a program waits for start, nor in ESTOP (until reset)
+    node.request("interpreter", "load", LoadProgram(43, "x.ngc", "G0 X3\n", start=False))
+    _wait_state(status, "idle")
+    deadline = time.monotonic() + 10
+    while _cmd(node, "motion")["job"] != 43:
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    with pytest.raises(RequestFailed, match="jog: program job 43 is loaded") as exc:
+        _cmd(node, "jog", Jog("increment", "x", distance=1.0))
+    assert exc.value.error.state == "idle"
+    _cmd(node, "stop")
+    _report(got, 43, up)
+    _cmd(node, "estop")
+    with pytest.raises(RequestFailed, match="jog is refused in state ESTOP"):
+        _cmd(node, "jog", Jog("increment", "x", distance=1.0))
+    _cmd(node, "reset")
+    r = _cmd(node, "jog", Jog("increment", "x", distance=1.0))
+    assert r["state"] == "manual"
+    # (program 43 had the default origin, machine zero: the carriage was placed there)
+    _clean(_jog_report(got, up, rep.job), [1.0, 0.0, 0.0])
 
 
 def test_a_configuration_sent_at_runtime_restarts_every_process_with_it(machine):
