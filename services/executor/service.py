@@ -679,8 +679,11 @@ class Executor:
                                "here": self.here.tolist(), "jog": dict(self.jogger.flags)}
         if job is not None:
             done = min(self.tx.consumed, len(job.frame_ends)) - 1
-            period = job.frame_ends[max(done, 0)]
+            # a finished job: where it ended (every frame ran), not the last credit's
+            period = job.frame_ends[-1] if job.finished.is_set() else job.frame_ends[max(done, 0)]
             row = job.stepper.state_at(period)
+            if job.finished.is_set():  # at rest where the machine's steps ended
+                row = np.concatenate(([period, job.stepper.tau], self.here, np.zeros(12)))
             out.update(period=int(period), t=period * job.period, path_time=float(row[1]),
                        rate=float(job.stepper.clock.at(np.array([period * job.period]))[1, 0]),
                        **{n: row[2 + 3 * i:5 + 3 * i].tolist() for i, n in
@@ -701,7 +704,8 @@ class Executor:
                 snap = self.snapshot()
                 st = job.stepper
                 line = job.line_at(snap["path_time"])
-                in_flight = self.tx.sent - self.tx.consumed
+                in_flight = 0 if job.finished.is_set() else max(0, self.tx.sent
+                                                                 - self.tx.consumed)
                 health = {p: self.node.alive(p) for p in alive if p != "executor"}
             self.status_pub.put(messages.encode(Status(
                 self.node.machine, job.start.job, self.state, line, snap["path_time"],

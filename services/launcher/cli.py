@@ -94,6 +94,21 @@ def _parser() -> argparse.ArgumentParser:
                     help="start only these processes (the others run on another host, "
                     "joined through a router: bus.mode = \"client\"); one of "
                     + ", ".join(keys.PROCESSES))
+    tui = sub.add_parser("tui", help="operate the machine from a terminal UI",
+                         description="The terminal UI (Textual). With no --connect it starts "
+                         "the machine's processes here (as `snapcnc up` does) and connects "
+                         "to them; with --connect it attaches to a machine already on the "
+                         "bus; with --replay it shows a recording as a live machine.")
+    tui.add_argument("--connect", metavar="ENDPOINT", help="attach to a running machine")
+    tui.add_argument("--machine", metavar="NAME", help="the machine's name on the bus "
+                     "(with --connect or --replay; default: the machine file's)")
+    tui.add_argument("--config", metavar="FILE", help="machine TOML (the embedded machine's, "
+                     "or a remote one's [bus] access)")
+    tui.add_argument("--endpoint", help="the embedded machine's endpoint (default: "
+                     f"${ENDPOINT_ENV} or bus.endpoint)")
+    tui.add_argument("--program", metavar="FILE", help="open this G-code file")
+    tui.add_argument("--replay", metavar="FILE.mcap", help="show a recording through "
+                     "`snapcnc replay` as a live machine")
     rt = sub.add_parser("router", help="a zenoh router joining processes on several hosts",
                         description="Run a zenoh router (a Python process in router mode) "
                         "until Ctrl-C; hosts whose machine file says bus.mode = \"client\" "
@@ -238,6 +253,43 @@ def _process_list(text: str) -> list[str]:
     return names
 
 
+def cmd_tui(args: argparse.Namespace) -> int:
+    """Start the machine (or a replay) unless told to connect, then run the UI."""
+    import subprocess
+    from dataclasses import replace
+
+    from protocol.bus import resolve_endpoint
+    from services.launcher.supervisor import Supervisor
+    from tui.app import SnapApp
+    cfg = load_machine(args.config)
+    if args.machine:
+        cfg = replace(cfg, data=dict(cfg.data, machine=dict(cfg.data["machine"],
+                                                             name=args.machine)))
+    if args.connect:
+        SnapApp(cfg, args.connect, program=args.program, source="remote").run()
+        return 0
+    if args.replay:
+        from services.recorder.mcapio import read
+        meta, _ = read(args.replay)
+        name = args.machine or meta.get("snapcnc", {}).get("machine", "sim")
+        cfg = replace(cfg, data=dict(cfg.data, machine=dict(cfg.data["machine"], name=name)))
+        endpoint = free_endpoint()
+        replayer = subprocess.Popen(
+            [sys.executable, "-m", "services.launcher", "replay", args.replay, "--endpoint",
+             endpoint, "--machine", name, "--wait", "30"], stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            SnapApp(cfg, endpoint, source=f"replay of {Path(args.replay).name}").run()
+        finally:
+            replayer.terminate()
+            replayer.wait(10)
+        return 0
+    endpoint = resolve_endpoint(args.endpoint, cfg)
+    with Supervisor(cfg, endpoint, args.config):
+        SnapApp(cfg, endpoint, program=args.program, source="embedded").run()
+    return 0
+
+
 def cmd_router(args: argparse.Namespace) -> int:
     from services.launcher.router import run_router
     return run_router(load_machine(args.machine), args.listen)
@@ -298,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
                     "check": offline.cmd_check, "profile": offline.cmd_profile,
                     "plan": offline.cmd_plan, "spectrum": offline.cmd_spectrum,
                     "recover": recordings.cmd_recover, "replay": recordings.cmd_replay,
-                    "report": recordings.cmd_report, "ctl": operate.cmd_ctl, "router": cmd_router}
+                    "report": recordings.cmd_report, "ctl": operate.cmd_ctl, "router": cmd_router, "tui": cmd_tui}
         return commands[args.command](args)
     except ConfigError as exc:
         print(f"snapcnc {args.command}: {exc}", file=sys.stderr)

@@ -1,0 +1,156 @@
+"""The terminal UI (Textual ``run_test`` + ``Pilot``) against live processes on a loopback
+bus: open a program through the file picker, start, hold, resume, stop, e-stop, reset,
+jog, a refused command's reason, a killed process in the health panel.  Every assertion
+reads what is on screen (the widgets' text)."""
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import time
+
+import pytest
+
+from protocol.config import parse_machine
+from tests.conftest import EXAMPLES, pid_of, processes_using
+from tests.test_processes import _start
+from tui.app import SnapApp
+
+pytestmark = pytest.mark.integration
+SIZE = (160, 48)
+
+
+@pytest.fixture
+def up(endpoint):
+    proc = _start(["services.launcher", "up"], endpoint)
+    assert "snapcnc up:" in proc.stdout.readline()
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=20)
+        assert processes_using(endpoint) == []
+
+
+def text(app, selector: str) -> str:
+    w = app.query_one(selector)
+    if selector == "#log":
+        return "\n".join(str(line.text) for line in w.lines)
+    return str(w.content)
+
+
+async def until(pilot, app, selector: str, needle: str, timeout: float = 20.0) -> str:
+    deadline = time.monotonic() + timeout
+    while needle not in (shown := text(app, selector)):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{needle!r} not on screen in {selector}:\n{shown}")
+        await pilot.pause(0.05)
+    return shown
+
+
+def mach(app) -> list[float]:
+    """The DRO's machine position, as shown."""
+    row = next(r for r in text(app, "#dro").splitlines() if r.startswith("mach"))
+    return [float(v) for v in row.split()[1:]]
+
+
+def run(scenario):
+    asyncio.run(scenario())
+
+
+def test_open_start_hold_resume_to_the_end(up, endpoint, tmp_path):
+    prog = tmp_path / "line.ngc"
+    prog.write_text("G21 G90\nG1 X80 F3000\nG1 Y20\nG0 X0 Y0\nM30\n")
+
+    async def scenario():
+        app = SnapApp(parse_machine(), endpoint, root=str(tmp_path))
+        async with app.run_test(size=SIZE) as pilot:
+            await until(pilot, app, "#health", "hardware_sim alive")
+            await pilot.press("o")
+            await pilot.pause(0.5)
+            await pilot.press("down", "enter")  # the picker: the one file, chosen
+            await until(pilot, app, "#source", "line.ngc: line 0 of 5")
+            await pilot.press("r")
+            await until(pilot, app, "#dro", "STATE AUTO")
+            await until(pilot, app, "#source", ">    2  G1 X80 F3000")  # highlighted
+            await pilot.press("space")
+            held = await until(pilot, app, "#dro", "STATE HOLD")
+            await until(pilot, app, "#dro", "rate   0.0 %")
+            assert "executor: AUTO -> HOLD: operator hold" in text(app, "#log")
+            x, y, _ = mach(app)  # held mid-move, on the programmed path
+            assert (0 < x < 80 and y == 0) or (x == 80 and 0 < y < 20), held
+            await pilot.press("space")
+            await until(pilot, app, "#dro", "STATE AUTO")
+            log = await until(pilot, app, "#log", "completed: x=0.0000 y=0.0000 z=0.0000")
+            assert "HOLD -> AUTO: operator resume" in log
+            await until(pilot, app, "#dro", "STATE IDLE")
+            assert mach(app) == [0.0, 0.0, 0.0]
+            assert ">    4  G0 X0 Y0" in text(app, "#source")  # the last move's line
+    run(scenario)
+
+
+def test_stop_estop_reset_and_a_refusal_with_its_reason(up, endpoint):
+    async def scenario():
+        app = SnapApp(parse_machine(), endpoint, program=str(EXAMPLES / "zigzag.ngc"))
+        async with app.run_test(size=SIZE) as pilot:
+            await until(pilot, app, "#health", "hardware_sim alive")
+            await pilot.press("space")  # hold in IDLE: the machine refuses, saying why
+            await until(pilot, app, "#log", "hold refused: hold is refused in state IDLE "
+                                            "(allowed in AUTO)")
+            await pilot.press("r")
+            await until(pilot, app, "#dro", "STATE AUTO")
+            await pilot.press("t")
+            await until(pilot, app, "#log", "FAILED")
+            assert "stopped by the operator" in text(app, "#log")
+            await until(pilot, app, "#dro", "STATE IDLE")
+            await pilot.press("r")
+            await until(pilot, app, "#dro", "STATE AUTO")
+            await pilot.press("e")
+            await until(pilot, app, "#dro", "STATE ESTOP")
+            assert "e-stop" in text(app, "#log")
+            await pilot.press("r")  # start is refused while the e-stop is latched
+            await until(pilot, app, "#log", "refused")
+            await pilot.press("R")
+            await until(pilot, app, "#dro", "STATE IDLE")
+            await until(pilot, app, "#log", "ESTOP -> IDLE")
+    run(scenario)
+
+
+def test_jog_continuous_toggle_and_increments(up, endpoint):
+    async def scenario():
+        app = SnapApp(parse_machine(), endpoint)
+        async with app.run_test(size=SIZE) as pilot:
+            await until(pilot, app, "#health", "hardware_sim alive")
+            await pilot.press("right")  # X+ held (a terminal cannot report the release)
+            await until(pilot, app, "#jog", "held: X+")
+            await until(pilot, app, "#dro", "STATE MANUAL")
+            await pilot.pause(0.5)
+            await pilot.press("right")  # again: released
+            await until(pilot, app, "#jog", "held: none")
+            await until(pilot, app, "#dro", "STATE IDLE")
+            x = mach(app)[0]
+            assert x > 1.0 and mach(app)[1:] == [0.0, 0.0]
+            await pilot.press("i", "up", "up")  # increments of 1 mm on Y
+            assert "increment 1 mm" in text(app, "#jog")
+            deadline = time.monotonic() + 20
+            while mach(app) != [x, 2.0, 0.0] or "STATE IDLE" not in text(app, "#dro"):
+                assert time.monotonic() < deadline, text(app, "#dro")
+                await pilot.pause(0.05)
+    run(scenario)
+
+
+def test_a_killed_process_shows_and_disables_motion(up, endpoint):
+    async def scenario():
+        app = SnapApp(parse_machine(), endpoint, program=str(EXAMPLES / "square.ngc"))
+        async with app.run_test(size=SIZE) as pilot:
+            await until(pilot, app, "#health", "hardware_sim alive")
+            os.kill(pid_of(endpoint, "services.planner", up), signal.SIGKILL)
+            await until(pilot, app, "#health", "planner      LOST")
+            # `snapcnc up` stops the rest when one dies: the machine goes too
+            await until(pilot, app, "#health", "hardware_sim LOST")
+            await until(pilot, app, "#log", "machine LOST: motion commands disabled")
+            assert app.query_one("#b-start").disabled
+            await pilot.press("r")
+            await until(pilot, app, "#log", "start: no machine")
+    run(scenario)

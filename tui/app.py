@@ -1,0 +1,311 @@
+"""``snapcnc tui``: operate a machine from the terminal (Textual), over the same zenoh
+interface scripts use.
+
+The screen: program source with the current line and progress, the DRO, the XY
+toolpath, jog, health, messages, buttons and a footer of keys.  Telemetry is sampled
+at ``REFRESH_HZ`` from the link's latest status (a slow terminal drops telemetry, never
+commands); events, the programmed path and command replies arrive as messages posted
+from zenoh's threads (``post_message`` is thread-safe).  Motion commands are disabled
+while the executor or the machine is not alive.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path as FilePath
+from typing import Any, Iterable
+
+import numpy as np
+from textual import on
+from textual.app import App, ComposeResult, SystemCommand
+from textual.binding import Binding
+from textual.containers import Horizontal, Vertical
+from textual.message import Message
+from textual.screen import ModalScreen, Screen
+from textual.widgets import Button, DirectoryTree, Footer, Header, RichLog, Static
+
+from protocol.config import MachineConfig
+from protocol.messages import Event, FeedOverride, JobReport, Jog, LoadProgram
+from tui.link import MachineLink, Path, Reply
+from tui.panels import JOG_STEPS, Dro, Health, JogPanel, SourceView
+from tui.toolpath import Toolpath
+
+REFRESH_HZ = 25.0
+MOTION = ("start", "hold", "resume", "stop", "feed", "jog")  # disabled without a machine
+JOG_KEYS = {"right": ("x", 1), "left": ("x", -1), "up": ("y", 1), "down": ("y", -1),
+            "pageup": ("z", 1), "pagedown": ("z", -1)}
+
+
+class Bus(Message):
+    """Something from the bus (an event, a job report, a path block, a command reply)."""
+
+    def __init__(self, item: Any) -> None:
+        super().__init__()
+        self.item = item
+
+
+class OpenProgram(ModalScreen[str | None]):
+    """A file picker for G-code."""
+
+    BINDINGS = [Binding("escape", "dismiss(None)", "cancel")]
+
+    def __init__(self, root: str) -> None:
+        super().__init__()
+        self.root = root
+
+    def compose(self) -> ComposeResult:
+        with Vertical(id="picker"):
+            yield Static("Open a program (Enter on a file, Esc to cancel)")
+            yield DirectoryTree(self.root, id="tree")
+
+    @on(DirectoryTree.FileSelected)
+    def chosen(self, event: DirectoryTree.FileSelected) -> None:
+        self.dismiss(str(event.path))
+
+
+class SnapApp(App):
+    """The operator's terminal."""
+
+    TITLE = "snapcnc"
+    CSS = """
+    #left { width: 3fr; }
+    #right { width: 2fr; }
+    #source { height: 11; border: round $primary; }
+    #dro { height: 11; border: round $primary; }
+    #path { border: round $primary; }
+    #jog { height: 4; border: round $primary; }
+    #health { height: 9; border: round $primary; }
+    #log { height: 1fr; border: round $primary; }
+    #buttons { height: 3; }
+    #buttons Button { min-width: 8; margin: 0 1 0 0; }
+    #picker { width: 80%; height: 80%; background: $panel; border: thick $primary; }
+    """
+    BINDINGS = [
+        Binding("o", "open", "open"), Binding("r", "start", "start"),
+        Binding("space", "hold_resume", "hold/resume", priority=True), Binding("t", "stop", "stop"),
+        Binding("e", "estop", "E-STOP", priority=True), Binding("R", "reset", "reset"),
+        Binding("plus", "feed(10)", "feed+"), Binding("minus", "feed(-10)", "feed-"),
+        Binding("i", "jog_mode", "jog mode"), Binding("left_square_bracket", "jog_step(-1)",
+                                                      "step-", show=False),
+        Binding("right_square_bracket", "jog_step(1)", "step+", show=False),
+        Binding("z", "zero_work", "zero work", show=False), Binding("q", "quit", "quit"),
+        *[Binding(k, f"jog('{k}')", f"jog {a}{'+' if d > 0 else '-'}", show=False)
+          for k, (a, d) in JOG_KEYS.items()],
+    ]
+
+    def __init__(self, cfg: MachineConfig, endpoint: str, *, program: str | None = None,
+                 source: str = "machine", root: str = ".") -> None:
+        super().__init__()
+        self.cfg, self.endpoint, self.source, self.root = cfg, endpoint, source, root
+        self.link: MachineLink | None = None
+        self.program: tuple[str, str] | None = None  # (path, text)
+        self.initial = program
+        self.job: int | None = None  # the job of the program loaded from here
+        self.started_at: float | None = None
+        self.refreshes = 0  # screen updates (the benchmark's)
+        self.connected = False
+
+    # ---- layout -----------------------------------------------------------------------
+    def compose(self) -> ComposeResult:
+        yield Header(show_clock=True)
+        with Horizontal():
+            with Vertical(id="left"):
+                yield SourceView(id="source")
+                yield Toolpath(id="path")
+                with Horizontal(id="buttons"):
+                    for name, label in [("start", "Start r"), ("hold", "Hold ␣"),
+                                        ("resume", "Resume ␣"), ("stop", "Stop t"),
+                                        ("estop", "E-STOP e"), ("reset", "Reset R")]:
+                        yield Button(label, id=f"b-{name}",
+                                     variant="error" if name == "estop" else "default")
+            with Vertical(id="right"):
+                yield Dro(id="dro")
+                yield JogPanel(id="jog")
+                yield Health(id="health")
+                log = RichLog(id="log", wrap=True, max_lines=500, markup=True)
+                log.can_focus = False  # the arrows jog
+                yield log
+        yield Footer()
+
+    def on_mount(self) -> None:
+        self.link = MachineLink(self.cfg, self.endpoint, lambda item: self.post_message(
+            Bus(item))).__enter__()
+        self.panel(JogPanel).show()
+        self.say(f"connecting to {self.source} {self.cfg.name} on {self.endpoint}")
+        self.run_worker(self.link.learn_config, thread=True)
+        if self.initial:
+            self.load_file(self.initial)
+
+    def on_ready(self) -> None:
+        """The screen is up: sample the telemetry from now on."""
+        self.set_interval(1.0 / REFRESH_HZ, self.tick)
+
+    def on_unmount(self) -> None:
+        if self.link is not None:
+            self.link.__exit__(None, None, None)
+
+    def panel(self, selector, kind=None):
+        """A widget of the main screen (a picker may be on top: ``query_one`` would look
+        there)."""
+        main = self.screen_stack[0]
+        return main.query_one(selector) if kind is None else main.query_one(selector, kind)
+
+    # ---- the periodic refresh ---------------------------------------------------------
+    def tick(self) -> None:
+        link = self.link
+        alive = link.alive()
+        connected = alive["executor"] and alive["hardware_sim"]
+        if connected != self.connected:
+            self.connected = connected
+            self.say("machine connected" if connected else
+                     "[b red]machine LOST: motion commands disabled[/]")
+            for name in ("start", "hold", "resume", "stop"):
+                self.panel(f"#b-{name}", Button).disabled = not connected
+        s = link.status
+        self.panel(Dro).show(s, connected)
+        self.panel(Health).show(self.endpoint, alive, self.source)
+        if s is not None:
+            self.panel(Toolpath).move_to(np.asarray(s.position), link.measured)
+            if self.program is not None and (self.job is None or s.job == self.job):
+                elapsed = None if self.started_at is None else s.t
+                remaining = None if self.started_at is None else max(0.0, s.duration - s.t)
+                self.panel(SourceView).show(s.line, elapsed, remaining)
+        self.refreshes += 1
+
+    # ---- messages from the bus --------------------------------------------------------
+    @on(Bus)
+    def from_bus(self, message: Bus) -> None:
+        item = message.item
+        if isinstance(item, Reply):
+            if item.error is not None:
+                self.say(f"[b red]{item.name} refused:[/] {item.error}")
+                self.notify(f"{item.name}: {item.error}", severity="error")
+            elif item.name in ("jog",) and item.data:
+                self.panel(JogPanel).held = {k: v for k, v in item.data["held"].items()}
+                self.panel(JogPanel).show()
+        elif isinstance(item, Path):
+            tp = self.panel(Toolpath)
+            if item.block is None:
+                tp.clear_path()
+            else:
+                tp.add_block(item.block)
+        elif isinstance(item, JobReport):
+            where = " ".join(f"{a}={v:.4f}" for a, v in zip("xyz", item.final_position))
+            self.say(f"job {item.job} {'completed' if item.completed else 'FAILED'}: "
+                     f"{where}" + (f" ({item.error})" if item.error else ""))
+            if item.job >= 2**31:
+                self.panel(JogPanel).held = {}
+                self.panel(JogPanel).show()
+        elif isinstance(item, Event):
+            self.event(item)
+
+    def event(self, e: Event) -> None:
+        if e.kind in ("state", "error", "warning", "message", "estop", "hard_limit",
+                      "underrun", "fault", "program", "configured", "replay_end", "pause"):
+            line = f" line {e.line}" if e.line else ""
+            color = "red" if e.kind in ("error", "estop", "hard_limit", "underrun",
+                                        "fault") else "cyan" if e.kind == "message" else ""
+            text = f"{e.process}{line}: {e.message}"
+            self.say(f"[{color}]{text}[/]" if color else text)
+
+    def say(self, markup: str) -> None:
+        self.panel(RichLog).write(f"{time.strftime('%H:%M:%S')} {markup}")
+
+    # ---- actions ------------------------------------------------------------------------
+    def command(self, name: str, msg: Any = None, process: str = "executor") -> None:
+        if name in MOTION and not self.connected:
+            self.say(f"[b red]{name}: no machine (motion commands are disabled)[/]")
+            return
+        self.link.send(process, name, msg)
+
+    def action_open(self) -> None:
+        self.push_screen(OpenProgram(self.root), lambda p: p and self.load_file(p))
+
+    def load_file(self, path: str) -> None:
+        try:
+            text = FilePath(path).read_text(encoding="utf-8")
+        except OSError as exc:
+            self.say(f"[b red]cannot open {path}: {exc.strerror}[/]")
+            return
+        self.program, self.job, self.started_at = (path, text), None, None
+        self.panel(SourceView).set_program(FilePath(path).name, text)
+        self.say(f"opened {path} ({len(text.splitlines())} lines): r starts it")
+
+    def action_start(self) -> None:
+        s = self.link.status
+        if s is not None and s.state == "idle" and self.job is not None and s.job == self.job \
+                and s.t == 0 and self.started_at is None:
+            self.command("start")  # loaded with start false: waiting
+            return
+        if self.program is None:
+            self.say("[b red]start: open a program first (o)[/]")
+            return
+        if not self.connected:
+            self.command("start")
+            return
+        path, text = self.program
+        self.job = int(time.time() * 1000) % 2**31
+        self.started_at = time.monotonic()
+        self.link.send("interpreter", "load", LoadProgram(
+            self.job, FilePath(path).name, text, origin=None, validate=True))
+
+    def action_hold_resume(self) -> None:
+        s = self.link.status
+        self.command("resume" if s is not None and s.state == "hold" else "hold")
+
+    def action_stop(self) -> None:
+        self.command("stop")
+
+    def action_estop(self) -> None:
+        self.link.send("executor", "estop")  # always: even with the link in doubt
+
+    def action_reset(self) -> None:
+        self.link.send("executor", "reset")
+
+    def action_feed(self, step: int) -> None:
+        s = self.link.status
+        now = s.feed if s is not None else 1.0
+        self.command("feed", FeedOverride(min(2.0, max(0.0, round(now * 100 + step) / 100))))
+
+    def action_jog(self, key: str) -> None:
+        axis, d = JOG_KEYS[key]
+        jp = self.panel(JogPanel)
+        if jp.incremental:
+            self.command("jog", Jog("increment", axis, distance=d * jp.step))
+            return
+        same = jp.held.get(axis) == d  # a terminal cannot report a key release: toggle
+        self.command("jog", Jog("continuous", axis, 0 if same else d))
+
+    def action_jog_mode(self) -> None:
+        jp = self.panel(JogPanel)
+        jp.incremental = not jp.incremental
+        jp.show()
+
+    def action_jog_step(self, d: int) -> None:
+        jp = self.panel(JogPanel)
+        jp.step_index = min(len(JOG_STEPS) - 1, max(0, jp.step_index + d))
+        jp.show()
+
+    def action_zero_work(self) -> None:
+        s = self.link.status
+        if s is not None:
+            self.panel(Dro).work_origin = np.asarray(s.position, float)
+
+    @on(Button.Pressed)
+    def pressed(self, event: Button.Pressed) -> None:
+        name = event.button.id.removeprefix("b-")
+        {"start": self.action_start, "estop": self.action_estop,
+         "reset": self.action_reset, "stop": self.action_stop}.get(
+            name, lambda: self.command(name))()
+
+    def get_system_commands(self, screen: Screen) -> Iterable[SystemCommand]:
+        yield from super().get_system_commands(screen)
+        for title, help_, cb in [
+                ("Open program", "pick a G-code file", self.action_open),
+                ("Start", "load the program and run it from where the machine stands",
+                 self.action_start),
+                ("Hold / resume", "decelerate on the path / continue", self.action_hold_resume),
+                ("Stop", "controlled stop, the rest dropped", self.action_stop),
+                ("E-stop", "stop step output now", self.action_estop),
+                ("Reset", "clear ESTOP / FAULT", self.action_reset),
+                ("Zero work position", "work = machine − here", self.action_zero_work)]:
+            yield SystemCommand(title, help_, cb)
