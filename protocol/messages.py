@@ -217,9 +217,10 @@ class Status:
     """Executor telemetry at 50 Hz (may drop; latest wins): the machine state, and the
     motion the machine runs now (not what is being computed ahead of it): path time
     ``t``, position and its derivatives per axis, the operator's feed override and the
-    path clock's rate, step frames in flight, and which processes are alive."""
+    path clock's rate, step frames in flight, and which processes are alive.  ``job`` is
+    None until the executor has run one (the machine at rest where it stands)."""
     machine: str
-    job: int
+    job: Optional[int]
     state: str  # idle | auto | hold | manual | estop | fault
     line: int
     t: float
@@ -235,6 +236,7 @@ class Status:
     frames_in_flight: int = 0
     health: dict[str, bool] = field(default_factory=dict)
     machine_time: float = 0.0  # s of machine clock the machine has run
+    duration_final: bool = False  # the whole program is known: ``duration`` is its end
 
 
 @message("cut")

@@ -19,6 +19,7 @@ from textual import on
 from textual.app import App, ComposeResult, SystemCommand
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
+from textual.css.query import NoMatches
 from textual.message import Message
 from textual.screen import ModalScreen, Screen
 from textual.widgets import Button, DirectoryTree, Footer, Header, RichLog, Static
@@ -151,6 +152,12 @@ class SnapApp(App):
 
     # ---- the periodic refresh ---------------------------------------------------------
     def tick(self) -> None:
+        try:
+            self._tick()
+        except NoMatches:
+            pass  # the screen is being taken down (quitting)
+
+    def _tick(self) -> None:
         link = self.link
         alive = link.alive()
         connected = alive["executor"] and alive["hardware_sim"]
@@ -165,10 +172,9 @@ class SnapApp(App):
         self.panel(Health).show(self.endpoint, alive, self.source)
         if s is not None:
             self.panel(Toolpath).move_to(np.asarray(s.position), link.measured)
-            if self.program is not None and (self.job is None or s.job == self.job):
-                elapsed = None if self.started_at is None else s.t
-                remaining = None if self.started_at is None else max(0.0, s.duration - s.t)
-                self.panel(SourceView).show(s.line, elapsed, remaining)
+            if self.program is not None and self.job is not None and s.job == self.job:
+                self.panel(SourceView).show(s.line, s.t, max(0.0, s.duration - s.t),
+                                            s.duration_final)
         self.refreshes += 1
 
     # ---- messages from the bus --------------------------------------------------------

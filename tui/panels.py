@@ -27,16 +27,21 @@ class SourceView(Static):
 
     def set_program(self, name: str, text: str) -> None:
         self.name_, self.lines, self.current = name, text.splitlines(), 0
-        self.show(0, None, None)
+        self.show(0)
 
-    def show(self, line: int, elapsed: float | None, remaining: float | None) -> None:
+    def show(self, line: int, elapsed: float | None = None, ahead: float | None = None,
+             final: bool = False) -> None:
+        """``ahead``: path time left of what the executor knows; the remaining time once
+        ``final`` (the whole program is known), else only how far it is planned."""
         self.current = line
         if not self.lines:
             return
         out = Text()
-        timing = "" if elapsed is None else f"  elapsed {elapsed:.1f} s" + (
-            "" if remaining is None else f", remaining {remaining:.1f} s")
-        out.append(f"{self.name_}: line {line} of {len(self.lines)}{timing}\n", "bold")
+        share = f" ({100 * line / len(self.lines):.0f} %)" if line else ""
+        timing = "" if elapsed is None else f"  elapsed {elapsed:.1f} s, " + (
+            f"remaining {ahead:.1f} s" if final else f"planned {ahead:.1f} s ahead")
+        out.append(f"{self.name_}: line {line} of {len(self.lines)}{share}{timing}\n",
+                   "bold")
         lo = max(0, min(line - 1 - self.WINDOW // 2, len(self.lines) - self.WINDOW))
         for i in range(lo, min(len(self.lines), lo + self.WINDOW)):
             mark = i + 1 == line

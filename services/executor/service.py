@@ -56,6 +56,7 @@ LOOKAHEAD = 2.0  # s of path time the receiver may get ahead of production
 MAX_OVERRIDE = 2.0
 CAP_EVERY = 0.064  # s: how often the override cap above 100 % is recomputed
 HISTORY_ROWS = 2000  # position_log: 2 s of the status history (a row per ms)
+RESET_WAIT = 3.0  # s a reset waits for the stopped job to end before it is refused
 CUT_MARGIN = 0.032  # s of wall time a cut leaves in the machine's ring: the time the
 # executor has to fit the ramp and send the first new frame
 
@@ -622,9 +623,11 @@ class Executor:
         no_payload("reset", payload)
         with self.cv:
             control.check("reset", self.state)
-            if self.job is not None and not self.job.finished.is_set():
-                raise ProtocolError("refused", "reset: the job is still ending",
-                                    state=self.state)
+            job = self.job
+        if job is not None and not job.finished.wait(RESET_WAIT):  # (an e-stop's job ends
+            # once the machine has said where it stopped: a moment)
+            raise ProtocolError("refused", "reset: the job is still ending",
+                                state=self.state)
         reply = self.node.request("hardware_sim", "reset", timeout=2.0)
         with self.cv:
             self.set_state(IDLE, "reset")
@@ -691,28 +694,32 @@ class Executor:
         return out
 
     def publish_status(self) -> None:
-        alive = keys.PROCESSES
         next_at = time.monotonic()
         while True:  # on a fixed grid: the rate does not sag with the work per sample
             next_at = max(next_at + 1.0 / STATUS_HZ, time.monotonic() - 1.0 / STATUS_HZ)
             if self.node.stopping.wait(max(0.0, next_at - time.monotonic())):
                 return
             with self.cv:
-                job = self.job
-                if job is None:
-                    continue
-                snap = self.snapshot()
-                st = job.stepper
-                line = job.line_at(snap["path_time"])
-                in_flight = 0 if job.finished.is_set() else max(0, self.tx.sent
-                                                                 - self.tx.consumed)
-                health = {p: self.node.alive(p) for p in alive if p != "executor"}
-            self.status_pub.put(messages.encode(Status(
-                self.node.machine, job.start.job, self.state, line, snap["path_time"],
-                st.trajectory.end_time, snap["position"], snap["velocity"], job.frames,
-                acceleration=snap["acceleration"], jerk=snap["jerk"], snap=snap["snap"],
-                feed=self.feed, rate=snap["rate"], frames_in_flight=in_flight,
-                health=health, machine_time=snap["t"])))
+                status = self.status()
+            self.status_pub.put(messages.encode(status))
+
+    def status(self) -> Status:
+        """The telemetry sample (cv held); before any job: at rest where it stands."""
+        job = self.job
+        health = {p: self.node.alive(p) for p in keys.PROCESSES if p != "executor"}
+        if job is None:
+            zero = [0.0, 0.0, 0.0]
+            return Status(self.node.machine, None, self.state, 0, 0.0, 0.0,
+                          self.here.tolist(), zero, 0, feed=self.feed, health=health)
+        snap = self.snapshot()
+        in_flight = 0 if job.finished.is_set() else max(0, self.tx.sent - self.tx.consumed)
+        return Status(
+            self.node.machine, job.start.job, self.state, job.line_at(snap["path_time"]),
+            snap["path_time"], job.stepper.trajectory.end_time, snap["position"],
+            snap["velocity"], job.frames, acceleration=snap["acceleration"],
+            jerk=snap["jerk"], snap=snap["snap"], feed=self.feed, rate=snap["rate"],
+            frames_in_flight=in_flight, health=health, machine_time=snap["t"],
+            duration_final=job.end is not None)
 
 
 def start(node: Node) -> Callable[[], None]:

@@ -1,0 +1,68 @@
+"""Screenshots of the main screen while the butterfly runs (SVG, Textual's
+``save_screenshot``), for the README: ``python -m tui.screenshots [OUTDIR]``.
+
+It starts ``snapcnc up`` on a free loopback endpoint (a subprocess: the UI reaches the
+machine only over the bus), opens ``examples/butterfly.ngc``, starts it, and saves the
+screen at 25 % and 60 % of the program, then holds, saves, and stops.
+"""
+from __future__ import annotations
+
+import asyncio
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from protocol.config import parse_machine
+from tui.app import SnapApp
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+async def _shoot(endpoint: str, out: Path) -> list[str]:
+    app = SnapApp(parse_machine(), endpoint, program=str(ROOT / "examples" / "butterfly.ngc"))
+    saved = []
+    async with app.run_test(size=(160, 48)) as pilot:
+        while not app.connected:
+            await pilot.pause(0.1)
+        await pilot.press("r")
+        for share, name in ((0.25, "tui-butterfly-running.svg"),
+                            (0.60, "tui-butterfly-later.svg")):
+            while (s := app.link.status) is None or s.duration == 0 or s.t < share * 76.5:
+                await pilot.pause(0.2)
+            await pilot.pause(0.3)
+            saved.append(app.save_screenshot(name, str(out)))
+        await pilot.press("space")
+        while app.link.status.state != "hold" or any(app.link.status.velocity):
+            await pilot.pause(0.1)
+        await pilot.pause(0.5)
+        saved.append(app.save_screenshot("tui-butterfly-held.svg", str(out)))
+        await pilot.press("t")
+        await pilot.pause(1.0)
+    return saved
+
+
+def main() -> None:
+    out = Path(sys.argv[1] if len(sys.argv) > 1 else ROOT / "docs")
+    endpoint = _free_endpoint()
+    up = subprocess.Popen([sys.executable, "-m", "services.launcher", "up", "--endpoint",
+                           endpoint], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        up.stdout.readline()
+        t0 = time.monotonic()
+        for path in asyncio.run(_shoot(endpoint, out)):
+            print(f"{path} ({time.monotonic() - t0:.0f} s)")
+    finally:
+        up.terminate()
+        up.wait(20)
+
+
+if __name__ == "__main__":
+    main()
