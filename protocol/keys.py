@@ -95,6 +95,12 @@ def trace(machine: str) -> str:
     return key(machine, "executor", TRACE)
 
 
+def replay_probe(machine: str) -> str:
+    """What ``snapcnc replay`` waits for a subscriber on before it starts (a viewer
+    subscribes to it, or to everything)."""
+    return key(machine, REPLAY, "probe")
+
+
 def everything(machine: str | None = None) -> str:
     return f"{ROOT}/{_check('machine', machine)}/**" if machine else f"{ROOT}/**"
 

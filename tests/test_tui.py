@@ -12,7 +12,7 @@ import time
 import pytest
 
 from protocol.config import parse_machine
-from tests.conftest import EXAMPLES, pid_of, processes_using
+from tests.conftest import EXAMPLES, ROOT, pid_of, processes_using
 from tests.test_processes import _start
 from tui.app import SnapApp
 
@@ -35,13 +35,15 @@ def up(endpoint):
 
 def text(app, selector: str) -> str:
     w = app.query_one(selector)
-    if selector == "#log":
-        return "\n".join(str(line.text) for line in w.lines)
+    if selector == "#log":  # (wrapped: a message may span lines)
+        return " ".join(" ".join(str(line.text) for line in w.lines).split())
     return str(w.content)
 
 
 async def until(pilot, app, selector: str, needle: str, timeout: float = 20.0) -> str:
     deadline = time.monotonic() + timeout
+    if selector == "#log":
+        needle = " ".join(needle.split())
     while needle not in (shown := text(app, selector)):
         if time.monotonic() > deadline:
             raise AssertionError(f"{needle!r} not on screen in {selector}:\n{shown}")
@@ -153,4 +155,26 @@ def test_a_killed_process_shows_and_disables_motion(up, endpoint):
             assert app.query_one("#b-start").disabled
             await pilot.press("r")
             await until(pilot, app, "#log", "start: no machine")
+    run(scenario)
+
+
+def test_opening_a_recording_replays_it_as_a_live_machine(tmp_path):
+    rec = ROOT / "recordings" / "pocket.mcap"
+    (tmp_path / "pocket.mcap").write_bytes(rec.read_bytes())
+
+    async def scenario():
+        app = SnapApp(parse_machine(), "tcp/127.0.0.1:9", root=str(tmp_path))  # no machine
+        async with app.run_test(size=SIZE) as pilot:
+            await pilot.press("o")
+            await pilot.pause(0.5)
+            await pilot.press("down", "enter")
+            await until(pilot, app, "#health", "replay of pocket.mcap")
+            await until(pilot, app, "#log", "completed")  # the recorded job report
+            assert "interpreter: examples/pocket.ngc accepted as job" in text(app, "#log")
+            await until(pilot, app, "#dro", "STATE IDLE")
+            assert mach(app) == [0.0, 0.0, 2.0]  # where the recorded job ended
+            assert app.panel("#path").segments  # the programmed path, from the blocks
+            await pilot.press("space")  # nothing to command: a replay has no executor
+            await until(pilot, app, "#log", "hold: no machine")
+        assert app.replayer.wait(10) is not None
     run(scenario)

@@ -104,6 +104,7 @@ class SnapApp(App):
         self.started_at: float | None = None
         self.refreshes = 0  # screen updates (the benchmark's)
         self.connected = False
+        self.replayer = None  # `snapcnc replay` of a recording opened here
 
     # ---- layout -----------------------------------------------------------------------
     def compose(self) -> ComposeResult:
@@ -122,7 +123,7 @@ class SnapApp(App):
                 yield Dro(id="dro")
                 yield JogPanel(id="jog")
                 yield Health(id="health")
-                log = RichLog(id="log", wrap=True, max_lines=500, markup=True)
+                log = RichLog(id="log", wrap=True, max_lines=500, markup=True, min_width=20)
                 log.can_focus = False  # the arrows jog
                 yield log
         yield Footer()
@@ -143,6 +144,9 @@ class SnapApp(App):
     def on_unmount(self) -> None:
         if self.link is not None:
             self.link.__exit__(None, None, None)
+        if self.replayer is not None:
+            self.replayer.terminate()
+            self.replayer.wait(10)
 
     def panel(self, selector, kind=None):
         """A widget of the main screen (a picker may be on top: ``query_one`` would look
@@ -227,6 +231,9 @@ class SnapApp(App):
         self.push_screen(OpenProgram(self.root), lambda p: p and self.load_file(p))
 
     def load_file(self, path: str) -> None:
+        if path.endswith(".mcap"):
+            self.open_replay(path)
+            return
         try:
             text = FilePath(path).read_text(encoding="utf-8")
         except OSError as exc:
@@ -235,6 +242,30 @@ class SnapApp(App):
         self.program, self.job, self.started_at = (path, text), None, None
         self.panel(SourceView).set_program(FilePath(path).name, text)
         self.say(f"opened {path} ({len(text.splitlines())} lines): r starts it")
+
+    def open_replay(self, path: str) -> None:
+        """Show a recording as a live machine: ``snapcnc replay`` republishes it on an
+        endpoint of its own, and the UI reconnects there (motion commands have no
+        machine to go to)."""
+        import socket
+        import subprocess
+        import sys
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", 0))
+            endpoint = f"tcp/127.0.0.1:{sock.getsockname()[1]}"
+        if self.replayer is not None:
+            self.replayer.terminate()
+        self.replayer = subprocess.Popen(
+            [sys.executable, "-m", "services.launcher", "replay", path, "--endpoint",
+             endpoint, "--machine", self.cfg.name, "--wait", "30"],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        self.link.__exit__(None, None, None)
+        self.endpoint, self.source = endpoint, f"replay of {FilePath(path).name}"
+        self.link = MachineLink(self.cfg, endpoint, lambda item: self.post_message(
+            Bus(item))).__enter__()
+        self.program, self.job = None, None
+        self.panel(Toolpath).clear_path()
+        self.say(f"replaying {path} on {endpoint}")
 
     def action_start(self) -> None:
         s = self.link.status

@@ -64,6 +64,8 @@ class MachineLink:
         n.subscribe(keys.events_any(self.machine), self._on_event)
         n.subscribe(keys.stream(self.machine, "blocks"), self._on_block)
         n.subscribe(keys.encoders(self.machine), self._on_encoders)
+        n.subscribe(keys.replay_probe(self.machine), lambda sample: None)  # (a replay
+        # starts once someone listens)
         return self
 
     def __exit__(self, *exc: object) -> None:

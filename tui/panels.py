@@ -51,7 +51,13 @@ class SourceView(Static):
 
 
 def _row(name: str, values, fmt: str) -> str:
-    return f"{name:<6}" + "".join(f"{fmt.format(v):>12}" for v in values)
+    return f"{name:<6}" + "".join(f"{_number(fmt, v):>12}" for v in values)
+
+
+def _number(fmt: str, v: float) -> str:
+    """``v`` formatted, a value that rounds to zero without its sign ("-0.000")."""
+    text = fmt.format(v)
+    return fmt.format(0.0) if float(text) == 0 else text
 
 
 class Dro(Static):
@@ -68,7 +74,7 @@ class Dro(Static):
         pos = np.asarray(s.position, float)
         speed = math.sqrt(sum(v * v for v in s.velocity))
         lines = [f"STATE {s.state.upper():<7} line {s.line:<5} feed {s.feed * 100:3.0f} %"
-                 f"  rate {s.rate * 100:5.1f} %  buffer {s.frames_in_flight} fr",
+                 f"  rate {s.rate * 100:5.1f} %  buffer {s.frames_in_flight}",
                  f"{'':<6}" + "".join(f"{a.upper():>12}" for a in AXES),
                  _row("mach", pos, "{:10.4f}"),
                  _row("work", pos - self.work_origin, "{:10.4f}"),

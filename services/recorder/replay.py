@@ -26,7 +26,7 @@ def replay(path: str | Path, endpoint: str, speed: float = 1.0, machine: str | N
     name = machine or meta.get("snapcnc", {}).get("machine", "sim")
     cfg = cfg or parse_machine(f'[machine]\nname = "{name}"\n', "<replay>")
     with Node(keys.REPLAY, cfg, endpoint, listen=True) as node:
-        probe = node.declare_publisher(keys.key(name, keys.REPLAY, "probe"))
+        probe = node.declare_publisher(keys.replay_probe(name))
         deadline = time.monotonic() + wait
         while not probe.matching_status.matching and time.monotonic() < deadline:
             time.sleep(0.02)
@@ -35,9 +35,9 @@ def replay(path: str | Path, endpoint: str, speed: float = 1.0, machine: str | N
         t0 = time.monotonic()
         for r in records:
             if speed > 0:
-                due = t0 + (r.log_time - t0_rec) / 1e9 / speed
-                if due > time.monotonic():
-                    time.sleep(due - time.monotonic())
+                delay = t0 + (r.log_time - t0_rec) / 1e9 / speed - time.monotonic()
+                if delay > 0:  # (one clock reading: two could make it negative)
+                    time.sleep(delay)
             key = keys.with_machine(r.key, name)
             pub = pubs.get(key) or pubs.setdefault(key, node.declare_publisher(key))
             pub.put(r.payload)
