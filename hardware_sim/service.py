@@ -38,6 +38,9 @@ from protocol.config import MachineConfig
 from protocol.errors import ProtocolError
 from protocol.messages import JobStart, Reply, StreamEnd
 
+PRIME_LINK_FRAMES = 2  # frames waiting beyond a full ring before the clock starts (no
+# more than a jog keeps in flight beyond the ring: services.executor.jogging)
+
 
 def machine_spec(cfg: MachineConfig) -> MachineSpec:
     """The simulated machine the TOML describes."""
@@ -138,8 +141,11 @@ class Coprocessor:
         m = self.machine
         if m.state != OK:
             return
-        if not self.started:  # primed: the ring full, or the whole program in it
-            if not (m.ring.ready and (m.ring.free == 0 or self.end is not None)):
+        if not self.started:  # primed: the ring full and frames behind it, or
+            # the whole program in (a cushion for the first frames, which the chain
+            # produces while it starts up: a ring alone ran dry at 2x on a busy machine)
+            link = len(self.writing) + self.rx.waiting() >= PRIME_LINK_FRAMES
+            if not (m.ring.ready and ((m.ring.free == 0 and link) or self.end is not None)):
                 return
             self.started, self.t0 = True, time.monotonic()
         n = self.due()

@@ -394,6 +394,10 @@ class StreamReceiver:
         except ProtocolError as exc:
             self.node.report(f"{self.topic}: dropped a bad item: {exc.code}: {exc.message}")
 
+    def waiting(self) -> int:
+        """Items arrived and not taken yet (what the link holds)."""
+        return self.q.qsize()
+
     def next(self, timeout: float | None = None) -> Any | None:
         """The next in-order item, or None after ``timeout`` seconds with nothing new."""
         deadline = None if timeout is None else time.monotonic() + timeout

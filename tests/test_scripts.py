@@ -32,7 +32,7 @@ def test_scripts_run_a_program_and_watch_it(endpoint):
         run = _script("run_program.py", str(EXAMPLES / "square.ngc"), "--speed", "2",
                       endpoint=endpoint)
         out, err = run.communicate(timeout=120)
-        assert run.returncode == 0, err
+        assert run.returncode == 0, out + err
         assert "completed" in out and "x=0.0000 y=0.0000 z=0.0000 mm" in out
         assert "contour error RMS" in out
         w_out, w_err = watch.communicate(timeout=60)
