@@ -566,40 +566,42 @@ class Executor:
                                     field="override")
         else:
             no_payload(name, payload)
+            msg = None
         with self.cv:
             control.check(name, self.state)
-            job = self.job
-            if name == "start":
-                if job is None or job.finished.is_set() or job.started:
-                    raise ProtocolError("refused", "start: no program is loaded and waiting "
-                                        "(load one with start: false)", state=self.state)
-                job.started = True
-                self.set_state(AUTO, f"job {job.start.job} started")
-            elif name == "hold":
-                job.target, job.urgent = 0.0, True
-                self.set_state(HOLD, "operator hold")
-            elif name == "resume":
-                job.target = self.feed
-                self.set_state(AUTO, "operator resume")
-            elif name == "stop" and self.state == MANUAL:
-                pass  # the jog's own stop, below (it plans outside the lock)
-            elif name == "stop":
-                if job is None or job.finished.is_set():
-                    raise ProtocolError("refused", "stop: no program to stop",
-                                        state=self.state)
-                job.target, job.urgent = 0.0, True
-                job.stopping = "stopped by the operator"
-                if not job.started:  # never moved: end it where it stands
-                    job.stepper.clock.freeze(job.stepper.next_period * job.period)
-                    job.started = True
-            elif name == "feed":
-                self.feed = msg.override
-                if job is not None and self.state == AUTO:
-                    job.target = self.feed
-            self.cv.notify_all()
             if not (name == "stop" and self.state == MANUAL):
+                self._apply(name, msg)
+                self.cv.notify_all()
                 return Reply(True, self.snapshot())
-        return self.jogger.stop()
+        return self.jogger.stop()  # (it plans outside the lock)
+
+    def _apply(self, name: str, msg: FeedOverride | None) -> None:
+        """An allowed operator command's effect on the job and the state (cv held)."""
+        job = self.job
+        if name == "start":
+            if job is None or job.finished.is_set() or job.started:
+                raise ProtocolError("refused", "start: no program is loaded and waiting "
+                                    "(load one with start: false)", state=self.state)
+            job.started = True
+            self.set_state(AUTO, f"job {job.start.job} started")
+        elif name == "hold":
+            job.target, job.urgent = 0.0, True
+            self.set_state(HOLD, "operator hold")
+        elif name == "resume":
+            job.target = self.feed
+            self.set_state(AUTO, "operator resume")
+        elif name == "stop":
+            if job is None or job.finished.is_set():
+                raise ProtocolError("refused", "stop: no program to stop", state=self.state)
+            job.target, job.urgent = 0.0, True
+            job.stopping = "stopped by the operator"
+            if not job.started:  # never moved: end it where it stands
+                job.stepper.clock.freeze(job.stepper.next_period * job.period)
+                job.started = True
+        elif name == "feed":
+            self.feed = msg.override
+            if job is not None and self.state == AUTO:
+                job.target = self.feed
 
     def estop(self, payload: bytes) -> Reply:
         no_payload("estop", payload)
