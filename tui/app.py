@@ -101,7 +101,6 @@ class SnapApp(App):
         self.program: tuple[str, str] | None = None  # (path, text)
         self.initial = program
         self.job: int | None = None  # the job of the program loaded from here
-        self.started_at: float | None = None
         self.refreshes = 0  # screen updates (the benchmark's)
         self.connected = False
         self.replayer = None  # `snapcnc replay` of a recording opened here
@@ -239,7 +238,7 @@ class SnapApp(App):
         except OSError as exc:
             self.say(f"[b red]cannot open {path}: {exc.strerror}[/]")
             return
-        self.program, self.job, self.started_at = (path, text), None, None
+        self.program, self.job = (path, text), None
         self.panel(SourceView).set_program(FilePath(path).name, text)
         self.say(f"opened {path} ({len(text.splitlines())} lines): r starts it")
 
@@ -268,20 +267,14 @@ class SnapApp(App):
         self.say(f"replaying {path} on {endpoint}")
 
     def action_start(self) -> None:
-        s = self.link.status
-        if s is not None and s.state == "idle" and self.job is not None and s.job == self.job \
-                and s.t == 0 and self.started_at is None:
-            self.command("start")  # loaded with start false: waiting
-            return
-        if self.program is None:
-            self.say("[b red]start: open a program first (o)[/]")
-            return
-        if not self.connected:
+        """Run the program opened here, from where the machine stands (soft limits checked
+        before it moves); with none opened, the executor's ``start`` (a program loaded
+        elsewhere with ``start: false``, or the machine's reason why not)."""
+        if self.program is None or not self.connected:
             self.command("start")
             return
         path, text = self.program
         self.job = int(time.time() * 1000) % 2**31
-        self.started_at = time.monotonic()
         self.link.send("interpreter", "load", LoadProgram(
             self.job, FilePath(path).name, text, origin=None, validate=True))
 
