@@ -8,6 +8,7 @@ import shutil
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -58,4 +59,6 @@ def test_the_ui_runs_a_program_to_the_end_in_a_real_terminal(endpoint, tmp_path)
             time.sleep(0.2)
     finally:
         subprocess.run(["tmux", "-L", sock, "kill-server"], capture_output=True)
+        (Path(os.environ.get("TMUX_TMPDIR", "/tmp")) / f"tmux-{os.getuid()}" / sock
+         ).unlink(missing_ok=True)  # the server's socket file
     assert processes_using(endpoint) == []
