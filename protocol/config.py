@@ -149,10 +149,12 @@ class MachineConfig:
             return None
         return [(a.travel_min, a.travel_max) for a in self.axes]
 
-    def frame_window(self, speed: float) -> int:
-        """Step frames in flight: the ring's worth plus the link FIFO ahead of it."""
+    def frame_window(self, speed: float, link_frames: int | None = None) -> int:
+        """Step frames in flight: the ring's worth plus the link FIFO ahead of it
+        (``link_frames`` of it; default ``machine.link_frames``)."""
         m = self.data["machine"]
-        return -(-m["buffer_entries"] // self.frame_entries(speed)) + m["link_frames"]
+        link = m["link_frames"] if link_frames is None else link_frames
+        return -(-m["buffer_entries"] // self.frame_entries(speed)) + link
 
     def public(self) -> dict[str, Any]:
         """The tree as it may be shown and recorded: the bus password replaced."""

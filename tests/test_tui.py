@@ -5,6 +5,7 @@ reads what is on screen (the widgets' text)."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import signal
 import time
@@ -61,14 +62,21 @@ def run(scenario):
     asyncio.run(scenario())
 
 
+@contextlib.asynccontextmanager
+async def connected(app):
+    """The app running headless, once it sees the machine alive: its pilot."""
+    async with app.run_test(size=SIZE) as pilot:
+        await until(pilot, app, "#health", "hardware_sim alive")
+        yield pilot
+
+
 def test_open_start_hold_resume_to_the_end(up, endpoint, tmp_path):
     prog = tmp_path / "line.ngc"
     prog.write_text("G21 G90\nG1 X80 F3000\nG1 Y20\nG0 X0 Y0\nM30\n")
 
     async def scenario():
         app = SnapApp(parse_machine(), endpoint, root=str(tmp_path))
-        async with app.run_test(size=SIZE) as pilot:
-            await until(pilot, app, "#health", "hardware_sim alive")
+        async with connected(app) as pilot:
             await pilot.press("o")
             await pilot.pause(0.5)
             await pilot.press("down", "enter")  # the picker: the one file, chosen
@@ -95,8 +103,7 @@ def test_open_start_hold_resume_to_the_end(up, endpoint, tmp_path):
 def test_stop_estop_reset_and_a_refusal_with_its_reason(up, endpoint):
     async def scenario():
         app = SnapApp(parse_machine(), endpoint, program=str(EXAMPLES / "zigzag.ngc"))
-        async with app.run_test(size=SIZE) as pilot:
-            await until(pilot, app, "#health", "hardware_sim alive")
+        async with connected(app) as pilot:
             await pilot.press("space")  # hold in IDLE: the machine refuses, saying why
             await until(pilot, app, "#log", "hold refused: hold is refused in state IDLE "
                                             "(allowed in AUTO)")
@@ -122,8 +129,7 @@ def test_stop_estop_reset_and_a_refusal_with_its_reason(up, endpoint):
 def test_jog_continuous_toggle_and_increments(up, endpoint):
     async def scenario():
         app = SnapApp(parse_machine(), endpoint)
-        async with app.run_test(size=SIZE) as pilot:
-            await until(pilot, app, "#health", "hardware_sim alive")
+        async with connected(app) as pilot:
             await pilot.press("right")  # X+ held (a terminal cannot report the release)
             await until(pilot, app, "#jog", "held: X+")
             await until(pilot, app, "#dro", "STATE MANUAL")
@@ -145,8 +151,7 @@ def test_jog_continuous_toggle_and_increments(up, endpoint):
 def test_a_killed_process_shows_and_disables_motion(up, endpoint):
     async def scenario():
         app = SnapApp(parse_machine(), endpoint, program=str(EXAMPLES / "square.ngc"))
-        async with app.run_test(size=SIZE) as pilot:
-            await until(pilot, app, "#health", "hardware_sim alive")
+        async with connected(app) as pilot:
             os.kill(pid_of(endpoint, "services.planner", up), signal.SIGKILL)
             await until(pilot, app, "#health", "planner      LOST")
             # `snapcnc up` stops the rest when one dies: the machine goes too
@@ -178,3 +183,16 @@ def test_opening_a_recording_replays_it_as_a_live_machine(tmp_path):
             await until(pilot, app, "#log", "hold: no machine")
         assert app.replayer.wait(10) is not None
     run(scenario)
+
+
+def test_a_recording_given_at_start_replays_and_a_bad_one_says_why(tmp_path):
+    """`snapcnc tui --replay FILE` opens the recording at start (SnapApp's program)."""
+    bad = tmp_path / "bad.mcap"
+    bad.write_text("not a recording")
+
+    async def scenario(path, needle):
+        app = SnapApp(parse_machine(), "tcp/127.0.0.1:9", program=str(path))
+        async with app.run_test(size=SIZE) as pilot:
+            await until(pilot, app, "#log", needle)
+    asyncio.run(scenario(ROOT / "recordings" / "pocket.mcap", "completed"))
+    asyncio.run(scenario(bad, "replay failed: snapcnc replay:"))

@@ -132,9 +132,9 @@ class SnapApp(App):
             Bus(item))).__enter__()
         self.panel(JogPanel).show()
         self.say(f"connecting to {self.source} {self.cfg.name} on {self.endpoint}")
-        self.run_worker(self.link.learn_config, thread=True)
-        if self.initial:
+        if self.initial:  # (a recording switches the link first)
             self.load_file(self.initial)
+        self.run_worker(self.link.learn_config, thread=True)
 
     def on_ready(self) -> None:
         """The screen is up: sample the telemetry from now on."""
@@ -170,6 +170,10 @@ class SnapApp(App):
                      "[b red]machine LOST: motion commands disabled[/]")
             for name in ("start", "hold", "resume", "stop"):
                 self.panel(f"#b-{name}", Button).disabled = not connected
+        if self.replayer is not None and self.replayer.poll() not in (None, 0):
+            err = self.replayer.stderr.read().decode(errors="replace").strip()
+            self.say(f"[b red]replay failed: {err or self.replayer.returncode}[/]")
+            self.replayer = None
         s = link.status
         self.panel(Dro).show(s, connected)
         self.panel(Health).show(self.endpoint, alive, self.source)
@@ -189,7 +193,7 @@ class SnapApp(App):
                 self.say(f"[b red]{item.name} refused:[/] {item.error}")
                 self.notify(f"{item.name}: {item.error}", severity="error")
             elif item.name in ("jog",) and item.data:
-                self.panel(JogPanel).held = {k: v for k, v in item.data["held"].items()}
+                self.panel(JogPanel).held = dict(item.data["held"])
                 self.panel(JogPanel).show()
         elif isinstance(item, Path):
             tp = self.panel(Toolpath)

@@ -11,7 +11,6 @@ message too.
 from __future__ import annotations
 
 import dataclasses
-import threading
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Callable
 
@@ -55,7 +54,6 @@ class MachineLink:
         self.measured: np.ndarray | None = None  # last encoder position (mm), X and Y
         self.counts_per_mm: dict[str, float] = {}
         self.pool = ThreadPoolExecutor(max_workers=4, thread_name_prefix="tui-cmd")
-        self._lock = threading.Lock()
 
     def __enter__(self) -> "MachineLink":
         self.node.__enter__()
@@ -119,7 +117,7 @@ class MachineLink:
         position); quietly nothing when no executor answers (a replay)."""
         try:
             data = self.node.request("executor", "config", timeout=2.0).data
-        except (RequestFailed, TimeoutError):
+        except Exception:  # no executor, or this link closed meanwhile (a replay opened)
             return
         lines = data["encoders"]["lines"]
         self.counts_per_mm = {a: 4 * lines / data["axes"][a]["screw_lead"]

@@ -69,7 +69,7 @@ class Toolpath(Widget):
         self.refresh()
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        pts = [s for s in self.segments] + [self.trail]
+        pts = self.segments + [self.trail]
         if self.here is not None:
             pts.append(self.here[None, :])
         allp = np.vstack([p for p in pts if len(p)] or [np.zeros((1, 2))])

@@ -57,11 +57,17 @@ class Jogger:
     # ---- the command ----------------------------------------------------------------
     def command(self, payload: bytes) -> Reply:
         msg = messages.decode(payload, Jog)
-        speed = self._speed(msg)
+        speed = self._check(msg)
         with self.lock:  # one jog command at a time (jog and stop are two queryables)
             return self._command(msg, speed)
 
-    def _command(self, msg: Jog, speed: float) -> Reply:
+    def stop(self) -> Reply:
+        """``stop`` in MANUAL: every jog brought to rest along its path."""
+        with self.lock:
+            return self._command(None, self.lim.path.v)
+
+    def _command(self, msg: Jog | None, speed: float) -> Reply:
+        """Start a jog from rest, or re-plan the one under way (``msg`` None: to rest)."""
         ex = self.ex
         for attempt in range(ATTEMPTS):
             with ex.cv:
@@ -94,21 +100,15 @@ class Jogger:
                         st.next_period * st.period > t - st.period:
                     continue  # production got there first: plan again from later
                 st.trajectory.replace(t, here, new)
-                job.pieces.extend(p for p in new if p.t0 >= t)
                 self.flags = flags
                 ex.cv.notify_all()
                 return Reply(True, self._reply(target, t))
         raise ProtocolError("refused", "jog: the executor is too busy to re-plan the jog "
                             "(production kept passing the re-plan time)", state=ex.state)
 
-    def stop(self) -> Reply:
-        """``stop`` in MANUAL: every jog brought to rest along its path."""
-        with self.lock:
-            self.flags = {}
-        return self.command(messages.encode(Jog("continuous", "x", 0)))
-
     # ---- where a jog goes -----------------------------------------------------------
-    def _speed(self, msg: Jog) -> float:
+    def _check(self, msg: Jog) -> float:
+        """The jog's speed, once its fields fit its mode (else the field's error)."""
         vmax = self.lim.path.v
         speed = min(self.default_speed, vmax) if msg.speed is None else msg.speed
         if not (isinstance(speed, (int, float)) and 0 < speed <= vmax):
@@ -128,9 +128,11 @@ class Jogger:
                                 "point", field="target")
         return float(speed)
 
-    def _target(self, msg: Jog, here: np.ndarray, going: np.ndarray
+    def _target(self, msg: Jog | None, here: np.ndarray, going: np.ndarray
                 ) -> tuple[np.ndarray | None, dict[str, int]]:
         """Where the jog goes now (None: to rest) and the continuous flags after it."""
+        if msg is None:  # stop
+            return None, {}
         if msg.mode == "continuous":
             flags = {k: v for k, v in self.flags.items() if k != msg.axis}
             if msg.direction:
@@ -151,7 +153,7 @@ class Jogger:
         return target, {}
 
     # ---- planning -----------------------------------------------------------------------
-    def _from_rest(self, msg: Jog, speed: float):
+    def _from_rest(self, msg: Jog | None, speed: float):
         """A jog job from where the machine stands (lock held): its start, what prepares
         it and the target; or the reply when there is nothing to move."""
         here = self.ex.here.copy()
@@ -167,13 +169,11 @@ class Jogger:
         def prepare(job: "Job") -> None:
             job.jog = True
             job.end = StreamEnd(start.job, 0, 0)
-            piece = TimedMove(0.0, line)
-            job.stepper.add(piece)
-            job.pieces.append(piece)
+            job.stepper.add(TimedMove(0.0, line))
 
         return start, prepare, target, flags
 
-    def _snapshot(self, job: "Job", msg: Jog, guard: float):
+    def _snapshot(self, job: "Job", msg: Jog | None, guard: float):
         """What a re-plan starts from (lock held): its time, the position then, the moves
         under way, the new target and flags."""
         st = job.stepper

@@ -79,7 +79,8 @@ class Job:
         self.pending = np.zeros(0, dtype=frames.ENTRY)
         self.pending_first = 0  # the period the first pending entry runs in
         self.frame_ends: list[int] = [0]  # period after each stream item (item 0: start)
-        self.pieces: list[TimedMove] = []
+        self.pieces: list[TimedMove] = []  # the program's moves as streamed (a jog's
+        # trajectory is re-planned in place, never rewound or measured: none)
         self.actions: list[Action] = []  # non-motion blocks waiting for their path time
         self.done_actions: list[tuple[int, Action]] = []  # (period, action) performed
         self.last_cut: dict | None = None  # the machine's answer to the last cut
@@ -178,8 +179,7 @@ class Executor:
                                     state=self.state)
             job = Job(item, self.node, True)
             prepare(job)
-        ring = -(-self.cfg.data["machine"]["buffer_entries"] // job.frame_entries)
-        self.tx.window = ring + JOG_LINK_FRAMES
+        self.tx.window = self.cfg.frame_window(item.speed, JOG_LINK_FRAMES)
         self.tx.begin(item)
         with self.cv:
             self.job = job

@@ -255,7 +255,6 @@ def _process_list(text: str) -> list[str]:
 
 def cmd_tui(args: argparse.Namespace) -> int:
     """Start the machine (or a replay) unless told to connect, then run the UI."""
-    import subprocess
     from dataclasses import replace
 
     from protocol.bus import resolve_endpoint
@@ -268,21 +267,8 @@ def cmd_tui(args: argparse.Namespace) -> int:
     if args.connect:
         SnapApp(cfg, args.connect, program=args.program, source="remote").run()
         return 0
-    if args.replay:
-        from services.recorder.mcapio import read
-        meta, _ = read(args.replay)
-        name = args.machine or meta.get("snapcnc", {}).get("machine", "sim")
-        cfg = replace(cfg, data=dict(cfg.data, machine=dict(cfg.data["machine"], name=name)))
-        endpoint = free_endpoint()
-        replayer = subprocess.Popen(
-            [sys.executable, "-m", "services.launcher", "replay", args.replay, "--endpoint",
-             endpoint, "--machine", name, "--wait", "30"], stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        try:
-            SnapApp(cfg, endpoint, source=f"replay of {Path(args.replay).name}").run()
-        finally:
-            replayer.terminate()
-            replayer.wait(10)
+    if args.replay:  # the UI opens it (tui.app.SnapApp.open_replay: `snapcnc replay`)
+        SnapApp(cfg, free_endpoint(), program=args.replay, source="replay").run()
         return 0
     endpoint = resolve_endpoint(args.endpoint, cfg)
     with Supervisor(cfg, endpoint, args.config):
