@@ -72,7 +72,7 @@ async def connected(app):
 
 def test_open_start_hold_resume_to_the_end(up, endpoint, tmp_path):
     prog = tmp_path / "line.ngc"
-    prog.write_text("G21 G90\nG1 X80 F3000\nG1 Y20\nG0 X0 Y0\nM30\n")
+    prog.write_text("G21 G90\nG1 X80 F1200\nG1 Y20 F3000\nG0 X0 Y0\nM30\n")  # 4 s on line 2
 
     async def scenario():
         app = SnapApp(parse_machine(), endpoint, root=str(tmp_path))
@@ -83,13 +83,15 @@ def test_open_start_hold_resume_to_the_end(up, endpoint, tmp_path):
             await until(pilot, app, "#source", "line.ngc: line 0 of 5")
             await pilot.press("r")
             await until(pilot, app, "#dro", "STATE AUTO")
-            await until(pilot, app, "#source", ">    2  G1 X80 F3000")  # highlighted
+            await until(pilot, app, "#source", ">    2  G1 X80 F1200")  # highlighted
             await pilot.press("space")
             held = await until(pilot, app, "#dro", "STATE HOLD")
             await until(pilot, app, "#dro", "rate   0.0 %")
             assert "executor: AUTO -> HOLD: operator hold" in text(app, "#log")
-            x, y, _ = mach(app)  # held mid-move, on the programmed path
-            assert (0 < x < 80 and y == 0) or (x == 80 and 0 < y < 20), held
+            x, y, _ = mach(app)  # held mid-program, on the path (the corner is blended
+            # within the 0.1 mm tolerance): not at its start, nor past the second line
+            off = min(abs(y) if x <= 80 else 1e9, abs(x - 80) if 0 <= y <= 20 else 1e9)
+            assert off <= 0.1 + 1e-9 and 0 < x <= 80 and y < 20, held
             await pilot.press("space")
             await until(pilot, app, "#dro", "STATE AUTO")
             log = await until(pilot, app, "#log", "completed: x=0.0000 y=0.0000 z=0.0000")
