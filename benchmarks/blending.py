@@ -31,7 +31,7 @@ def table1() -> dict:
     text = (ROOT / "examples/blend.ngc").read_text()
     rows = []
     for eps in T1_TOLERANCES:
-        plan = plan_program(text, cfg, "snap", tolerance=eps)
+        plan = plan_program(text, cfg, "snap", tolerance=eps, blend="superposition")
         speeds = plan.corner_speeds()
         devs = [c.deviation for _, _, c in plan.corners]
         rows.append({"tolerance": eps, "min_corner_speed": min(speeds),

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motion.arcs import ArcMove
+from motion.fir import FilteredMove
 from motion.moves import LineMove
 from motion.polyblend import PolyMove, derivative
 
@@ -66,7 +67,32 @@ def tangents(move) -> tuple[np.ndarray, np.ndarray]:
         d1 = derivative(move.poly, 1)
         start, end = d1[:, 1], d1.sum(axis=1)
         return start / np.linalg.norm(start), end / np.linalg.norm(end)
+    if isinstance(move, _Straight):
+        return move.unit, move.unit
     raise TypeError(f"no tangent for {type(move).__name__}")
+
+
+@dataclass(frozen=True)
+class _Straight:
+    """One pulse of a look-ahead part: the programmed piece it runs along."""
+    start: np.ndarray
+    unit: np.ndarray
+
+
+def _pieces(moves: list) -> list:
+    """The moves, a look-ahead part (motion.fir) split into its moving pulses."""
+    out = []
+    for m in moves:
+        if isinstance(m, FilteredMove):
+            pos = m.start.copy()
+            for d, w in zip(m.durations, m.velocities):
+                speed = float(np.linalg.norm(w))
+                if speed > 0:
+                    out.append(_Straight(pos.copy(), w / speed))
+                pos = pos + w * d
+        else:
+            out.append(m)
+    return out
 
 
 def corners(moves: list, axes: list[int], min_turn: float = MIN_TURN) -> np.ndarray:
@@ -75,6 +101,7 @@ def corners(moves: list, axes: list[int], min_turn: float = MIN_TURN) -> np.ndar
     motion in that plane, a plunge, makes no corner there), and the corners polynomial
     blends round."""
     out = [np.asarray(m.corner, float)[axes] for m in moves if isinstance(m, PolyMove)]
+    moves = _pieces(moves)
     for a, b in zip(moves, moves[1:]):  # (a polynomial blend's ends are tangent)
         ta, tb = tangents(a)[1][axes], tangents(b)[0][axes]
         na, nb = float(np.linalg.norm(ta)), float(np.linalg.norm(tb))

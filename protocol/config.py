@@ -37,7 +37,7 @@ def profile_error(name: Any) -> str | None:
     if ":" in name and not 3 <= float(name.split(":")[1]) <= 12:
         return f"profile {name!r}: K must lie in [3, 12]"
     return None
-BLENDS = ("superposition", "polynomial", "none")
+BLENDS = ("lookahead", "superposition", "polynomial", "none")
 
 _AXIS = {"travel_min": -150.0, "travel_max": 150.0, "steps_per_rev": 1600,
          "screw_lead": 10.0, "velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0,
@@ -56,7 +56,7 @@ DEFAULTS: dict[str, Any] = {
     "machine": {"name": "sim", "control_period": 125e-6, "buffer_entries": 512,
                 "frame_entries": 128, "fast_frame_entries": 2048, "link_frames": 8,
                 "profile": "snap", "rapid_profile": "", "rapid_velocity": 50.0, "jog_velocity": 20.0,
-                "tolerance": 0.1, "blend": "superposition", "soft_limits": True},
+                "tolerance": 0.1, "blend": "lookahead", "soft_limits": True},
     "limits": {"velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0, "snap": 60000.0},
     "axes": {"x": dict(_AXIS), "y": dict(_AXIS),
              "z": dict(_AXIS, travel_min=-50.0, travel_max=50.0)},

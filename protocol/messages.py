@@ -54,7 +54,7 @@ class LoadProgram:
     origin: Optional[Vec3] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     validate: bool = False  # interpret the whole program before streaming anything
     tolerance: Optional[float] = None  # mm; None: the machine's
-    blend: Optional[Literal["superposition", "polynomial", "none"]] = None  # None: the machine's
+    blend: Optional[Literal["lookahead", "superposition", "polynomial", "none"]] = None  # None: the machine's
     rapid_profile: Optional[ProfileName] = None  # None: the machine's ("" there: = profile)
     start: bool = True  # False: the machine waits for the executor's ``start`` command
     path: Optional[str] = None  # a G-code file to read instead of ``text``
@@ -71,7 +71,7 @@ class JobStart:
     origin: Vec3
     lines: int = 0
     tolerance: float = 0.1  # mm, the path tolerance until the program sets one (G64 P)
-    blend: str = "superposition"
+    blend: str = "lookahead"
     rapid_profile: str = ""  # G0's profile; "" = the same as ``profile``
     autostart: bool = True  # False: the executor waits for ``start`` before any motion
 
@@ -89,7 +89,8 @@ class Block:
     about it), sweep (> 0, full turns included), turns, feed; dwell: seconds; spindle:
     on, ccw, rpm; coolant: flood, mist; tool_change: tool; pause: optional (M1);
     message: text, mode (msg, debug, print); path_control: mode (exact_path, exact_stop,
-    blend), tolerance (mm, None = machine default); overrides: enabled; profile: mode
+    blend), tolerance (mm, None = machine default), merge (G64 Q, mm: the naive-CAM
+    merge of nearly collinear feeds; None = P when P is given, else 0); overrides: enabled; profile: mode
     (trapezoid, jerk, snap: the program's choice from here on); end.
     """
     job: int
@@ -116,6 +117,7 @@ class Block:
     text: Optional[str] = None
     mode: Optional[str] = None
     tolerance: Optional[float] = None
+    merge: Optional[float] = None
     enabled: Optional[bool] = None
 
     REQUIRED = {"rapid": ("start", "end"), "feed": ("start", "end", "feed"),
@@ -143,11 +145,16 @@ class PlannedMove:
     them with the planner's own code.  A polynomial corner blend (kind ``blend``, made by
     the blender) carries its polynomial instead: ``durations`` [T], ``coeffs`` one row of
     coefficients per axis (lowest power first, of the displacement from ``start`` in
-    σ = t/T), ``center`` the corner it rounds, ``periods`` its degree and deviation."""
+    σ = t/T), ``center`` the corner it rounds, ``periods`` its degree and deviation.
+    A look-ahead part (kind ``filtered``, made by the blender: motion.fir) carries its
+    pulse train: ``durations`` the pulses' (s), ``coeffs`` their velocity vectors (mm/s),
+    ``periods`` the kernel's boxes T1, T2, T3 (s) and the deviation it was checked to,
+    ``lines`` each pulse's program line.  A move the planner leaves to the look-ahead has
+    no pieces (``durations`` []): its geometry, and ``limits[0]`` its speed cap."""
     job: int
     seq: int
     line: int
-    kind: Literal["rapid", "feed", "arc", "blend"]
+    kind: Literal["rapid", "feed", "arc", "blend", "filtered"]
     start: Vec3
     end: Vec3
     length: float
@@ -164,6 +171,7 @@ class PlannedMove:
     cruise_cap: Optional[float] = None  # arcs: the speed the centripetal rules allow
     law: str = ""  # "" : pieces as above; a point-to-point law (poly5|7|9: coeffs [[Δs]];
     # hermite3:K: one row per piece, t0 t1 s0 s1 dt0 dt1 ds0 ds1): never blended
+    lines: Optional[list[int]] = None  # kind filtered: the program line of each pulse
 
 
 @message("piece")

@@ -4,6 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 from motion.arcs import ArcMove, HelixGeometry, arc_move
+from motion.fir import FilteredMove, Kernel
+from motion.lookahead import Unplanned
 from motion.moves import LineMove
 from motion.polyblend import PolyMove
 from motion.families import from_rows, name_of, point_to_point
@@ -12,9 +14,27 @@ from protocol.messages import Block, PlannedMove
 from services.interpreter import blocks
 
 
-def move_to_message(move: LineMove | ArcMove | PolyMove, job: int, line: int, kind: str,
-                    end=None) -> PlannedMove:
-    """``end``: an arc's programmed end (the helix is rebuilt from it)."""
+KERNEL_KEYS = ("T1", "T2", "T3")
+
+
+def move_to_message(move, job: int, line: int, kind: str, end=None) -> PlannedMove:
+    """A planned move, a look-ahead part or a move left to the look-ahead, as the
+    protocol's ``move``; ``end``: an arc's programmed end (the helix is rebuilt from it)."""
+    if isinstance(move, FilteredMove):
+        periods = dict(zip(KERNEL_KEYS, move.kernel.boxes))
+        periods["deviation"] = move.deviation
+        return PlannedMove(job, 0, line, "filtered", move.start.tolist(), move.end.tolist(),
+                           move.length, move.duration, move.order, move.durations.tolist(),
+                           move.velocities.tolist(), periods, "lookahead",
+                           list(move.limits.as_tuple()), lines=move.lines.tolist())
+    if isinstance(move, Unplanned):
+        arc = {}
+        if move.arc is not None:
+            g = move.arc
+            arc = {"center": g.center.tolist(), "normal": g.normal.tolist(), "sweep": g.sweep}
+        return PlannedMove(job, 0, line, kind, move.start.tolist(), move.end.tolist(),
+                           move.length, 0.0, move.order, [], [], {}, "lookahead",
+                           [move.speed, 0.0, 0.0, 0.0], **arc)
     if isinstance(move, PolyMove):
         return PlannedMove(job, 0, line, "blend", move.start.tolist(), move.end.tolist(),
                            move.length, move.T, move.order, [move.T], move.poly.tolist(),
@@ -34,7 +54,20 @@ def move_to_message(move: LineMove | ArcMove | PolyMove, job: int, line: int, ki
                        law=law)
 
 
-def move_from_message(msg: PlannedMove) -> LineMove | ArcMove | PolyMove:
+def move_from_message(msg: PlannedMove):
+    if msg.kind == "filtered":
+        kernel = Kernel(tuple(float(msg.periods[k]) for k in KERNEL_KEYS[:msg.order - 1]))
+        lines = msg.lines if msg.lines is not None else [msg.line] * len(msg.durations)
+        return FilteredMove(np.asarray(msg.start, float), kernel,
+                            np.asarray(msg.durations, float),
+                            np.asarray(msg.coeffs, float).reshape(-1, 3),
+                            np.asarray(lines, np.int64), Limits(*msg.limits),
+                            float(msg.periods.get("deviation", 0.0)))
+    if not msg.durations and msg.bound == "lookahead":
+        start, end = np.asarray(msg.start, float), np.asarray(msg.end, float)
+        geometry = (HelixGeometry.build(start, msg.center, msg.normal, msg.sweep, end)
+                    if msg.kind == "arc" else None)
+        return Unplanned(msg.kind, start, end, float(msg.limits[0]), msg.order, geometry)
     if msg.kind == "blend":
         return PolyMove(np.asarray(msg.start, float), np.asarray(msg.coeffs, float),
                         msg.durations[0], np.asarray(msg.center, float), msg.order,
@@ -75,7 +108,8 @@ def block_to_message(block, job: int) -> Block:
     if isinstance(block, blocks.Message):
         return Block(kind="message", text=block.text, mode=block.kind, **base)
     if isinstance(block, blocks.PathControl):
-        return Block(kind="path_control", mode=block.mode, tolerance=block.tolerance, **base)
+        return Block(kind="path_control", mode=block.mode, tolerance=block.tolerance,
+                     merge=block.merge, **base)
     if isinstance(block, blocks.Overrides):
         return Block(kind="overrides", enabled=block.enabled, **base)
     if isinstance(block, blocks.ProfileChoice):

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from motion.fir import FilteredMove
 from motion.families import NAMES, order_of, parse, plan_1d, point_to_point
 from motion.hermite import HermiteProfile
 from motion.laws import LawProfile
@@ -94,17 +95,22 @@ def test_property_axes_start_and_end_together(name, delta, feed):
 
 def test_rapids_can_have_their_own_profile():
     cfg = load_config(None)
-    plan = plan_program(PROGRAM, cfg, "snap", rapid_profile="poly7")
+    plan = plan_program(PROGRAM, cfg, "snap", rapid_profile="poly7", blend="superposition")
     kinds = {b.kind: type(m.move.profile) for b, m in zip(plan.blocks, plan.moves)}
     assert kinds["rapid"] is LawProfile and kinds["feed"] is Profile
-    default = plan_program(PROGRAM, cfg, "snap")
+    default = plan_program(PROGRAM, cfg, "snap", blend="superposition")
     assert all(isinstance(m.move.profile, Profile) for m in default.moves)
+    # the look-ahead runs the feeds as filtered parts; a rapid's law stays its own move
+    look = plan_program(PROGRAM, cfg, "snap", rapid_profile="poly7")
+    laws = [m.move for m in look.moves if hasattr(m.move, "profile")]
+    assert laws and all(isinstance(m.profile, LawProfile) for m in laws)
+    assert any(isinstance(m.move, FilteredMove) for m in look.moves)
 
 
 def test_the_program_chooses_a_law_with_a_profile_comment():
     cfg = load_config(None)
     plan = plan_program("G1 X10 F600\n(PROFILE,hermite3:5)\nG1 X20\n(PROFILE,jerk)\nG1 X30\n",
-                        cfg, "snap")
+                        cfg, "snap", blend="superposition")
     profiles = [m.move.profile for m in plan.moves]
     assert isinstance(profiles[0], Profile) and profiles[0].order == 4
     assert isinstance(profiles[1], HermiteProfile) and profiles[1].K == 5.0

@@ -19,14 +19,18 @@ def test_plan_table_and_totals():
     out = json.loads(res.stdout)
     kinds = [b["kind"] for b in out["blocks"]]
     assert kinds == ["rapid", "arc", "arc", "arc", "arc", "arc", "feed", "rapid"]
-    assert out["cycle_time"] < sum(b["duration"] for b in out["blocks"])  # corners blend
     stop = json.loads(snapcnc("plan", str(EXAMPLES / "arcs.ngc"), "--json",
                               "--tolerance", "0").stdout)
-    assert stop["cycle_time"] == pytest.approx(sum(b["duration"] for b in stop["blocks"]),
-                                               rel=1e-12)
+    assert out["cycle_time"] < stop["cycle_time"]  # the look-ahead runs through corners
+    # one move at a time, exact stop: the moves follow one another
+    exact = json.loads(snapcnc("plan", str(EXAMPLES / "arcs.ngc"), "--json",
+                               "--tolerance", "0", "--blend", "superposition").stdout)
+    assert exact["cycle_time"] == pytest.approx(sum(b["duration"] for b in exact["blocks"]),
+                                                rel=1e-12)
     assert out["verify"]["violations"] == []
-    assert {b["bound"] for b in out["blocks"]} <= {"feed", "centripetal", "v", "a", "j", "d",
-                                                   "distance"}
+    assert {b["bound"] for b in out["blocks"]} == {"lookahead"}
+    assert {b["bound"] for b in exact["blocks"]} <= {"feed", "centripetal", "v", "a", "j",
+                                                     "d", "distance"}
     assert out["path_length"] > 0 and out["planning_time"] > 0
 
 
@@ -55,11 +59,16 @@ def test_plan_writes_exact_samples(tmp_path, suffix):
 def test_program_profile_choice_overrides_from_there_on():
     text = "G1 X10 F600\n(PROFILE,trapezoid)\nG1 X20\n(PROFILE, JERK)\nG1 X30\n"
     plan = plan_program(text, CFG, profile="snap")
+    assert [m.move.order for m in plan.moves] == [4, 2, 3]  # a stretch each
+    plan = plan_program(text, CFG, profile="snap", blend="superposition")
     assert [m.move.profile.order for m in plan.moves] == [4, 2, 3]
 
 
 def test_rapids_use_the_rapid_velocity():
-    plan = plan_program("G0 X200\n", parse_machine("[machine]\nrapid_velocity = 20\n"))
+    cfg = parse_machine("[machine]\nrapid_velocity = 20\n")
+    plan = plan_program("G0 X200\n", cfg)
+    assert plan.moves[0].move.peak_speed == pytest.approx(20, rel=1e-12)
+    plan = plan_program("G0 X200\n", cfg, blend="superposition")
     assert abs(plan.moves[0].move.profile.peak_velocity) == pytest.approx(20, rel=1e-12)
 
 

@@ -1,15 +1,17 @@
-"""Blender adapter: places each planned move on the clock with look-ahead of one move,
-blending corners within the path tolerance by superposition (``services.blender.core``)
-or by polynomials (``services.blender.polynomial``: the lines re-planned between speeds
-and the blends sent as moves of kind ``blend``)."""
+"""Blender adapter: places the moves on the clock — by default with the look-ahead over
+many moves (``services.blender.lookahead``: filtered parts sent as moves of kind
+``filtered``), or with look-ahead of one move, blending corners within the path
+tolerance by superposition (``services.blender.core``) or by polynomials
+(``services.blender.polynomial``: the lines re-planned between speeds and the blends
+sent as moves of kind ``blend``)."""
 from __future__ import annotations
 
 from typing import Callable
 
 from protocol.bus import Node, StreamReceiver, StreamSender, decode_json_stream, run_stage
 from protocol.messages import Action, Block, JobStart, PlannedMove, StreamEnd, TrajectoryPiece
-from services.blender.core import Blender, PathControl
-from services.blender.polynomial import PolyBlender, Replanned
+from services.blender.core import PathControl, add_move, make_blender
+from services.blender.polynomial import Replanned
 from services.codec import blendable, move_from_message, move_to_message
 from services.planner.planning import machine_limits
 
@@ -30,22 +32,25 @@ def start(node: Node) -> Callable[[], None]:
             if isinstance(msg, Replanned):  # a line re-planned, or a polynomial blend
                 kind = msg.original.kind if msg.original is not None else "blend"
                 msg = move_to_message(p.move, state["job"].job, p.line, kind)
+            elif not isinstance(msg, PlannedMove):  # a look-ahead part
+                msg = move_to_message(p.move, state["job"].job, p.line, "filtered")
             tx.send_message(TrajectoryPiece(msg.job, 0, p.t0, p.committed, msg))
 
     def handle(item) -> dict | None:
         if isinstance(item, JobStart):
             control = PathControl(item.tolerance, item.blend)
-            kind = PolyBlender if control.mode == "polynomial" else Blender
-            state.update(job=item, blender=kind(path, axes), path=control)
+            state.update(job=item, blender=make_blender(control.mode, path, axes),
+                         path=control)
             tx.begin(item)
         elif isinstance(item, PlannedMove):
-            tol = state["path"].tolerance if state["path"].blending and blendable(item) \
-                else 0.0
-            emit(state["blender"].add(move_from_message(item), item.order, tol, item.line,
-                                      item))
+            control = state["path"]
+            tol = control.tolerance if control.blending and blendable(item) else 0.0
+            emit(add_move(state["blender"], control, move_from_message(item), item.order,
+                          tol, item.line, item))
         elif isinstance(item, Block):
             if item.kind == "path_control":
-                state["path"].update(item.mode, item.tolerance, state["job"].tolerance)
+                state["path"].update(item.mode, item.tolerance, state["job"].tolerance,
+                                     item.merge)
             if item.kind in DIRECTIVES:
                 return None
             emit(state["blender"].flush())  # anything else happens at rest

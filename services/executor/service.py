@@ -109,7 +109,12 @@ class Job:
 
     def line_at(self, t: float) -> int:
         i = bisect.bisect_right(self.t0s, t) - 1
-        return self.lines[i] if i >= 0 else 0
+        if i < 0:
+            return 0
+        move = self.pieces[i].move if i < len(self.pieces) else None
+        if hasattr(move, "line_at"):  # a look-ahead part: many lines, one per pulse
+            return move.line_at(t - self.t0s[i])
+        return self.lines[i]
 
     def lookahead(self) -> Trajectory:
         """A copy of the trajectory to evaluate ahead of production (it retires moves)."""

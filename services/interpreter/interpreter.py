@@ -361,13 +361,17 @@ class Interpreter:
             self.params[5220] = float((code - 540) // 10 + 1 if code < 591 else code - 584)
         if 13 in w.groups:
             code, col = w.groups[13]
-            p, q = w.take("p"), w.take("q")  # Q (naive CAM merge) is accepted, not used
+            p, q = w.take("p"), w.take("q")
             tol = p[0] * k if p is not None and code == 640 else None
+            # Q, the naive-CAM merge tolerance: as LinuxCNC, Q omitted is P when P is
+            # given, else 0 (no merge)
+            merge = (q[0] * k if q is not None else tol if tol is not None else 0.0) \
+                if code == 640 else None
             if p is not None and code != 640:
                 raise GCodeError("word", "P word with no g code that uses it", column=p[1])
             if q is not None and code != 640:
                 raise GCodeError("word", "Q word with no g code that uses it", column=q[1])
-            yield PathControl(PATH_MODES[code], tol, src)
+            yield PathControl(PATH_MODES[code], tol, src, merge)
         if 3 in w.groups:
             self.absolute = w.groups[3][0] == 900
         if 4 in w.groups:

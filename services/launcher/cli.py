@@ -61,7 +61,7 @@ def _path_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tolerance", type=_tolerance, metavar="MM",
                    help="path tolerance for blending corners (default: the machine's; "
                    "G64 P in the program overrides, 0 = exact stop)")
-    p.add_argument("--blend", choices=("superposition", "polynomial", "none"),
+    p.add_argument("--blend", choices=("lookahead", "superposition", "polynomial", "none"),
                    help="how corners are blended (default: the machine's)")
 
 

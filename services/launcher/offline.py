@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 
-from motion.polyblend import PolyMove
 from motion.profiles import ORDER_NAMES, InfeasibleProfile, Limits, plan_profile
 from motion.spectrum import amplitude_spectrum, threshold_frequency
 from protocol.config import load_machine
@@ -253,7 +252,7 @@ def _verify(plan, cfg, rate: float = 8000.0) -> dict:
     """Sample the exact motion and compare each axis and the path with the limits its
     profiles limit (a trapezoid limits v and a; jerk adds j; snap all four)."""
     t, state = plan.samples(rate)
-    order = min((m.move.order if isinstance(m.move, PolyMove) else m.move.profile.order
+    order = min((m.move.profile.order if hasattr(m.move, "profile") else m.move.order
                  for m in plan.moves), default=4)
     names = ("v", "a", "j", "d")[:order]
     axis_lim = np.array([a.limits for a in cfg.axes]).T

@@ -17,12 +17,15 @@ from motion.profiles import InfeasibleProfile
 from motion.trajectory import TimedMove, Trajectory
 from protocol.config import MachineConfig
 from motion.polyblend import PolyMove, max_norm, derivative
-from services.blender.core import Blender, PathControl
+from motion.fir import FilteredMove
+from motion.lookahead import Unplanned
+from services.blender.core import PathControl, add_move, make_blender
+from services.blender.lookahead import LookAheadBlender
 from services.blender.polynomial import PolyBlender, Replanned
 from services.interpreter import blocks as b
 from services.interpreter.errors import GCodeError
 from services.interpreter.interpreter import Interpreter, Options
-from services.planner.planning import bound_of, machine_limits, plan_block, profile_for
+from services.planner.planning import bound_of, machine_limits, plan_move, profile_for
 
 
 @dataclass
@@ -46,6 +49,8 @@ class Plan:
     cycle_time: float = 0.0
     path_length: float = 0.0
     planning_time: float = 0.0
+    low_speed: float = math.nan  # look-ahead: the lowest speed inside a stretch
+    max_deviation: float = math.nan  # look-ahead: the largest deviation it measured
 
     def trajectory(self) -> Trajectory:
         traj = Trajectory(np.asarray(self.origin, dtype=float))
@@ -78,6 +83,8 @@ class Plan:
 
 def peak_speed(move) -> float:
     """The highest path speed of a planned move."""
+    if isinstance(move, FilteredMove):
+        return move.peak_speed
     if isinstance(move, PolyMove):
         return max_norm(derivative(move.poly, 1)) / move.T
     p = move.profile
@@ -92,22 +99,35 @@ def plan_program(text: str, cfg: MachineConfig, profile: str | None = None,
                  file: str = "<program>", origin=(0.0, 0.0, 0.0),
                  tolerance: float | None = None, blend: str | None = None,
                  rapid_profile: str | None = None) -> Plan:
-    """Interpret (raising GCodeError), plan and blend every block of ``text``."""
+    """Interpret (raising GCodeError), plan and blend every block of ``text``, through
+    the same steps as the planner and blender processes (:func:`plan_move`,
+    :func:`make_blender`, :func:`add_move`)."""
     m = cfg.section("machine")
     order_name = profile or m["profile"]
     rapid_name = m["rapid_profile"] if rapid_profile is None else rapid_profile
     default_tol = m["tolerance"] if tolerance is None else tolerance
     path_state = PathControl(default_tol, blend or m["blend"])
     path, axes = machine_limits(cfg)
-    blender = (PolyBlender if path_state.mode == "polynomial" else Blender)(path, axes)
+    blender = make_blender(path_state.mode, path, axes)
     plan = Plan(origin=tuple(origin))
     pos = np.asarray(origin, dtype=float)
+    kinds: dict[int, str] = {}
 
     def place(placed) -> None:
         for p in placed:
             if isinstance(p.payload, Replanned):  # made by the polynomial blender
                 p.payload = p.payload.original or ("blend", "blend")
             plan.moves.append(TimedMove(p.t0, p.move, p.line))
+            if isinstance(p.move, FilteredMove):
+                for row in filtered_blocks(p.t0, p.move, kinds):
+                    last = plan.blocks[-1] if plan.blocks else None
+                    if last is not None and last.line == row.line and last.bound == row.bound:
+                        last.length += row.length  # a block split between two parts
+                        last.duration += row.duration
+                        last.peak_speed = max(last.peak_speed, row.peak_speed)
+                    else:
+                        plan.blocks.append(row)
+                continue
             kind, bound = p.payload
             plan.blocks.append(PlannedBlock(p.line, kind, p.move.length, p.move.duration,
                                             peak_speed(p.move), bound, p.t0))
@@ -118,7 +138,7 @@ def plan_program(text: str, cfg: MachineConfig, profile: str | None = None,
         if isinstance(block, b.ProfileChoice):
             order_name = block.profile
         elif isinstance(block, b.PathControl):
-            path_state.update(block.mode, block.tolerance, default_tol)
+            path_state.update(block.mode, block.tolerance, default_tol, block.merge)
         elif isinstance(block, (b.LineMove, b.ArcMove)):
             t0 = time.perf_counter()
             kind = "arc" if isinstance(block, b.ArcMove) else block.kind
@@ -127,27 +147,51 @@ def plan_program(text: str, cfg: MachineConfig, profile: str | None = None,
             end = np.asarray(block.end, dtype=float)
             name = profile_for(kind, order_name, rapid_name)
             try:
-                move = plan_block(cfg, name, kind, pos, end, block.feed, arc,
-                                  path_state.overlapping)
+                move = plan_move(cfg, name, kind, pos, end, block.feed, arc, path_state)
             except InfeasibleProfile as exc:
                 raise PlanError(f"{block.src.file}:{block.src.line}: {exc}") from None
             pos = end
             if move.length > 0:
                 tol = path_state.tolerance if path_state.blending and \
                     not point_to_point(name) else 0.0
-                place(blender.add(move, move.profile.order, tol, block.src.line,
-                                  (kind, bound_of(move, block.feed))))
+                order = move.order if isinstance(move, Unplanned) else move.profile.order
+                kinds[block.src.line] = kind
+                place(add_move(blender, path_state, move, order, tol, block.src.line,
+                               (kind, bound_of(move, block.feed))))
                 plan.path_length += move.length
             plan.planning_time += time.perf_counter() - t0
         elif not isinstance(block, (b.End, b.Message)):
             place(blender.flush())  # anything else happens at rest
             if isinstance(block, b.Dwell):
                 blender.wait(block.seconds)
+    t0 = time.perf_counter()
     place(blender.flush())
+    plan.planning_time += time.perf_counter() - t0
     plan.cycle_time = blender.clock
     if isinstance(blender, PolyBlender):
         plan.poly_corners = blender.corners
+    if isinstance(blender, LookAheadBlender):
+        plan.low_speed = blender.low_speed
+        plan.max_deviation = blender.max_deviation
     return plan
+
+
+def filtered_blocks(t0: float, move: FilteredMove, kinds: dict[int, str]
+                    ) -> list[PlannedBlock]:
+    """A look-ahead part's rows, one per program line its pulses run: the path time the
+    line's pulses take (the machine follows a kernel's mean later), its length and top
+    pulse speed."""
+    knots = np.concatenate(([0.0], np.cumsum(move.durations)))
+    speed = np.linalg.norm(move.velocities, axis=1)
+    rows = []
+    cut = np.flatnonzero(np.diff(move.lines)) + 1
+    for a, b_ in zip(np.concatenate(([0], cut)), np.concatenate((cut, [move.lines.size]))):
+        line = int(move.lines[a])
+        rows.append(PlannedBlock(line, kinds.get(line, "feed"),
+                                 float(np.sum(speed[a:b_] * move.durations[a:b_])),
+                                 float(knots[b_] - knots[a]), float(speed[a:b_].max()),
+                                 "lookahead", t0 + float(knots[a])))
+    return rows
 
 
 __all__ = ["Plan", "PlanError", "PlannedBlock", "plan_program", "GCodeError"]

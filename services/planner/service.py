@@ -1,4 +1,5 @@
-"""Planner adapter: plans each block as it arrives and streams the moves to the blender."""
+"""Planner adapter: plans each block as it arrives and streams the moves to the blender
+(in look-ahead mode most moves go on unplanned: the blender plans whole stretches)."""
 from __future__ import annotations
 
 import time
@@ -13,7 +14,7 @@ from protocol.bus import (JobFailed, Node, StreamBroken, StreamReceiver, StreamS
 from protocol.messages import Block, JobStart, StreamEnd
 from services.blender.core import PathControl
 from services.codec import move_to_message
-from services.planner.planning import plan_block, profile_for
+from services.planner.planning import plan_move, profile_for
 
 WINDOW = 64
 MOTION_KINDS = ("rapid", "feed", "arc")
@@ -35,8 +36,8 @@ def start(node: Node) -> Callable[[], None]:
             raise JobFailed(f"{item.file}:{item.line}: the move leaves the travel: {problem}")
         try:
             profile = profile_for(item.kind, state["profile"], state["rapid"])
-            move = plan_block(node.cfg, profile, item.kind, state["pos"], end, item.feed,
-                              arc, state["path"].overlapping)
+            move = plan_move(node.cfg, profile, item.kind, state["pos"], end, item.feed,
+                             arc, state["path"])
         except InfeasibleProfile as exc:
             raise JobFailed(f"{item.file}:{item.line}: {exc}") from None
         state["busy"] += time.perf_counter() - t0
@@ -58,7 +59,8 @@ def start(node: Node) -> Callable[[], None]:
                 state["profile"] = item.mode  # the program's choice from here on
             elif item.kind != "end":
                 if item.kind == "path_control":
-                    state["path"].update(item.mode, item.tolerance, state["job"].tolerance)
+                    state["path"].update(item.mode, item.tolerance, state["job"].tolerance,
+                                         item.merge)
                 tx.send_message(item)  # non-motion blocks travel on with the moves
         elif isinstance(item, StreamEnd):
             node.emit("job_planned", f"job {item.job}: {item.seq - 1} blocks planned",

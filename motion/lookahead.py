@@ -1,0 +1,668 @@
+"""The look-ahead planner (pure): straight pieces in, filtered pulse trains out, streaming.
+
+Design (ARCHITECTURE.md, "Look-ahead"): the program's path, arcs as chords, is run as a
+pulse train V(t) — each piece at its own constant velocity — through the box filters of
+:mod:`motion.fir`, one kernel per stretch (a run of blendable moves between two stops the
+program requires).  The kernel is sized for a velocity step of the stretch's top speed,
+so a start or a stop is one step and *any* speed can stop within the kernel's length:
+the window always covers the stopping distance (pitfall 5) and speed changes span move
+boundaries by construction (pitfall 1).  What the planner chooses is the speed of each
+piece:
+
+1. each piece at its cap (feed, path and axis velocity, eq. 4.1);
+2. at each vertex turning by θ, a corner speed v_c that keeps the filtered corner within
+   the tolerance (v_c·spread·sin θ ≤ ε) and its velocity step within the kernel's
+   capacity; it holds over a *zone* of ±v_c·w of path around the vertex (w = T_K/2,
+   T_K where the turn exceeds 60°), so the kernel's window sees only the slow pieces;
+   with no tolerance left the vertex is a stop (a rest of T_K: the moves meet at rest);
+3. then the filtered motion is checked exactly — the differences of V against a, j, d
+   (path and axes, :func:`motion.fir.difference_peaks`) and the distance of the filtered
+   path from the programmed pieces, sampled — and the pieces under a violation are slowed
+   and the plan repeated; what still fails becomes a stop, which always holds.
+
+Streaming: pieces accumulate; every ``T_K`` of new path time the open window is planned
+as if the program stopped after its last piece, checked up to what may be committed,
+and the pieces more than ``LAG`` kernels before its end are committed — only where a
+stop right after them would keep every limit, so a later plan that cannot fit falls
+back to that stop (a stop's path stays on the last pieces, within the tolerance but for
+the averaging of a curve the kernel was already allowed).  Repairs made for a plan's
+hypothetical stop are forgotten at the next plan.  Committed pulses never change
+(pitfall 6); memory is the window, not the program.
+
+Naming: positions in mm, speeds mm/s, ``tau`` path time in s (before the kernel's delay),
+``eps`` a tolerance in mm.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from motion.arcs import HelixGeometry
+from motion.fir import FilteredMove, Kernel, difference_peaks, kernel_for, pulse_knots
+from motion.profiles import Limits
+
+STEP_ROOM = 1.1  # the kernel takes a step this much above the stretch's top speed
+ZONE_MARGIN = 1.0 + 1e-6  # a zone's time a hair over its width: no step shares a window
+CURVE_SHARE = 0.5  # of a, j, d a steady curve may use
+RATE_SHARE = 0.5  # of the kernel's step capacity speed changes may use per kernel
+CURVE_MARGIN = 0.97  # of the curvature rule's speed (the rule is for a steady arc)
+LAG = 3.0  # kernels of path time kept open behind the newest piece
+REPAIRS = 16  # slow-down rounds before a violation becomes a stop
+SLACK = 1.0 - 1e-9  # limits are held to within rounding
+SHARP = math.radians(60.0)  # beyond this turn a corner's zone is a whole kernel wide
+MIN_TURN = 1e-9  # rad: straighter than this is collinear
+NEIGHBOURS = 3  # pieces kept before the context's first (its geometry)
+WINDOW_PROBES = 9  # instants across the kernel's window whose pieces are searched
+
+
+@dataclass
+class Piece:
+    """A straight piece of the programmed path, with what may be spent on it."""
+
+    start: np.ndarray
+    end: np.ndarray
+    speed: float  # mm/s cap: feed, path and axis velocity (eq. 4.1)
+    line: int
+    eps: float  # mm of deviation the filter may add here (tolerance less merge/chord error)
+    unit: np.ndarray = None  # type: ignore[assignment]
+    length: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.start = np.asarray(self.start, dtype=float)
+        self.end = np.asarray(self.end, dtype=float)
+        d = self.end - self.start
+        self.length = math.sqrt(float(d @ d))
+        self.unit = d / self.length if self.length > 0 else np.zeros(3)
+
+
+@dataclass(frozen=True)
+class Unplanned:
+    """A move left to the look-ahead: its geometry and speed cap (mm/s: the feed or the
+    rapid velocity, within the path velocity; eq. 4.1 is applied per piece), no profile."""
+
+    kind: str  # rapid | feed | arc
+    start: np.ndarray
+    end: np.ndarray
+    speed: float
+    order: int  # the profile's: 2 trapezoid, 3 jerk, 4 snap
+    arc: Optional[HelixGeometry] = None
+
+    @property
+    def length(self) -> float:
+        if self.arc is not None:
+            return self.arc.length
+        d = self.end - self.start
+        return math.sqrt(float(d @ d))
+
+    def point(self, phi: np.ndarray) -> np.ndarray:
+        """Points of the arc at angles ``phi`` (the programmed end at the sweep)."""
+        g = self.arc
+        f = (phi / g.sweep)[:, None]
+        return (g.center + g.radius * (np.cos(phi)[:, None] * g.u + np.sin(phi)[:, None] * g.w)
+                + g.normal * g.rise * f + g.drift * f)
+
+
+@dataclass
+class Committed:
+    """Pulses handed out, kept for the checks of what follows (their last ~2 kernels)."""
+
+    start: np.ndarray  # position at the first kept pulse's start
+    durations: np.ndarray
+    velocities: np.ndarray
+    pieces: np.ndarray  # index into LookAhead.pieces of each pulse
+    tau0: float  # path time of the first kept pulse
+
+
+def _turn(u: np.ndarray, w: np.ndarray) -> float:
+    c = float(np.clip(u @ w, -1.0, 1.0))
+    return math.acos(c)
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of points p (N, 3) to segments a→b (N, 3)."""
+    ab = b - a
+    den = np.einsum("ij,ij->i", ab, ab)
+    t = np.where(den > 0, np.einsum("ij,ij->i", p - a, ab) / np.where(den > 0, den, 1.0), 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    q = a + ab * t[:, None]
+    return np.linalg.norm(p - q, axis=1)
+
+
+class LookAhead:
+    """One stretch at a time: ``add`` pieces, ``stop`` where the program requires it.
+
+    Both return ``(t0, FilteredMove)`` parts now final; ``clock`` is where the next
+    stretch may start (the last part's end); ``committed`` the path time up to which the
+    motion is final."""
+
+    def __init__(self, order: int, path: Limits, axes: list[Limits],
+                 origin: np.ndarray, clock: float = 0.0) -> None:
+        self.order = order
+        self.path, self.axes = path, axes
+        self.bounding = Limits(min([path.v] + [a.v for a in axes]),
+                               min([path.a] + [a.a for a in axes]),
+                               min([path.j] + [a.j for a in axes]),
+                               min([path.d] + [a.d for a in axes]))
+        # the kernel is sized once the first kernels' worth of pieces is known (their top
+        # speed: a slow program gets a short kernel); until then the longest one counts
+        self.kernel: Kernel = kernel_for(order, self.bounding.v, self.bounding)
+        self.sized = False
+        self.top_speed = self.bounding.v
+        self.pieces: list[Piece] = []  # every piece from ``first`` on (index − first)
+        self.first = 0  # global index of pieces[0]
+        self.open_from = 0  # global index of the first piece not committed
+        self.scale: dict[int, float] = {}  # slow-downs found by repair, by piece index
+        self.corner_scale: dict[int, float] = {}  # the same, of corner speeds (by vertex)
+        self.stops: set[int] = set()  # vertices after piece i that must stop
+        self.tau = clock  # path time where the open pieces start
+        self.position = np.asarray(origin, dtype=float).copy()
+        self.context: Optional[Committed] = None
+        self.provisional_from = 0  # repairs from this piece on were for a hypothetical stop
+        self.since_plan = 0.0  # path time added since the last plan (estimate)
+        self.max_deviation = 0.0
+        self.low_speed = math.inf  # the lowest pulse speed inside the stretch
+        self.repairs = 0
+        self._size(self.bounding.v)
+
+    def _size(self, top_speed: float) -> None:
+        """Choose the stretch's kernel for a velocity step of ``top_speed``."""
+        self.top_speed = max(min(top_speed, self.bounding.v), 1e-9)
+        # room beyond a start's own step for the turns the kernel sees meanwhile
+        self.kernel = kernel_for(self.order, STEP_ROOM * self.top_speed, self.bounding)
+        lim = np.array([[q.a, q.j, q.d] for q in [self.path] + list(self.axes)])  # (4, 3)
+        self.caps = lim[:, :len(self.kernel.boxes)]
+        self.step_cap = min([self.kernel.capacity(self.path)]
+                            + [self.kernel.capacity(a) for a in self.axes])
+
+    # ---- the interface ---------------------------------------------------------------
+    def add(self, piece: Piece) -> list[tuple[float, FilteredMove]]:
+        if piece.length <= 0:
+            return []
+        if self.sized:
+            piece.speed = min(piece.speed, self.top_speed)
+        self.pieces.append(piece)
+        self.since_plan += piece.length / max(piece.speed, 1e-9)
+        if not self.sized:
+            if self.since_plan < (LAG + 1.0) * self.kernel.length and len(self.pieces) < 4096:
+                return []
+            self._size_from_pieces()
+        elif self.since_plan < self.kernel.length and len(self.pieces) < 4096:
+            return []
+        self.since_plan = 0.0
+        return self._plan_and_commit(final=False)
+
+    def stop(self) -> list[tuple[float, FilteredMove]]:
+        """The program stops here: everything open is planned to rest and handed out."""
+        if not self.sized:
+            self._size_from_pieces(whole=True)
+        out = self._plan_and_commit(final=True) if self.open_from < self._end else []
+        if self.context is not None:
+            self.context = None
+            self.tau += self.kernel.length  # the filtered motion comes to rest a kernel later
+        return out
+
+    def _size_from_pieces(self, whole: bool = False) -> None:
+        """Size the kernel for the top speed of the pieces known; when they are the
+        whole stretch (``whole``), for the speed that ends it soonest: a short stretch
+        never reaches its feed, and a kernel for less is shorter (its time is about
+        Σ L_i / min(v_i, v) + T_K(v))."""
+        self.sized = True
+        if not self.pieces:
+            return
+        top = max(p.speed for p in self.pieces)
+        if whole:
+            lengths = np.array([p.length for p in self.pieces])
+            caps = np.array([p.speed for p in self.pieces])
+            best = (math.inf, top)
+            for v in top * np.geomspace(1.0 / 256.0, 1.0, 49):
+                k = kernel_for(self.order, STEP_ROOM * v, self.bounding)
+                t = float(np.sum(lengths / np.minimum(caps, v))) + k.length
+                if t < best[0]:
+                    best = (t, float(v))
+            top = best[1]
+        self._size(top)
+        for p in self.pieces:
+            p.speed = min(p.speed, self.top_speed)
+
+    @property
+    def clock(self) -> float:
+        return self.tau + (self.kernel.length if self.context is not None else 0.0)
+
+    @property
+    def _end(self) -> int:
+        return self.first + len(self.pieces)
+
+    def piece(self, i: int) -> Piece:
+        return self.pieces[i - self.first]
+
+    # ---- planning one window -----------------------------------------------------------
+    def _vertex_cap(self, i: int) -> tuple[float, float]:
+        """Corner speed and zone half-width (path time) at the vertex after piece i."""
+        k = self.kernel
+        if i in self.stops:
+            return 0.0, 0.0
+        a, b = self.piece(i), self.piece(i + 1)
+        theta = _turn(a.unit, b.unit)
+        if theta <= MIN_TURN:
+            return math.inf, 0.0
+        eps = min(a.eps, b.eps)
+        if eps <= 0:
+            return 0.0, 0.0
+        s = math.sin(theta)
+        caps = [eps / (k.spread * s) if s > 1e-12 else math.inf]
+        du = b.unit - a.unit
+        room = 1.0 - 1e-6  # a step exactly at the capacity would round over it
+        caps.append(room * self.step_cap / max(float(np.linalg.norm(du)), 1e-300))
+        caps += [room * self.kernel.capacity(self.axes[x]) / abs(du[x]) for x in range(3)
+                 if abs(du[x]) > 1e-300]
+        vc = min(caps) * self.corner_scale.get(i, 1.0)
+        if theta > SHARP:
+            # a zone a whole kernel wide each side costs about 2·T_K·(1 − v_c/v), a stop
+            # T_K: below half the speed around it, stop
+            if vc < 0.5 * min(a.speed, b.speed):
+                return 0.0, 0.0
+            return vc, k.length * ZONE_MARGIN
+        return vc, 0.5 * k.length * ZONE_MARGIN
+
+    def _curve_caps(self, lo: int, hi: int, lengths: np.ndarray, ends: np.ndarray
+                    ) -> np.ndarray:
+        """Speed caps where short pieces sample a curve: the kernel averages the path
+        over its window and pulls a curve of curvature κ in by v²σ²κ/2 (σ² the kernel's
+        variance), so v ≤ √(2ε/(σ²κ)), κ ≈ turn / piece length; spread as a running
+        minimum over the kernel's window of path either side (isolated corners, between
+        pieces longer than a quarter window, follow the corner rule instead)."""
+        n = hi - lo
+        caps = np.full(n, math.inf)
+        self._kappa = np.zeros(n)  # the larger curvature at each piece's ends
+        self._curve_cuts: list[list[tuple[float, float, float]]] = [[] for _ in range(n)]
+        if n < 2:
+            return caps
+        k = self.kernel
+        var = sum(t * t for t in k.boxes) / 12.0
+        units = np.array([self.piece(i).unit for i in range(lo, hi)])
+        eps = np.array([self.piece(i).eps for i in range(lo, hi)])
+        turn = np.arccos(np.clip(np.einsum("ij,ij->i", units[:-1], units[1:]), -1.0, 1.0))
+        ell = 0.5 * (lengths[:-1] + lengths[1:])
+        kappa = turn / ell
+        self._kappa[:-1] = kappa
+        self._kappa[1:] = np.maximum(self._kappa[1:], kappa)
+        e = np.minimum(eps[:-1], eps[1:])
+        lim = self.bounding
+        tops = (lim.a, lim.j, lim.d)[:len(k.boxes)]
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            vcap = np.where(kappa > 0, CURVE_MARGIN * np.sqrt(2.0 * e / (var * kappa)),
+                            math.inf)
+            # the steady curve's own a, j, d (κv², κ²v³, κ³v⁴) take at most CURVE_SHARE
+            # of each limit, leaving the rest for speed changes and the chords' steps
+            for r, q in enumerate(tops, start=1):
+                vcap = np.minimum(vcap, np.where(kappa > 0, (CURVE_SHARE * q / kappa ** r)
+                                                 ** (1.0 / (r + 1)), math.inf))
+        dense = ell < 0.25 * np.minimum(vcap, self.top_speed) * k.length
+        # a curve is made of small turns: a sharper one is a corner (the corner rule)
+        vcap = np.where(dense & (turn > MIN_TURN) & (turn <= SHARP), vcap, math.inf)
+        if not np.isfinite(vcap).any():
+            return caps
+        # vertex m sits at arc ends[m + 1]; each piece takes the lowest cap within
+        # ± cap·T_K/2 of path (a running minimum, both directions)
+        at = ends[1:-1]
+        reach = 0.5 * np.where(np.isfinite(vcap), vcap, 0.0) * k.length
+        lo_s, hi_s = at - reach, at + reach
+        for m in np.argsort(vcap):
+            c = vcap[m]
+            if not math.isfinite(c):
+                break
+            a = max(int(np.searchsorted(ends, lo_s[m], side="right")) - 1, 0)
+            b = min(max(int(np.searchsorted(ends, hi_s[m], side="left")), m + 2), n)
+            for q in range(a, b):
+                if lo_s[m] <= ends[q] and ends[q + 1] <= hi_s[m]:
+                    caps[q] = min(caps[q], c)  # the whole piece is within reach
+                else:  # a long piece: only its part within reach
+                    s0 = max(lo_s[m], ends[q]) - ends[q]
+                    s1 = min(hi_s[m], ends[q + 1]) - ends[q]
+                    if s1 > s0:
+                        self._curve_cuts[q].append((s0, s1, float(c)))
+        return caps
+
+    def _rate_limited(self, speed: np.ndarray, lengths: np.ndarray, curved: np.ndarray,
+                      rest_after: np.ndarray, from_rest: bool) -> np.ndarray:
+        """Speed changes between pieces spread so that a kernel's window sees at most
+        ``RATE_SHARE`` of the step capacity of them (forward for rises, backward for
+        falls): v_i ≤ v_{i−1} + c·min(1, d_{i−1}/T_K).  A start or a stop on a straight
+        piece stays one step; on a curve (``curved``) it ramps too, since a step there
+        averages the curve from one side only."""
+        c = RATE_SHARE * self.step_cap
+        t_k = self.kernel.length
+        v = speed.copy()
+        n = v.size
+        if n and from_rest and curved[0]:
+            v[0] = min(v[0], c * min(1.0, lengths[0] / v[0] / t_k))
+        for i in range(1, n):
+            prev = 0.0 if rest_after[i - 1] and curved[i] else v[i - 1]
+            d = lengths[i - 1] / v[i - 1] if prev > 0 else lengths[i] / v[i]
+            v[i] = min(v[i], prev + c * min(1.0, d / t_k))
+        if n and curved[-1]:
+            v[-1] = min(v[-1], c * min(1.0, lengths[-1] / v[-1] / t_k))
+        for i in range(n - 2, -1, -1):
+            nxt = 0.0 if rest_after[i] and curved[i] else v[i + 1]
+            d = lengths[i + 1] / v[i + 1] if nxt > 0 else lengths[i] / v[i]
+            v[i] = min(v[i], nxt + c * min(1.0, d / t_k))
+        return v
+
+    def _pulses(self, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Durations, velocities and piece index of the pulses of pieces lo … hi−1 (the
+        vertex before lo too, when committed pulses lead into it)."""
+        n = hi - lo
+        lengths = np.array([self.piece(i).length for i in range(lo, hi)])
+        speed = np.array([self.piece(i).speed for i in range(lo, hi)])
+        ends = np.concatenate(([0.0], np.cumsum(lengths)))  # arc length at piece starts
+        curve = self._curve_caps(lo, hi, lengths, ends)
+        # repairs scale what the caps allow, so a repair always slows the piece
+        speed = np.minimum(speed, curve) * np.array([self.scale.get(i, 1.0)
+                                                     for i in range(lo, hi)])
+        # a start or stop step on a curve averages it from one side, off by about
+        # κv²(σ² + μ²)/2: where that exceeds the tolerance, it ramps instead
+        k = self.kernel
+        moment = sum(t * t for t in k.boxes) / 12.0 + k.delay ** 2
+        eps = np.array([self.piece(i).eps for i in range(lo, hi)])
+        ramp = np.isfinite(curve) & (0.5 * self._kappa * speed ** 2 * moment > eps)
+        first_vertex = lo - 1 if self.context is not None and lo - 1 >= self.first else lo
+        caps = {i: self._vertex_cap(i) for i in range(first_vertex, hi - 1)}
+        rest_after = np.array([caps.get(lo + j, (1.0,))[0] <= 0.0 for j in range(n)])
+        rest_after[-1] = True  # the window ends at rest
+        speed = self._rate_limited(speed, lengths, ramp, rest_after, self.context is None)
+        cuts = self._curve_cuts  # parts of long pieces near a curve, at its speed
+        rests = np.zeros(n)  # a rest after piece lo + j: a stop at that vertex
+        self._zoned: list[int] = []  # vertices slowed by a zone (after piece i)
+        for i in range(first_vertex, hi - 1):
+            vc, width = caps[i]
+            j = i - lo  # −1: the junction with the committed pulses
+            near = speed[j + 1] if j < 0 else min(speed[j], speed[j + 1])
+            if vc >= near:
+                continue
+            if vc <= 0.0:
+                if j >= 0:
+                    rests[j] = self.kernel.length * ZONE_MARGIN
+                continue
+            self._zoned.append(i)
+            s_v = ends[j + 1]
+            z = vc * width
+            a_, b_ = s_v - z, s_v + z
+            i0 = max(int(np.searchsorted(ends, a_, side="right")) - 1, 0)
+            i1 = min(int(np.searchsorted(ends, b_, side="left")), n)
+            for q in range(i0, i1):
+                lo_s, hi_s = max(a_, ends[q]) - ends[q], min(b_, ends[q + 1]) - ends[q]
+                if hi_s > lo_s:
+                    cuts[q].append((lo_s, hi_s, vc))
+        dur, vel, idx = [], [], []
+        for q in range(n):
+            p = self.piece(lo + q)
+            v = float(speed[q])
+            if not cuts[q]:
+                dur.append(p.length / v)
+                vel.append(p.unit * v)
+                idx.append(lo + q)
+            else:
+                marks = sorted({0.0, p.length, *(c[0] for c in cuts[q]),
+                                *(c[1] for c in cuts[q])})
+                for s0, s1 in zip(marks[:-1], marks[1:]):
+                    if s1 - s0 <= 1e-12 * max(1.0, p.length):
+                        continue
+                    mid = 0.5 * (s0 + s1)
+                    vs = min([v] + [c[2] for c in cuts[q] if c[0] <= mid <= c[1]])
+                    dur.append((s1 - s0) / vs)
+                    vel.append(p.unit * vs)
+                    idx.append(lo + q)
+            if rests[q] > 0:
+                dur.append(float(rests[q]))
+                vel.append(np.zeros(3))
+                idx.append(lo + q)
+        return np.array(dur), np.array(vel).reshape(-1, 3), np.array(idx, dtype=np.int64)
+
+    def _assemble(self, lo: int, hi: int):
+        """Context pulses + the window's: (start, tau0, durations, velocities, pieces,
+        index of the first window pulse)."""
+        d, v, idx = self._pulses(lo, hi)
+        c = self.context
+        if c is None:
+            return self.position, self.tau, d, v, idx, 0
+        return (c.start, c.tau0, np.concatenate((c.durations, d)),
+                np.concatenate((c.velocities, v)), np.concatenate((c.pieces, idx)),
+                c.durations.size)
+
+    def _violations(self, start, tau0, d, v, idx, first_new: int
+                    ) -> tuple[list[tuple[float, float]], float]:
+        """(path time relative to tau0, excess ratio > 1) wherever a limit or the
+        tolerance is exceeded, and the largest deviation from the programmed pieces."""
+        k = self.kernel
+        knots = pulse_knots(d)
+        t_from = knots[first_new]
+        bad: list[tuple[float, float]] = []
+        for r, (t, val) in enumerate(difference_peaks(d, v, k, t_from)):
+            if not t.size:
+                continue
+            ratio = np.linalg.norm(val, axis=1) / (self.caps[0, r] * SLACK)
+            for i in range(3):
+                ratio = np.maximum(ratio, np.abs(val[:, i]) / (self.caps[1 + i, r] * SLACK))
+            over = ratio > 1.0
+            bad.extend(zip(t[over].tolist(), ratio[over].tolist()))
+        dev, t_dev, eps_at = self._deviation(start, d, v, idx, t_from)
+        allowed = eps_at * SLACK + 1e-12
+        over = dev > allowed
+        bad.extend(zip(t_dev[over].tolist(), (dev[over] / allowed[over]).tolist()))
+        return bad, (t_dev, dev)
+
+    def _deviation(self, start, d, v, idx, t_from: float):
+        """Distance of the filtered path (sampled) from the programmed pieces nearby."""
+        k = self.kernel
+        move = FilteredMove(start, k, d, v, np.zeros(d.size), self.path)
+        knots = pulse_knots(d)
+        span = knots[-1] + k.length
+        step = min(1e-3, k.length / 16.0)
+        t = np.arange(t_from, span, step)
+        # the instants a corner is passed (the train's vertex times, delayed by the mean)
+        t = np.unique(np.concatenate((t, knots[knots >= t_from] + k.delay, [span])))
+        t = t[(t >= t_from) & (t <= span)]
+        pos = move.displacement(t, 1)[0].T + start
+        starts, ends, eps = self._geometry()
+        best = np.full(t.size, np.inf)
+        eps_at = np.full(t.size, np.inf)
+        # the filtered point is an average of the path over the kernel's window: look
+        # for the nearest programmed point around the pieces the window spans (an upper
+        # bound of the true distance, so never too lenient)
+        for frac in np.linspace(0.0, 1.0, WINDOW_PROBES):
+            j = np.clip(np.searchsorted(knots, t - frac * k.length, side="right") - 1, 0,
+                        d.size - 1)
+            pid = idx[j]
+            for off in (-1, 0, 1):
+                q = np.clip(pid + off, self.first, self._end - 1) - self.first
+                best = np.minimum(best, _segment_distance(pos, starts[q], ends[q]))
+                if abs(frac - 0.5) < 0.5 / WINDOW_PROBES:
+                    eps_at = np.minimum(eps_at, eps[q])
+        return best, t, eps_at
+
+    def _geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Starts, ends and tolerances of the pieces kept, as arrays (cached per count)."""
+        key = (self.first, len(self.pieces))
+        if getattr(self, "_geo_key", None) != key:
+            self._geo = (np.array([p.start for p in self.pieces]).reshape(-1, 3),
+                         np.array([p.end for p in self.pieces]).reshape(-1, 3),
+                         np.array([p.eps for p in self.pieces]))
+            self._geo_key = key
+        return self._geo
+
+    def _repair(self, bad: list[tuple[float, float]], tau_knots: np.ndarray,
+                idx: np.ndarray, lo: int, rounds: int) -> None:
+        """Slow the pieces the kernel saw around each violation, by its excess (after
+        ``REPAIRS`` rounds, make their vertices stops)."""
+        k = self.kernel
+        factor: dict[int, float] = {}
+        zoned = set(self._zoned)
+        for t, ratio in bad:
+            a = int(np.searchsorted(tau_knots, t - k.length, side="right")) - 1
+            b = int(np.searchsorted(tau_knots, t, side="right"))
+            f = min(0.995, max(0.5, ratio ** -0.7))
+            a, b = max(a, 0), max(b, 1)
+            rest = np.flatnonzero(self._resting[a:b])
+            if rest.size and a + rest[-1] + 1 < b:  # a rest isolates what came before it
+                a += int(rest[-1]) + 1
+            seen = idx[a:b].tolist()
+            # a corner zone that fails is slowed once; after that it stops (slowing a
+            # zone stretches it in time, which a stop bounds)
+            corners = [i for i in set(seen) | {min(seen) - 1} if i in zoned and i >= lo - 1]
+            for i in corners:
+                if rounds >= REPAIRS // 2:
+                    self.stops.add(i)
+                else:  # the zone keeps its time: only its speed drops
+                    self.corner_scale[i] = self.corner_scale.get(i, 1.0) * f
+            for i in seen:
+                if i >= lo:
+                    factor[i] = min(factor.get(i, 1.0), f)
+        if not factor:  # only committed pulses are involved: stop right after them
+            self.stops.add(lo - 1)
+        for i, f in factor.items():
+            if rounds >= REPAIRS:
+                self.stops.add(i)
+                self.stops.add(i - 1)
+            else:
+                self.scale[i] = self.scale.get(i, 1.0) * f
+
+    def _plan(self, lo: int, hi: int, until: Optional[float]):
+        """Plan pieces lo … hi−1 after the context (stopping after hi−1), repairing until
+        every check up to path time ``until`` holds (None: up to the last LAG − 1
+        kernels); None when ``REPAIRS`` rounds were not enough."""
+        for rounds in range(REPAIRS + 4):
+            if self.context is not None and lo - 1 >= self.first and \
+                    self._vertex_cap(lo - 1)[0] <= 0.0:
+                self.context_break()
+            start, tau0, d, v, idx, first_new = self._assemble(lo, hi)
+            bad, (t_dev, devs) = self._violations(start, tau0, d, v, idx, first_new)
+            stop_at = until if until is not None else \
+                pulse_knots(d)[-1] - (LAG - 1.0) * self.kernel.length
+            bad = [b_ for b_ in bad if b_[0] <= stop_at]
+            if not bad:
+                return start, tau0, d, v, idx, first_new, (t_dev, devs)
+            self.repairs += 1
+            self._resting = ~np.any(v != 0.0, axis=1)
+            self._repair(bad, pulse_knots(d), idx, lo, rounds)
+        return None
+
+    def _plan_stops(self, lo: int, hi: int):
+        """Every piece on its own, from rest to rest: always within the limits."""
+        self.stops.update(range(lo - 1, hi))
+        self.context_break()
+        start, tau0, d, v, idx, first_new = self._assemble(lo, hi)
+        return start, tau0, d, v, idx, first_new, (np.zeros(0), np.zeros(0))
+
+    def context_break(self) -> None:
+        """Stop after the committed pulses: the new ones start a kernel later, from rest."""
+        if self.context is not None:
+            self.context = None
+            self.tau += self.kernel.length
+
+    def _plan_and_commit(self, final: bool) -> list[tuple[float, FilteredMove]]:
+        """Plan the open window; hand out what is final.  Short of ``final`` the plan's
+        stop after its last piece is hypothetical: only what may be committed is
+        checked, and repairs near its end are forgotten at the next plan."""
+        lo, hi = self.open_from, self._end
+        if lo >= hi:
+            return []
+        self._forget_provisional()
+        until = math.inf if final else None
+        plan = self._plan(lo, hi, until)
+        if plan is None and self.context is not None:
+            self.context_break()  # stop after what is committed (the commit rule held)
+            plan = self._plan(lo, hi, until)
+        if plan is None:
+            plan = self._plan_stops(lo, hi)
+        start, tau0, d, v, idx, first_new, (t_dev, devs) = plan
+        knots = pulse_knots(d)
+        new_idx = idx[first_new:]
+        n = new_idx.size if final else self._commit_count(d, v, idx, first_new)
+        # repairs within two kernels of the plan's end answered its hypothetical stop
+        tail = int(np.searchsorted(knots, knots[-1] - (LAG - 1.0) * self.kernel.length)) - 1
+        self.provisional_from = hi if final else \
+            int(idx[min(max(tail, first_new), idx.size - 1)])
+        if n <= 0:
+            return []
+        committed_until = knots[first_new + n] + self.kernel.length
+        seen = devs[t_dev <= committed_until]
+        dev = float(seen.max()) if seen.size else 0.0
+        self.max_deviation = max(self.max_deviation, dev)
+        out = self._commit(d[first_new:first_new + n], v[first_new:first_new + n],
+                           new_idx[:n], dev)
+        self._keep_context(start, tau0, d, v, idx, first_new + n)
+        self._forget()
+        return out
+
+    def _commit_count(self, d, v, idx, first_new: int) -> int:
+        """How many of the window's pulses become final: whole pieces ending more than
+        ``LAG`` kernels before the window's end, where a stop right after them would
+        keep every limit (the fallback if the next plan cannot fit)."""
+        knots = pulse_knots(d)
+        horizon = knots[-1] - LAG * self.kernel.length
+        new_idx = idx[first_new:]
+        ends = np.flatnonzero(np.diff(new_idx) != 0)  # the last pulse of a piece
+        ends = ends[knots[first_new + ends + 1] <= horizon]
+        for e in ends[::-1][:8]:
+            n = int(e) + 1
+            tail = knots[first_new + n] - 1.5 * self.kernel.length
+            if self._within_limits(d[:first_new + n], v[:first_new + n], tail):
+                return n
+        return 0
+
+    def _within_limits(self, d, v, t_from: float) -> bool:
+        for r, (t, val) in enumerate(difference_peaks(d, v, self.kernel, t_from)):
+            if (np.linalg.norm(val, axis=1) > self.caps[0, r] * SLACK).any():
+                return False
+            if any((np.abs(val[:, i]) > self.caps[1 + i, r] * SLACK).any() for i in range(3)):
+                return False
+        return True
+
+    def _commit(self, d, v, idx, dev: float) -> list[tuple[float, FilteredMove]]:
+        """Hand out pulses as a part starting at the current path time."""
+        if not d.size:
+            return []
+        moving = np.linalg.norm(v, axis=1)
+        if (moving > 0).any():
+            self.low_speed = min(self.low_speed, float(moving[moving > 0].min()))
+        lines = np.array([self.piece(int(i)).line for i in idx])
+        part = FilteredMove(self.position, self.kernel, d, v, lines, self.path, dev)
+        t0 = self.tau
+        self.position = part.end
+        self.tau = t0 + part.span
+        self.open_from = int(idx[-1]) + 1
+        return [(t0, part)]
+
+    def _forget_provisional(self) -> None:
+        """Forget repairs made for a hypothetical stop (pieces from ``provisional_from``)."""
+        cut = self.provisional_from
+        self.scale = {i: s for i, s in self.scale.items() if i < cut}
+        self.corner_scale = {i: s for i, s in self.corner_scale.items() if i < cut}
+        self.stops = {i for i in self.stops if i < cut}
+        self.provisional_from = self._end
+
+    def _keep_context(self, start, tau0, d, v, idx, upto: int) -> None:
+        """Keep the last two kernels of committed pulses for the next window's checks."""
+        knots = pulse_knots(d[:upto])
+        keep_from = int(np.searchsorted(knots, knots[-1] - 2.0 * self.kernel.length,
+                                        side="right")) - 1
+        keep_from = max(keep_from, 0)
+        pos = start + np.sum(v[:keep_from] * d[:keep_from, None], axis=0)
+        self.context = Committed(pos, d[keep_from:upto].copy(), v[keep_from:upto].copy(),
+                                 idx[keep_from:upto].copy(), tau0 + knots[keep_from])
+
+    def _forget(self) -> None:
+        """Drop pieces neither open nor seen by the context (bounded memory)."""
+        keep = self.open_from
+        if self.context is not None and self.context.pieces.size:
+            keep = min(keep, int(self.context.pieces.min()))
+        keep = max(self.first, keep - NEIGHBOURS)
+        if keep > self.first:
+            del self.pieces[:keep - self.first]
+            self.first = keep
+            self.scale = {i: s for i, s in self.scale.items() if i >= keep}
+            self.corner_scale = {i: s for i, s in self.corner_scale.items() if i >= keep - 1}
+            self.stops = {i for i in self.stops if i >= keep - 1}

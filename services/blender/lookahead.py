@@ -1,0 +1,172 @@
+"""The look-ahead blender (pure): the Blender's interface over :mod:`motion.lookahead`.
+
+Moves the planner left unplanned (:class:`Unplanned`: geometry and a speed cap) become
+the pieces of a stretch — lines as they are (or merged, G64 Q, as LinuxCNC's naive-CAM
+filter does), arcs and helices as chords within a fifth of the tolerance (at most
+``CHORD_ERROR``) — and come back as filtered parts on the clock.  Anything else (an exact
+arc, a point-to-point law) ends the stretch and runs rest-to-rest, as planned.
+
+The tolerance each piece gets for the filter is what the merge and the chords left of
+it, so the executed path stays within the tolerance of the programmed points and arcs.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+
+from motion.lookahead import LookAhead, Piece, Unplanned
+from motion.moves import line_limits
+from motion.profiles import Limits
+from services.blender.core import Placed
+
+CHORD_ERROR = 0.01  # mm: the most an arc's chords stray from it
+CHORD_SHARE = 0.2  # of the tolerance the chords may take
+MERGE_POINTS = 100  # LinuxCNC's naive-CAM chain length
+
+
+@dataclass
+class _Chain:
+    """Feeds buffered for the naive-CAM merge (LinuxCNC ``see_segment``/``linkable``)."""
+
+    start: np.ndarray
+    speed: float
+    q: float
+    eps: float
+    points: list = field(default_factory=list)  # (point, line)
+
+    def linkable(self, end: np.ndarray) -> bool:
+        """Every buffered point within Q of the segment from the chain's start to ``end``."""
+        if len(self.points) >= MERGE_POINTS or np.array_equal(end, self.start):
+            return False
+        return self.deviation(end, [p for p, _ in self.points]) <= self.q
+
+    def deviation(self, end: np.ndarray, pts: list) -> float:
+        if not pts:
+            return 0.0
+        p = np.array(pts)
+        m = end - self.start
+        mm = float(m @ m)
+        t = np.clip((p - self.start) @ m / mm, 0.0, 1.0) if mm > 0 else np.zeros(len(pts))
+        return float(np.linalg.norm(p - (self.start + t[:, None] * m), axis=1).max())
+
+
+class LookAheadBlender:
+    """add / flush / wait / clock, as :class:`services.blender.core.Blender`."""
+
+    def __init__(self, path: Limits, axes: list[Limits]) -> None:
+        self.path, self.axes = path, axes
+        self.clock = 0.0
+        self.stretch: Optional[LookAhead] = None
+        self.chain: Optional[_Chain] = None
+        self.corners: list = []  # (superposition's; none here)
+        self.low_speed = math.inf  # the lowest speed inside any stretch
+        self.max_deviation = 0.0  # the largest deviation the planner measured
+        self.pieces = 0
+
+    # ---- the Blender interface ----------------------------------------------------------
+    def add(self, move, order: int, tolerance: float, line: int = 0, payload: Any = None,
+            merge: float = 0.0) -> list[Placed]:
+        """A move: ``Unplanned`` joins the stretch (``tolerance`` 0: its corners stop);
+        a planned move runs rest-to-rest after what is pending."""
+        if not isinstance(move, Unplanned):
+            out = self.flush()
+            placed = Placed(self.clock, self.clock + move.duration, move, order, line, payload)
+            self.clock = placed.committed
+            return out + [placed]
+        out = []
+        if self.stretch is not None and self.stretch.order != order:
+            out += self.flush()
+        if self.stretch is None:
+            self.stretch = LookAhead(order, self.path, self.axes, move.start, self.clock)
+        if move.arc is not None:
+            out += self._close_chain()
+            out += self._arc(move, tolerance, line)
+        elif move.kind == "feed" and merge > 0 and tolerance > 0:
+            out += self._merge(move, tolerance, merge, line)
+        else:
+            out += self._close_chain()
+            out += self._line(move.start, move.end, move.speed, line, tolerance)
+        return out
+
+    def flush(self) -> list[Placed]:
+        """An exact stop: the stretch comes to rest; the clock moves to its end."""
+        out = self._close_chain()
+        if self.stretch is None:
+            return out
+        parts = self.stretch.stop()
+        self._note(self.stretch)
+        self.clock = self.stretch.clock
+        self.stretch = None
+        placed = self._placed(parts)
+        if placed:
+            last = placed[-1]
+            last.committed = last.t0 + last.move.duration
+        return out + placed
+
+    def wait(self, seconds: float) -> None:
+        self.clock += seconds
+
+    # ---- pieces ------------------------------------------------------------------------
+    def _piece(self, piece: Piece) -> list[Placed]:
+        self.pieces += 1
+        return self._placed(self.stretch.add(piece))
+
+    def _placed(self, parts) -> list[Placed]:
+        return [Placed(t0, t0 + m.span, m, m.order, int(m.lines[0]) if m.lines.size else 0,
+                       ("filtered", "lookahead")) for t0, m in parts]
+
+    def _note(self, la: LookAhead) -> None:
+        self.low_speed = min(self.low_speed, la.low_speed)
+        self.max_deviation = max(self.max_deviation, la.max_deviation)
+
+    def _arc(self, move: Unplanned, tolerance: float, line: int) -> list[Placed]:
+        """An arc or helix as chords within ``min(CHORD_SHARE·tolerance, CHORD_ERROR)``."""
+        g = move.arc
+        err = min(CHORD_SHARE * tolerance, CHORD_ERROR)
+        ratio = min(1.0, err / g.radius)
+        step = 2.0 * math.acos(1.0 - ratio) if ratio < 1.0 else math.pi / 2
+        n = max(1, math.ceil(g.sweep / min(step, math.pi / 2)))
+        pts = move.point(np.linspace(0.0, g.sweep, n + 1))
+        pts[0], pts[-1] = move.start, move.end
+        out = []
+        for a, b in zip(pts[:-1], pts[1:]):
+            out += self._line(a, b, move.speed, line, max(tolerance - err, 0.0))
+        return out
+
+    def _line(self, a: np.ndarray, b: np.ndarray, speed: float, line: int, eps: float
+              ) -> list[Placed]:
+        """A straight piece at ``speed`` within its axes' velocities (eq. 4.1)."""
+        d = np.asarray(b, float) - np.asarray(a, float)
+        norm = math.sqrt(float(d @ d))
+        if norm <= 0:
+            return []
+        speed = min(speed, line_limits(d / norm, self.path, self.axes).v)
+        return self._piece(Piece(a, b, speed, line, eps))
+
+    def _merge(self, move: Unplanned, tolerance: float, q: float, line: int) -> list[Placed]:
+        c = self.chain
+        if c is not None and (c.speed != move.speed or c.q != q or c.eps != tolerance
+                              or not c.linkable(move.end)):
+            out = self._close_chain()
+            c = None
+        else:
+            out = []
+        if c is None:
+            self.chain = c = _Chain(np.asarray(move.start, float), move.speed, q, tolerance)
+        c.points.append((np.asarray(move.end, float), line))
+        return out
+
+    def _close_chain(self) -> list[Placed]:
+        """The buffered feeds as one line from the chain's start to its last point, its
+        tolerance less how far the merged points lie from it."""
+        c = self.chain
+        if c is None or not c.points:
+            self.chain = None
+            return []
+        self.chain = None
+        end, line = c.points[-1]
+        used = c.deviation(end, [p for p, _ in c.points[:-1]])
+        return self._line(c.start, end, c.speed, line, max(c.eps - used, 0.0))

@@ -1,0 +1,194 @@
+"""The look-ahead (motion.fir, motion.lookahead, services.blender.lookahead): exact
+filtered moves, and on random chains of short lines, arcs and helices the limits and the
+tolerance held on the motion sampled at the control period, and the exact end.  (How its
+cycle time compares with the superposition blend's and across tolerances is measured by
+``python -m benchmarks.lookahead``: a measurement, not a pass/fail property yet.)"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+
+from motion.fir import FilteredMove, difference_peaks, kernel_for
+from motion.profiles import Limits, plan_profile
+from protocol.config import parse_machine
+from services.planner.offline import plan_program
+from services.planner.pathcheck import SPACING, path_deviation, programmed_points
+
+CFG = parse_machine()
+PATH = Limits(*CFG.path_limits)
+T_S = CFG.control_period
+ORDERS = {"trapezoid": 2, "jerk": 3, "snap": 4}
+
+
+def _executed(plan, rate: float = 1.0 / T_S) -> tuple[np.ndarray, np.ndarray]:
+    """The exact motion at every control period: times and (5, 3, N) states."""
+    return plan.samples(rate)
+
+
+def _limits_held(state: np.ndarray, order: int) -> list[str]:
+    out = []
+    path = np.array(CFG.path_limits)
+    axes = np.array([a.limits for a in CFG.axes]).T
+    for r in range(1, order + 1):
+        mag = float(np.linalg.norm(state[r], axis=0).max())
+        if mag > path[r - 1] * (1 + 1e-6):
+            out.append(f"path derivative {r}: {mag:.6g} > {path[r - 1]:g}")
+        comp = np.abs(state[r]).max(axis=1)
+        for i in range(3):
+            if comp[i] > axes[r - 1, i] * (1 + 1e-6):
+                out.append(f"axis {i} derivative {r}: {comp[i]:.6g} > {axes[r - 1, i]:g}")
+    return out
+
+
+# ---- the filter itself -----------------------------------------------------------------
+
+@pytest.mark.parametrize("order", [2, 3, 4])
+def test_one_pulse_is_the_time_optimal_rest_to_rest_move(order):
+    """A long line filtered by the kernel of its speed is the 15-/7-/3-segment profile:
+    same duration, same end, same peak derivatives."""
+    k = kernel_for(order, 50.0, PATH)
+    move = FilteredMove(np.zeros(3), k, np.array([2.0]), np.array([[50.0, 0, 0]]),
+                        np.array([1]), PATH)
+    ref = plan_profile(order, 100.0, PATH)
+    assert move.duration == pytest.approx(ref.duration, rel=1e-12)
+    t = np.linspace(0.0, move.duration, 20001)
+    got = move.displacement(t)
+    want = ref.evaluate(t)
+    for r in range(order + 1):
+        assert np.abs(got[r, 0] - want[r]).max() <= 1e-9 * max(1.0, np.abs(want[r]).max())
+    assert np.array_equal(move.displacement(np.array([move.duration + 1]))[0, :, 0],
+                          [100.0, 0.0, 0.0])
+
+
+def test_filtered_derivatives_are_consistent_and_bounded_by_the_differences():
+    """Each derivative integrates to the one below (finite differences), and the top one
+    never exceeds what the pulse train's differences promise."""
+    rng = np.random.default_rng(7)
+    d = rng.uniform(0.001, 0.05, 60)
+    ang = np.cumsum(rng.uniform(-0.3, 0.3, 60))
+    speed = rng.uniform(5, 40, 60)
+    v = np.c_[speed * np.cos(ang), speed * np.sin(ang), np.zeros(60)]
+    k = kernel_for(4, 50.0, PATH)
+    move = FilteredMove(np.array([1.0, 2.0, 3.0]), k, d, v, np.arange(60), PATH)
+    t = np.sort(rng.uniform(0, move.duration, 400))
+    h = 1e-7
+    a, b = move.displacement(t), move.displacement(t + h)
+    for r in range(4):
+        scale = max(1.0, float(np.abs(a[r + 1]).max()))
+        assert np.abs((b[r] - a[r]) / h - a[r + 1]).max() < 1e-3 * scale
+    peaks = difference_peaks(d, v, k)
+    dense = move.displacement(np.linspace(0, move.duration, 50001))
+    for r, (_, val) in enumerate(peaks, start=2):
+        assert np.linalg.norm(dense[r], axis=0).max() <= \
+            np.linalg.norm(val, axis=1).max() * (1 + 1e-9)
+    end = move.start + (v * d[:, None]).sum(axis=0)
+    assert np.abs(move.end - end).max() < 1e-12
+
+
+# ---- programs ---------------------------------------------------------------------------
+
+@st.composite
+def programs(draw) -> tuple[str, float]:
+    """A chain of short lines, arcs and helices: random lengths 0.005–5 mm, random turns,
+    a random tolerance and feed."""
+    tol = draw(st.sampled_from([0.005, 0.02, 0.1, 0.5]))
+    feed = draw(st.sampled_from([600.0, 1800.0, 3000.0]))
+    n = draw(st.integers(3, 14))
+    x = y = z = 0.0
+    heading = draw(st.floats(0, 2 * math.pi))
+    lines = [f"G21 G90 G17 G64 P{tol} F{feed:.0f}"]
+    for _ in range(n):
+        kind = draw(st.sampled_from(["line", "line", "line", "arc", "helix"]))
+        length = draw(st.sampled_from([0.005, 0.02, 0.1, 0.5, 1.0, 2.0, 5.0]))
+        heading += draw(st.floats(-math.pi * 0.9, math.pi * 0.9))
+        if kind == "line":
+            x += length * math.cos(heading)
+            y += length * math.sin(heading)
+            lines.append(f"G1 X{x:.6f} Y{y:.6f}")
+            continue
+        r = draw(st.sampled_from([0.5, 2.0, 8.0]))
+        sweep = min(length / r, 1.5 * math.pi)
+        side = 1.0 if draw(st.booleans()) else -1.0  # counter-clockwise: G3
+        cx, cy = x - side * r * math.sin(heading), y + side * r * math.cos(heading)
+        i, j = cx - x, cy - y
+        a1 = math.atan2(y - cy, x - cx) + side * sweep
+        x, y = cx + r * math.cos(a1), cy + r * math.sin(a1)
+        heading += side * sweep
+        rise = ""
+        if kind == "helix":
+            z += draw(st.sampled_from([0.1, -0.2, 0.5]))
+            rise = f" Z{z:.6f}"
+        lines.append(f"{'G3' if side > 0 else 'G2'} X{x:.6f} Y{y:.6f}{rise} "
+                     f"I{i:.6f} J{j:.6f}")
+    return "\n".join(lines) + "\nM2\n", tol
+
+
+def _check(text: str, tol: float, profile: str) -> dict:
+    plan = plan_program(text, CFG, profile)
+    assert plan.moves, "the program moves"
+    t, state = _executed(plan)
+    assert t.size > 10
+    problems = _limits_held(state, ORDERS[profile])
+    assert not problems, problems
+    dev = path_deviation(programmed_points(text), state[0].T)
+    assert dev.max() <= tol + SPACING, f"deviation {dev.max():.6g} > tolerance {tol}"
+    end = plan.trajectory().position_at(plan.cycle_time)
+    assert np.abs(end - plan.moves[-1].move.end).max() < 1e-9  # at rest on the end point
+    return {"cycle": plan.cycle_time, "deviation": float(dev.max())}
+
+
+FAST = dict(deadline=None, derandomize=True, phases=[Phase.explicit, Phase.generate],
+            suppress_health_check=[HealthCheck.too_slow])
+
+
+@settings(max_examples=30, **FAST)
+@given(programs(), st.sampled_from(["trapezoid", "jerk", "snap"]))
+def test_random_chains_hold_every_limit_and_the_tolerance(prog, profile):
+    text, tol = prog
+    _check(text, tol, profile)
+
+
+def test_exact_path_stops_at_corners_and_runs_through_collinear_moves():
+    """G61: the path is exact; a collinear junction keeps its speed, a corner stops."""
+    text = "G21 G90 G61 F3000\nG1 X10\nG1 X20\nG1 X20 Y10\nM2\n"
+    plan = plan_program(text, CFG, "snap")
+    t, state = _executed(plan)
+    dev = path_deviation(programmed_points(text), state[0].T)
+    assert dev.max() <= SPACING
+    speed = np.linalg.norm(state[1], axis=0)
+    at_joint = np.argmin(np.abs(state[0][0] - 10.0) + np.abs(state[0][1]))
+    assert speed[at_joint] > 40.0  # X10 is only a point on a straight line
+    corner = (np.abs(state[0][0] - 20.0) < 1e-6) & (np.abs(state[0][1]) < 1e-6)
+    assert corner.any() and speed[corner].min() == pytest.approx(0.0, abs=1e-9)
+
+
+def test_naive_cam_merges_nearly_collinear_feeds_within_q():
+    """G64 P Q: chords within Q of a line become one piece; Q0 keeps them all."""
+    pts = [f"G1 X{x * 0.05:.4f} Y{0.001 * math.sin(x):.4f}" for x in range(1, 401)]
+    body = "\n".join(pts) + "\nM2\n"
+    merged = plan_program("G21 G90 G64 P0.1 Q0.01 F3000\n" + body, CFG, "snap")
+    kept = plan_program("G21 G90 G64 P0.1 Q0 F3000\n" + body, CFG, "snap")
+    pulses = lambda p: sum(m.move.durations.size for m in p.moves)  # noqa: E731
+    assert pulses(merged) * 20 <= pulses(kept)
+    for plan, text in ((merged, "G21 G90 G64 P0.1 Q0.01 F3000\n" + body),):
+        _, state = _executed(plan)
+        dev = path_deviation(programmed_points(text), state[0].T)
+        assert dev.max() <= 0.1 + SPACING
+
+
+def test_a_program_of_short_moves_runs_near_its_feed():
+    """The 720-chord circle (r 20 mm, F3000) under the trapezoid profile runs within
+    5 % of its length at the feed plus one kernel (LinuxCNC: 2.99 s)."""
+    lines = ["G21 G90 G17 G0 X20 Y0 F3000"]
+    for i in range(1, 721):
+        a = 2 * math.pi * i / 720
+        lines.append(f"G1 X{20 * math.cos(a):.4f} Y{20 * math.sin(a):.4f}")
+    text = "\n".join(lines) + "\nM2\n"
+    plan = plan_program(text, CFG, "trapezoid")
+    single = plan_profile(2, plan.path_length, Limits(50.0, PATH.a)).duration
+    assert plan.cycle_time <= single * 1.05
+    _check(text, 0.1, "trapezoid")
