@@ -466,29 +466,39 @@ class LookAhead:
         t = np.unique(np.concatenate((t, knots[knots >= t_from] + k.delay, [span])))
         t = t[(t >= t_from) & (t <= span)]
         pos = move.displacement(t, 1)[0].T + start
-        starts, ends, eps = self._geometry()
+        run_of, run_a, run_b, eps = self._geometry()
         best = np.full(t.size, np.inf)
         eps_at = np.full(t.size, np.inf)
         # the filtered point is an average of the path over the kernel's window: look
-        # for the nearest programmed point around the pieces the window spans (an upper
-        # bound of the true distance, so never too lenient)
+        # for the nearest programmed point around the pieces the window spans, pieces in
+        # line taken as one (an upper bound of the true distance: never too lenient)
         for frac in np.linspace(0.0, 1.0, WINDOW_PROBES):
             j = np.clip(np.searchsorted(knots, t - frac * k.length, side="right") - 1, 0,
                         d.size - 1)
-            pid = idx[j]
+            pid = np.clip(idx[j], self.first, self._end - 1) - self.first
+            run = run_of[pid]
             for off in (-1, 0, 1):
-                q = np.clip(pid + off, self.first, self._end - 1) - self.first
-                best = np.minimum(best, _segment_distance(pos, starts[q], ends[q]))
-                if abs(frac - 0.5) < 0.5 / WINDOW_PROBES:
-                    eps_at = np.minimum(eps_at, eps[q])
+                q = np.clip(run + off, 0, run_a.shape[0] - 1)
+                best = np.minimum(best, _segment_distance(pos, run_a[q], run_b[q]))
+            if abs(frac - 0.5) < 0.5 / WINDOW_PROBES:
+                for off in (-1, 0, 1):
+                    eps_at = np.minimum(eps_at, eps[np.clip(pid + off, 0, eps.size - 1)])
         return best, t, eps_at
 
-    def _geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Starts, ends and tolerances of the pieces kept, as arrays (cached per count)."""
+    def _geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The pieces kept as runs of pieces in line (one segment each): the run of each
+        piece, the runs' starts and ends, and each piece's tolerance (cached)."""
         key = (self.first, len(self.pieces))
         if getattr(self, "_geo_key", None) != key:
-            self._geo = (np.array([p.start for p in self.pieces]).reshape(-1, 3),
-                         np.array([p.end for p in self.pieces]).reshape(-1, 3),
+            starts = np.array([p.start for p in self.pieces]).reshape(-1, 3)
+            ends = np.array([p.end for p in self.pieces]).reshape(-1, 3)
+            units = np.array([p.unit for p in self.pieces]).reshape(-1, 3)
+            cos = np.einsum("ij,ij->i", units[:-1], units[1:])
+            new_run = np.concatenate(([True], cos < math.cos(MIN_TURN) - 1e-15))
+            run_of = np.cumsum(new_run) - 1
+            first = np.flatnonzero(new_run)
+            last = np.append(first[1:] - 1, len(self.pieces) - 1)
+            self._geo = (run_of, starts[first], ends[last],
                          np.array([p.eps for p in self.pieces]))
             self._geo_key = key
         return self._geo
@@ -550,8 +560,13 @@ class LookAhead:
         return None
 
     def _plan_stops(self, lo: int, hi: int):
-        """Every piece on its own, from rest to rest: always within the limits."""
+        """Every piece on its own, from rest to rest, at no more than half the kernel's
+        step: within the limits whatever its length (a window sees at most its start
+        and its stop; rests a kernel long keep the pieces apart)."""
         self.stops.update(range(lo - 1, hi))
+        for i in range(lo, hi):
+            top = 0.5 * self.step_cap / max(self.piece(i).speed, 1e-300)
+            self.scale[i] = min(self.scale.get(i, 1.0), top)
         self.context_break()
         start, tau0, d, v, idx, first_new = self._assemble(lo, hi)
         return start, tau0, d, v, idx, first_new, (np.zeros(0), np.zeros(0))

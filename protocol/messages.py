@@ -90,7 +90,7 @@ class Block:
     on, ccw, rpm; coolant: flood, mist; tool_change: tool; pause: optional (M1);
     message: text, mode (msg, debug, print); path_control: mode (exact_path, exact_stop,
     blend), tolerance (mm, None = machine default), merge (G64 Q, mm: the naive-CAM
-    merge of nearly collinear feeds; None = P when P is given, else 0); overrides: enabled; profile: mode
+    merge of nearly collinear feeds; None = half the tolerance in effect); overrides: enabled; profile: mode
     (trapezoid, jerk, snap: the program's choice from here on); end.
     """
     job: int

@@ -19,6 +19,9 @@ from typing import Any, Optional
 from motion.profiles import Limits
 from services.blender.superposition import BlendResult, blend
 
+MERGE_SHARE = 0.5  # of the tolerance the naive-CAM merge takes when G64 names no Q
+
+
 @dataclass
 class PathControl:
     """What the program and the run say about blending, as the blocks go by."""
@@ -37,7 +40,9 @@ class PathControl:
         self.stop_each = mode == "exact_stop"
         if mode == "blend":
             self.tolerance = default if tolerance is None else tolerance
-            self.merge = merge or 0.0
+            # G64 without Q merges within half the tolerance (LinuxCNC: all of P, and
+            # its path may stray by P + Q; here the merge and the blend share P)
+            self.merge = MERGE_SHARE * self.tolerance if merge is None else merge
 
     @property
     def blending(self) -> bool:

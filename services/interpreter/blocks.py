@@ -86,7 +86,7 @@ class PathControl:
     mode: str  # "exact_path" (G61) | "exact_stop" (G61.1) | "blend" (G64)
     tolerance: Optional[float]  # mm, G64 P; None: the machine default
     src: Source
-    merge: Optional[float] = None  # mm, G64 Q (naive-CAM merge); 0: none
+    merge: Optional[float] = None  # mm, G64 Q (naive-CAM merge; 0: none; None: the default)
 
 
 @dataclass(frozen=True)

@@ -363,10 +363,9 @@ class Interpreter:
             code, col = w.groups[13]
             p, q = w.take("p"), w.take("q")
             tol = p[0] * k if p is not None and code == 640 else None
-            # Q, the naive-CAM merge tolerance: as LinuxCNC, Q omitted is P when P is
-            # given, else 0 (no merge)
-            merge = (q[0] * k if q is not None else tol if tol is not None else 0.0) \
-                if code == 640 else None
+            # Q, the naive-CAM merge tolerance; omitted: None, the planner's default
+            # (half the tolerance in effect: docs/lookahead.md)
+            merge = q[0] * k if q is not None and code == 640 else None
             if p is not None and code != 640:
                 raise GCodeError("word", "P word with no g code that uses it", column=p[1])
             if q is not None and code != 640:
