@@ -142,10 +142,12 @@ class LookAhead:
                  origin: np.ndarray, clock: float = 0.0) -> None:
         self.order = order
         self.path, self.axes = path, axes
-        self.bounding = Limits(min([path.v] + [a.v for a in axes]),
-                               min([path.a] + [a.a for a in axes]),
-                               min([path.j] + [a.j for a in axes]),
-                               min([path.d] + [a.d for a in axes]))
+        # the kernel holds for the path and every axis (an axis with no limit to give,
+        # 0, cannot move at all: the planner refuses its moves)
+        def least(name: str) -> float:
+            vals = [getattr(q, name) for q in [path] + list(axes)]
+            return min([x for x in vals if x > 0] or [getattr(path, name)])
+        self.bounding = Limits(least("v"), least("a"), least("j"), least("d"))
         # the kernel is sized once the first kernels' worth of pieces is known (their top
         # speed: a slow program gets a short kernel); until then the longest one counts
         self.kernel: Kernel = kernel_for(order, self.bounding.v, self.bounding)

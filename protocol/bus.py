@@ -446,8 +446,10 @@ def decode_json_stream(*types: type) -> Callable[[bytes], Any]:
 def run_stage(node: Node, rx: StreamReceiver, handle: Callable[[Any], dict | None],
               errors: tuple[type[Exception], ...] = (StreamBroken,),
               on_error: Callable[[Any, Exception], None] | None = None,
-              downstream: "StreamSender | None" = None) -> None:
-    """The loop of a stage between two streams, until the node stops.
+              downstream: "StreamSender | None" = None,
+              idle: Callable[[], None] | None = None) -> None:
+    """The loop of a stage between two streams, until the node stops (``idle``: called
+    whenever no item came for 0.1 s).
 
     ``handle(item)`` processes one in-order item and returns, for the stream's end, the
     summary to acknowledge it with.  An error — one of ``errors``, or any other exception,
@@ -461,6 +463,11 @@ def run_stage(node: Node, rx: StreamReceiver, handle: Callable[[Any], dict | Non
     while not node.stopping.is_set():
         item = rx.next(timeout=0.1)
         if item is None:
+            if idle is not None:
+                try:
+                    idle()
+                except Exception as exc:  # reported, never the end of the process
+                    node.report(f"idle: internal error: {exc!r}\n" + traceback.format_exc())
             continue
         summary: dict | None = None
         if item.job in failed:

@@ -17,9 +17,11 @@ from typing import Any, Optional
 
 import numpy as np
 
-from motion.lookahead import LookAhead, Piece, Unplanned
+from motion.arcs import plan_arc
+from motion.fir import kernel_for
+from motion.lookahead import STEP_ROOM, LookAhead, Piece, Unplanned
 from motion.moves import line_limits
-from motion.profiles import Limits
+from motion.profiles import InfeasibleProfile, Limits
 from services.blender.core import Placed
 
 CHORD_ERROR = 0.01  # mm: the most an arc's chords stray from it
@@ -81,6 +83,12 @@ class LookAheadBlender:
             out += self.flush()
         if self.stretch is None:
             self.stretch = LookAhead(order, self.path, self.axes, move.start, self.clock)
+        if move.arc is not None and self._exact_is_faster(move, order, tolerance):
+            out += self.flush()  # the arc on its own, exactly, from rest to rest
+            placed = Placed(self.clock, self.clock + self._exact.duration, self._exact, order,
+                            line, ("arc", "lookahead"))
+            self.clock = placed.committed
+            return out + [placed]
         if move.arc is not None:
             out += self._close_chain()
             out += self._arc(move, tolerance, line)
@@ -121,6 +129,26 @@ class LookAheadBlender:
     def _note(self, la: LookAhead) -> None:
         self.low_speed = min(self.low_speed, la.low_speed)
         self.max_deviation = max(self.max_deviation, la.max_deviation)
+
+    def _exact_is_faster(self, move: Unplanned, order: int, tolerance: float) -> bool:
+        """Whether an arc runs sooner exactly on its own (rest to rest, a stop on each
+        side) than as chords in the stretch, whose kernel averages the arc and so caps
+        the speed at √(2ε/(σ²κ)) — a small arc under a long kernel crawls."""
+        g = move.arc
+        stretch = self.stretch
+        kernel = stretch.kernel if stretch is not None and stretch.sized else \
+            kernel_for(order, STEP_ROOM * move.speed, stretch.bounding)
+        var = sum(t * t for t in kernel.boxes) / 12.0
+        kappa = g.sweep / g.length if g.length > 0 else 0.0
+        eps = max(tolerance - min(CHORD_SHARE * tolerance, CHORD_ERROR), 0.0)
+        v = min(move.speed, math.sqrt(2.0 * eps / (var * kappa)) if kappa > 0 else math.inf)
+        chords = g.length / v if v > 0 else math.inf
+        try:
+            self._exact = plan_arc(move.start, g.center, g.normal, g.sweep, move.end, order,
+                                   self.path, self.axes, move.speed)
+        except InfeasibleProfile:
+            return False
+        return self._exact.duration + kernel.length < chords
 
     def _arc(self, move: Unplanned, tolerance: float, line: int) -> list[Placed]:
         """An arc or helix as chords within ``min(CHORD_SHARE·tolerance, CHORD_ERROR)``."""

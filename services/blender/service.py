@@ -6,16 +6,19 @@ tolerance by superposition (``services.blender.core``) or by polynomials
 sent as moves of kind ``blend``)."""
 from __future__ import annotations
 
+import time
 from typing import Callable
 
 from protocol.bus import Node, StreamReceiver, StreamSender, decode_json_stream, run_stage
 from protocol.messages import Action, Block, JobStart, PlannedMove, StreamEnd, TrajectoryPiece
 from services.blender.core import PathControl, add_move, make_blender
+from services.blender.lookahead import LookAheadBlender
 from services.blender.polynomial import Replanned
 from services.codec import blendable, move_from_message, move_to_message
 from services.planner.planning import machine_limits
 
 WINDOW = 64
+STARVED = 0.2  # s without an item before the look-ahead stops at the end of what it knows
 DIRECTIVES = ("path_control", "profile")  # planning directives: no stop, no action
 
 
@@ -36,7 +39,16 @@ def start(node: Node) -> Callable[[], None]:
                 msg = move_to_message(p.move, state["job"].job, p.line, "filtered")
             tx.send_message(TrajectoryPiece(msg.job, 0, p.t0, p.committed, msg))
 
+    def idle() -> None:
+        """Starved (nothing for ``STARVED`` s): the look-ahead ends what it knows at rest,
+        so the machine stops where the program is still unread rather than runs dry."""
+        blender = state.get("blender")
+        if isinstance(blender, LookAheadBlender) and blender.stretch is not None and \
+                time.monotonic() - state["last"] >= STARVED and tx.ack is None:
+            emit(blender.flush())
+
     def handle(item) -> dict | None:
+        state["last"] = time.monotonic()
         if isinstance(item, JobStart):
             control = PathControl(item.tolerance, item.blend)
             state.update(job=item, blender=make_blender(control.mode, path, axes),
@@ -62,4 +74,4 @@ def start(node: Node) -> Callable[[], None]:
             return {"cycle_time": state["blender"].clock, **tx.finish(item.error)}
         return None
 
-    return lambda: run_stage(node, rx, handle, downstream=tx)
+    return lambda: run_stage(node, rx, handle, downstream=tx, idle=idle)

@@ -325,9 +325,12 @@ class Executor:
             target = min(target, self.rate_cap(job))
         if target == clock.rate_after():
             return
-        attempt = (target, job.known_until(), job.end is not None)
+        # a fit fails where the motion itself uses a limit fully (a ramp adds to it):
+        # retried once more path is known, or a frame later, further along the path
+        attempt = (target, job.known_until(), job.end is not None,
+                   st.next_period // job.frame_entries)
         if job.failed_fit == attempt:
-            return  # no ramp fitted on this path yet: wait until more of it is known
+            return
         known = job.known_until() + (1e9 if job.end is not None else 0)
         T = self.fit(job, now, target, known, RAMP_LADDER)  # first here: a cut leaves
         # the machine only its margin to wait; the operator's hold or stop is worth it, an
