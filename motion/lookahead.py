@@ -241,6 +241,38 @@ class LookAhead:
         return self.pieces[i - self.first]
 
     # ---- planning one window -----------------------------------------------------------
+    def _vertex_caps(self, first: int, last: int) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_vertex_cap` for the vertices after pieces first … last−1, at once."""
+        n = last - first
+        if n <= 0:
+            return np.zeros(0), np.zeros(0)
+        k = self.kernel
+        pieces = [self.piece(i) for i in range(first, last + 1)]
+        units = np.array([p.unit for p in pieces])
+        eps = np.array([p.eps for p in pieces])
+        speed = np.array([p.speed for p in pieces])
+        theta = np.arccos(np.clip(np.einsum("ij,ij->i", units[:-1], units[1:]), -1.0, 1.0))
+        e = np.minimum(eps[:-1], eps[1:])
+        du = units[1:] - units[:-1]
+        room = 1.0 - 1e-6
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.sin(theta)
+            cap = np.where(s > 1e-12, e / (k.spread * s), math.inf)
+            cap = np.minimum(cap, room * self.step_cap / np.maximum(
+                np.linalg.norm(du, axis=1), 1e-300))
+            for x in range(3):
+                cx = room * self.kernel.capacity(self.axes[x]) / np.abs(du[:, x])
+                cap = np.minimum(cap, np.where(np.abs(du[:, x]) > 1e-300, cx, math.inf))
+        scale = np.array([self.corner_scale.get(i, 1.0) for i in range(first, last)])
+        cap = cap * scale
+        width = np.where(theta > SHARP, k.length, 0.5 * k.length) * ZONE_MARGIN
+        stop = (e <= 0) | ((theta > SHARP) & (cap < 0.5 * np.minimum(speed[:-1], speed[1:])))
+        stops = np.array([i in self.stops for i in range(first, last)])
+        cap = np.where(stop | stops, 0.0, cap)
+        width = np.where(stop | stops, 0.0, width)
+        straight = (theta <= MIN_TURN) & ~stops
+        return np.where(straight, math.inf, cap), np.where(straight, 0.0, width)
+
     def _vertex_cap(self, i: int) -> tuple[float, float]:
         """Corner speed and zone half-width (path time) at the vertex after piece i."""
         k = self.kernel
@@ -312,20 +344,37 @@ class LookAhead:
         at = ends[1:-1]
         reach = 0.5 * np.where(np.isfinite(vcap), vcap, 0.0) * k.length
         lo_s, hi_s = at - reach, at + reach
+        # pieces wholly within a vertex's reach take its cap (painted in ascending cap
+        # order, each piece once); a long piece only partly within gets a cut there
+        whole_from = np.searchsorted(ends, lo_s, side="left")
+        whole_to = np.searchsorted(ends, hi_s, side="right") - 1
+        touch_from = np.maximum(np.searchsorted(ends, lo_s, side="right") - 1, 0)
+        touch_to = np.minimum(np.searchsorted(ends, hi_s, side="left"), n)
+        nxt = np.arange(n + 1)  # the next unpainted piece (union-find with skipping)
+
+        def find(q: int) -> int:
+            root = q
+            while nxt[root] != root:
+                root = nxt[root]
+            while nxt[q] != root:
+                nxt[q], q = root, nxt[q]
+            return root
         for m in np.argsort(vcap):
-            c = vcap[m]
+            c = float(vcap[m])
             if not math.isfinite(c):
                 break
-            a = max(int(np.searchsorted(ends, lo_s[m], side="right")) - 1, 0)
-            b = min(max(int(np.searchsorted(ends, hi_s[m], side="left")), m + 2), n)
-            for q in range(a, b):
-                if lo_s[m] <= ends[q] and ends[q + 1] <= hi_s[m]:
-                    caps[q] = min(caps[q], c)  # the whole piece is within reach
-                else:  # a long piece: only its part within reach
+            a, b = int(whole_from[m]), int(whole_to[m])
+            q = find(a) if a < n else n
+            while q < b:
+                caps[q] = c
+                nxt[q] = q + 1
+                q = find(q + 1)
+            for q in {int(touch_from[m]), int(touch_to[m]) - 1}:
+                if 0 <= q < n and not (a <= q < b):
                     s0 = max(lo_s[m], ends[q]) - ends[q]
                     s1 = min(hi_s[m], ends[q + 1]) - ends[q]
                     if s1 > s0:
-                        self._curve_cuts[q].append((s0, s1, float(c)))
+                        self._curve_cuts[q].append((s0, s1, c))
         return caps
 
     def _rate_limited(self, speed: np.ndarray, lengths: np.ndarray, curved: np.ndarray,
@@ -371,8 +420,12 @@ class LookAhead:
         eps = np.array([self.piece(i).eps for i in range(lo, hi)])
         ramp = np.isfinite(curve) & (0.5 * self._kappa * speed ** 2 * moment > eps)
         first_vertex = lo - 1 if self.context is not None and lo - 1 >= self.first else lo
-        caps = {i: self._vertex_cap(i) for i in range(first_vertex, hi - 1)}
-        rest_after = np.array([caps.get(lo + j, (1.0,))[0] <= 0.0 for j in range(n)])
+        vcap, vwidth = self._vertex_caps(first_vertex, hi - 1)
+        caps = {i: (float(vcap[i - first_vertex]), float(vwidth[i - first_vertex]))
+                for i in range(first_vertex, hi - 1)}
+        rest_after = np.zeros(n, dtype=bool)
+        if n > 1:
+            rest_after[max(first_vertex, lo) - lo:n - 1] = vcap[max(lo - first_vertex, 0):] <= 0.0
         rest_after[-1] = True  # the window ends at rest
         speed = self._rate_limited(speed, lengths, ramp, rest_after, self.context is None)
         cuts = self._curve_cuts  # parts of long pieces near a curve, at its speed
