@@ -98,6 +98,8 @@ def measure(text: str, profile: str, rate: float) -> dict:
 
 
 def random_chain(rng: np.random.Generator) -> str:
+    """A program of 3–14 short lines, arcs and helices: lengths 0.005–5 mm, turns up to
+    ±162°, radii 0.5–8 mm, a random G64 P tolerance and feed (the property tests' too)."""
     x = y = z = 0.0
     heading = rng.uniform(0, 2 * math.pi)
     tol = rng.choice([0.005, 0.02, 0.1, 0.5])

@@ -292,16 +292,18 @@ def _velocity_at(tau: np.ndarray, velocities: np.ndarray, t: np.ndarray) -> np.n
 def difference_peaks(durations: np.ndarray, velocities: np.ndarray, kernel: Kernel,
                      t_from: float = -math.inf) -> list[tuple[np.ndarray, np.ndarray]]:
     """For each derivative above velocity (a, then j, then d up to the kernel's order):
-    (times, values (N, 3)) of Δ1…Δr V / (T1…Tr) at every instant the difference changes
-    from ``t_from`` on: what bounds that derivative of the filtered motion, exactly for
-    the top one, as a supremum for the others."""
+    (times, values (N, 3)) of Δ1…Δr V / (T1…Tr) on every interval where the difference is
+    constant, from ``t_from`` on — evaluated mid-interval, since at a breakpoint itself
+    rounding can mix the values on either side: what bounds that derivative of the
+    filtered motion, exactly for the top one, as a supremum for the others."""
     tau = pulse_knots(np.asarray(durations, dtype=float))
     velocities = np.asarray(velocities, dtype=float).reshape(-1, 3)
     out = []
     for r in range(1, len(kernel.boxes) + 1):
         sub = Kernel(kernel.boxes[:r])
         offsets, signs = sub.subsets
-        t = np.unique((tau[:, None] + offsets[None, :]).ravel())
+        b = np.unique((tau[:, None] + offsets[None, :]).ravel())
+        t = 0.5 * (b[:-1] + b[1:])
         t = t[t >= t_from]
         val = np.zeros((t.size, 3))
         for off, sg in zip(offsets, signs):

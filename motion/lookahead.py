@@ -391,15 +391,21 @@ class LookAhead:
         if n and from_rest and curved[0]:
             v[0] = min(v[0], c * min(1.0, lengths[0] / v[0] / t_k))
         for i in range(1, n):
-            prev = 0.0 if rest_after[i - 1] and curved[i] else v[i - 1]
-            d = lengths[i - 1] / v[i - 1] if prev > 0 else lengths[i] / v[i]
-            v[i] = min(v[i], prev + c * min(1.0, d / t_k))
+            if rest_after[i - 1]:  # a rest a kernel long: the piece starts afresh
+                if curved[i]:
+                    v[i] = min(v[i], c * min(1.0, lengths[i] / v[i] / t_k))
+                continue
+            d = lengths[i - 1] / v[i - 1]
+            v[i] = min(v[i], v[i - 1] + c * min(1.0, d / t_k))
         if n and curved[-1]:
             v[-1] = min(v[-1], c * min(1.0, lengths[-1] / v[-1] / t_k))
         for i in range(n - 2, -1, -1):
-            nxt = 0.0 if rest_after[i] and curved[i] else v[i + 1]
-            d = lengths[i + 1] / v[i + 1] if nxt > 0 else lengths[i] / v[i]
-            v[i] = min(v[i], nxt + c * min(1.0, d / t_k))
+            if rest_after[i]:
+                if curved[i]:
+                    v[i] = min(v[i], c * min(1.0, lengths[i] / v[i] / t_k))
+                continue
+            d = lengths[i + 1] / v[i + 1]
+            v[i] = min(v[i], v[i + 1] + c * min(1.0, d / t_k))
         return v
 
     def _pulses(self, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -569,11 +575,14 @@ class LookAhead:
             a = int(np.searchsorted(tau_knots, t - k.length, side="right")) - 1
             b = int(np.searchsorted(tau_knots, t, side="right"))
             f = min(0.995, max(0.5, ratio ** -0.7))
-            a, b = max(a, 0), max(b, 1)
-            rest = np.flatnonzero(self._resting[a:b])
-            if rest.size and a + rest[-1] + 1 < b:  # a rest isolates what came before it
-                a += int(rest[-1]) + 1
-            seen = idx[a:b].tolist()
+            a, b = max(a, 0), min(max(b, 1), idx.size)
+            # a rest that ended before t isolates what came before it; rests themselves
+            # are no one's speed
+            rests = [q for q in range(a, b) if self._resting[q] and tau_knots[q + 1] <= t]
+            if rests:
+                a = rests[-1] + 1
+            seen = [int(idx[q]) for q in range(a, b) if not self._resting[q]] or \
+                idx[a:b].tolist()
             # a corner zone that fails is slowed once; after that it stops (slowing a
             # zone stretches it in time, which a stop bounds)
             corners = [i for i in set(seen) | {min(seen) - 1} if i in zoned and i >= lo - 1]
@@ -600,7 +609,7 @@ class LookAhead:
         kernels); None when ``REPAIRS`` rounds were not enough."""
         for rounds in range(REPAIRS + 4):
             if self.context is not None and lo - 1 >= self.first and \
-                    self._vertex_cap(lo - 1)[0] <= 0.0:
+                    self._vertex_cap(lo - 1)[0] <= 0.0 and not self._context_rests():
                 self.context_break()
             start, tau0, d, v, idx, first_new = self._assemble(lo, hi)
             bad, (t_dev, devs) = self._violations(start, tau0, d, v, idx, first_new)
@@ -615,16 +624,24 @@ class LookAhead:
         return None
 
     def _plan_stops(self, lo: int, hi: int):
-        """Every piece on its own, from rest to rest, at no more than half the kernel's
-        step: within the limits whatever its length (a window sees at most its start
-        and its stop; rests a kernel long keep the pieces apart)."""
+        """Every piece on its own, from rest to rest: within the limits, as rests a
+        kernel long keep the pieces apart and a window sees at most one piece's start
+        and stop — each within the kernel's step on its own, or together when the piece
+        is run at no more than half of it (a piece shorter than a kernel in time)."""
         self.stops.update(range(lo - 1, hi))
         for i in range(lo, hi):
-            top = 0.5 * self.step_cap / max(self.piece(i).speed, 1e-300)
-            self.scale[i] = min(self.scale.get(i, 1.0), top)
+            p = self.piece(i)
+            top = max(0.5 * self.step_cap, p.length / (self.kernel.length * ZONE_MARGIN))
+            self.scale[i] = min(self.scale.get(i, 1.0), top / max(p.speed, 1e-300))
         self.context_break()
         start, tau0, d, v, idx, first_new = self._assemble(lo, hi)
         return start, tau0, d, v, idx, first_new, (np.zeros(0), np.zeros(0))
+
+    def _context_rests(self) -> bool:
+        """The committed pulses end with a rest a kernel long (a stop already made)."""
+        c = self.context
+        return c is not None and c.durations.size > 0 and \
+            not np.any(c.velocities[-1]) and c.durations[-1] >= self.kernel.length
 
     def context_break(self) -> None:
         """Stop after the committed pulses: the new ones start a kernel later, from rest."""

@@ -274,3 +274,32 @@ def test_fuzzing_every_command_with_malformed_payloads_kills_nothing(machine):
     assert set(keys.PROCESSES) <= node.alive_set()
     node.request("interpreter", "load", LoadProgram(9, "x.ngc", "G0 X3\n", speed=0.0))
     assert _report(got, 9, up).completed
+
+
+CHORDS = "G21 G90 G17\nG0 X20 Y0\nF3000\n" + "\n".join(
+    f"G1 X{20 * np.cos(2 * np.pi * i / 720):.4f} Y{20 * np.sin(2 * np.pi * i / 720):.4f}"
+    for i in range(1, 721)) + "\nM30\n"
+
+
+def test_hold_inside_a_stretch_of_short_moves_stops_on_the_path(machine):
+    """The look-ahead's filtered parts hold like any move: in the middle of 720 chords the
+    machine decelerates along the path within the limits, stays there, and resumes to
+    the exact end."""
+    node, got, status, up = machine
+    node.request("interpreter", "load", LoadProgram(5, "chords.ngc", CHORDS, "snap", 1.0))
+    _wait_state(status, "auto")
+    time.sleep(2.0)  # well inside the circle (5.5 s in all)
+    assert _cmd(node, "hold")["state"] == "hold"
+    t_cmd = time.monotonic()
+    while _speed(status[-1]) > 1e-9 or status[-1].state != "hold":
+        assert time.monotonic() - t_cmd < 6.0  # (a ramp is fitted where the limits allow)
+        time.sleep(0.01)
+    held = np.array(status[-1].position)
+    radius = float(np.hypot(held[0], held[1]))
+    assert abs(radius - 20.0) < 0.1 and not (abs(held[0] - 20.0) < 1e-6 and held[1] == 0.0)
+    time.sleep(0.3)
+    assert np.array_equal(np.array(status[-1].position), held)
+    assert _cmd(node, "resume")["state"] == "auto"
+    rep = _report(got, 5, up)
+    assert rep.completed and rep.violations == [] and rep.machine_state == "ok"
+    assert rep.final_steps == [3200, 0, 0]  # (20, 0, 0) at 160 steps/mm

@@ -12,6 +12,7 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
+from benchmarks.lookahead import random_chain
 from motion.fir import FilteredMove, difference_peaks, kernel_for
 from motion.profiles import Limits, plan_profile
 from protocol.config import parse_machine
@@ -93,38 +94,10 @@ def test_filtered_derivatives_are_consistent_and_bounded_by_the_differences():
 
 @st.composite
 def programs(draw) -> tuple[str, float]:
-    """A chain of short lines, arcs and helices: random lengths 0.005–5 mm, random turns,
-    a random tolerance and feed."""
-    tol = draw(st.sampled_from([0.005, 0.02, 0.1, 0.5]))
-    feed = draw(st.sampled_from([600.0, 1800.0, 3000.0]))
-    n = draw(st.integers(3, 14))
-    x = y = z = 0.0
-    heading = draw(st.floats(0, 2 * math.pi))
-    lines = [f"G21 G90 G17 G64 P{tol} F{feed:.0f}"]
-    for _ in range(n):
-        kind = draw(st.sampled_from(["line", "line", "line", "arc", "helix"]))
-        length = draw(st.sampled_from([0.005, 0.02, 0.1, 0.5, 1.0, 2.0, 5.0]))
-        heading += draw(st.floats(-math.pi * 0.9, math.pi * 0.9))
-        if kind == "line":
-            x += length * math.cos(heading)
-            y += length * math.sin(heading)
-            lines.append(f"G1 X{x:.6f} Y{y:.6f}")
-            continue
-        r = draw(st.sampled_from([0.5, 2.0, 8.0]))
-        sweep = min(length / r, 1.5 * math.pi)
-        side = 1.0 if draw(st.booleans()) else -1.0  # counter-clockwise: G3
-        cx, cy = x - side * r * math.sin(heading), y + side * r * math.cos(heading)
-        i, j = cx - x, cy - y
-        a1 = math.atan2(y - cy, x - cx) + side * sweep
-        x, y = cx + r * math.cos(a1), cy + r * math.sin(a1)
-        heading += side * sweep
-        rise = ""
-        if kind == "helix":
-            z += draw(st.sampled_from([0.1, -0.2, 0.5]))
-            rise = f" Z{z:.6f}"
-        lines.append(f"{'G3' if side > 0 else 'G2'} X{x:.6f} Y{y:.6f}{rise} "
-                     f"I{i:.6f} J{j:.6f}")
-    return "\n".join(lines) + "\nM2\n", tol
+    """A chain of short lines, arcs and helices (random lengths 0.005–5 mm, random turns,
+    a random tolerance and feed: benchmarks.lookahead.random_chain) and its tolerance."""
+    text = random_chain(np.random.default_rng(draw(st.integers(0, 2**32 - 1))))
+    return text, float(text.split(" P", 1)[1].split()[0])
 
 
 def _check(text: str, tol: float, profile: str) -> dict:
