@@ -46,6 +46,7 @@ from motion.profiles import Limits
 
 STEP_ROOM = 1.1  # the kernel takes a step this much above the stretch's top speed
 ZONE_MARGIN = 1.0 + 1e-6  # a zone's time a hair over its width: no step shares a window
+BASELINE_PIECES = 100  # at most, either side, for the curvature a kernel sees
 CURVE_SHARE = 0.5  # of a, j, d a steady curve may use
 RATE_SHARE = 0.5  # of the kernel's step capacity speed changes may use per kernel
 CURVE_MARGIN = 0.97  # of the curvature rule's speed (the rule is for a steady arc)
@@ -320,7 +321,24 @@ class LookAhead:
         eps = np.array([self.piece(i).eps for i in range(lo, hi)])
         turn = np.arccos(np.clip(np.einsum("ij,ij->i", units[:-1], units[1:]), -1.0, 1.0))
         ell = 0.5 * (lengths[:-1] + lengths[1:])
-        kappa = turn / ell
+        # the curvature the kernel sees: the turn over a baseline of a quarter of its
+        # window either side (CAM chords rounded to 0.1 µm turn as much by rounding as
+        # by the curve; the filter averages over its window anyway)
+        pts = np.array([self.piece(i).start for i in range(lo, hi)] + [self.piece(hi - 1).end])
+        span = 0.25 * self.top_speed * k.length
+        w = int(min(BASELINE_PIECES, max(1, round(span / max(float(np.median(lengths)),
+                                                                1e-12)))))
+        m = np.arange(1, n)
+        a_ = pts[np.maximum(m - w, 0)]
+        c_ = pts[m]
+        b_ = pts[np.minimum(m + w, n)]
+        u1, u2 = c_ - a_, b_ - c_
+        l1, l2 = np.linalg.norm(u1, axis=1), np.linalg.norm(u2, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cosw = np.einsum("ij,ij->i", u1, u2) / (l1 * l2)
+        kappa = np.where((l1 > 0) & (l2 > 0),
+                         np.arccos(np.clip(cosw, -1.0, 1.0)) / (0.5 * (l1 + l2)), turn / ell)
+        kappa = np.nan_to_num(kappa, nan=0.0)
         self._kappa[:-1] = kappa
         self._kappa[1:] = np.maximum(self._kappa[1:], kappa)
         e = np.minimum(eps[:-1], eps[1:])
