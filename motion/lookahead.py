@@ -647,13 +647,18 @@ class LookAhead:
         and stop — each within the kernel's step on its own, or together when the piece
         is run at no more than half of it (a piece shorter than a kernel in time)."""
         self.stops.update(range(lo - 1, hi))
+        self.context_break()
+        dur, vel, idx = [], [], []
         for i in range(lo, hi):
             p = self.piece(i)
-            top = max(0.5 * self.step_cap, p.length / (self.kernel.length * ZONE_MARGIN))
-            self.scale[i] = min(self.scale.get(i, 1.0), top / max(p.speed, 1e-300))
-        self.context_break()
-        start, tau0, d, v, idx, first_new = self._assemble(lo, hi)
-        return start, tau0, d, v, idx, first_new, (np.zeros(0), np.zeros(0))
+            v = min(p.speed, max(0.5 * self.step_cap,
+                                 p.length / (self.kernel.length * ZONE_MARGIN)))
+            dur += [p.length / v, self.kernel.length * ZONE_MARGIN]
+            vel += [p.unit * v, np.zeros(3)]
+            idx += [i, i]
+        d, v_ = np.array(dur[:-1]), np.array(vel[:-1]).reshape(-1, 3)
+        return (self.position, self.tau, d, v_, np.array(idx[:-1], dtype=np.int64), 0,
+                (np.zeros(0), np.zeros(0)))
 
     def _context_rests(self) -> bool:
         """The committed pulses end with a rest a kernel long (a stop already made)."""
