@@ -168,6 +168,7 @@ class LookAhead:
         self.max_deviation = 0.0
         self.low_speed = math.inf  # the lowest pulse speed inside the stretch
         self.repairs = 0
+        self.defer = False  # hold every piece until told (the caller compares plans)
         self._size(self.bounding.v)
 
     def _size(self, top_speed: float) -> None:
@@ -188,6 +189,8 @@ class LookAhead:
             piece.speed = min(piece.speed, self.top_speed)
         self.pieces.append(piece)
         self.since_plan += piece.length / max(piece.speed, 1e-9)
+        if self.defer:
+            return []
         if not self.sized:
             if self.since_plan < (LAG + 1.0) * self.kernel.length and len(self.pieces) < 4096:
                 return []

@@ -100,11 +100,13 @@ def test_rapids_can_have_their_own_profile():
     assert kinds["rapid"] is LawProfile and kinds["feed"] is Profile
     default = plan_program(PROGRAM, cfg, "snap", blend="superposition")
     assert all(isinstance(m.move.profile, Profile) for m in default.moves)
-    # the look-ahead runs the feeds as filtered parts; a rapid's law stays its own move
+    # under the look-ahead a rapid's law stays its own move, the feeds blend
     look = plan_program(PROGRAM, cfg, "snap", rapid_profile="poly7")
-    laws = [m.move for m in look.moves if hasattr(m.move, "profile")]
-    assert laws and all(isinstance(m.profile, LawProfile) for m in laws)
-    assert any(isinstance(m.move, FilteredMove) for m in look.moves)
+    kinds = {b.kind: b.bound for b in look.blocks}
+    assert kinds["feed"] in ("lookahead", "superposition")
+    laws = [m.move for m in look.moves if isinstance(getattr(m.move, "profile", None),
+                                                     LawProfile)]
+    assert laws and all(not isinstance(m, FilteredMove) for m in laws)
 
 
 def test_the_program_chooses_a_law_with_a_profile_comment():

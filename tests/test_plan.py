@@ -25,7 +25,9 @@ def test_plan_table_and_totals():
     assert exact["cycle_time"] == pytest.approx(sum(b["duration"] for b in exact["blocks"]),
                                                 rel=1e-12)
     assert out["verify"]["violations"] == []
-    assert {b["bound"] for b in out["blocks"]} == {"lookahead"}
+    # the look-ahead's parts, or — a short program, known whole — the superposition
+    # blend where that is sooner
+    assert {b["bound"] for b in out["blocks"]} <= {"lookahead", "superposition"}
     assert {b["bound"] for b in exact["blocks"]} <= {"feed", "centripetal", "v", "a", "j",
                                                      "d", "distance"}
     assert out["path_length"] > 0 and out["planning_time"] > 0

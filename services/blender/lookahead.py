@@ -22,9 +22,11 @@ from motion.fir import kernel_for
 from motion.lookahead import STEP_ROOM, LookAhead, Piece, Unplanned
 from motion.moves import line_limits
 from motion.profiles import InfeasibleProfile, Limits
-from services.blender.core import Placed
+from motion.moves import plan_line
+from services.blender.core import Blender, Placed, top_share
 
 CHORD_ERROR = 0.01  # mm: the most an arc's chords stray from it
+SHORT_STRETCH = 64  # moves: a stretch known whole up to this long is also superposed
 CHORD_SHARE = 0.2  # of the tolerance the chords may take
 MERGE_POINTS = 100  # LinuxCNC's naive-CAM chain length
 
@@ -67,6 +69,9 @@ class LookAheadBlender:
         self.low_speed = math.inf  # the lowest speed inside any stretch
         self.max_deviation = 0.0  # the largest deviation the planner measured
         self.pieces = 0
+        self.moves: Optional[list] = []  # the stretch's moves while it is short and whole
+        self.stretch_t0 = 0.0
+        self.emitted = False  # a part of the stretch was handed out already
 
     # ---- the Blender interface ----------------------------------------------------------
     def add(self, move, order: int, tolerance: float, line: int = 0, payload: Any = None,
@@ -83,6 +88,13 @@ class LookAheadBlender:
             out += self.flush()
         if self.stretch is None:
             self.stretch = LookAhead(order, self.path, self.axes, move.start, self.clock)
+            self.moves, self.stretch_t0, self.emitted = [], self.clock, False
+            self.stretch.defer = True  # while short, the stretch is planned whole
+        if self.moves is not None:
+            self.moves.append((move, order, tolerance, line))
+            if len(self.moves) > SHORT_STRETCH:
+                self.moves = None
+                self.stretch.defer = False
         if move.arc is not None and self._exact_is_faster(move, order, tolerance):
             out += self.flush()  # the arc on its own, exactly, from rest to rest
             placed = Placed(self.clock, self.clock + self._exact.duration, self._exact, order,
@@ -104,15 +116,47 @@ class LookAheadBlender:
         out = self._close_chain()
         if self.stretch is None:
             return out
+        whole = bool(self.moves) and not self.emitted
         parts = self.stretch.stop()
-        self._note(self.stretch)
         self.clock = self.stretch.clock
-        self.stretch = None
         placed = self._placed(parts)
         if placed:
             last = placed[-1]
             last.committed = last.t0 + last.move.duration
+        if whole:
+            # a short stretch, known whole: the thesis's superposition blend is sooner
+            # where sharp corners dominate (it overlaps a move's stop with the next one's
+            # start, where the filter stops for a kernel): keep the faster
+            sup, end = self._superposed(self.moves, self.stretch_t0)
+            if sup is not None and end < self.clock - 1e-9:
+                placed, self.clock = sup, end
+                self.stretch.low_speed = math.nan
+        self._note(self.stretch)
+        self.stretch, self.moves = None, []
         return out + placed
+
+    def _superposed(self, moves: list, t0: float) -> tuple[Optional[list], float]:
+        """The stretch's moves as rest-to-rest profiles overlapped by the superposition
+        blend (planned with half the top derivative, as ``--blend superposition``)."""
+        blender = Blender(self.path, self.axes)
+        blender.clock = t0
+        placed = []
+        try:
+            for move, order, tolerance, line in moves:
+                path = top_share(self.path, order, 0.5) if tolerance > 0 else self.path
+                axes = [top_share(a, order, 0.5) for a in self.axes] if tolerance > 0 \
+                    else self.axes
+                g = move.arc
+                planned = (plan_arc(move.start, g.center, g.normal, g.sweep, move.end, order,
+                                    path, axes, move.speed) if g is not None else
+                           plan_line(move.start, move.end, order, path, axes, move.speed))
+                placed += blender.add(planned, order, tolerance, line,
+                                      (move.kind, "superposition"))
+            placed += blender.flush()
+        except InfeasibleProfile:
+            return None, math.inf
+        self.corners += blender.corners
+        return placed, blender.clock
 
     def wait(self, seconds: float) -> None:
         self.clock += seconds
@@ -123,11 +167,13 @@ class LookAheadBlender:
         return self._placed(self.stretch.add(piece))
 
     def _placed(self, parts) -> list[Placed]:
+        self.emitted = self.emitted or bool(parts)
         return [Placed(t0, t0 + m.span, m, m.order, int(m.lines[0]) if m.lines.size else 0,
                        ("filtered", "lookahead")) for t0, m in parts]
 
     def _note(self, la: LookAhead) -> None:
-        self.low_speed = min(self.low_speed, la.low_speed)
+        if not math.isnan(la.low_speed):
+            self.low_speed = min(self.low_speed, la.low_speed)
         self.max_deviation = max(self.max_deviation, la.max_deviation)
 
     def _exact_is_faster(self, move: Unplanned, order: int, tolerance: float) -> bool:

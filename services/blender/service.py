@@ -35,8 +35,8 @@ def start(node: Node) -> Callable[[], None]:
             if isinstance(msg, Replanned):  # a line re-planned, or a polynomial blend
                 kind = msg.original.kind if msg.original is not None else "blend"
                 msg = move_to_message(p.move, state["job"].job, p.line, kind)
-            elif not isinstance(msg, PlannedMove):  # a look-ahead part
-                msg = move_to_message(p.move, state["job"].job, p.line, "filtered")
+            elif isinstance(msg, tuple):  # made by the look-ahead: (kind, how)
+                msg = move_to_message(p.move, state["job"].job, p.line, msg[0])
             tx.send_message(TrajectoryPiece(msg.job, 0, p.t0, p.committed, msg))
 
     def idle() -> None:
