@@ -42,6 +42,8 @@ def test_dependencies_point_one_way(package, forbidden):
                                   "services/planner/planning.py",
                                   "services/blender/core.py",
                                   "services/blender/superposition.py",
+                                  "services/blender/lookahead.py",
+                                  "services/planner/pathcheck.py",
                                   "services/executor/stepper.py",
                                   "hardware_sim/machine.py", "hardware_sim/ring.py",
                                   "hardware_sim/plant.py", "hardware_sim/encoder.py",
