@@ -45,6 +45,8 @@ from motion.fir import FilteredMove, Kernel, difference_peaks, kernel_for, pulse
 from motion.profiles import Limits
 
 STEP_ROOM = 1.1  # the kernel takes a step this much above the stretch's top speed
+CORNER_ROOM = 0.95  # of the kernel's step a corner's own step may take: a hold's ramp
+# composed with motion at a limit cannot fit until that motion has passed
 ZONE_MARGIN = 1.0 + 1e-6  # a zone's time a hair over its width: no step shares a window
 BASELINE_PIECES = 100  # at most, either side, for the curvature a kernel sees
 CURVE_SHARE = 0.5  # of a, j, d a steady curve may use
@@ -258,7 +260,7 @@ class LookAhead:
         theta = np.arccos(np.clip(np.einsum("ij,ij->i", units[:-1], units[1:]), -1.0, 1.0))
         e = np.minimum(eps[:-1], eps[1:])
         du = units[1:] - units[:-1]
-        room = 1.0 - 1e-6
+        room = CORNER_ROOM
         with np.errstate(divide="ignore", invalid="ignore"):
             s = np.sin(theta)
             cap = np.where(s > 1e-12, e / (k.spread * s), math.inf)
@@ -292,7 +294,7 @@ class LookAhead:
         s = math.sin(theta)
         caps = [eps / (k.spread * s) if s > 1e-12 else math.inf]
         du = b.unit - a.unit
-        room = 1.0 - 1e-6  # a step exactly at the capacity would round over it
+        room = CORNER_ROOM
         caps.append(room * self.step_cap / max(float(np.linalg.norm(du)), 1e-300))
         caps += [room * self.kernel.capacity(self.axes[x]) / abs(du[x]) for x in range(3)
                  if abs(du[x]) > 1e-300]

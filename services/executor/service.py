@@ -128,6 +128,9 @@ class Job:
         return self.stepper.trajectory.end_time if self.end is not None else self.horizon
 
 
+RETRY_FRAMES = 4  # frames between two tries of a ramp that did not fit
+
+
 class Executor:
     """The machine state and the job, shared by the receiver, the producer, the commands
     and the status thread (all under ``cv``)."""
@@ -326,9 +329,10 @@ class Executor:
         if target == clock.rate_after():
             return
         # a fit fails where the motion itself uses a limit fully (a ramp adds to it):
-        # retried once more path is known, or a frame later, further along the path
+        # retried once more path is known, or further along the path (every
+        # RETRY_FRAMES frames: a fit costs a frame's worth of evaluations and more)
         attempt = (target, job.known_until(), job.end is not None,
-                   st.next_period // job.frame_entries)
+                   st.next_period // (job.frame_entries * RETRY_FRAMES))
         if job.failed_fit == attempt:
             return
         known = job.known_until() + (1e9 if job.end is not None else 0)
