@@ -18,7 +18,8 @@ from services.codec import blendable, move_from_message, move_to_message
 from services.planner.planning import machine_limits
 
 WINDOW = 64
-STARVED = 0.2  # s without an item before the look-ahead stops at the end of what it knows
+STARVED = 0.5  # s without an item before the look-ahead stops at the end of what it knows
+# (the executor keeps up to 2 s of path time committed ahead of the machine)
 DIRECTIVES = ("path_control", "profile")  # planning directives: no stop, no action
 
 
