@@ -119,11 +119,6 @@ class Committed:
     tau0: float  # path time of the first kept pulse
 
 
-def _turn(u: np.ndarray, w: np.ndarray) -> float:
-    c = float(np.clip(u @ w, -1.0, 1.0))
-    return math.acos(c)
-
-
 def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance of points p (N, 3) to segments a→b (N, 3)."""
     ab = b - a
@@ -248,7 +243,8 @@ class LookAhead:
 
     # ---- planning one window -----------------------------------------------------------
     def _vertex_caps(self, first: int, last: int) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`_vertex_cap` for the vertices after pieces first … last−1, at once."""
+        """Corner speed and zone half-width (path time) at the vertices after pieces
+        first … last−1: inf where the pieces are in line, 0 where the corner stops."""
         n = last - first
         if n <= 0:
             return np.zeros(0), np.zeros(0)
@@ -278,34 +274,6 @@ class LookAhead:
         width = np.where(stop | stops, 0.0, width)
         straight = (theta <= MIN_TURN) & ~stops
         return np.where(straight, math.inf, cap), np.where(straight, 0.0, width)
-
-    def _vertex_cap(self, i: int) -> tuple[float, float]:
-        """Corner speed and zone half-width (path time) at the vertex after piece i."""
-        k = self.kernel
-        if i in self.stops:
-            return 0.0, 0.0
-        a, b = self.piece(i), self.piece(i + 1)
-        theta = _turn(a.unit, b.unit)
-        if theta <= MIN_TURN:
-            return math.inf, 0.0
-        eps = min(a.eps, b.eps)
-        if eps <= 0:
-            return 0.0, 0.0
-        s = math.sin(theta)
-        caps = [eps / (k.spread * s) if s > 1e-12 else math.inf]
-        du = b.unit - a.unit
-        room = CORNER_ROOM
-        caps.append(room * self.step_cap / max(float(np.linalg.norm(du)), 1e-300))
-        caps += [room * self.kernel.capacity(self.axes[x]) / abs(du[x]) for x in range(3)
-                 if abs(du[x]) > 1e-300]
-        vc = min(caps) * self.corner_scale.get(i, 1.0)
-        if theta > SHARP:
-            # a zone a whole kernel wide each side costs about 2·T_K·(1 − v_c/v), a stop
-            # T_K: below half the speed around it, stop
-            if vc < 0.5 * min(a.speed, b.speed):
-                return 0.0, 0.0
-            return vc, k.length * ZONE_MARGIN
-        return vc, 0.5 * k.length * ZONE_MARGIN
 
     def _curve_caps(self, lo: int, hi: int, lengths: np.ndarray, ends: np.ndarray
                     ) -> np.ndarray:
@@ -516,22 +484,12 @@ class LookAhead:
                 np.concatenate((c.velocities, v)), np.concatenate((c.pieces, idx)),
                 c.durations.size)
 
-    def _violations(self, start, tau0, d, v, idx, first_new: int
-                    ) -> tuple[list[tuple[float, float]], float]:
+    def _violations(self, start, tau0, d, v, idx, first_new: int):
         """(path time relative to tau0, excess ratio > 1) wherever a limit or the
-        tolerance is exceeded, and the largest deviation from the programmed pieces."""
-        k = self.kernel
+        tolerance is exceeded, and the sampled deviation (times, distances)."""
         knots = pulse_knots(d)
         t_from = knots[first_new]
-        bad: list[tuple[float, float]] = []
-        for r, (t, val) in enumerate(difference_peaks(d, v, k, t_from)):
-            if not t.size:
-                continue
-            ratio = np.linalg.norm(val, axis=1) / (self.caps[0, r] * SLACK)
-            for i in range(3):
-                ratio = np.maximum(ratio, np.abs(val[:, i]) / (self.caps[1 + i, r] * SLACK))
-            over = ratio > 1.0
-            bad.extend(zip(t[over].tolist(), ratio[over].tolist()))
+        bad = self._limit_excess(d, v, t_from)
         dev, t_dev, eps_at = self._deviation(start, d, v, idx, t_from)
         allowed = eps_at * SLACK + 1e-12
         over = dev > allowed
@@ -632,7 +590,8 @@ class LookAhead:
         kernels); None when ``REPAIRS`` rounds were not enough."""
         for rounds in range(REPAIRS + 4):
             if self.context is not None and lo - 1 >= self.first and \
-                    self._vertex_cap(lo - 1)[0] <= 0.0 and not self._context_rests():
+                    self._vertex_caps(lo - 1, lo)[0][0] <= 0.0 and \
+                    not self._context_rests():
                 self.context_break()
             start, tau0, d, v, idx, first_new = self._assemble(lo, hi)
             bad, (t_dev, devs) = self._violations(start, tau0, d, v, idx, first_new)
@@ -724,17 +683,23 @@ class LookAhead:
         for e in ends[::-1][:8]:
             n = int(e) + 1
             tail = knots[first_new + n] - 1.5 * self.kernel.length
-            if self._within_limits(d[:first_new + n], v[:first_new + n], tail):
+            if not self._limit_excess(d[:first_new + n], v[:first_new + n], tail):
                 return n
         return 0
 
-    def _within_limits(self, d, v, t_from: float) -> bool:
+    def _limit_excess(self, d, v, t_from: float) -> list[tuple[float, float]]:
+        """(path time, ratio > 1) wherever a difference of the train exceeds its limit,
+        path or any axis, from ``t_from`` on."""
+        out: list[tuple[float, float]] = []
         for r, (t, val) in enumerate(difference_peaks(d, v, self.kernel, t_from)):
-            if (np.linalg.norm(val, axis=1) > self.caps[0, r] * SLACK).any():
-                return False
-            if any((np.abs(val[:, i]) > self.caps[1 + i, r] * SLACK).any() for i in range(3)):
-                return False
-        return True
+            if not t.size:
+                continue
+            ratio = np.linalg.norm(val, axis=1) / (self.caps[0, r] * SLACK)
+            for i in range(3):
+                ratio = np.maximum(ratio, np.abs(val[:, i]) / (self.caps[1 + i, r] * SLACK))
+            over = ratio > 1.0
+            out.extend(zip(t[over].tolist(), ratio[over].tolist()))
+        return out
 
     def _commit(self, d, v, idx, dev: float) -> list[tuple[float, FilteredMove]]:
         """Hand out pulses as a part starting at the current path time."""

@@ -95,10 +95,12 @@ class LookAheadBlender:
             if len(self.moves) > SHORT_STRETCH:
                 self.moves = None
                 self.stretch.defer = False
-        if move.arc is not None and self._exact_is_faster(move, order, tolerance):
+        exact = self._exact_if_sooner(move, order, tolerance) if move.arc is not None \
+            else None
+        if exact is not None:
             out += self.flush()  # the arc on its own, exactly, from rest to rest
-            placed = Placed(self.clock, self.clock + self._exact.duration, self._exact, order,
-                            line, ("arc", "lookahead"))
+            placed = Placed(self.clock, self.clock + exact.duration, exact, order, line,
+                            ("arc", "lookahead"))
             self.clock = placed.committed
             return out + [placed]
         if move.arc is not None:
@@ -176,8 +178,8 @@ class LookAheadBlender:
             self.low_speed = min(self.low_speed, la.low_speed)
         self.max_deviation = max(self.max_deviation, la.max_deviation)
 
-    def _exact_is_faster(self, move: Unplanned, order: int, tolerance: float) -> bool:
-        """Whether an arc runs sooner exactly on its own (rest to rest, a stop on each
+    def _exact_if_sooner(self, move: Unplanned, order: int, tolerance: float):
+        """The arc planned exactly, if it runs sooner so on its own (rest to rest, a stop on each
         side) than as chords in the stretch, whose kernel averages the arc and so caps
         the speed at √(2ε/(σ²κ)) — a small arc under a long kernel crawls."""
         g = move.arc
@@ -190,11 +192,11 @@ class LookAheadBlender:
         v = min(move.speed, math.sqrt(2.0 * eps / (var * kappa)) if kappa > 0 else math.inf)
         chords = g.length / v if v > 0 else math.inf
         try:
-            self._exact = plan_arc(move.start, g.center, g.normal, g.sweep, move.end, order,
-                                   self.path, self.axes, move.speed)
+            exact = plan_arc(move.start, g.center, g.normal, g.sweep, move.end, order,
+                             self.path, self.axes, move.speed)
         except InfeasibleProfile:
-            return False
-        return self._exact.duration + kernel.length < chords
+            return None
+        return exact if exact.duration + kernel.length < chords else None
 
     def _arc(self, move: Unplanned, tolerance: float, line: int) -> list[Placed]:
         """An arc or helix as chords within ``min(CHORD_SHARE·tolerance, CHORD_ERROR)``."""
