@@ -38,8 +38,12 @@ from protocol.config import MachineConfig
 from protocol.errors import ProtocolError
 from protocol.messages import JobStart, Reply, StreamEnd
 
-PRIME_LINK_FRAMES = 2  # frames waiting beyond a full ring before the clock starts (no
-# more than a jog keeps in flight beyond the ring: services.executor.jogging)
+TICK_S = 0.008  # the loop's pace in real time: the ring is topped up and the clock run
+# every tick (64 periods), well inside the ring's 64 ms (at 1 and 4 ms the loop cost 1.06
+# and 0.29 CPU seconds per second of motion; the work per call is mostly fixed)
+PRIME_WAIT_S = 0.05  # ... or no frame came for this long: the job sent what it has
+PRIME_LINK_FRAMES = 8  # frames waiting beyond a full ring before the clock starts (192 ms
+# primed with the ring; a jog, with fewer frames in flight, primes what it can send)
 
 
 def machine_spec(cfg: MachineConfig) -> MachineSpec:
@@ -74,6 +78,7 @@ class Coprocessor:
         self.machine = Machine(machine_spec(cfg))
         self.settle = int(round(cfg.section("plant")["settle_time"] / self.period))
         self.rx = StreamReceiver(node, "frames", cfg.frame_window(1.0), _decode)
+        self.rx.credit_every = 1  # each frame once run: a jog keeps only a few in flight
         self.enc_pub = node.declare_publisher(keys.encoders(node.machine))
         self.publish_every = max(1, round(0.032 / self.period))
         self.lock = threading.RLock()
@@ -84,15 +89,19 @@ class Coprocessor:
     # ---- job bookkeeping ------------------------------------------------------------
     def new_job(self, job: int | None, speed: float) -> None:
         self.job, self.speed, self.t0 = job, speed, time.monotonic()
+        self.frame_entries = self.node.cfg.frame_entries(speed)
         self.frames = self.enc_seq = self.slips = self.dropped = 0
         self.end: StreamEnd | None = None
         self.samples: list[np.ndarray] = []
         self.io: list[dict] = []
         self.min_fill: int | None = None
+        self.margins: dict[int, int] = {}  # fewest entries in the ring and link FIFO, per
+        # ring's worth of periods (min_margin: up to the last frames, which drain it)
         self.program_periods = 0  # periods up to the last entry (before settling)
         self.refused: str | None = None
         self.started = False  # the clock starts once the ring is primed
         self.last_run = 0.0  # wall time the last period ran
+        self.last_frame = time.monotonic()  # wall time the last frame arrived
         self.freed_seen = self.machine.ring.freed  # ring entries freed and credited
         self.cut_through = -1  # frames up to this seq were cut: dropped when they arrive
 
@@ -104,16 +113,19 @@ class Coprocessor:
         else:
             m.reset_job(np.rint(np.asarray(item.origin) * m.spm).astype(np.int64))
         self.rx.window = self.node.cfg.frame_window(item.speed)
+        self.frame_entries = self.node.cfg.frame_entries(item.speed)
         self.rx.done(item)
 
     def receive(self, frame: frames.Frame) -> None:
         if frame.kind != frames.KIND_STEPS:
             raise ProtocolError("malformed", "the frames stream carries step frames only")
         self.frames += 1
-        if self.machine.state != OK or self.refused or frame.seq <= self.cut_through:
+        if (self.machine.state != OK or self.refused or frame.seq <= self.cut_through
+                or frame.job != self.job):
             self.dropped += len(frame.data)
             self.rx.done(frame)  # nothing runs after a stop: the credit goes straight back
             return
+        self.last_frame = time.monotonic()
         self.writing.append([frame, 0])
         self.running.append([frame, len(frame.data)])
 
@@ -125,6 +137,25 @@ class Coprocessor:
             return 2**62 if self.machine.ring.ready else 0
         elapsed = (time.monotonic() - self.t0) * self.speed
         return max(0, int(elapsed / self.period) - self.machine.period)
+
+    def min_margin(self) -> int | None:
+        """The fewest entries held ahead of the clock while the executor could still send
+        more: the last in-flight window's worth of periods, where the final frames drain
+        the link, left out."""
+        last = (self.program_periods - self.rx.window * self.frame_entries) \
+            // len(self.machine.ring.slots)
+        kept = [v for b, v in self.margins.items() if b < last]
+        return min(kept) if kept else None
+
+    def unwritten(self) -> int:
+        """Entries in the link FIFO not yet written into the ring."""
+        return sum(len(f.data) - done for f, done in self.writing)
+
+    def queued(self) -> int:
+        """Entries the machine holds ahead of its clock: the ring's and the link FIFO's
+        (frames not yet taken off the stream counted at the job's frame size)."""
+        return (self.machine.ring.ready + self.unwritten()
+                + self.rx.waiting() * self.frame_entries)
 
     def fill_ring(self) -> None:
         """Write entries from the link FIFO into free ring slots, in order."""
@@ -144,7 +175,11 @@ class Coprocessor:
         if not self.started:  # primed: the ring full and frames behind it, or
             # the whole program in (a cushion for the first frames, which the chain
             # produces while it starts up: a ring alone ran dry at 2x on a busy machine)
-            link = len(self.writing) + self.rx.waiting() >= PRIME_LINK_FRAMES
+            ring_frames = -(-len(m.ring.slots) // self.frame_entries)
+            prime = min(PRIME_LINK_FRAMES, self.rx.window - ring_frames)
+            link = (len(self.writing) + self.rx.waiting() >= prime or self.speed <= 0
+                    or time.monotonic() - self.last_frame > PRIME_WAIT_S)  # (a short job
+            # sends less than that: its end waits behind the frames in the link)
             if not (m.ring.ready and ((m.ring.free == 0 and link) or self.end is not None)):
                 return
             self.started, self.t0 = True, time.monotonic()
@@ -154,6 +189,8 @@ class Coprocessor:
         if self.end is None and self.speed > 0:
             self.min_fill = m.ring.ready if self.min_fill is None else min(self.min_fill,
                                                                            m.ring.ready)
+            margin, bucket = self.queued(), m.period // len(m.ring.slots)
+            self.margins[bucket] = min(self.margins.get(bucket, margin), margin)
         ran = m.run(n)
         if ran.ticks:
             self.last_run = time.monotonic()
@@ -164,8 +201,10 @@ class Coprocessor:
                 self.slips += 1
                 self.t0 += (n - ran.ticks) * self.period / self.speed
             else:
-                self.stop(FAULT, f"underrun: no entry ready at period {m.period + 1}",
-                          "underrun")
+                since = (time.monotonic() - self.last_frame) * 1e3
+                self.stop(FAULT, f"underrun: no entry ready at period {m.period + 1} (ring "
+                          f"empty of {len(m.ring.slots)}, link FIFO empty; the last frame "
+                          f"arrived {since:.0f} ms before)", "underrun")
 
     def account(self, ran: Ran) -> None:
         """Credits for the entries run, encoder samples, relay and limit events."""
@@ -213,6 +252,17 @@ class Coprocessor:
         m = self.machine
         self.node.emit(kind, f"machine {state.upper()}: {m.reason}", job=self.job,
                        data={"state": m.state, "period": m.period})
+
+    def abandon(self) -> None:
+        """A reset while a job's stream never ended (its executor died): that job is over,
+        nothing of it runs after the reset, and the clock stops with it."""
+        if self.job is not None and self.end is None and (self.started or self.running):
+            self.machine.ring.flush()
+            self.credit_freed()
+            self.drop_queued()
+            self.node.emit("abandoned", f"job {self.job} abandoned at the reset: its "
+                           "stream never ended", job=self.job)
+            self.new_job(None, 1.0)
 
     def estop(self, reason: str) -> dict:
         """The e-stop input: run what the clock has reached, then stop step output, so
@@ -292,7 +342,7 @@ class Coprocessor:
                 "state": m.state, "reason": self.refused or m.reason,
                 "refused": self.refused is not None,
                 "dropped": self.dropped + m.dropped, "stop_period": m.stop_period,
-                "min_fill": self.min_fill, "io": self.io, "relays": dict(m.relays),
+                "min_fill": self.min_fill, "min_margin": self.min_margin(), "io": self.io, "relays": dict(m.relays),
                 "encoder_batches": self.enc_seq, "illegal_transitions": m.illegal,
                 "carriage": m.carriage.tolist(),
                 "clock_wall": self.last_run - self.t0 if self.started else 0.0,
@@ -308,7 +358,8 @@ class Coprocessor:
                 "steps": (m.origin_steps + m.steps[:3]).tolist(),  # absolute
                 "encoder_counts": {n: int(c) for n, c in zip(names, m.counts)},
                 "relays": dict(m.relays), "carriage": m.carriage.tolist(),
-                "ring_ready": m.ring.ready, "illegal_transitions": m.illegal}
+                "ring_ready": m.ring.ready, "queued": self.queued(),
+                "illegal_transitions": m.illegal}
 
 
 def start(node: Node) -> Callable[[], None]:
@@ -323,6 +374,7 @@ def start(node: Node) -> Callable[[], None]:
         no_payload("reset", payload)
         with cp.lock:
             was = cp.machine.state
+            cp.abandon()
             cp.machine.reset()
             if was != OK:
                 node.emit("reset", f"machine {was.upper()} cleared", data={"state": OK})
@@ -356,21 +408,22 @@ def start(node: Node) -> Callable[[], None]:
     def receive_timeout() -> float:
         m = cp.machine
         if m.ring.ready:
-            return 0.0 if cp.speed <= 0 else 0.001
+            return 0.0 if cp.speed <= 0 else TICK_S
         return 0.001 if cp.end is None and cp.started else 0.05
 
     def step() -> None:
         m = cp.machine
-        if not cp.writing and cp.end is None:
+        if cp.end is None and cp.unwritten() < m.ring.free:  # room: take what has come
             item = cp.rx.next(timeout=receive_timeout())
             while item is not None:
                 with cp.lock:
                     handle(item)
-                if isinstance(item, (frames.Frame, StreamEnd)):
+                if isinstance(item, StreamEnd) or cp.unwritten() >= m.ring.free:
                     break
                 item = cp.rx.next(timeout=0.0)
-        elif cp.speed > 0 and not m.ring.free:
-            time.sleep(0.001)  # ring full: let the clock run
+        elif cp.speed > 0:
+            time.sleep(TICK_S)  # frames wait in the link: let the clock run a tick, then
+            # top the ring up (without this the loop spun a whole core)
         with cp.lock:
             cp.fill_ring()
             cp.run_clock()

@@ -34,6 +34,7 @@ from protocol import keys, messages
 from protocol.config import ConfigError, MachineConfig, load_machine
 from protocol.errors import ProtocolError
 from protocol.messages import Credit, ErrorReply, Event, Info, StreamEnd
+from protocol.runtime import StallProbe, apply_priority
 
 ENDPOINT_ENV = "SNAPCNC_ENDPOINT"
 log = logging.getLogger("snapcnc")
@@ -148,10 +149,12 @@ class Node:
         self.session: zenoh.Session | None = None
         self._decls: list[Any] = []
         self.options: argparse.Namespace | None = None  # process_main's parsed arguments
+        self.probe: StallProbe | None = None
 
     # ---- lifecycle ------------------------------------------------------------------
     def __enter__(self) -> "Node":
         lease = self.cfg.section("bus")["lease_ms"]
+        self.probe = StallProbe().start()
         self.session = zenoh.open(zenoh_config(self.endpoint, self.listen, lease,
                                                self.cfg.section("bus")))
         self._decls.append(self.session.liveliness().declare_subscriber(
@@ -174,6 +177,8 @@ class Node:
             except Exception:  # already gone with the session
                 pass
         self._decls.clear()
+        if self.probe is not None:
+            self.probe.stop()
         if self.session is not None:
             self.session.close()
             self.session = None
@@ -248,7 +253,10 @@ class Node:
 
     def _info(self, payload: bytes) -> Info:
         no_payload("info", payload)
-        return Info(self.process, software_version(), os.getpid(), dict(self.stats))
+        stats = dict(self.stats)
+        if self.probe is not None:
+            stats["stalls"] = self.probe.report()
+        return Info(self.process, software_version(), os.getpid(), stats)
 
     def request(self, process: str, name: str, msg: Any = None, timeout: float = 10.0) -> Any:
         """Send a command and return its reply message; raise RequestFailed on refusal."""
@@ -387,6 +395,7 @@ class StreamReceiver:
         self.credited = 0
         self.duplicates = 0
         self.received = 0
+        self.credit_every = 0  # items per credit; 0: a quarter of the window
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         try:
@@ -426,9 +435,11 @@ class StreamReceiver:
             return item
 
     def done(self, item: Any) -> None:
-        """``item`` is processed: return credit (at once for item 0, else in quarters)."""
+        """``item`` is processed: return credit (at once for item 0, else every
+        ``credit_every`` items, by default in quarters of the window)."""
         n = item.seq + 1
-        if item.seq == 0 or n - self.credited >= max(1, self.window // 4):
+        every = self.credit_every or max(1, self.window // 4)
+        if item.seq == 0 or n - self.credited >= every:
             self._credit(n)
 
     def ack_end(self, end: StreamEnd, summary: dict | None = None) -> None:
@@ -524,15 +535,18 @@ def process_main(process: str, start: Callable[[Node], Callable[[], None]],
     except ConfigError as exc:
         print(f"snapcnc {process}: {exc}", file=sys.stderr)
         return 2
+    # before the session opens: threads started later (zenoh's) inherit the priority
+    priority = apply_priority(process, cfg.section("machine")["priority"])
     node = Node(process, cfg, resolve_endpoint(args.endpoint, cfg), listen=args.listen)
     node.options = args
+    node.stats["priority"] = priority
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: node.stopping.set())
     with node:
         loop = start(node)
         node.announce()
-        log.info("%s: up on %s (machine %s, pid %d)", process, node.endpoint,
-                 node.machine, os.getpid())
+        log.info("%s: up on %s (machine %s, pid %d, priority: %s)", process, node.endpoint,
+                 node.machine, os.getpid(), priority)
         loop()
     log.info("%s: stopped", process)
     return 0

@@ -9,9 +9,11 @@ step buffer, 400-line quadrature encoders on X and Y.
 The link to the coprocessor: step frames of ``frame_entries`` (16 ms) in real time,
 that many times more at ``--speed FACTOR``, and ``fast_frame_entries`` (256 ms) at
 ``--speed max``; ``link_frames`` frames may wait in
-the coprocessor's receive FIFO ahead of the ring, so a bus round trip (0.2-0.8 ms
-measured here) does not stall the ring.  In real time that adds at most
-link_frames × frame_entries × T_s = 64 ms of lag behind the 64 ms ring.
+the coprocessor's receive FIFO ahead of the ring, so neither a bus round trip nor a
+process the OS does not schedule for a while starves the ring: 32 frames are 512 ms in
+real time beside the 64 ms ring, sized against the longest scheduling stall measured on
+a loaded 2-core host (``benchmarks.realtime``, docs/realtime.md).  A hold, stop, resume
+or override change cuts through them (the executor's ``cut``), so they do not slow it.
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 AXIS_NAMES = ("x", "y", "z")
+PRIORITIES = ("off", "nice", "realtime")  # protocol.runtime: what each asks the OS for
 PROFILES = ("trapezoid", "jerk", "snap", "poly5", "poly7", "poly9", "hermite3")
 # a profile name on the wire and in files: one of PROFILES, hermite3 optionally with its K
 PROFILE_RE = r"^(trapezoid|jerk|snap|poly5|poly7|poly9|hermite3(:[0-9]+(\.[0-9]+)?)?)$"
@@ -54,9 +57,10 @@ _PLANT = {"x": {"frequency": 120.0, "damping": 0.35, "mode2_frequency": 400.0,
                 "mode2_damping": 0.05}}
 DEFAULTS: dict[str, Any] = {
     "machine": {"name": "sim", "control_period": 125e-6, "buffer_entries": 512,
-                "frame_entries": 128, "fast_frame_entries": 2048, "link_frames": 8,
+                "frame_entries": 128, "fast_frame_entries": 2048, "link_frames": 32,
                 "profile": "snap", "rapid_profile": "", "rapid_velocity": 50.0, "jog_velocity": 20.0,
-                "tolerance": 0.1, "blend": "lookahead", "soft_limits": True},
+                "tolerance": 0.1, "blend": "lookahead", "soft_limits": True,
+                "priority": "nice"},
     "limits": {"velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0, "snap": 60000.0},
     "axes": {"x": dict(_AXIS), "y": dict(_AXIS),
              "z": dict(_AXIS, travel_min=-50.0, travel_max=50.0)},
@@ -67,7 +71,7 @@ DEFAULTS: dict[str, Any] = {
     # (processes on several hosts); user/password authenticate this process, credentials
     # (a user:password file) is what it checks others against, and with operators listed
     # every other user may read and query but not command (a zenoh ACL on each process)
-    "bus": {"endpoint": "tcp/127.0.0.1:7447", "lease_ms": 1000, "mode": "peer",
+    "bus": {"endpoint": "tcp/127.0.0.1:7447", "lease_ms": 3000, "mode": "peer",
             "user": "", "password": "", "credentials": "", "operators": []},
 }
 
@@ -208,6 +212,9 @@ def _validate(d: dict, src: str) -> None:
     if not isinstance(m["soft_limits"], bool):
         raise ConfigError(f"{src}: machine.soft_limits must be true or false, got "
                           f"{m['soft_limits']!r}")
+    if m["priority"] not in PRIORITIES:
+        raise ConfigError(f"{src}: machine.priority must be one of {', '.join(PRIORITIES)}, "
+                          f"got {m['priority']!r}")
     if m["blend"] not in BLENDS:
         raise ConfigError(f"{src}: machine.blend must be one of {', '.join(BLENDS)}, "
                           f"got {m['blend']!r}")

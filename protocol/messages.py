@@ -291,6 +291,14 @@ class Configure:
     toml: str
 
 
+@message("logs_request")
+class LogsRequest:
+    """Command payload of the launcher's ``logs``: the last ``lines`` lines of a process's
+    log (``logs/<machine>/<process>.log`` under ``snapcnc up``, ``run`` and ``tui``)."""
+    process: str
+    lines: int = 50
+
+
 @message("job_report")
 class JobReport:
     """The executor's account of a finished (or failed) job."""
@@ -313,6 +321,7 @@ class JobReport:
     limited: list[str] = field(default_factory=lambda: ["v", "a", "j", "d"])  # checked
     machine_state: str = "ok"  # the machine after the job: ok, estop or fault
     min_fill: Optional[int] = None  # fewest ring entries ready while the program ran
+    min_margin: Optional[int] = None  # fewest entries in the ring and the link FIFO together
     clock_wall: float = 0.0  # s of wall time from the machine's first period to its last
     machine_time: float = 0.0  # s of machine time (periods × T_s) up to the last entry
     io: list[dict[str, Any]] = field(default_factory=list)  # relay switches, with periods

@@ -88,7 +88,7 @@ def test_hold_stops_on_the_path_within_the_limits_and_resume_finishes(machine):
     assert rep.final_steps == [0, 0, 0]
     for axis, count in rep.encoder_counts.items():  # steps and encoders agree
         assert abs(count - rep.final_steps["xyz".index(axis)]) <= 1
-    assert "feed rate changed" in rep.contour.get("error", "")
+    assert "a hold or a feed override re-timed the path" in rep.contour.get("error", "")
     assert rep.limited == ["v", "a", "j", "d"]
     assert _wait_state(status, "idle").state == "idle"
 

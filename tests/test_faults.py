@@ -20,7 +20,9 @@ from tests.conftest import processes_using
 
 pytestmark = pytest.mark.integration
 CFG = parse_machine()
-LONG = "G21 G90\nG1 X100 F3000\nG1 X0\nM30\n"  # 4.5 s in real time
+# 11 s in real time: a hang is seen at the lease (3 s) after the signal, mid-way through
+# the third move
+LONG = "G21 G90\nG1 X100 F3000\nG1 X0\nG1 X100\nG1 X0\nG1 X100\nM30\n"
 
 
 def _run_and_signal(endpoint: str, victim: str, sig: int):
@@ -38,7 +40,7 @@ def _run_and_signal(endpoint: str, victim: str, sig: int):
             messages.decode(s.payload.to_bytes(), Status)))
         time.sleep(0.3)
         node.request("interpreter", "load", LoadProgram(1, "long.ngc", LONG, "snap", 1.0))
-        time.sleep(1.2)  # mid-way through the first 100 mm move, at 50 mm/s
+        time.sleep(2.0)  # in the first 100 mm move, at 50 mm/s
         pid = sup.pids()[victim]
         os.kill(pid, sig)
         try:

@@ -162,16 +162,28 @@ def test_soft_limits_stop_a_streamed_program_at_the_line(endpoint):
     assert processes_using(endpoint) == []
 
 
+def _machine_period(node: Node) -> int:
+    try:
+        return node.request("hardware_sim", "state", timeout=5.0).data["period"]
+    except Exception:  # not up yet
+        return 0
+
+
 def test_an_underrun_faults_the_machine_without_a_step_jump(endpoint):
-    """The executor frozen for 0.5 s in real time: the ring runs dry, the machine stops
-    where the program was and FAULTs; the rest of the job is dropped."""
+    """The executor frozen for 1.2 s in real time (twice what is in flight, 576 ms; less
+    than the lease): the ring runs dry, the machine stops where the program was and
+    FAULTs, the message says which stage fell behind; the rest of the job is dropped."""
     run = _start(["services.launcher", "run", str(EXAMPLES / "zigzag.ngc"), "--json"],
                  endpoint)
     try:
         victim = pid_of(endpoint, "services.executor", run)
-        time.sleep(2.5)
+        with Node("observer", CFG, endpoint) as node:  # until the machine has run 1 s
+            deadline = time.monotonic() + 60
+            while _machine_period(node) < 8000:
+                assert time.monotonic() < deadline and run.poll() is None
+                time.sleep(0.05)
         os.kill(victim, signal.SIGSTOP)
-        time.sleep(0.5)  # half the liveliness lease: hung, not yet declared dead
+        time.sleep(1.2)  # within the liveliness lease: hung, not yet declared dead
         os.kill(victim, signal.SIGCONT)
         out, err = run.communicate(timeout=60)
     finally:
@@ -182,6 +194,7 @@ def test_an_underrun_faults_the_machine_without_a_step_jump(endpoint):
     s = json.loads(out)
     assert s["machine_state"] == "fault" and s["underruns"] == 1
     assert "underrun: no entry ready at period" in s["error"]
+    assert "the executor fell behind" in s["error"] and "machine.priority" in s["error"]
     period = int(s["error"].rsplit("period ", 1)[1].split()[0].rstrip(")"))
     steps = [s["final_position"]["steps"][a] for a in "xyz"]
     assert steps == _steps_at((EXAMPLES / "zigzag.ngc").read_text(), period - 1)

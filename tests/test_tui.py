@@ -150,14 +150,20 @@ def test_jog_continuous_toggle_and_increments(up, endpoint):
     run(scenario)
 
 
-def test_a_killed_process_shows_and_disables_motion(up, endpoint):
+def test_a_killed_process_shows_faults_and_comes_back_after_reset(up, endpoint):
+    """`snapcnc up` starts the planner again; the machine latches FAULT naming it and
+    how it died; R (reset) brings it back to IDLE; a killed machine disables motion."""
     async def scenario():
         app = SnapApp(parse_machine(), endpoint, program=str(EXAMPLES / "square.ngc"))
         async with connected(app) as pilot:
             os.kill(pid_of(endpoint, "services.planner", up), signal.SIGKILL)
             await until(pilot, app, "#health", "planner      LOST")
-            # `snapcnc up` stops the rest when one dies: the machine goes too
-            await until(pilot, app, "#health", "hardware_sim LOST")
+            await until(pilot, app, "#log", "process planner was killed by SIGKILL")
+            await until(pilot, app, "#dro", "STATE FAULT")
+            await until(pilot, app, "#health", "planner      alive", timeout=60)
+            await pilot.press("R")
+            await until(pilot, app, "#dro", "STATE IDLE")
+            os.kill(pid_of(endpoint, "-m hardware_sim", up), signal.SIGKILL)
             await until(pilot, app, "#log", "machine LOST: motion commands disabled")
             assert app.query_one("#b-start").disabled
             await pilot.press("r")

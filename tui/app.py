@@ -213,10 +213,12 @@ class SnapApp(App):
 
     def event(self, e: Event) -> None:
         if e.kind in ("state", "error", "warning", "message", "estop", "hard_limit",
-                      "underrun", "fault", "program", "configured", "replay_end", "pause"):
+                      "underrun", "fault", "program", "configured", "replay_end", "pause",
+                      "process_lost", "process_restarted", "starved", "fed"):
             line = f" line {e.line}" if e.line else ""
             color = "red" if e.kind in ("error", "estop", "hard_limit", "underrun",
-                                        "fault") else "cyan" if e.kind == "message" else ""
+                                        "fault", "process_lost") else \
+                "cyan" if e.kind == "message" else ""
             text = f"{e.process}{line}: {e.message}"
             self.say(f"[{color}]{text}[/]" if color else text)
 

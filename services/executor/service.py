@@ -56,7 +56,11 @@ LOOKAHEAD = 2.0  # s of path time the receiver may get ahead of production
 MAX_OVERRIDE = 2.0
 CAP_EVERY = 0.064  # s: how often the override cap above 100 % is recomputed
 HISTORY_ROWS = 2000  # position_log: 2 s of the status history (a row per ms)
+STARVE_AHEAD = 0.5  # s of path known ahead of production below which a job holds
+STARVE_RESUME = 1.0  # ... and above which it goes on
 RESET_WAIT = 3.0  # s a reset waits for the stopped job to end before it is refused
+CUT_MARGIN_MAX = 0.25  # s: the most a cut leaves (Executor.cut_margin)
+STALL_MEMORY_S = 10.0  # s of this process's stalls a cut's margin remembers
 CUT_MARGIN = 0.032  # s of wall time a cut leaves in the machine's ring: the time the
 # executor has to fit the ramp and send the first new frame
 
@@ -86,6 +90,8 @@ class Job:
         self.last_cut: dict | None = None  # the machine's answer to the last cut
         self.cap: tuple[float, float] | None = None  # (valid until t, rate cap)
         self.urgent = False  # the operator's hold or stop: cut what is in flight
+        self.cut_next = False  # the operator's resume or feed change: cut, once
+        self.starved = False  # holding because the trajectory is late (Executor.starved)
         self.encoders = EncoderLog(start.job)
         self.t0s: list[float] = []
         self.lines: list[int] = []
@@ -153,6 +159,7 @@ class Executor:
         self.status_pub = node.declare_publisher(keys.status(node.machine, "executor"),
                                                  reliable=False)
         self.jogger = Jogger(self)
+        self.rx: StreamReceiver | None = None  # the trajectory stream (start() sets it)
 
     # ---- state ----------------------------------------------------------------------
     def set_state(self, state: str, reason: str = "") -> None:
@@ -323,7 +330,7 @@ class Executor:
         now = st.next_period * st.period
         if clock.ramping_until() > now + 1e-12:
             return
-        target = job.target
+        target = 0.0 if self.starved(job) else job.target
         if target > 1.0:
             target = min(target, self.rate_cap(job))
         if target == clock.rate_after():
@@ -337,20 +344,45 @@ class Executor:
             return
         known = job.known_until() + (1e9 if job.end is not None else 0)
         T = self.fit(job, now, target, known, RAMP_LADDER)  # first here: a cut leaves
-        # the machine only its margin to wait; the operator's hold or stop is worth it, an
-        # override change or a stop for a lost process (the bus may be struggling) starts
-        # after the frames in flight
-        if T is not None and target == 0.0 and job.urgent and self.cut(job):
+        # the machine only its margin to wait; the operator's hold, stop, resume and
+        # override change are worth it (the link holds half a second), a stop for a lost
+        # process (the bus may be struggling) starts after the frames in flight
+        if T is not None and ((target == 0.0 and job.urgent) or job.cut_next) \
+                and self.cut(job):
             now = st.next_period * st.period  # the ramp starts where the ring ends now
             T = self.fit(job, now, target, known, tuple(r for r in RAMP_LADDER if r >= T))
         job.failed_fit = attempt if T is None else None
         if T is not None:
+            job.cut_next = False
             clock.change(now, target, T)
             job.rate_changed = True
             self.node.emit("rate", f"feed rate {clock.rate_after() * 100:.0f} % in "
                            f"{T * 1000:.0f} ms from t={now:.3f} s", job=job.start.job,
                            data={"rate": target, "ramp": T, "t": now,
                                  "cut": job.last_cut})
+
+    def starved(self, job: Job) -> bool:
+        """The trajectory is late (a stage before the executor fell behind, or hangs):
+        with less than ``STARVE_AHEAD`` s of path known ahead of production the job holds
+        on the path (a ramp within the limits, like the operator's hold) instead of
+        running the machine dry; it goes on by itself once ``STARVE_RESUME`` s are there
+        (or the stream has ended)."""
+        st = job.stepper
+        running = job.start.speed > 0 and self.tx.consumed > 1  # the machine's clock runs
+        # (before, and as fast as possible, a late trajectory cannot run it dry)
+        if job.end is not None or job.stopping is not None or not running:
+            was, job.starved = job.starved, False
+        else:
+            ahead = job.horizon - st.tau
+            was = job.starved
+            job.starved = ahead < (STARVE_RESUME if was else STARVE_AHEAD)
+        if job.starved != was:
+            self.node.emit("starved" if job.starved else "fed", (
+                f"the trajectory is late ({job.horizon - st.tau:.2f} s of path ahead): "
+                "holding on the path until it catches up" if job.starved else
+                "the trajectory caught up: going on"), job=job.start.job,
+                data={"t": st.next_period * st.period, "path_time": st.tau})
+        return job.starved
 
     def fit(self, job: Job, now: float, target: float, known: float,
             ladder: tuple[float, ...]) -> float | None:
@@ -370,7 +402,9 @@ class Executor:
         reach = self.tx.window * job.frame_entries * st.period  # how far back a cut goes
         if st.clock.ramping_until() > st.next_period * st.period - reach:
             return False  # it could land inside the last ramp: start after it instead
-        keep = int(CUT_MARGIN * job.start.speed / st.period)
+        keep = min(int(self.cut_margin() * job.start.speed / st.period),
+                   self.cfg.section("machine")["buffer_entries"] * 7 // 8)  # (the ring:
+        # a cut drops the link FIFO whole)
         try:
             reply = self.node.request("hardware_sim", "cut", Cut(job.start.job,
                                                                  self.tx.sent - 1, keep),
@@ -391,6 +425,17 @@ class Executor:
         job.done_actions = [(p, a) for p, a in job.done_actions if p < period]
         job.actions = redo + job.actions
         return True
+
+    def cut_margin(self) -> float:
+        """What a cut leaves in the ring: ``CUT_MARGIN``, or on a busy computer twice the
+        longest stall this process had in the last ``STALL_MEMORY_S`` (at most
+        ``CUT_MARGIN_MAX``), so the first frame after the cut arrives in time: a hold
+        that starts later, never one that runs the machine dry."""
+        now = time.monotonic()
+        probe = self.node.probe
+        stall = max((ms for t, ms in probe.kept if now - t < STALL_MEMORY_S),
+                    default=0.0) / 1e3 if probe else 0.0
+        return min(CUT_MARGIN_MAX, max(CUT_MARGIN, 2 * stall))
 
     def rate_cap(self, job: Job) -> float:
         """The highest constant rate the next ``LOOKAHEAD`` s of path allow (an override
@@ -509,6 +554,7 @@ class Executor:
             clock_slips=int(summary.get("clock_slips", 0)),
             limited=list(DERIVS[:job.min_order]),
             machine_state=state, min_fill=summary.get("min_fill"),
+            min_margin=summary.get("min_margin"),
             clock_wall=float(summary.get("clock_wall", 0.0)),
             machine_time=int(summary.get("program_periods", 0)) * job.period,
             io=summary.get("io", []),
@@ -530,7 +576,9 @@ class Executor:
             if not len(samples):
                 return {}
         if job.rate_changed:  # (measure() compares with X(t), not X(τ(t)))
-            return {"error": "the feed rate changed during the job: no contour measurement"}
+            why = (f"the job ended early ({job.error})" if job.error else
+                   "a hold or a feed override re-timed the path")
+            return {"error": f"{why}: no contour measurement"}
         errors = measure(cfg, job.pieces, np.asarray(job.start.origin, float), samples)
         for payload in trace_frames(job.start.job, samples, errors):
             self.trace_pub.put(payload)
@@ -600,7 +648,7 @@ class Executor:
             job.target, job.urgent = 0.0, True
             self.set_state(HOLD, "operator hold")
         elif name == "resume":
-            job.target = self.feed
+            job.target, job.cut_next = self.feed, True
             self.set_state(AUTO, "operator resume")
         elif name == "stop":
             if job is None or job.finished.is_set():
@@ -613,7 +661,7 @@ class Executor:
         elif name == "feed":
             self.feed = msg.override
             if job is not None and self.state == AUTO:
-                job.target = self.feed
+                job.target, job.cut_next = self.feed, True
 
     def estop(self, payload: bytes) -> Reply:
         no_payload("estop", payload)
@@ -642,10 +690,42 @@ class Executor:
             # once the machine has said where it stopped: a moment)
             raise ProtocolError("refused", "reset: the job is still ending",
                                 state=self.state)
+        down = [p for p in keys.PROCESSES if p != "executor" and not self.node.alive(p)]
+        if down:
+            raise ProtocolError("refused", f"reset: {', '.join(down)} not running (the "
+                                "launcher restarts a lost process: reset again once it "
+                                "is back)", state=self.state)
         reply = self.node.request("hardware_sim", "reset", timeout=2.0)
         with self.cv:
             self.set_state(IDLE, "reset")
             return Reply(True, {**self.snapshot(), "machine": reply.data})
+
+    def process_lost(self, process: str, text: str) -> None:
+        """The launcher says a process on the motion path died (or hung and was killed):
+        FAULT with its reason, whatever the state (a job running is stopped on the path
+        by :meth:`watch`, which saw its token go); a restarted executor hears of itself."""
+        with self.cv:
+            if self.state == FAULT and text not in self.reason:
+                self.reason = f"{self.reason}; {text}"
+                self.node.emit("state", f"FAULT: {self.reason}", data={
+                    "from": FAULT, "to": FAULT, "reason": self.reason})
+            elif self.state not in (ESTOP, FAULT):
+                self.set_state(FAULT, text)
+            self.cv.notify_all()
+
+    def adopt_machine_state(self) -> None:
+        """At start (perhaps restarted after a crash): the machine's own latch, if any,
+        is the executor's state, so nothing runs before a reset, and where it stands is
+        where the next program starts."""
+        try:
+            data = self.node.request("hardware_sim", "state", timeout=2.0).data
+        except (RequestFailed, TimeoutError):
+            return  # not up yet: a job's start asks it anyway
+        with self.cv:
+            self.here = np.asarray(data["steps"], float) / np.array(
+                [a.steps_per_mm for a in self.cfg.axes])  # where it stands
+            if data.get("state") in (ESTOP, FAULT):
+                self.set_state(data["state"], f"the machine is latched: {data['reason']}")
 
     def watch(self) -> None:
         """Liveliness of every process on the motion path while a job runs: one that dies
@@ -680,6 +760,8 @@ class Executor:
         state = FAULT if kind in ("fault", "underrun") else ESTOP
         with self.cv:
             job = self.job
+            if kind == "underrun" and job is not None:
+                text = f"{text}; {self.why_underrun(job)}"
             if job is not None and not job.finished.is_set():
                 job.stopping = job.error = job.error or text
                 job.target = 0.0
@@ -687,6 +769,25 @@ class Executor:
                 job.started = job.rate_changed = True
             self.set_state(state, text)
             self.cv.notify_all()
+
+    def why_underrun(self, job: Job) -> str:
+        """Which stage fell behind when the machine ran dry, and what to do (cv held)."""
+        st = job.stepper
+        ahead = job.known_until() - st.tau  # s of path the producer could still evaluate
+        now = time.monotonic()
+        stall = max((ms for t, ms in self.node.probe.kept if now - t < 2.0), default=0.0) \
+            if self.node.probe else 0.0
+        waiting = self.rx.waiting() if self.rx is not None else 0
+        if ahead > job.frame_entries * job.period:
+            where = (f"the executor fell behind: it had {ahead:.2f} s of trajectory ready "
+                     f"and {self.tx.sent - self.tx.consumed} frames in flight"
+                     + (f"; it did not run for {stall:.0f} ms just before" if stall else ""))
+        else:
+            where = (f"the trajectory ran out: the executor had {max(ahead, 0.0):.3f} s of "
+                     f"path ahead and {waiting} trajectory items waiting (the blender or a "
+                     "stage before it fell behind)")
+        return (f"{where}. On a busy computer: close other work, use --speed max for a dry "
+                "run, or set machine.priority = \"realtime\" (docs/realtime.md)")
 
     def snapshot(self) -> dict:
         """State, feed, and the motion the machine is running now (called with cv held)."""
@@ -741,6 +842,7 @@ def start(node: Node) -> Callable[[], None]:
     ex = Executor(node)
     rx = StreamReceiver(node, "trajectory", WINDOW,
                         decode_json_stream(JobStart, TrajectoryPiece, Action, StreamEnd))
+    ex.rx = rx
 
     def on_encoders(sample) -> None:
         job = ex.job
@@ -802,7 +904,23 @@ def start(node: Node) -> Callable[[], None]:
 
     node.subscribe(keys.events(node.machine, "hardware_sim"), on_machine_event)
 
+    def on_launcher_event(sample) -> None:
+        try:
+            ev = messages.decode(sample.payload.to_bytes())
+        except ProtocolError as exc:
+            node.report(f"bad launcher event: {exc.message}", level="warning")
+            return
+        data = getattr(ev, "data", None) or {}
+        if data.get("process") not in keys.PROCESSES:
+            return  # the recorder: never the machine's business
+        if ev.kind == "process_lost" or (ev.kind == "process_restarted"
+                                         and data["process"] == "executor"):
+            ex.process_lost(data["process"], ev.message)
+
+    node.subscribe(keys.events(node.machine, keys.LAUNCHER), on_launcher_event)
+
     def loop() -> None:
+        ex.adopt_machine_state()
         threading.Thread(target=ex.publish_status, daemon=True).start()
         threading.Thread(target=ex.produce_forever, daemon=True).start()
         threading.Thread(target=ex.watch, daemon=True).start()

@@ -6,6 +6,7 @@ import json
 import math
 import os
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from protocol import keys
 from protocol.bus import ENDPOINT_ENV, RequestFailed, free_endpoint, software_version
 from protocol.config import ConfigError, load_machine
 from services.launcher import offline, operate, recordings
+from services.launcher.supervisor import LOG_DIR
 
 SERVICES = ("interpreter", "planner", "blender", "executor", "hardware_sim")
 
@@ -222,8 +224,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         record = (recordings.record_path(args.record, args.program)
                   if args.record is not None else None)
-        with Supervisor(cfg, endpoint, args.machine, record=record,
-                        record_exclude=args.record_exclude) as sup:
+        with Supervisor(cfg, endpoint, args.machine, log_dir=LOG_DIR / cfg.name,
+                        record=record, record_exclude=args.record_exclude) as sup:
             outcome = run_job(sup, str(path), text, args.profile, args.speed, progress,
                               tolerance=args.tolerance, blend=args.blend,
                               rapid_profile=args.rapid_profile)
@@ -271,9 +273,28 @@ def cmd_tui(args: argparse.Namespace) -> int:
         SnapApp(cfg, free_endpoint(), program=args.replay, source="replay").run()
         return 0
     endpoint = resolve_endpoint(args.endpoint, cfg)
-    with Supervisor(cfg, endpoint, args.config):
-        SnapApp(cfg, endpoint, program=args.program, source="embedded").run()
+    with Supervisor(cfg, endpoint, args.config, log_dir=LOG_DIR / cfg.name) as sup:
+        stop = threading.Event()
+        watcher = threading.Thread(target=_supervise, args=(sup, stop, None), daemon=True)
+        watcher.start()
+        try:
+            SnapApp(cfg, endpoint, program=args.program, source="embedded").run()
+        finally:
+            stop.set()
+            watcher.join()
     return 0
+
+
+def _supervise(sup, stop: threading.Event, out) -> None:
+    """The launcher's watch over its processes until ``stop`` (``up``, the UI's machine):
+    each lost process is said (``out``) and started again (Supervisor.check)."""
+    while not stop.wait(0.2):
+        for name in sup.check():
+            if out is not None:
+                print(f"snapcnc up: process {name} {sup.losses[name]}; "
+                      + ("started again" if name not in sup.given_up else
+                         "left down (it keeps dying)") + f"; log {sup.logs[name]}",
+                      file=out, flush=True)
 
 
 def cmd_router(args: argparse.Namespace) -> int:
@@ -288,14 +309,13 @@ def cmd_up(args: argparse.Namespace) -> int:
     endpoint = resolve_endpoint(args.endpoint, cfg)
     record = recordings.record_path(args.record, "up") if args.record is not None else None
     try:
-        with Supervisor(cfg, endpoint, args.machine, record=record,
-                        record_exclude=args.record_exclude, only=args.only) as sup:
+        with Supervisor(cfg, endpoint, args.machine, log_dir=LOG_DIR / cfg.name,
+                        record=record, record_exclude=args.record_exclude,
+                        only=args.only) as sup:
             print(f"snapcnc up: machine {cfg.name} on {endpoint}; processes "
                   + ", ".join(f"{n} ({pid})" for n, pid in sup.pids().items())
-                  + "; Ctrl-C to stop", flush=True)
-            while True:
-                sup.check()
-                time.sleep(0.2)
+                  + f"; logs in {sup.log_dir}; Ctrl-C to stop", flush=True)
+            _supervise(sup, threading.Event(), sys.stderr)
     except ProcessDied as exc:
         print(f"snapcnc up: {exc}", file=sys.stderr)
         return 1

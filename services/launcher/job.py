@@ -12,7 +12,7 @@ from protocol import keys, messages
 from protocol.bus import RequestFailed
 from protocol.errors import ProtocolError
 from protocol.messages import Event, JobReport, LoadProgram, Status
-from services.launcher.supervisor import Supervisor
+from services.launcher.supervisor import ProcessDied, Supervisor
 
 
 @dataclass
@@ -21,6 +21,7 @@ class Outcome:
     wall_time: float
     planning_time: float = 0.0
     events: list[Event] = field(default_factory=list)
+    lost: dict[str, str] = field(default_factory=dict)  # processes lost during it: why
 
 
 class Progress:
@@ -72,7 +73,11 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
                  timeout=60.0)
     out = Outcome(None, 0.0)
     while out.report is None:
-        sup.check()
+        for name in sup.check():  # a lost process: the executor stops the job and
+            # reports it, unless it is the one lost
+            out.lost[name] = sup.losses[name]
+            if name == "executor":
+                raise ProcessDied(name, sup.losses[name] + sup.tail(name))
         if timeout is not None and time.monotonic() - t0 > timeout:
             raise TimeoutError(f"job {job} did not finish within {timeout:g} s")
         try:
@@ -100,7 +105,9 @@ def _died_first(sup: Supervisor, grace: float = 1.0) -> None:
     """A stage's error often reports a peer that died: name the dead process instead."""
     deadline = time.monotonic() + grace
     while time.monotonic() < deadline:
-        sup.check()  # raises ProcessDied
+        lost = sup.check()
+        if lost:
+            raise ProcessDied(lost[0], sup.losses[lost[0]] + sup.tail(lost[0]))
         time.sleep(0.05)
 
 
@@ -141,6 +148,7 @@ def summary(outcome: Outcome, program: str, speed: float) -> dict:
                      for e in outcome.events if e.process == "executor"
                      and e.kind not in ("state", "rate")],  # the program's own messages
         "error": r.error,
+        "lost": outcome.lost,
     }
 
 
@@ -189,3 +197,6 @@ def print_summary(s: dict, out: TextIO = sys.stdout) -> None:
         out.write(f"  VIOLATION {v}\n")
     if s["error"]:
         out.write(f"  error: {s['error']}\n")
+    for name, why in s.get("lost", {}).items():
+        out.write(f"  process {name} {why} (the launcher started it again; its log: "
+                  f"snapcnc ctl logs {name})\n")

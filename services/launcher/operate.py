@@ -12,17 +12,19 @@ from pathlib import Path
 from protocol import keys, messages
 from protocol.bus import Node, RequestFailed, resolve_endpoint
 from protocol.config import load_machine
-from protocol.messages import Configure, Event, FeedOverride, JobReport, Jog, LoadProgram
+from protocol.messages import (Configure, Event, FeedOverride, JobReport, Jog, LoadProgram,
+                               LogsRequest)
 
 COMMANDS = ("start", "hold", "resume", "stop", "estop", "reset", "feed", "jog", "run",
-            "configure",
+            "configure", "logs",
             "motion", "position", "time", "version", "config", "states", "command_log",
             "position_log")
 USAGE = {"feed": "feed PERCENT (0-200)",
          "jog": "jog AXIS MM (increment) | jog AXIS + / - / 0 (continuous, 0 stops) | "
                 "jog to X,Y,Z",
          "run": "run PROGRAM (load it from where the machine stands, wait for its report)",
-         "configure": "configure MACHINE.toml (every process restarts with it; IDLE only)"}
+         "configure": "configure MACHINE.toml (every process restarts with it; IDLE only)",
+         "logs": "logs PROCESS [LINES] (the last lines of its log; default 50)"}
 
 
 def add_parser(sub) -> None:
@@ -56,6 +58,11 @@ def _message(name: str, args: list[str]):
     if name == "run":
         (program,) = args
         return program
+    if name == "logs":
+        process, *lines = args
+        if len(lines) > 1:
+            raise ValueError("logs takes PROCESS [LINES]")
+        return LogsRequest(process, int(lines[0]) if lines else 50)
     if name == "configure":
         (path,) = args
         return Configure(Path(path).read_text(encoding="utf-8"))
@@ -76,7 +83,8 @@ def cmd_ctl(args: argparse.Namespace) -> int:
         return 2
     with Node("ctl", cfg, resolve_endpoint(args.endpoint, cfg)) as node:
         try:
-            node.wait_alive(["executor"] if args.name != "run" else keys.PROCESSES, 10.0)
+            node.wait_alive({"run": keys.PROCESSES, "logs": [keys.LAUNCHER]}.get(
+                args.name, ["executor"]), 10.0)
         except TimeoutError:
             print(f"snapcnc ctl: the processes of machine {cfg.name} do not answer",
                   file=sys.stderr)
@@ -84,8 +92,12 @@ def cmd_ctl(args: argparse.Namespace) -> int:
         try:
             if args.name == "run":
                 return _run(node, msg, args.speed)
-            process = keys.LAUNCHER if args.name == "configure" else "executor"
+            process = keys.LAUNCHER if args.name in ("configure", "logs") else "executor"
             reply = node.request(process, args.name, msg, timeout=10.0)
+            if args.name == "logs":
+                print(f"# {reply.data['path']}")
+                print("\n".join(reply.data["lines"]))
+                return 0
         except RequestFailed as exc:
             e = exc.error
             print(f"snapcnc ctl: {args.name}: {e.message} [{e.code}]", file=sys.stderr)

@@ -1,7 +1,15 @@
-"""Start the processes as separate OS processes, watch them, stop them cleanly.
+"""Start the processes as separate OS processes, supervise them, stop them cleanly.
 
-Children get PR_SET_PDEATHSIG so that none outlives a launcher killed without warning; a
-child that exits or loses its liveliness token is reported by name.
+Children get PR_SET_PDEATHSIG so that none outlives a launcher killed without warning.
+Supervision (:meth:`Supervisor.check`, called by ``up``, ``run`` and the UI's launcher
+every 0.2 s): a child that exits is named with its exit status or signal and the last
+lines of its log in a ``process_lost`` event — the executor latches FAULT with that
+reason — and started again; one whose liveliness token is gone while it still runs
+(hung past the lease) is killed first.  ``process_restarted`` follows once it is back;
+``reset`` on the executor then returns the machine to IDLE.  A process that dies
+:data:`RESTART_LIMIT` times within a minute is not started again (a crash loop: its log
+says why), and the machine stays in FAULT.  Logs go to ``logs/<machine>/`` (rotated at
+every launch, :data:`KEPT_LOGS` kept) so they outlive the launcher.
 """
 from __future__ import annotations
 
@@ -26,6 +34,29 @@ MODULES = {"interpreter": "services.interpreter", "planner": "services.planner",
            "blender": "services.blender", "executor": "services.executor",
            "hardware_sim": "hardware_sim"}
 START_TIMEOUT_S = 30.0
+RESTART_LIMIT = 5  # deaths within RESTART_WINDOW_S after which a process stays down
+RESTART_WINDOW_S = 60.0
+KEPT_LOGS = 5  # a process's log of this launch and of the four before it
+LOG_DIR = Path("logs")  # beside recordings/: where `up`, `run` and `tui` keep the logs
+LOG_LINES_MAX = 2000
+
+
+def exit_status(code: int) -> str:
+    """A child's return code as an operator reads it."""
+    if code < 0:
+        try:
+            return f"was killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"was killed by signal {-code}"
+    return f"exited with code {code}"
+
+
+def rotate_logs(folder: Path, name: str) -> None:
+    """``name.log`` becomes ``name.log.1`` (and so on, :data:`KEPT_LOGS` in all)."""
+    for k in range(KEPT_LOGS - 1, 0, -1):
+        older = folder / f"{name}.log{'' if k == 1 else f'.{k - 1}'}"
+        if older.exists():
+            older.replace(folder / f"{name}.log.{k}")
 
 
 class ProcessDied(RuntimeError):
@@ -56,8 +87,15 @@ class Supervisor:
         self.node = Node(keys.LAUNCHER, cfg, endpoint, listen=True)
         self._tmp = None if log_dir else tempfile.TemporaryDirectory(prefix="snapcnc-")
         self.log_dir = Path(log_dir or self._tmp.name)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
+        self.args: dict[str, tuple[str, list[str]]] = {}  # how each was started
+        self.deaths: dict[str, list[float]] = {}  # when each died (crash-loop guard)
+        self.restarting: dict[str, str] = {}  # started again, not yet alive: why
+        self.hung: set[str] = set()  # killed by the supervisor for a lost token
+        self.given_up: dict[str, str] = {}  # crash loops: left down, why
+        self.losses: dict[str, str] = {}  # every process lost in this launch: the last why
         self.watching = False
         # a configuration sent (`configure`) waiting for the main thread to restart with it
         # (there, because a child's parent-death signal follows the thread that spawned it)
@@ -67,6 +105,7 @@ class Supervisor:
     def __enter__(self) -> "Supervisor":
         self.node.__enter__()
         self.node.on_command("configure", self.configure)
+        self.node.on_command("logs", self.logs_command)
         self.node.announce()
         try:
             self._start_all()
@@ -92,6 +131,10 @@ class Supervisor:
 
     def _start_modules(self, env: dict | None = None) -> None:
         env = env or self._env()
+        for name in self.modules:
+            self.restarting.pop(name, None)
+            self.given_up.pop(name, None)
+            self.hung.discard(name)
         for name, module in self.modules.items():
             self._spawn(name, module, env)
         self.node.wait_alive(self.modules, START_TIMEOUT_S, check=self._check_exited)
@@ -142,40 +185,108 @@ class Supervisor:
             with self.lock:
                 self.pending = None
 
-    def _spawn(self, name: str, module: str, env: dict, extra: list[str] = ()) -> None:
+    def _spawn(self, name: str, module: str, env: dict, extra: list[str] = (),
+               again: bool = False) -> None:
         cmd = [sys.executable, "-m", module, "--endpoint", self.endpoint, *extra]
         if self.machine_file:
             cmd += ["--machine", self.machine_file]
+        self.args[name] = (module, list(extra))
         self.logs[name] = self.log_dir / f"{name}.log"
-        with open(self.logs[name], "wb") as log:
+        if not again:
+            rotate_logs(self.log_dir, name)
+        with open(self.logs[name], "ab" if again else "wb") as log:
+            if again:
+                log.write(f"---- {time.strftime('%Y-%m-%d %H:%M:%S')} started again by "
+                          f"the launcher ----\n".encode())
+                log.flush()
             self.procs[name] = subprocess.Popen(
                 cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                 env=env, preexec_fn=_die_with_parent)
 
     def _check_exited(self) -> None:
+        """While starting: a process that exits is an error (a bad file, a bad option)."""
         for name, proc in self.procs.items():
             code = proc.poll()
             if code is not None:
-                raise ProcessDied(name, f"exited with code {code}{self.tail(name)}")
+                raise ProcessDied(name, f"{exit_status(code)}{self.tail(name)}")
 
-    def check(self) -> None:
-        """Raise ProcessDied if a process exited or lost its liveliness; restart them all
-        with a configuration sent (``configure``)."""
+    def check(self) -> list[str]:
+        """Supervise (see the module text): restart what died or hung, say so on the bus;
+        restart everything with a configuration sent (``configure``).  Returns the
+        processes found lost in this call."""
         if self.pending is not None:
             self._restart(*self.pending)
-        self._check_exited()
-        if self.watching:
-            alive = self.node.alive_set()
-            for name in self.procs:
-                if name not in alive:
-                    raise ProcessDied(name, f"lost its liveliness token{self.tail(name)}")
+        if not self.watching:
+            return []
+        lost = []
+        alive = self.node.alive_set()
+        for name, proc in list(self.procs.items()):
+            code = proc.poll()
+            if code is not None:
+                if name not in self.given_up:
+                    lost.append(name)
+                    self._lost(name, code)
+            elif name in self.restarting:
+                if name in alive:
+                    why = self.restarting.pop(name)
+                    self.node.emit("process_restarted", f"{name} is running again (it "
+                                   f"{why})", data={"process": name, "status": why})
+            elif name not in alive and name not in self.hung:
+                self.hung.add(name)  # its token went while it runs: hung past the lease
+                proc.kill()
+        return lost
+
+    def _lost(self, name: str, code: int) -> None:
+        why = exit_status(code)
+        if name in self.hung:
+            self.hung.discard(name)
+            why = f"hung (its liveliness lease ran out) and {why} by the launcher"
+        tail = self.tail_lines(name, 15)
+        self.losses[name] = why
+        now = time.monotonic()
+        deaths = [t for t in self.deaths.get(name, []) if now - t < RESTART_WINDOW_S]
+        self.deaths[name] = deaths + [now]
+        again = len(self.deaths[name]) < RESTART_LIMIT
+        self.node.emit("process_lost", f"process {name} {why}; " + (
+            "starting it again" if again else
+            f"it died {RESTART_LIMIT} times within {RESTART_WINDOW_S:g} s: left down, see "
+            f"its log {self.logs[name]}"), data={"process": name, "status": why,
+                                                  "log_tail": tail, "restarting": again})
+        if again and name == keys.RECORDER:  # its file is kept (`snapcnc recover`);
+            # a new one would overwrite it: the recording stops, never the machine
+            self.node.emit("error", f"the recording stopped: recorder {why}; the machine "
+                           "goes on (the file keeps what was written: snapcnc recover)",
+                           data={"process": name, "status": why})
+            again = False
+        if again:
+            module, extra = self.args[name]
+            self._spawn(name, module, self._env(), extra, again=True)
+            self.restarting[name] = why
+        else:
+            self.given_up[name] = why
+
+    def tail_lines(self, name: str, lines: int) -> list[str]:
+        try:
+            return self.logs[name].read_text(errors="replace").splitlines()[-lines:]
+        except (OSError, KeyError):
+            return []
 
     def tail(self, name: str, lines: int = 15) -> str:
-        try:
-            text = self.logs[name].read_text(errors="replace").splitlines()[-lines:]
-        except OSError:
-            return ""
+        text = self.tail_lines(name, lines)
         return ("; its last output:\n  " + "\n  ".join(text)) if text else ""
+
+    def logs_command(self, payload: bytes) -> Reply:
+        """``cmd/logs``: the last lines of a process's log (this launch's)."""
+        msg = messages.decode(payload, messages.LogsRequest)
+        if msg.process not in self.logs:
+            raise ProtocolError("invalid_field", f"logs: no process {msg.process!r} here "
+                                f"(there are {', '.join(sorted(self.logs))})",
+                                field="process")
+        if not 1 <= msg.lines <= LOG_LINES_MAX:
+            raise ProtocolError("invalid_field", f"logs: lines must be 1 to "
+                                f"{LOG_LINES_MAX}, got {msg.lines}", field="lines")
+        return Reply(True, {"process": msg.process, "path": str(self.logs[msg.process]),
+                            "lines": self.tail_lines(msg.process, msg.lines)})
 
     @staticmethod
     def _stop(procs: list[subprocess.Popen], grace: float) -> None:

@@ -1,0 +1,108 @@
+"""The machine kept fed on a busy host: each load level runs a program in real time with
+busy processes beside it and reports the lowest margin (entries the machine held ahead of
+its clock, ring and link FIFO; and the ring alone), the longest scheduling stall of every
+process during the job, underruns and clock slips.
+
+    python -m benchmarks.realtime [--program examples/butterfly.ngc] [--levels 0,1,2,4]
+        [--machine FILE] [--json]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+from benchmarks.busy import busy
+from benchmarks.common import report
+from protocol import keys
+from protocol.bus import free_endpoint
+from protocol.config import load_machine
+from protocol.runtime import longest_stall
+from services.launcher.job import Progress, run_job
+from services.launcher.supervisor import MODULES, Supervisor
+
+ROOT = Path(__file__).resolve().parents[1]
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICK
+
+
+def run_level(cfg, program: Path, per_core: float, machine: str | None) -> dict:
+    with busy(per_core, seconds=900.0) as n, Supervisor(cfg, free_endpoint(), machine) as sup:
+        time.sleep(1.0)  # the busy processes settle in
+        pids = sup.pids()
+        cpu0 = {n: cpu_seconds(pid) for n, pid in pids.items()}
+        t0 = time.monotonic()
+        out = run_job(sup, program.name, program.read_text(), None, 1.0,
+                      Progress(None, 0, False), timeout=600.0)
+        t1 = time.monotonic()
+        cpu = {n: (cpu_seconds(pid) - cpu0[n]) / max(out.report.cycle_time, 1e-9)
+               for n, pid in pids.items()}
+        stalls, priority = {}, {}
+        for name in list(MODULES) + [keys.LAUNCHER]:
+            info = sup.node.request(name, "info", timeout=10.0)
+            stalls[name] = longest_stall(info.stats.get("stalls", {}), t0, t1)
+            priority[name] = info.stats.get("priority", "")
+    r = out.report
+    period_ms = cfg.control_period * 1e3
+    return {"busy_per_core": per_core, "busy_processes": n, "completed": r.completed,
+            "error": r.error, "cycle_time": r.cycle_time, "underruns": r.underruns,
+            "clock_slips": r.clock_slips,
+            "min_margin_ms": None if r.min_margin is None else r.min_margin * period_ms,
+            "min_ring_ms": None if r.min_fill is None else r.min_fill * period_ms,
+            "in_flight_ms": cfg.frame_window(1.0) * cfg.frame_entries(1.0) * period_ms,
+            "longest_stall_ms": stalls, "priority": priority,
+            "cpu_per_motion_second": cpu}
+
+
+def run(program: Path, levels: list[float], machine: str | None) -> dict:
+    cfg = load_machine(machine)
+    return {"program": str(program), "levels": [run_level(cfg, program, lv, machine)
+                                                 for lv in levels]}
+
+
+def render(res: dict) -> list[str]:
+    names = list(MODULES)
+    lines = [f"program {res['program']} in real time; margin = entries ahead of the "
+             "machine clock (ring + link FIFO), ms",
+             "| busy/core | completed | underruns | slips | min margin ms | min ring ms | "
+             + " | ".join(f"stall {n} ms" for n in names) + " |",
+             "| " + " | ".join(["---"] * (6 + len(names))) + " |"]
+    for lv in res["levels"]:
+        f = lambda v: "-" if v is None else f"{v:.0f}"  # noqa: E731
+        lines.append(f"| {lv['busy_per_core']:g} | {'yes' if lv['completed'] else 'no'} | "
+                     f"{lv['underruns']} | {lv['clock_slips']} | {f(lv['min_margin_ms'])} | "
+                     f"{f(lv['min_ring_ms'])} | "
+                     + " | ".join(f"{lv['longest_stall_ms'][n]:.0f}" for n in names) + " |")
+    lines.append("CPU seconds per second of motion: " + "; ".join(
+        f"busy {lv['busy_per_core']:g}/core: " + ", ".join(
+            f"{n} {c:.2f}" for n, c in lv["cpu_per_motion_second"].items())
+        for lv in res["levels"]))
+    lv = res["levels"][0]
+    lines.append(f"in flight at most {lv['in_flight_ms']:.0f} ms; priority: "
+                 + ", ".join(f"{n} {p}" for n, p in lv["priority"].items() if p))
+    for lv in res["levels"]:
+        if lv["error"]:
+            lines.append(f"busy {lv['busy_per_core']:g}/core: {lv['error']}")
+    return lines
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--program", type=Path, default=ROOT / "examples" / "butterfly.ngc")
+    ap.add_argument("--levels", default="0,1,2,4",
+                    help="busy processes per core, comma separated")
+    ap.add_argument("--machine", help="machine TOML file (e.g. one with priority = \"off\")")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    report(run(args.program, [float(x) for x in args.levels.split(",")], args.machine),
+           args.json, render)
+
+
+if __name__ == "__main__":
+    main()
