@@ -11,6 +11,7 @@ import signal
 import time
 
 import pytest
+import zenoh
 
 from protocol import keys, messages
 from protocol.config import parse_machine
@@ -86,3 +87,40 @@ def test_the_machine_lost_ends_the_job_at_once_and_latches_fault(endpoint, sig):
     assert not rep.completed and "hardware_sim lost during the job" in rep.error
     assert state == "fault"
     assert processes_using(endpoint) == []
+
+
+@pytest.mark.parametrize("victim", ["planner", "executor", "hardware_sim"])
+def test_a_stall_of_a_second_is_not_taken_for_a_dead_process(endpoint, victim):
+    """SIGSTOP for 1.2 s (what a loaded host may do to a process), then SIGCONT: the
+    liveliness token stays (the 3 s lease), nobody is declared lost. (The machine may
+    underrun if the executor is the one stopped: that is the link's business, tested in
+    test_machine_processes.)"""
+    with Supervisor(CFG, endpoint, None) as sup:
+        node = sup.node
+        lost: list[str] = []
+        node.session.liveliness().declare_subscriber(
+            keys.alive_any(CFG.name), lambda s: s.kind == zenoh.SampleKind.DELETE
+            and lost.append(str(s.key_expr)))
+        time.sleep(0.3)
+        pid = sup.pids()[victim]
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(1.2)
+        os.kill(pid, signal.SIGCONT)
+        time.sleep(3.5)  # past the lease: a broken one would have shown by now
+        assert lost == [] and node.alive(victim)
+        assert node.request(victim, "info", timeout=5).pid == pid
+
+
+def test_a_killed_process_is_seen_in_milliseconds(endpoint):
+    """SIGKILL closes the process's connection: its token goes at once, not at the lease."""
+    with Supervisor(CFG, endpoint, None) as sup:
+        node = sup.node
+        gone: queue.Queue = queue.Queue()
+        node.session.liveliness().declare_subscriber(
+            keys.alive(CFG.name, "planner"), lambda s: s.kind == zenoh.SampleKind.DELETE
+            and gone.put(time.monotonic()))
+        time.sleep(0.3)
+        t0 = time.monotonic()
+        os.kill(sup.pids()["planner"], signal.SIGKILL)
+        seen = gone.get(timeout=10) - t0
+        assert seen < 0.5, seen  # well under the 3 s lease

@@ -41,8 +41,8 @@ from protocol.bus import (JobFailed, Node, RequestFailed, StreamBroken, StreamRe
                           StreamSender, decode_json_stream, no_payload, run_stage,
                           software_version)
 from protocol.errors import ProtocolError
-from protocol.messages import (Action, Cut, FeedOverride, JobReport, JobStart, Reply,
-                               Status, StreamEnd, TrajectoryPiece)
+from protocol.messages import (Action, Cut, Event, FeedOverride, JobReport, JobStart,
+                               Reply, Status, StreamEnd, TrajectoryPiece)
 from services.codec import move_from_message
 from services.executor import control
 from services.executor.control import AUTO, ESTOP, FAULT, HOLD, IDLE, MANUAL
@@ -888,13 +888,20 @@ def start(node: Node) -> Callable[[], None]:
     node.on_command("config", lambda p: no_payload("config", p) or Reply(True, cfg.public()))
     node.on_command("states", lambda p: no_payload("states", p) or Reply(
         True, {"states": list(control.STATES), "commands": control.table()}))
-    def on_machine_event(sample) -> None:
-        try:
-            ev = messages.decode(sample.payload.to_bytes())
-        except ProtocolError as exc:
-            node.report(f"bad machine event: {exc.message}", level="warning")
-            return
-        kind = getattr(ev, "kind", None)
+    def events_of(process: str, handle: Callable[[Event], None]) -> None:
+        """Subscribe ``handle`` to ``process``'s events; a bad one is reported, dropped."""
+        def on_event(sample) -> None:
+            try:
+                ev = messages.decode(sample.payload.to_bytes())
+            except ProtocolError as exc:
+                node.report(f"bad {process} event: {exc.message}", level="warning")
+                return
+            if isinstance(ev, Event):
+                handle(ev)
+        node.subscribe(keys.events(node.machine, process), on_event)
+
+    def on_machine_event(ev: Event) -> None:
+        kind = ev.kind
         if kind in ("estop", "hard_limit", "fault", "underrun"):
             ex.machine_event(kind, ev.message)
         elif kind == "reset":
@@ -902,22 +909,17 @@ def start(node: Node) -> Callable[[], None]:
                 if ex.state in (ESTOP, FAULT):
                     ex.set_state(IDLE, "the machine was reset")
 
-    node.subscribe(keys.events(node.machine, "hardware_sim"), on_machine_event)
+    events_of("hardware_sim", on_machine_event)
 
-    def on_launcher_event(sample) -> None:
-        try:
-            ev = messages.decode(sample.payload.to_bytes())
-        except ProtocolError as exc:
-            node.report(f"bad launcher event: {exc.message}", level="warning")
-            return
-        data = getattr(ev, "data", None) or {}
+    def on_launcher_event(ev: Event) -> None:
+        data = ev.data or {}
         if data.get("process") not in keys.PROCESSES:
             return  # the recorder: never the machine's business
         if ev.kind == "process_lost" or (ev.kind == "process_restarted"
                                          and data["process"] == "executor"):
             ex.process_lost(data["process"], ev.message)
 
-    node.subscribe(keys.events(node.machine, keys.LAUNCHER), on_launcher_event)
+    events_of(keys.LAUNCHER, on_launcher_event)
 
     def loop() -> None:
         ex.adopt_machine_state()

@@ -7,7 +7,6 @@ import math
 import os
 import sys
 import threading
-import time
 from pathlib import Path
 
 from protocol import keys
