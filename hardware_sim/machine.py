@@ -143,10 +143,14 @@ class Machine:
         return out
 
     def idle(self, ticks: int) -> Ran:
-        """Let the plant run on with no step output (settling after a job or a stop)."""
+        """Let the plant run on with no step output (settling after a job or a stop).
+        The switches stay live: a carriage that coasts onto one latches ESTOP (the plant
+        runs on: it does not stop dead)."""
         out = Ran()
         out.ticks = self._advance(np.zeros((ticks, frames.STEP_AXES), dtype=np.int64), out,
-                                  switches=False)
+                                  switches="watch")
+        if out.tripped and self.state == OK:
+            self.stop(ESTOP, f"hard limit {out.tripped} at period {self.period} (settling)")
         return out
 
     def _switch(self, entry: np.ndarray) -> None:
@@ -158,9 +162,10 @@ class Machine:
             e = entry.view(frames.COOLANT_ENTRY)[0]
             self.relays.update(flood=int(e["flood"]), mist=int(e["mist"]))
 
-    def _advance(self, steps: np.ndarray, out: Ran, switches: bool = True) -> int:
+    def _advance(self, steps: np.ndarray, out: Ran, switches: bool | str = True) -> int:
         """Periods with these step counts (N, 7) through plant, switches and encoders; the
-        periods actually run (fewer when a switch trips)."""
+        periods actually run (fewer when a switch trips; ``switches="watch"``: all of
+        them, a trip only said)."""
         n = len(steps)
         if n == 0:
             return 0
@@ -170,7 +175,11 @@ class Machine:
         if switches:
             outside = (carriage < self.bounds[:, :1]) | (carriage > self.bounds[:, 1:])
             hit = np.flatnonzero(outside.any(axis=0))
-            if hit.size:  # step output stops at the end of the period the switch trips in
+            if hit.size and switches == "watch":  # no step output to stop: just say so
+                axis = int(np.flatnonzero(outside[:, hit[0]])[0])
+                side = "+" if carriage[axis, hit[0]] > self.bounds[axis, 1] else "-"
+                out.tripped = f"{AXES[axis]}{side}"
+            elif hit.size:  # step output stops at the end of the period the switch trips in
                 n = int(hit[0]) + 1
                 axis = int(np.flatnonzero(outside[:, hit[0]])[0])
                 side = "+" if carriage[axis, hit[0]] > self.bounds[axis, 1] else "-"

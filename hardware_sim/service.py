@@ -30,6 +30,7 @@ from typing import Callable
 
 import numpy as np
 
+from hardware_sim.guard import frame_violation
 from hardware_sim.machine import AXES, ESTOP, FAULT, OK, Machine, MachineSpec, Ran
 from hardware_sim.ring import Overrun
 from protocol import frames, keys, messages
@@ -76,6 +77,8 @@ class Coprocessor:
         cfg = node.cfg
         self.period = cfg.control_period
         self.machine = Machine(machine_spec(cfg))
+        self.velocity = np.array([a.velocity for a in cfg.axes])
+        self.acceleration = np.array([a.acceleration for a in cfg.axes])
         self.settle = int(round(cfg.section("plant")["settle_time"] / self.period))
         self.rx = StreamReceiver(node, "frames", cfg.frame_window(1.0), _decode)
         self.rx.credit_every = 1  # each frame once run: a jog keeps only a few in flight
@@ -126,6 +129,14 @@ class Coprocessor:
             self.rx.done(frame)  # nothing runs after a stop: the credit goes straight back
             return
         self.last_frame = time.monotonic()
+        bad = frame_violation(frame.data, self.machine.spm, self.velocity, self.acceleration,
+                              self.period)
+        if bad is not None:  # refused before any of it runs
+            self.dropped += len(frame.data)
+            self.rx.done(frame)
+            self.stop(FAULT, f"frame {frame.seq} of job {frame.job} refused: {bad}",
+                      "fault")
+            return
         self.writing.append([frame, 0])
         self.running.append([frame, len(frame.data)])
 
@@ -358,7 +369,7 @@ class Coprocessor:
                 "steps": (m.origin_steps + m.steps[:3]).tolist(),  # absolute
                 "encoder_counts": {n: int(c) for n, c in zip(names, m.counts)},
                 "relays": dict(m.relays), "carriage": m.carriage.tolist(),
-                "ring_ready": m.ring.ready, "queued": self.queued(),
+                "job": self.job, "ring_ready": m.ring.ready, "queued": self.queued(),
                 "illegal_transitions": m.illegal}
 
 

@@ -236,8 +236,14 @@ class Node:
 
     # ---- commands -------------------------------------------------------------------
     def _on_query(self, query: zenoh.Query) -> None:
-        name = str(query.key_expr).rsplit("/", 1)[-1]
+        key = str(query.key_expr)
+        name = key.rsplit("/", 1)[-1]
         try:
+            if key != self._command_key(name):  # a wildcard spelling would slip past the
+                # access rules, which name keys: a command is asked for by its own key
+                raise ProtocolError("refused", f"commands are addressed by their exact key "
+                                    f"({keys.command(self.machine, self.process, 'NAME')}), "
+                                    f"not {key!r}")
             handler = self.commands.get(name)
             if handler is None:
                 raise ProtocolError("unknown_command", f"{self.process} has no command "
@@ -250,6 +256,10 @@ class Node:
         except Exception as exc:  # a bug: answer it, keep the process
             self.report(f"command {name} failed: {exc!r}\n{traceback.format_exc()}")
             query.reply_err(messages.encode(ErrorReply("internal", repr(exc), self.process)))
+
+    def _command_key(self, name: str) -> str | None:
+        """The exact key of this process's command ``name`` (None for a wildcard)."""
+        return keys.command(self.machine, self.process, name) if keys.is_name(name) else None
 
     def _info(self, payload: bytes) -> Info:
         no_payload("info", payload)
@@ -368,13 +378,25 @@ class StreamSender:
     def send_message(self, msg: Any) -> None:
         self.send(lambda seq: messages.encode(dataclasses.replace(msg, seq=seq)))
 
-    def finish(self, error: str | None = None) -> dict:
+    def finish(self, error: str | None = None,
+               verify: Callable[[dict], str | None] | None = None) -> dict:
         """Send the end (with why the job ended early, if it did) and wait until the
-        consumer acknowledges every item."""
+        consumer acknowledges every item.  ``verify(summary)`` may refuse an
+        acknowledgement that does not match what the consumer really did (a reason: it
+        is reported and the real one awaited)."""
         self._wait(lambda: self.sent < self.consumed + self.window, "credit")
         self.pub.put(messages.encode(StreamEnd(self.job, self.sent, self.sent, error)))
-        self._wait(lambda: self.ack is not None, "the end acknowledgement")
-        return dict(self.ack)
+        while True:
+            self._wait(lambda: self.ack is not None, "the end acknowledgement")
+            ack = dict(self.ack)
+            refused = verify(ack) if verify is not None else None
+            if refused is None:
+                return ack
+            self.node.report(f"{self.topic}: job {self.job}: an end acknowledgement "
+                             f"refused: {refused}", job=self.job)
+            with self.cv:
+                if self.ack == ack:
+                    self.ack = None
 
 
 class StreamReceiver:
@@ -427,9 +449,10 @@ class StreamReceiver:
                 if item.seq == 0:  # the producer's handshake repeats: credit again
                     self._credit(self.credited)
                 continue
-            if item.seq > self.expected:
+            if item.seq > self.expected:  # dropped: the stream goes on if the one
+                # expected comes (a forged item), else the job's producer waits for credit
                 raise StreamBroken(f"{self.topic}: job {item.job} item {item.seq} arrived "
-                                   f"but {self.expected} was expected")
+                                   f"but {self.expected} was expected: dropped")
             self.expected += 1
             self.received += 1
             return item
@@ -472,7 +495,11 @@ def run_stage(node: Node, rx: StreamReceiver, handle: Callable[[Any], dict | Non
     """
     failed: dict[int, str] = {}
     while not node.stopping.is_set():
-        item = rx.next(timeout=0.1)
+        try:
+            item = rx.next(timeout=0.1)
+        except StreamBroken as exc:  # a gap: that item is dropped, the process serves on
+            node.report(str(exc), job=rx.job)
+            continue
         if item is None:
             if idle is not None:
                 try:

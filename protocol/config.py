@@ -60,7 +60,7 @@ DEFAULTS: dict[str, Any] = {
                 "frame_entries": 128, "fast_frame_entries": 2048, "link_frames": 32,
                 "profile": "snap", "rapid_profile": "", "rapid_velocity": 50.0, "jog_velocity": 20.0,
                 "tolerance": 0.1, "blend": "lookahead", "soft_limits": True,
-                "priority": "nice"},
+                "priority": "nice", "program_dirs": []},
     "limits": {"velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0, "snap": 60000.0},
     "axes": {"x": dict(_AXIS), "y": dict(_AXIS),
              "z": dict(_AXIS, travel_min=-50.0, travel_max=50.0)},
@@ -212,6 +212,10 @@ def _validate(d: dict, src: str) -> None:
     if not isinstance(m["soft_limits"], bool):
         raise ConfigError(f"{src}: machine.soft_limits must be true or false, got "
                           f"{m['soft_limits']!r}")
+    if not isinstance(m["program_dirs"], list) or not all(
+            isinstance(d, str) and d for d in m["program_dirs"]):
+        raise ConfigError(f"{src}: machine.program_dirs must be a list of folders, got "
+                          f"{m['program_dirs']!r}")
     if m["priority"] not in PRIORITIES:
         raise ConfigError(f"{src}: machine.priority must be one of {', '.join(PRIORITIES)}, "
                           f"got {m['priority']!r}")

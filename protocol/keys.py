@@ -37,6 +37,11 @@ OPERATOR_COMMANDS = {
 _CHUNK = re.compile(r"^[A-Za-z0-9_\-]+$")
 
 
+def is_name(value: str) -> bool:
+    """A chunk of a key (letters, digits, '_', '-'): never a wildcard."""
+    return bool(_CHUNK.match(value))
+
+
 def _check(kind: str, value: str) -> str:
     if not _CHUNK.match(value):
         raise ValueError(f"{kind} {value!r} must be letters, digits, '_' or '-'")

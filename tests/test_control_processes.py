@@ -4,8 +4,11 @@ naming the state, and the status telemetry."""
 from __future__ import annotations
 
 import json
+import os
+import tempfile
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +17,7 @@ from protocol import keys, messages
 from protocol.bus import RequestFailed
 from protocol.messages import FeedOverride, LoadProgram, Status
 from services.planner.offline import plan_program
-from tests.conftest import snapcnc
+from tests.conftest import ROOT, snapcnc
 from tests.test_machine_processes import CFG, _observer_on_up, _report, _stop_up
 
 pytestmark = pytest.mark.integration
@@ -225,16 +228,30 @@ def test_status_runs_at_50_hz_with_the_motion_and_health(machine):
 
 
 def test_a_program_loads_from_a_path_on_the_machine(machine, tmp_path):
+    """From the program folders only (by default the machine's working directory, here
+    the repository, and examples/), regular files only."""
     node, got, status, up = machine
-    prog = tmp_path / "p.ngc"
-    prog.write_text("G21 G90\nG1 X4 F600\nM30\n")
-    node.request("interpreter", "load", LoadProgram(10, "", path=str(prog), speed=0.0))
-    rep = _report(got, 10, up)
-    assert rep.completed and rep.name == "p.ngc" and rep.final_steps == [640, 0, 0]
-    with pytest.raises(RequestFailed, match="load_program.path: cannot read"):
-        node.request("interpreter", "load", LoadProgram(11, "x", path=str(tmp_path / "no")))
-    with pytest.raises(RequestFailed, match="give text or path, not both"):
-        node.request("interpreter", "load", LoadProgram(12, "x", "G0 X1", path=str(prog)))
+    with tempfile.TemporaryDirectory(dir=ROOT, prefix=".test-programs-") as folder:
+        prog = Path(folder) / "p.ngc"
+        prog.write_text("G21 G90\nG1 X4 F600\nM30\n")
+        node.request("interpreter", "load", LoadProgram(10, "", path=str(prog), speed=0.0))
+        rep = _report(got, 10, up)
+        assert rep.completed and rep.name == "p.ngc" and rep.final_steps == [640, 0, 0]
+        with pytest.raises(RequestFailed, match="load_program.path: cannot read"):
+            node.request("interpreter", "load", LoadProgram(11, "x",
+                                                            path=str(Path(folder) / "no")))
+        with pytest.raises(RequestFailed, match="give text or path, not both"):
+            node.request("interpreter", "load", LoadProgram(12, "x", "G0 X1",
+                                                            path=str(prog)))
+        fifo = Path(folder) / "fifo.ngc"
+        os.mkfifo(fifo)
+        with pytest.raises(RequestFailed, match="not a regular file"):
+            node.request("interpreter", "load", LoadProgram(13, "x", path=str(fifo)))
+    outside = tmp_path / "p.ngc"
+    outside.write_text("G1 X1\n")
+    for path in (str(outside), "/etc/shadow", str(ROOT / "examples" / ".." / ".." / "x")):
+        with pytest.raises(RequestFailed, match="outside the program folders"):
+            node.request("interpreter", "load", LoadProgram(14, "x", path=path))
 
 
 MALFORMED = [b"{", b"null", b"[]", b"\xff\xfe\x00garbage", b'"text"', b"{}",

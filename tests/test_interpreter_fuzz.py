@@ -58,3 +58,47 @@ def test_mutated_programs_fail_only_with_gcode_errors(edits):
         line = prog[idx]
         prog[idx] = line[:pos] + token + line[pos + 1:]
     _run("\n".join(prog))
+
+
+# ---- hostile programs (issue 23): bounded errors, never a traceback, a hang or inf ----
+
+HOSTILE = {
+    "deep brackets": "G1 X" + "[" * 50000 + "1" + "]" * 50000 + " F100\n",
+    "unary minus": "G1 X" + "-" * 100000 + "1 F100\n",
+    "long DEBUG number": "#1=" + "9" * 5000 + "\n(DEBUG,#1)\n",
+    "long O number": "o" + "1" * 400 + " sub\no" + "1" * 400 + " endsub\n",
+    "long coordinate": "G1 X" + "9" * 400 + " F100\n",
+    "huge spindle speed": "M3 S[10**300]\n",
+    "tiny feed": "G1 X10 F0.000000000001\n",
+    "huge dwell": "G4 P1000000000000\n",
+    "a million turns": "G17 G2 X0 Y0 I5 J0 P1000000 F1000\n",
+}
+
+
+def test_each_hostile_program_ends_in_a_located_error():
+    import time
+    for name, text in HOSTILE.items():
+        t0 = time.monotonic()
+        interp = Interpreter(text + "M30\n", Options())
+        for _ in interp.check():  # (errors collected, each located)
+            pass
+        assert interp.errors, f"{name}: accepted"
+        for exc in interp.errors:
+            assert exc.line >= 1 and exc.column >= 1, (name, exc)
+        assert time.monotonic() - t0 < 5.0, name
+
+
+hostile_value = st.one_of(
+    st.integers(1, 3000).map(lambda n: "[" * n + "1" + "]" * n),
+    st.integers(1, 3000).map(lambda n: "-" * n + "1"),
+    st.integers(1, 2000).map(lambda n: "9" * n),
+    st.integers(0, 400).map(lambda n: f"1e{n}"),
+    st.integers(0, 400).map(lambda n: f"[10**{n}]"),
+    st.integers(0, 30).map(lambda n: "0." + "0" * n + "1"))
+
+
+@settings(max_examples=150, deadline=5000)
+@given(st.sampled_from(["G1 X{} F100", "G1 X1 F{}", "M3 S{}", "G4 P{}", "#1={}\n(DEBUG,#1)",
+                        "G2 X0 Y0 I5 J0 P{} F100", "o{} sub\no{} endsub"]), hostile_value)
+def test_generated_hostile_values_fail_only_with_gcode_errors(template, value):
+    _run(template.replace("{}", value) + "\nM30\n")

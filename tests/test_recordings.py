@@ -223,3 +223,27 @@ def test_the_sample_recordings_report_what_their_runs_said(name):
     c = job["contour"]
     assert f"contour error RMS {c['contour']['rms'] * 1e3:.2f} µm" in run
     assert f"corner error area {c['corner_area_mean']:.5f} mm²" in run
+
+
+def test_recover_skips_a_damaged_chunk_and_keeps_the_rest(tmp_path):
+    """One flipped byte in the middle of a recording: that chunk is lost, not everything
+    after it (before: every later chunk was dropped)."""
+    from services.recorder.mcapio import recover
+    whole = recover(ROOT / "recordings" / "pocket.mcap", tmp_path / "whole.mcap")
+    data = bytearray((ROOT / "recordings" / "pocket.mcap").read_bytes())
+    data[len(data) // 3] ^= 0xFF
+    (tmp_path / "hurt.mcap").write_bytes(bytes(data))
+    hurt = recover(tmp_path / "hurt.mcap", tmp_path / "fixed.mcap")
+    assert hurt["reason"] == "1 damaged record(s) skipped"
+    assert 0.9 * whole["messages"] < hurt["messages"] < whole["messages"]
+    assert hurt["channels"] == whole["channels"]
+
+
+def test_run_record_exits_non_zero_when_the_recording_cannot_be_written(endpoint):
+    """A full disk (/dev/full) is not silent: `run --record` names the recorder and the
+    reason and exits 1."""
+    res = snapcnc("run", str(EXAMPLES / "square.ngc"), "--speed", "max", "--record",
+                  "/dev/full", env={"SNAPCNC_ENDPOINT": endpoint})
+    assert res.returncode == 1
+    assert "recorder" in res.stderr and "No space left on device" in res.stderr
+    assert processes_using(endpoint) == []

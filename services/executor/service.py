@@ -320,7 +320,20 @@ class Executor:
         if job.stopping is not None and job.error is None:
             job.error = job.stopping
         self.send_frames(job, final=True)
-        self.finish(job, self.tx.finish(job.error))
+        self.finish(job, self.tx.finish(job.error, verify=self.machine_done))
+
+    def machine_done(self, summary: dict) -> str | None:
+        """An end acknowledgement holds only if the machine itself says it ran this job
+        out: nothing left in its ring or link (else it was not the machine's)."""
+        try:
+            data = self.node.request("hardware_sim", "state", timeout=2.0).data
+        except (RequestFailed, TimeoutError):
+            return None  # it cannot contradict: its liveliness decides (a refusal here
+            # would wait for an acknowledgement that never comes)
+        if data.get("job") != self.tx.job or data.get("ring_ready") or data.get("queued"):
+            return (f"the machine is on job {data.get('job')} with {data.get('ring_ready')} "
+                    f"entries in its ring and {data.get('queued')} queued")
+        return None
 
     def apply_rate(self, job: Job) -> None:
         """Start a ramp to the rate asked for once the last one has run, fitted to the

@@ -29,6 +29,9 @@ from services.interpreter.lexer import LineItems, Word, oword_of, read_line
 INCH = 25.4
 AXES = "xyz"
 EXTRA_AXES = "abcuvw"
+MIN_FEED = 1e-3  # mm/min (or inch/min): a slower F is an error, not a move of years
+MAX_DWELL_S = 86400.0  # G4 P: one day
+MAX_TURNS = 1000  # G2/G3 P: turns of one helix (its chords are bounded by it)
 
 # G codes ×10 by modal group (0: non-modal)
 G_GROUPS = {
@@ -299,6 +302,9 @@ class Interpreter:
             f, col = w.values["f"]
             if f < 0:
                 raise GCodeError("feed", "Negative F word found", column=col)
+            if 0 < f < MIN_FEED:  # (a move at such a feed would take years)
+                raise GCodeError("feed", f"F{f:g} is below the slowest feed the machine "
+                                 f"runs (F{MIN_FEED:g})", column=col)
             self.feed = f
         if "s" in w.values:
             s, col = w.values["s"]
@@ -337,6 +343,9 @@ class Interpreter:
                 raise GCodeError("word", "Dwell time missing with G4", column=g0[1])
             if p[0] < 0:
                 raise GCodeError("word", "Negative dwell time", column=p[1])
+            if p[0] > MAX_DWELL_S:
+                raise GCodeError("word", f"Dwell of {p[0]:g} s is longer than "
+                                 f"{MAX_DWELL_S:g} s (one day)", column=p[1])
             yield Dwell(p[0], src)
         if 2 in w.groups:
             self.plane = w.groups[2][0] // 10
@@ -474,6 +483,9 @@ class Interpreter:
         if p is not None:
             if p[0] < 1 or p[0] != int(p[0]):
                 raise GCodeError("arc", "P word (turns) must be a positive integer",
+                                 column=p[1])
+            if p[0] > MAX_TURNS:
+                raise GCodeError("arc", f"P{p[0]:g}: at most {MAX_TURNS} turns in one arc",
                                  column=p[1])
             turns = int(p[0])
         start = list(self.pos)

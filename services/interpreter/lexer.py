@@ -18,6 +18,9 @@ from services.interpreter.errors import GCodeError, unsupported
 
 MAX_PARAMETER = 5601  # LinuxCNC: RS274NGC_MAX_PARAMETERS = 5602
 EQUAL_TOLERANCE = 0.0001  # LinuxCNC's TOLERANCE_EQUAL for EQ/NE
+MAX_DIGITS = 40  # characters of a number as written: more is not a number a program means
+MAX_NESTING = 100  # brackets, signs and functions nested in one value (bounded recursion)
+MAX_WORD = 1e9  # |value| of a word (mm, mm/min, rpm, s, turns): beyond is an error
 _NUMBER = re.compile(r"\d*\.?\d*")
 _SIMPLE = re.compile(r"[ \t]*(?:[a-np-z][ \t]*[-+]?(?:\d+\.?\d*|\.\d+)[ \t]*)*")
 _SIMPLE_WORD = re.compile(r"([a-np-z])[ \t]*([-+]?(?:\d+\.?\d*|\.\d+))")
@@ -80,6 +83,21 @@ def keyword_of(letters: str) -> str | None:
     return None
 
 
+def _number(txt: str, column: int) -> float:
+    """A number as written, bounded in length (a 5,000-digit one is an error, not inf)."""
+    if len(txt.lstrip("+-")) > MAX_DIGITS:
+        raise GCodeError("syntax", f"number of {len(txt)} characters (at most {MAX_DIGITS})",
+                         column=column)
+    return float(txt)
+
+
+def _word(letter: str, value: float, column: int) -> Word:
+    if not math.isfinite(value) or abs(value) > MAX_WORD:
+        raise GCodeError("range", f"{letter.upper()}{value:g} is out of range (|value| at "
+                         f"most {MAX_WORD:g})", column=column)
+    return Word(letter, value, column)
+
+
 def read_line(text: str, params: ParamReader) -> LineItems:
     low = text.lower()
     items = LineItems()
@@ -87,8 +105,8 @@ def read_line(text: str, params: ParamReader) -> LineItems:
     if "(" not in low and "#" not in low and "[" not in low:
         body = low if semi < 0 else low[:semi]
         if _SIMPLE.fullmatch(body):
-            items.words = [Word(m.group(1), float(m.group(2)), m.start() + 1)
-                           for m in _SIMPLE_WORD.finditer(body)]
+            items.words = [_word(m.group(1), _number(m.group(2), m.start(2) + 1),
+                                 m.start() + 1) for m in _SIMPLE_WORD.finditer(body)]
             if items.words and items.words[0].letter == "n":
                 items.line_number = items.words.pop(0).value
             if any(w.letter == "n" for w in items.words):
@@ -119,6 +137,7 @@ class _Reader:
         self.text, self.s, self.cols = _squeeze(text, low)
         self.p = params
         self.i, self.n = 0, len(self.s)
+        self.depth = 0  # real_value nesting
 
     # ---- helpers ----------------------------------------------------------------------
     def error(self, code: str, message: str, at: int | None = None) -> GCodeError:
@@ -171,7 +190,7 @@ class _Reader:
                 if c in "no":
                     raise self.error("syntax", f"{c.upper()} word not at start of line")
                 self.i += 1
-                items.words.append(Word(c, self.real_value(), self.column(at)))
+                items.words.append(_word(c, self.real_value(), self.column(at)))
             else:
                 raise self.error("syntax", f"Bad character '{self.text[self.i]}' used")
         return items
@@ -240,7 +259,7 @@ class _Reader:
             raise self.error("syntax", f"bad number format (conversion failed) parsing "
                              f"'{txt}'")
         self.i = m.end()
-        return float(txt)
+        return _number(txt, self.column(m.start()))
 
     def named(self) -> str:
         """At '<': the name up to '>', without blanks, lower case."""
@@ -265,6 +284,16 @@ class _Reader:
         return k
 
     def real_value(self) -> float:
+        self.depth += 1
+        try:
+            if self.depth > MAX_NESTING:
+                raise self.error("syntax", f"a value nested more than {MAX_NESTING} deep "
+                                 "(brackets, signs, functions)")
+            return self._real_value()
+        finally:
+            self.depth -= 1
+
+    def _real_value(self) -> float:
         c = self.peek()
         if c == "[":
             return self.expression()

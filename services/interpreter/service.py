@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import queue
+import stat
 import traceback
 from pathlib import Path
 from typing import Callable
@@ -26,6 +27,8 @@ from services.interpreter.interpreter import Interpreter, Options
 
 WINDOW = 64
 QUEUED = 8  # programs accepted while one streams
+MAX_PROGRAM_BYTES = 64 * 2**20  # a program read from a path (the corpus's largest: 3.2 MB)
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 def _options(msg: LoadProgram) -> Options:
@@ -42,15 +45,41 @@ def _where_the_machine_stands(node: Node) -> list[float]:
                             field="origin") from None
 
 
-def _with_text(msg: LoadProgram) -> LoadProgram:
-    """The program's text: given, or read from ``path`` (on this host)."""
+def program_dirs(cfg) -> list[Path]:
+    """Where ``load_program.path`` may read: ``machine.program_dirs``, or by default the
+    interpreter's working directory and the examples."""
+    given = cfg.section("machine")["program_dirs"]
+    dirs = [Path(d) for d in given] if given else [Path.cwd(), EXAMPLES]
+    return [d.resolve() for d in dirs]
+
+
+def _with_text(msg: LoadProgram, dirs: list[Path]) -> LoadProgram:
+    """The program's text: given, or read from ``path`` on this host — a regular file of
+    at most ``MAX_PROGRAM_BYTES`` in one of ``dirs`` (the bus must not read the host's
+    other files, nor block on a FIFO)."""
     if msg.path is None:
         return msg
     if msg.text:
         raise ProtocolError("invalid_field", "load_program: give text or path, not both",
                             field="path")
+    where = Path(msg.path).resolve()
+    if not any(where.is_relative_to(d) for d in dirs):
+        raise ProtocolError("refused", f"load_program.path: {msg.path} is outside the "
+                            "program folders (machine.program_dirs: "
+                            f"{', '.join(map(str, dirs))})", field="path")
     try:
-        text = Path(msg.path).read_text(encoding="utf-8")
+        st = where.stat()
+    except OSError as exc:
+        raise ProtocolError("invalid_field", f"load_program.path: cannot read "
+                            f"{msg.path}: {exc}", field="path") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise ProtocolError("refused", f"load_program.path: {msg.path} is not a regular "
+                            "file", field="path")
+    if st.st_size > MAX_PROGRAM_BYTES:
+        raise ProtocolError("refused", f"load_program.path: {msg.path} has {st.st_size} "
+                            f"bytes (at most {MAX_PROGRAM_BYTES})", field="path")
+    try:
+        text = where.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise ProtocolError("invalid_field", f"load_program.path: cannot read "
                             f"{msg.path}: {exc}", field="path") from None
@@ -87,6 +116,9 @@ def leaves_travel(block, travel: list[tuple[float, float]]) -> str | None:
 def start(node: Node) -> Callable[[], None]:
     sender = StreamSender(node, "blocks", WINDOW)
     jobs: queue.Queue = queue.Queue(maxsize=QUEUED)
+    dirs = program_dirs(node.cfg)
+    used: set[int] = set()  # job ids accepted: a stream is known by its id downstream, so
+    # one used again would be taken there for the old job's repeats and dropped
 
     def load(payload: bytes) -> Reply:
         msg = messages.decode(payload, LoadProgram)
@@ -99,7 +131,11 @@ def start(node: Node) -> Callable[[], None]:
         if msg.speed < 0:
             raise ProtocolError("invalid_field", "load_program.speed must be >= 0 "
                                 "(0 = as fast as possible)", field="speed")
-        msg = _with_text(msg)
+        if msg.job in used:
+            raise ProtocolError("refused", f"load_program.job {msg.job} was used already on "
+                                "this machine: every program needs a new job id (for "
+                                "example the time in milliseconds)", field="job")
+        msg = _with_text(msg, dirs)
         if msg.origin is None:
             msg = dataclasses.replace(msg, origin=_where_the_machine_stands(node))
         if msg.validate:
@@ -108,6 +144,7 @@ def start(node: Node) -> Callable[[], None]:
             jobs.put_nowait(msg)
         except queue.Full:
             raise ProtocolError("refused", f"{QUEUED} programs are already waiting") from None
+        used.add(msg.job)
         node.stats["programs"] = node.stats.get("programs", 0) + 1
         node.emit("program", f"{msg.name} accepted as job {msg.job}", job=msg.job,
                   data={"name": msg.name, "text": msg.text, "profile": msg.profile,

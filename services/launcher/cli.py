@@ -242,6 +242,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(json.dumps(s, indent=1))
     else:
         print_summary(s)
+    if record is not None and keys.RECORDER in sup.losses:
+        print(f"snapcnc run: the recording {record} is incomplete: recorder "
+              f"{sup.losses[keys.RECORDER]} (its log: {sup.logs[keys.RECORDER]})",
+              file=sys.stderr)
+        return 1
     return 0 if s["completed"] else 1
 
 

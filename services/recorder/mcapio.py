@@ -16,6 +16,7 @@ killed mid-run loses at most what arrived since its last flush.
 """
 from __future__ import annotations
 
+import io
 import json
 import os
 import re
@@ -24,7 +25,7 @@ from pathlib import Path
 from typing import Iterator
 
 import numpy as np
-from mcap.exceptions import McapError
+from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -36,6 +37,7 @@ JSON, JSONSCHEMA = "json", "jsonschema"
 FRAME, FRAME_SCHEMA = "snapcnc-frame", "snapcnc-numpy"
 RAW = "snapcnc-raw"
 CHUNK_BYTES = 64 * 1024
+FOOTER_OPCODE = 0x02
 FRAME_TYPES = {frames.KIND_STEPS: "frame.steps", frames.KIND_ENCODERS: "frame.encoders",
                frames.KIND_TRACE: "frame.trace"}
 _TYPE = re.compile(rb'^\{"type":"([A-Za-z0-9_]+)"')
@@ -165,8 +167,9 @@ def read(path: str | Path) -> tuple[dict[str, dict[str, str]], list[Recorded]]:
 
 def recover(src: str | Path, dst: str | Path | None = None) -> dict:
     """Rewrite ``src`` (a writer killed mid-file) as a valid MCAP at ``dst`` (default: in
-    place) with every record that was complete: read in order until the first truncated
-    or damaged record."""
+    place) with every record that was complete: read top-level record by record (a chunk
+    is one), a damaged one — its CRC or its contents — skipped and counted, until the end
+    or a record whose length cannot be right (nothing after it can be found)."""
     src = Path(src)
     dst = Path(dst) if dst is not None else src
     with open(src, "rb") as f:
@@ -179,8 +182,19 @@ def recover(src: str | Path, dst: str | Path | None = None) -> dict:
     with open(src, "rb") as f, open(tmp, "wb") as out:
         w = Writer(out, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
         w.start(profile="snapcnc", library="snapcnc recover")
-        try:
-            for rec in StreamReader(f, validate_crcs=True).records:
+        damaged = 0
+        for raw in _top_level_records(f):
+            recs = []
+            try:
+                for rec in StreamReader(io.BytesIO(raw), skip_magic=True,
+                                        validate_crcs=True).records:
+                    recs.append(rec)
+            except EndOfFile:  # the record's end: it was whole
+                pass
+            except Exception:  # a damaged record: skip it, keep what follows
+                damaged += 1
+                continue
+            for rec in recs:
                 if isinstance(rec, Schema):
                     schemas[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
                 elif isinstance(rec, Channel):
@@ -193,12 +207,32 @@ def recover(src: str | Path, dst: str | Path | None = None) -> dict:
                     kept += 1
                 elif isinstance(rec, Metadata):
                     w.add_metadata(rec.name, dict(rec.metadata))
-        except Exception as exc:  # the end of what was written: keep what came before
-            reason = f"stopped at a truncated or damaged record ({type(exc).__name__})"
+        if damaged:
+            reason = f"{damaged} damaged record(s) skipped"
         w.finish()
     os.replace(tmp, dst)
     return {"messages": kept, "channels": len(chans), "schemas": len(schemas),
             "reason": reason, "file": str(dst)}
+
+
+def _top_level_records(f) -> Iterator[bytes]:
+    """The file's top-level records as bytes (opcode, 8-byte length, body), from after
+    the magic; ends at the footer, at a truncated record, or at a length beyond the
+    file (a damaged length: the records after it cannot be found)."""
+    f.seek(0, os.SEEK_END)
+    size = f.tell()
+    f.seek(len(MAGIC))
+    while True:
+        head = f.read(9)
+        if len(head) < 9:
+            return
+        length = int.from_bytes(head[1:], "little")
+        if length > size - f.tell():
+            return
+        body = f.read(length)
+        yield head + body
+        if head[0] == FOOTER_OPCODE:
+            return
 
 
 def messages_of(records: list[Recorded], kind: str) -> Iterator[tuple[Recorded, object]]:
