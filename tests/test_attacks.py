@@ -140,3 +140,21 @@ def test_a_forged_end_acknowledgement_does_not_end_a_moving_job(machine):
     assert time.monotonic() - t0 > 2.5  # the real end, not the forged one
     assert rep.completed and rep.final_steps == [0, 0, 0] and rep.violations == []
     pub.undeclare()
+
+
+def test_forged_machine_events_change_nothing_the_machine_does_not_confirm(machine):
+    """Before: a forged `estop` on hardware_sim/events latched ESTOP in the executor's
+    view only, a forged `reset` cleared it while the machine stayed latched."""
+    _, node, _ = machine
+    pub = node.session.declare_publisher(keys.events(M, "hardware_sim"))
+    pub.put(messages.encode(Event("hardware_sim", "estop", "machine ESTOP: forged")))
+    time.sleep(1.0)
+    assert node.request("executor", "motion").data["state"] == "idle"
+    node.request("executor", "estop")  # a real one
+    time.sleep(0.3)
+    pub.put(messages.encode(Event("hardware_sim", "reset", "machine ESTOP cleared")))
+    time.sleep(1.0)
+    assert node.request("executor", "motion").data["state"] == "estop"
+    assert _machine(node)["state"] == "estop"
+    pub.undeclare()
+    assert node.request("executor", "reset").data["state"] == "idle"

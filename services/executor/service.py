@@ -913,11 +913,27 @@ def start(node: Node) -> Callable[[], None]:
                 handle(ev)
         node.subscribe(keys.events(node.machine, process), on_event)
 
+    def confirmed(kind: str) -> bool:
+        """A latch or a reset the machine itself confirms (its state, asked): anyone on
+        the bus can publish on its events key, so an event alone changes nothing."""
+        try:
+            actual = node.request("hardware_sim", "state", timeout=2.0).data["state"]
+        except (RequestFailed, TimeoutError):
+            return True  # it cannot contradict (a latch is the safe side anyway)
+        if (kind == "reset") == (actual == "ok"):
+            return True
+        node.report(f"a machine event {kind!r} that the machine does not confirm (it is "
+                    f"{actual}): ignored", level="warning")
+        return False
+
     def on_machine_event(ev: Event) -> None:
         kind = ev.kind
-        if kind in ("estop", "hard_limit", "fault", "underrun"):
+        if kind not in ("estop", "hard_limit", "fault", "underrun", "reset") or \
+                not confirmed(kind):
+            return
+        if kind != "reset":
             ex.machine_event(kind, ev.message)
-        elif kind == "reset":
+        else:
             with ex.cv:
                 if ex.state in (ESTOP, FAULT):
                     ex.set_state(IDLE, "the machine was reset")
