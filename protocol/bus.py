@@ -64,15 +64,17 @@ def zenoh_config(endpoint: str, listen: bool, lease_ms: int,
     """A session on ``endpoint``: a peer on loopback with multicast scouting off (listening
     on the endpoint, or connecting to it and listening on a free port of its host), or
     with ``access["mode"] == "client"`` a client of the router there (several hosts).
-    ``access`` (the machine file's ``[bus]``) adds user/password authentication and the
-    access control rule set of :func:`acl`."""
+    ``access`` (the machine file's ``[bus]``) adds user/password authentication, the
+    access control rule set of :func:`acl`, and with ``tls_ca/tls_cert/tls_key`` mutual
+    TLS on ``tls/`` endpoints (``examples/make_certs.sh`` makes the files)."""
     access = access or {}
     conf = zenoh.Config()
     client = access.get("mode") == "client"
     conf.insert_json5("mode", '"client"' if client else '"peer"')
     conf.insert_json5("scouting/multicast/enabled", "false")
-    host = endpoint.split("/", 1)[1].rsplit(":", 1)[0]
-    own = [] if client else [endpoint] if listen else [f"tcp/{host}:0"]
+    proto, rest = endpoint.split("/", 1)
+    host = rest.rsplit(":", 1)[0]
+    own = [] if client else [endpoint] if listen else [f"{proto}/{host}:0"]
     conf.insert_json5("listen/endpoints", json.dumps(own))
     if not listen or client:
         conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
@@ -83,6 +85,13 @@ def zenoh_config(endpoint: str, listen: bool, lease_ms: int,
         auth["dictionary_file"] = access["credentials"]
     if auth:
         conf.insert_json5("transport/auth/usrpwd", json.dumps(auth))
+    if access.get("tls_ca"):  # mutual TLS: every process listens and connects
+        tls = {"root_ca_certificate": access["tls_ca"],
+               "listen_certificate": access["tls_cert"],
+               "listen_private_key": access["tls_key"],
+               "connect_certificate": access["tls_cert"],
+               "connect_private_key": access["tls_key"], "enable_mtls": True}
+        conf.insert_json5("transport/link/tls", json.dumps(tls))
     if access.get("operators"):
         conf.insert_json5("access_control", json.dumps(
             acl(access["operators"], _users(access["credentials"]))))

@@ -72,7 +72,8 @@ DEFAULTS: dict[str, Any] = {
     # (a user:password file) is what it checks others against, and with operators listed
     # every other user may read and query but not command (a zenoh ACL on each process)
     "bus": {"endpoint": "tcp/127.0.0.1:7447", "lease_ms": 3000, "mode": "peer",
-            "user": "", "password": "", "credentials": "", "operators": []},
+            "user": "", "password": "", "credentials": "", "operators": [],
+            "tls_ca": "", "tls_cert": "", "tls_key": ""},
 }
 
 
@@ -272,9 +273,19 @@ def _validate(d: dict, src: str) -> None:
     if bus["mode"] not in ("peer", "client"):
         raise ConfigError(f"{src}: bus.mode must be 'peer' or 'client' (joining a router), "
                           f"got {bus['mode']!r}")
-    for k in ("user", "password", "credentials"):
+    for k in ("user", "password", "credentials", "tls_ca", "tls_cert", "tls_key"):
         if not isinstance(bus[k], str):
             raise ConfigError(f"{src}: bus.{k} must be a string, got {bus[k]!r}")
+    tls = [k for k in ("tls_ca", "tls_cert", "tls_key") if bus[k]]
+    if tls and len(tls) != 3:
+        raise ConfigError(f"{src}: bus.tls_ca, bus.tls_cert and bus.tls_key go together "
+                          f"(mutual TLS), got only {', '.join(tls)}")
+    if tls and not bus["endpoint"].startswith("tls/"):
+        raise ConfigError(f"{src}: with bus.tls_* the endpoint must be tls/HOST:PORT, got "
+                          f"{bus['endpoint']!r}")
+    for k in tls:
+        if not Path(bus[k]).is_absolute() and Path(src).is_file():  # beside the file
+            bus[k] = str(Path(src).resolve().parent / bus[k])
     if bool(bus["user"]) != bool(bus["password"]):
         raise ConfigError(f"{src}: bus.user and bus.password go together")
     if not isinstance(bus["operators"], list) or \
