@@ -70,6 +70,12 @@ class StallProbe:
             if late_ms >= STALL_MIN_MS:
                 self.kept.append((round(now - late_ms / 1e3, 4), round(late_ms, 2)))
 
+    def longest_since(self, seconds: float) -> float:
+        """The longest stall (ms) that began within the last ``seconds``."""
+        since = time.monotonic() - seconds
+        return max((ms for t, ms in list(self.kept) if t >= since), default=0.0)  # (a
+        # copy: the probe's thread appends meanwhile)
+
     def report(self) -> dict[str, Any]:
         """What ``cmd/info`` shows: the longest stall, how many of each size, and the
         kept ones as ``[start_monotonic, ms]``."""

@@ -444,10 +444,8 @@ class Executor:
         longest stall this process had in the last ``STALL_MEMORY_S`` (at most
         ``CUT_MARGIN_MAX``), so the first frame after the cut arrives in time: a hold
         that starts later, never one that runs the machine dry."""
-        now = time.monotonic()
         probe = self.node.probe
-        stall = max((ms for t, ms in probe.kept if now - t < STALL_MEMORY_S),
-                    default=0.0) / 1e3 if probe else 0.0
+        stall = probe.longest_since(STALL_MEMORY_S) / 1e3 if probe else 0.0
         return min(CUT_MARGIN_MAX, max(CUT_MARGIN, 2 * stall))
 
     def rate_cap(self, job: Job) -> float:
@@ -787,9 +785,7 @@ class Executor:
         """Which stage fell behind when the machine ran dry, and what to do (cv held)."""
         st = job.stepper
         ahead = job.known_until() - st.tau  # s of path the producer could still evaluate
-        now = time.monotonic()
-        stall = max((ms for t, ms in self.node.probe.kept if now - t < 2.0), default=0.0) \
-            if self.node.probe else 0.0
+        stall = self.node.probe.longest_since(2.0) if self.node.probe else 0.0
         waiting = self.rx.waiting() if self.rx is not None else 0
         if ahead > job.frame_entries * job.period:
             where = (f"the executor fell behind: it had {ahead:.2f} s of trajectory ready "
