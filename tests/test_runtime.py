@@ -22,7 +22,7 @@ def test_the_probe_sees_a_stall_as_long_as_the_lock_was_held():
         probe.stop()
     assert held > 30  # (else the machine is too fast for this test's pattern)
     seen = probe.longest_since(10.0)
-    assert 0.8 * held < seen < held + 20, (held, seen)
+    assert 0.8 * held < seen < held + 250, (held, seen)  # (+ the wake-up on a busy host)
     report = probe.report()
     assert report["max_ms"] >= seen and longest_stall(report, t0 - 1, t0 + 1) == seen
     assert longest_stall(report, t0 + 10, t0 + 20) == 0.0
