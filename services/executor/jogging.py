@@ -23,7 +23,7 @@ from motion.jog import AXES, JogLimits, clip_to_travel, redirect, travel_end
 from motion.moves import plan_line
 from motion.profiles import Limits
 from motion.trajectory import TimedMove
-from protocol import messages
+from protocol import frames, messages
 from protocol.errors import ProtocolError
 from protocol.messages import Jog, JobStart, Reply, StreamEnd
 from services.executor import control
@@ -99,6 +99,13 @@ class Jogger:
                 if job.finished.is_set() or job.closing or \
                         st.next_period * st.period > t - st.period:
                     continue  # production got there first: plan again from later
+                # the periods up to t come from the motion as it was (the new plan holds
+                # from t on: evaluated before, it put a jump of up to 1 mm into one period)
+                n = st.count_until(t, int(round((t - st.next_period * st.period)
+                                                 / st.period)) + 2)
+                if n:
+                    _, steps = st.produce(n)
+                    job.pending = np.concatenate((job.pending, frames.motion_entries(steps)))
                 st.trajectory.replace(t, here, new)
                 self.flags = flags
                 ex.cv.notify_all()

@@ -410,8 +410,11 @@ class Executor:
         production to where the ring ends (called by the producer, the only sender, so
         nothing is being sent meanwhile)."""
         st = job.stepper
-        if self.tx.sent <= 1 or job.start.speed <= 0:
-            return False  # nothing sent yet; at full speed the link is the pace
+        if self.tx.sent <= 1 or job.start.speed <= 0 or job.jog:
+            return False  # nothing sent yet; at full speed the link is the pace; a jog
+            # keeps two frames beyond the ring (its reaction) and its trajectory is
+            # re-planned in place, never rewound (a rewind put its steps back to the
+            # start: a jump the machine now refuses)
         reach = self.tx.window * job.frame_entries * st.period  # how far back a cut goes
         if st.clock.ramping_until() > st.next_period * st.period - reach:
             return False  # it could land inside the last ramp: start after it instead

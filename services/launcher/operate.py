@@ -57,6 +57,7 @@ def _message(name: str, args: list[str]):
         return Jog("increment", what, distance=float(value))
     if name == "run":
         (program,) = args
+        Path(program).read_text(encoding="utf-8")  # (OSError: cannot read it here)
         return program
     if name == "logs":
         process, *lines = args
@@ -116,9 +117,11 @@ def _run(node: Node, program: str, speed: float) -> int:
         if msg.job == job and (isinstance(msg, JobReport) or msg.kind == "error"):
             reports.put(msg)
     node.subscribe(keys.events_any(node.machine), on_event)
-    node.request("interpreter", "load", LoadProgram(job, Path(program).name, speed=speed,
-                                                    origin=None,
-                                                    path=str(Path(program).resolve())))
+    # the text as read here, on the operator's host (the machine reads paths only in its
+    # program folders: machine.program_dirs)
+    node.request("interpreter", "load", LoadProgram(job, Path(program).name,
+                                                    Path(program).read_text(encoding="utf-8"),
+                                                    speed=speed, origin=None))
     msg = reports.get(timeout=3600)  # the report, or the first error of the job
     if isinstance(msg, Event):
         print(f"snapcnc ctl: run: {msg.message}", file=sys.stderr)
