@@ -148,9 +148,11 @@ class Machine:
         runs on: it does not stop dead)."""
         out = Ran()
         out.ticks = self._advance(np.zeros((ticks, frames.STEP_AXES), dtype=np.int64), out,
-                                  switches="watch")
+                                  stop_at_switch=False)
         if out.tripped and self.state == OK:
             self.stop(ESTOP, f"hard limit {out.tripped} at period {self.period} (settling)")
+        elif out.tripped:
+            out.tripped = None  # latched already (a trip or a stop): said then
         return out
 
     def _switch(self, entry: np.ndarray) -> None:
@@ -162,28 +164,24 @@ class Machine:
             e = entry.view(frames.COOLANT_ENTRY)[0]
             self.relays.update(flood=int(e["flood"]), mist=int(e["mist"]))
 
-    def _advance(self, steps: np.ndarray, out: Ran, switches: bool | str = True) -> int:
+    def _advance(self, steps: np.ndarray, out: Ran, stop_at_switch: bool = True) -> int:
         """Periods with these step counts (N, 7) through plant, switches and encoders; the
-        periods actually run (fewer when a switch trips; ``switches="watch"``: all of
-        them, a trip only said)."""
+        periods actually run (fewer when a switch trips and ``stop_at_switch``; without
+        it — settling, no step output to stop — every period runs and the trip is said)."""
         n = len(steps)
         if n == 0:
             return 0
         summed = self.steps[None, :3] + np.cumsum(steps[:, :3], axis=0)
         saved = [(p.state.copy(), p.last) for p in self.plants]
         carriage = self._carriage(summed)
-        if switches:
-            outside = (carriage < self.bounds[:, :1]) | (carriage > self.bounds[:, 1:])
-            hit = np.flatnonzero(outside.any(axis=0))
-            if hit.size and switches == "watch":  # no step output to stop: just say so
-                axis = int(np.flatnonzero(outside[:, hit[0]])[0])
-                side = "+" if carriage[axis, hit[0]] > self.bounds[axis, 1] else "-"
-                out.tripped = f"{AXES[axis]}{side}"
-            elif hit.size:  # step output stops at the end of the period the switch trips in
+        outside = (carriage < self.bounds[:, :1]) | (carriage > self.bounds[:, 1:])
+        hit = np.flatnonzero(outside.any(axis=0))
+        if hit.size:
+            axis = int(np.flatnonzero(outside[:, hit[0]])[0])
+            side = "+" if carriage[axis, hit[0]] > self.bounds[axis, 1] else "-"
+            out.tripped = f"{AXES[axis]}{side}"
+            if stop_at_switch:  # step output stops at the end of the period it trips in
                 n = int(hit[0]) + 1
-                axis = int(np.flatnonzero(outside[:, hit[0]])[0])
-                side = "+" if carriage[axis, hit[0]] > self.bounds[axis, 1] else "-"
-                out.tripped = f"{AXES[axis]}{side}"
                 for p, (st, last) in zip(self.plants, saved):
                     p.state, p.last = st, last
                 summed = summed[:n]

@@ -116,7 +116,6 @@ class Coprocessor:
         else:
             m.reset_job(np.rint(np.asarray(item.origin) * m.spm).astype(np.int64))
         self.rx.window = self.node.cfg.frame_window(item.speed)
-        self.frame_entries = self.node.cfg.frame_entries(item.speed)
         self.rx.done(item)
 
     def receive(self, frame: frames.Frame) -> None:
@@ -353,7 +352,8 @@ class Coprocessor:
                 "state": m.state, "reason": self.refused or m.reason,
                 "refused": self.refused is not None,
                 "dropped": self.dropped + m.dropped, "stop_period": m.stop_period,
-                "min_fill": self.min_fill, "min_margin": self.min_margin(), "io": self.io, "relays": dict(m.relays),
+                "min_fill": self.min_fill, "min_margin": self.min_margin(), "io": self.io,
+                "relays": dict(m.relays),
                 "encoder_batches": self.enc_seq, "illegal_transitions": m.illegal,
                 "carriage": m.carriage.tolist(),
                 "clock_wall": self.last_run - self.t0 if self.started else 0.0,

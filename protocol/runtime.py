@@ -72,9 +72,8 @@ class StallProbe:
 
     def longest_since(self, seconds: float) -> float:
         """The longest stall (ms) that began within the last ``seconds``."""
-        since = time.monotonic() - seconds
-        return max((ms for t, ms in list(self.kept) if t >= since), default=0.0)  # (a
-        # copy: the probe's thread appends meanwhile)
+        now = time.monotonic()  # (a copy of the kept: the probe's thread appends)
+        return longest_stall({"kept": list(self.kept)}, now - seconds, now)
 
     def report(self) -> dict[str, Any]:
         """What ``cmd/info`` shows: the longest stall, how many of each size, and the

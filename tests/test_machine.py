@@ -244,3 +244,18 @@ def test_a_long_dwell_runs_in_bounded_chunks():
     assert ran.ticks == 1_000_000 == m.period and m.entries == 1
     assert sum(len(s) for s in ran.samples) == 1_000_000 // 8  # encoders sampled at 1 kHz
     assert m.steps.tolist() == [0] * frames.STEP_AXES
+
+
+def test_a_carriage_coasting_onto_a_switch_while_settling_latches_estop():
+    """The switches stay live after the last entry: at 50 mm/s into a stop 1 µm short of
+    the switch, the plant's overshoot trips it while settling; the plant runs on."""
+    m = _machine("[plant]\nswitch_overtravel = 0.001\n")
+    m.reset_job(np.array([(150 - 5) * 160, 0, 0]))
+    m.write(_motion(np.tile([1, 0, 0], (512, 1))))
+    m.run(512)
+    m.write(_motion(np.tile([1, 0, 0], (288, 1))))
+    assert m.run(288).tripped is None and m.state == OK  # lagging: not there yet
+    ran = m.idle(2000)
+    assert ran.ticks == 2000 and ran.tripped == "x+"
+    assert m.state == ESTOP and "settling" in m.reason
+    assert m.idle(100).tripped is None  # latched: said once

@@ -237,6 +237,8 @@ def test_recover_skips_a_damaged_chunk_and_keeps_the_rest(tmp_path):
     assert hurt["reason"] == "1 damaged record(s) skipped"
     assert 0.9 * whole["messages"] < hurt["messages"] < whole["messages"]
     assert hurt["channels"] == whole["channels"]
+    (tmp_path / "cut.mcap").write_bytes(bytes(data[:len(data) // 2]))
+    assert "cut short" in recover(tmp_path / "cut.mcap", tmp_path / "c2.mcap")["reason"]
 
 
 def test_run_record_exits_non_zero_when_the_recording_cannot_be_written(endpoint):

@@ -23,7 +23,7 @@ from motion.jog import AXES, JogLimits, clip_to_travel, redirect, travel_end
 from motion.moves import plan_line
 from motion.profiles import Limits
 from motion.trajectory import TimedMove
-from protocol import frames, messages
+from protocol import messages
 from protocol.errors import ProtocolError
 from protocol.messages import Jog, JobStart, Reply, StreamEnd
 from services.executor import control
@@ -101,11 +101,9 @@ class Jogger:
                     continue  # production got there first: plan again from later
                 # the periods up to t come from the motion as it was (the new plan holds
                 # from t on: evaluated before, it put a jump of up to 1 mm into one period)
-                n = st.count_until(t, int(round((t - st.next_period * st.period)
-                                                 / st.period)) + 2)
+                n = st.periods_until(t)
                 if n:
-                    _, steps = st.produce(n)
-                    job.pending = np.concatenate((job.pending, frames.motion_entries(steps)))
+                    job.produce(n)
                 st.trajectory.replace(t, here, new)
                 self.flags = flags
                 ex.cv.notify_all()

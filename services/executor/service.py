@@ -59,7 +59,6 @@ HISTORY_ROWS = 2000  # position_log: 2 s of the status history (a row per ms)
 STARVE_AHEAD = 0.5  # s of path known ahead of production below which a job holds
 STARVE_RESUME = 1.0  # ... and above which it goes on
 RESET_WAIT = 3.0  # s a reset waits for the stopped job to end before it is refused
-CUT_MARGIN_MAX = 0.25  # s: the most a cut leaves (Executor.cut_margin)
 STALL_MEMORY_S = 10.0  # s of this process's stalls a cut's margin remembers
 CUT_MARGIN = 0.032  # s of wall time a cut leaves in the machine's ring: the time the
 # executor has to fit the ramp and send the first new frame
@@ -130,6 +129,11 @@ class Job:
         tr.end_time = self.stepper.trajectory.end_time
         return tr
 
+    def produce(self, n: int) -> None:
+        """The next ``n`` periods' motion entries, evaluated and queued to be sent."""
+        _, steps = self.stepper.produce(n)
+        self.pending = np.concatenate((self.pending, frames.motion_entries(steps)))
+
     def known_until(self) -> float:
         return self.stepper.trajectory.end_time if self.end is not None else self.horizon
 
@@ -152,6 +156,7 @@ class Executor:
         self.job: Job | None = None
         self.here = np.zeros(3)  # where the machine stands after the last job (mm)
         self.axis_limits = np.array([a.limits for a in cfg.axes]).T  # (4, 3)
+        self.steps_per_mm = np.array([a.steps_per_mm for a in cfg.axes])
         self.path_limits = np.array(cfg.path_limits)
         self.tx = StreamSender(node, "frames", cfg.frame_window(1.0))
         self.command_log: collections.deque = collections.deque(maxlen=256)
@@ -312,8 +317,7 @@ class Executor:
                 if n == 0:
                     self.cv.wait(0.01)
                     return
-                _, steps = st.produce(n)
-                job.pending = np.concatenate((job.pending, frames.motion_entries(steps)))
+                job.produce(n)
         if not done:
             self.send_frames(job, final=False)
             return
@@ -322,12 +326,19 @@ class Executor:
         self.send_frames(job, final=True)
         self.finish(job, self.tx.finish(job.error, verify=self.machine_done))
 
+    def machine_state(self) -> dict | None:
+        """The machine's own account (``cmd/state``): what the executor checks anything
+        said on the bus about the machine against; None if it does not answer."""
+        try:
+            return self.node.request("hardware_sim", "state", timeout=2.0).data
+        except (RequestFailed, TimeoutError):
+            return None
+
     def machine_done(self, summary: dict) -> str | None:
         """An end acknowledgement holds only if the machine itself says it ran this job
         out: nothing left in its ring or link (else it was not the machine's)."""
-        try:
-            data = self.node.request("hardware_sim", "state", timeout=2.0).data
-        except (RequestFailed, TimeoutError):
+        data = self.machine_state()
+        if data is None:
             return None  # it cannot contradict: its liveliness decides (a refusal here
             # would wait for an acknowledgement that never comes)
         if data.get("job") != self.tx.job or data.get("ring_ready") or data.get("queued"):
@@ -418,9 +429,7 @@ class Executor:
         reach = self.tx.window * job.frame_entries * st.period  # how far back a cut goes
         if st.clock.ramping_until() > st.next_period * st.period - reach:
             return False  # it could land inside the last ramp: start after it instead
-        keep = min(int(self.cut_margin() * job.start.speed / st.period),
-                   self.cfg.section("machine")["buffer_entries"] * 7 // 8)  # (the ring:
-        # a cut drops the link FIFO whole)
+        keep = self.cut_keep(job.start.speed)
         try:
             reply = self.node.request("hardware_sim", "cut", Cut(job.start.job,
                                                                  self.tx.sent - 1, keep),
@@ -442,14 +451,16 @@ class Executor:
         job.actions = redo + job.actions
         return True
 
-    def cut_margin(self) -> float:
-        """What a cut leaves in the ring: ``CUT_MARGIN``, or on a busy computer twice the
-        longest stall this process had in the last ``STALL_MEMORY_S`` (at most
-        ``CUT_MARGIN_MAX``), so the first frame after the cut arrives in time: a hold
-        that starts later, never one that runs the machine dry."""
+    def cut_keep(self, speed: float) -> int:
+        """Ring entries a cut leaves: ``CUT_MARGIN``, or on a busy computer twice the
+        longest stall this process had in the last ``STALL_MEMORY_S``, so the first frame
+        after the cut arrives in time (a hold that starts later, never one that runs the
+        machine dry); at most 7/8 of the ring (a cut drops the link FIFO whole)."""
         probe = self.node.probe
         stall = probe.longest_since(STALL_MEMORY_S) / 1e3 if probe else 0.0
-        return min(CUT_MARGIN_MAX, max(CUT_MARGIN, 2 * stall))
+        margin = max(CUT_MARGIN, 2 * stall)
+        return min(int(margin * speed / self.cfg.control_period),
+                   self.cfg.section("machine")["buffer_entries"] * 7 // 8)
 
     def rate_cap(self, job: Job) -> float:
         """The highest constant rate the next ``LOOKAHEAD`` s of path allow (an override
@@ -731,13 +742,11 @@ class Executor:
         """At start (perhaps restarted after a crash): the machine's own latch, if any,
         is the executor's state, so nothing runs before a reset, and where it stands is
         where the next program starts."""
-        try:
-            data = self.node.request("hardware_sim", "state", timeout=2.0).data
-        except (RequestFailed, TimeoutError):
+        data = self.machine_state()
+        if data is None:
             return  # not up yet: a job's start asks it anyway
         with self.cv:
-            self.here = np.asarray(data["steps"], float) / np.array(
-                [a.steps_per_mm for a in self.cfg.axes])  # where it stands
+            self.here = np.asarray(data["steps"], float) / self.steps_per_mm
             if data.get("state") in (ESTOP, FAULT):
                 self.set_state(data["state"], f"the machine is latched: {data['reason']}")
 
@@ -915,10 +924,10 @@ def start(node: Node) -> Callable[[], None]:
     def confirmed(kind: str) -> bool:
         """A latch or a reset the machine itself confirms (its state, asked): anyone on
         the bus can publish on its events key, so an event alone changes nothing."""
-        try:
-            actual = node.request("hardware_sim", "state", timeout=2.0).data["state"]
-        except (RequestFailed, TimeoutError):
+        data = ex.machine_state()
+        if data is None:
             return True  # it cannot contradict (a latch is the safe side anyway)
+        actual = data["state"]
         if (kind == "reset") == (actual == "ok"):
             return True
         node.report(f"a machine event {kind!r} that the machine does not confirm (it is "

@@ -12,7 +12,7 @@ from protocol import keys, messages
 from protocol.bus import RequestFailed
 from protocol.errors import ProtocolError
 from protocol.messages import Event, JobReport, LoadProgram, Status
-from services.launcher.supervisor import ProcessDied, Supervisor
+from services.launcher.supervisor import Supervisor
 
 
 @dataclass
@@ -77,7 +77,7 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
             # reports it, unless it is the one lost
             out.lost[name] = sup.losses[name]
             if name == "executor":
-                raise ProcessDied(name, sup.losses[name] + sup.tail(name))
+                raise sup.died(name)
         if timeout is not None and time.monotonic() - t0 > timeout:
             raise TimeoutError(f"job {job} did not finish within {timeout:g} s")
         try:
@@ -107,7 +107,7 @@ def _died_first(sup: Supervisor, grace: float = 1.0) -> None:
     while time.monotonic() < deadline:
         lost = sup.check()
         if lost:
-            raise ProcessDied(lost[0], sup.losses[lost[0]] + sup.tail(lost[0]))
+            raise sup.died(lost[0])
         time.sleep(0.05)
 
 

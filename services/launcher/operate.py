@@ -55,10 +55,9 @@ def _message(name: str, args: list[str]):
         if value in ("+", "-", "0"):
             return Jog("continuous", what, {"+": 1, "-": -1, "0": 0}[value])
         return Jog("increment", what, distance=float(value))
-    if name == "run":
+    if name == "run":  # read here, on the operator's host (OSError: it cannot be)
         (program,) = args
-        Path(program).read_text(encoding="utf-8")  # (OSError: cannot read it here)
-        return program
+        return Path(program).name, Path(program).read_text(encoding="utf-8")
     if name == "logs":
         process, *lines = args
         if len(lines) > 1:
@@ -107,7 +106,7 @@ def cmd_ctl(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run(node: Node, program: str, speed: float) -> int:
+def _run(node: Node, program: tuple[str, str], speed: float) -> int:
     """Load ``program`` from where the machine stands and print its job report."""
     reports: queue.Queue = queue.Queue()
     job = int(time.time() * 1000) % 2**31
@@ -117,11 +116,10 @@ def _run(node: Node, program: str, speed: float) -> int:
         if msg.job == job and (isinstance(msg, JobReport) or msg.kind == "error"):
             reports.put(msg)
     node.subscribe(keys.events_any(node.machine), on_event)
-    # the text as read here, on the operator's host (the machine reads paths only in its
-    # program folders: machine.program_dirs)
-    node.request("interpreter", "load", LoadProgram(job, Path(program).name,
-                                                    Path(program).read_text(encoding="utf-8"),
-                                                    speed=speed, origin=None))
+    name, text = program  # (sent as text: the machine reads paths only in its program
+    # folders, machine.program_dirs)
+    node.request("interpreter", "load", LoadProgram(job, name, text, speed=speed,
+                                                    origin=None))
     msg = reports.get(timeout=3600)  # the report, or the first error of the job
     if isinstance(msg, Event):
         print(f"snapcnc ctl: run: {msg.message}", file=sys.stderr)

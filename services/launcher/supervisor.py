@@ -271,6 +271,10 @@ class Supervisor:
         except (OSError, KeyError):
             return []
 
+    def died(self, name: str) -> ProcessDied:
+        """The error naming a lost process: how it ended and its last output."""
+        return ProcessDied(name, self.losses[name] + self.tail(name))
+
     def tail(self, name: str, lines: int = 15) -> str:
         text = self.tail_lines(name, lines)
         return ("; its last output:\n  " + "\n  ".join(text)) if text else ""

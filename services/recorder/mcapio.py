@@ -182,8 +182,8 @@ def recover(src: str | Path, dst: str | Path | None = None) -> dict:
     with open(src, "rb") as f, open(tmp, "wb") as out:
         w = Writer(out, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
         w.start(profile="snapcnc", library="snapcnc recover")
-        damaged = 0
-        for raw in _top_level_records(f):
+        damaged, ending = 0, []
+        for raw in _top_level_records(f, ending):
             recs = []
             try:
                 for rec in StreamReader(io.BytesIO(raw), skip_magic=True,
@@ -207,27 +207,33 @@ def recover(src: str | Path, dst: str | Path | None = None) -> dict:
                     kept += 1
                 elif isinstance(rec, Metadata):
                     w.add_metadata(rec.name, dict(rec.metadata))
-        if damaged:
-            reason = f"{damaged} damaged record(s) skipped"
+        said = [f"{damaged} damaged record(s) skipped"] if damaged else []
+        if ending:
+            said.append(ending[0])
+        if said:
+            reason = "; ".join(said)
         w.finish()
     os.replace(tmp, dst)
     return {"messages": kept, "channels": len(chans), "schemas": len(schemas),
             "reason": reason, "file": str(dst)}
 
 
-def _top_level_records(f) -> Iterator[bytes]:
+def _top_level_records(f, ending: list[str]) -> Iterator[bytes]:
     """The file's top-level records as bytes (opcode, 8-byte length, body), from after
-    the magic; ends at the footer, at a truncated record, or at a length beyond the
-    file (a damaged length: the records after it cannot be found)."""
+    the magic; ends at the footer, or — said in ``ending`` — at a truncated record or a
+    length beyond the file (a damaged length: the records after it cannot be found)."""
     f.seek(0, os.SEEK_END)
     size = f.tell()
     f.seek(len(MAGIC))
     while True:
         head = f.read(9)
         if len(head) < 9:
+            ending.append("stopped at the end of what was written (no footer: cut short)")
             return
         length = int.from_bytes(head[1:], "little")
         if length > size - f.tell():
+            ending.append(f"stopped at a record of {length} bytes with {size - f.tell()} "
+                          "left (cut short, or its length damaged)")
             return
         body = f.read(length)
         yield head + body
