@@ -360,6 +360,10 @@ class StreamSender:
                                f"{what}")
 
     def _wait(self, ready: Callable[[], bool], what: str) -> None:
+        if self.sent == 0:  # (an item sent before the consumer took the start would
+            # look to it like the start repeated, and be dropped)
+            raise StreamBroken(f"{self.topic}: job {self.job}: the stream never began "
+                               f"(sending or ending it before its start was taken)")
         with self.cv:
             while not ready():
                 self._check(what)

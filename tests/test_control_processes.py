@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import tempfile
 import threading
 import time
@@ -320,3 +321,25 @@ def test_hold_inside_a_stretch_of_short_moves_stops_on_the_path(machine):
     rep = _report(got, 5, up)
     assert rep.completed and rep.violations == [] and rep.machine_state == "ok"
     assert rep.final_steps == [3200, 0, 0]  # (20, 0, 0) at 160 steps/mm
+
+
+def test_a_stop_while_the_machine_has_not_taken_the_start_still_ends_the_job(machine):
+    """The executor takes a program (so `stop` is allowed) before the machine has taken
+    its start: a stop in that window ends the job once it has, not a stream end the
+    machine drops as the start repeated (on a busy computer the job waited forever)."""
+    node, got, status, up = machine
+    pid = node.request("hardware_sim", "info", timeout=5).pid
+    os.kill(pid, signal.SIGSTOP)  # (well inside the 3 s lease: not taken for hung)
+    try:
+        node.request("interpreter", "load", LoadProgram(7, "x.ngc", "G0 X3\n", start=False))
+        deadline = time.monotonic() + 1.5
+        while _cmd(node, "motion")["job"] != 7:
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        assert _cmd(node, "stop")["state"] == "idle"
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    rep = _report(got, 7, up, timeout=20)
+    assert not rep.completed and rep.error == "stopped by the operator"
+    assert rep.final_steps == [0, 0, 0] and rep.machine_state == "ok"
+    assert [e for e in got["events"] if e.kind == "process_lost"] == []

@@ -111,6 +111,9 @@ class Job:
         self.lost: str | None = None  # a process on the motion path that went away
         self.jog = False  # the executor's own jog (services.executor.jogging)
         self.closing = False  # the producer reached the end: the job is finishing
+        self.linked = False  # the machine took the job's start (the link's handshake
+        # ended, or failed): the producer waits for it (a stop before it ended the stream
+        # with an item the machine took for the start repeated, and waited forever)
 
     def line_at(self, t: float) -> int:
         i = bisect.bisect_right(self.t0s, t) - 1
@@ -187,9 +190,12 @@ class Executor:
                 self.set_state(AUTO if job.started else IDLE, "" if job.started else
                                f"job {item.job} loaded, waiting for start")
         self.tx.window = self.cfg.frame_window(item.speed)
-        self.tx.begin(item)
-        with self.cv:
-            self.cv.notify_all()
+        try:
+            self.tx.begin(item)
+        finally:  # (failed: the producer's first send says why and ends the job)
+            with self.cv:
+                job.linked = True
+                self.cv.notify_all()
 
     def begin_jog(self, item: JobStart, prepare: Callable[[Job], None]) -> None:
         """Start a jog job (``prepare`` gives it its motion before the producer sees it)."""
@@ -202,6 +208,7 @@ class Executor:
         self.tx.window = self.cfg.frame_window(item.speed, JOG_LINK_FRAMES)
         self.tx.begin(item)
         with self.cv:
+            job.linked = True
             self.job = job
             self.set_state(MANUAL, f"jog {item.job}")
             self.cv.notify_all()
@@ -269,7 +276,7 @@ class Executor:
         while not self.node.stopping.is_set():
             with self.cv:
                 job = self.job
-                if job is None or job.finished.is_set() or not job.started:
+                if job is None or job.finished.is_set() or not (job.started and job.linked):
                     self.cv.wait(0.05)
                     continue
             try:
