@@ -15,6 +15,10 @@ arrive; both take the same path: periods become due by the clock and run from th
 - **E-stop** (``cmd/estop``) and **hard limits**: step output stops within the period,
   the machine latches ESTOP; ``cmd/reset`` clears ESTOP or FAULT.  A job started while
   latched is refused (its frames dropped, its end acknowledged with the reason).
+- **Its executor lost** (its liveliness token gone, or no frame for ``LINK_QUIET_S`` though
+  the credits allow more, with less than ``LOW_HELD_S`` of motion held) while a job runs: the machine stops by
+  itself, slowing what it holds to rest along the same path (``hardware_sim.selfstop``),
+  then latches FAULT; the job's later frames are dropped.
 - After the last entry (or a stop) the plant runs on for ``plant.settle_time`` so the
   final encoder counts show where the carriage came to rest.
 
@@ -31,6 +35,7 @@ from typing import Callable
 import numpy as np
 
 from hardware_sim.guard import frame_violation
+from hardware_sim.selfstop import motion_held, ramp_to_rest
 from hardware_sim.machine import AXES, ESTOP, FAULT, OK, Machine, MachineSpec, Ran
 from hardware_sim.ring import Overrun
 from protocol import frames, keys, messages
@@ -45,6 +50,10 @@ TICK_S = 0.008  # the loop's pace in real time: the ring is topped up and the cl
 PRIME_WAIT_S = 0.05  # ... or no frame came for this long: the job sent what it has
 PRIME_LINK_FRAMES = 8  # frames waiting beyond a full ring before the clock starts (192 ms
 # primed with the ring; a jog, with fewer frames in flight, primes what it can send)
+LINK_QUIET_S = 0.25  # no frame for this long though the link has room, and less than
+LOW_HELD_S = 0.4  # LOW_HELD_S of motion held: the executor is lost (hung), whatever its
+# token says (its longest stall on a busy computer was 80 ms; the link holds 576 ms; a
+# long dwell fills the window, so its quiet is not counted): the machine stops by itself
 
 
 def machine_spec(cfg: MachineConfig) -> MachineSpec:
@@ -107,6 +116,9 @@ class Coprocessor:
         self.last_frame = time.monotonic()  # wall time the last frame arrived
         self.freed_seen = self.machine.ring.freed  # ring entries freed and credited
         self.cut_through = -1  # frames up to this seq were cut: dropped when they arrive
+        self.alone: np.ndarray | None = None  # stopping by itself: the entries still to
+        # write (selfstop); the reason it stops
+        self.alone_reason = ""
 
     def start(self, item: JobStart) -> None:
         m = self.machine
@@ -117,6 +129,14 @@ class Coprocessor:
             m.reset_job(np.rint(np.asarray(item.origin) * m.spm).astype(np.int64))
         self.rx.window = self.node.cfg.frame_window(item.speed)
         self.rx.done(item)
+
+    def handle(self, item: JobStart | frames.Frame | StreamEnd) -> None:
+        if isinstance(item, JobStart):
+            self.start(item)
+        elif isinstance(item, frames.Frame):
+            self.receive(item)
+        else:
+            self.end = item
 
     def receive(self, frame: frames.Frame) -> None:
         if frame.kind != frames.KIND_STEPS:
@@ -158,8 +178,10 @@ class Coprocessor:
         return min(kept) if kept else None
 
     def unwritten(self) -> int:
-        """Entries in the link FIFO not yet written into the ring."""
-        return sum(len(f.data) - done for f, done in self.writing)
+        """Entries in the link FIFO (or of the machine's own stop) not yet written into
+        the ring."""
+        return sum(len(f.data) - done for f, done in self.writing) + \
+            (len(self.alone) if self.alone is not None else 0)
 
     def queued(self) -> int:
         """Entries the machine holds ahead of its clock: the ring's and the link FIFO's
@@ -170,6 +192,12 @@ class Coprocessor:
     def fill_ring(self) -> None:
         """Write entries from the link FIFO into free ring slots, in order."""
         m = self.machine
+        if self.alone is not None:
+            n = min(m.ring.free, len(self.alone))
+            if n and m.state == OK:
+                m.write(self.alone[:n])
+                self.alone = self.alone[n:]
+            return
         while self.writing and m.ring.free and m.state == OK:
             frame, done = self.writing[0]
             n = min(m.ring.free, len(frame.data) - done)
@@ -205,6 +233,11 @@ class Coprocessor:
         if ran.ticks:
             self.last_run = time.monotonic()
         self.account(ran)
+        if self.alone is not None:
+            if not len(self.alone) and m.ring.ready == 0 and m.state == OK:
+                self.stop(FAULT, f"{self.alone_reason}: stopped on the path by the "
+                          f"machine at period {m.period}", "link_lost")
+            return
         if (ran.ticks < n and m.state == OK and self.end is None and not self.writing
                 and self.speed > 0):
             if self.rx.q.qsize():  # the entries are here: this simulator fell behind
@@ -215,6 +248,47 @@ class Coprocessor:
                 self.stop(FAULT, f"underrun: no entry ready at period {m.period + 1} (ring "
                           f"empty of {len(m.ring.slots)}, link FIFO empty; the last frame "
                           f"arrived {since:.0f} ms before)", "underrun")
+
+    def executor_lost(self) -> str | None:
+        """Why the running job's executor is taken for lost (None: it is not)."""
+        m = self.machine
+        if (self.alone is not None or not self.started or self.end is not None
+                or self.speed <= 0 or m.state != OK or self.refused):
+            return None
+        if not self.node.alive("executor"):
+            return "the executor was lost (its liveliness token went)"
+        quiet = self.rx.idle_for()
+        if quiet < LINK_QUIET_S:
+            return None
+        held = (m.ring_end_period() - m.period + self.unwritten()) * self.period / self.speed
+        if held < LOW_HELD_S:
+            return (f"the executor was lost (no frame for {quiet * 1e3:.0f} ms, "
+                    f"{held * 1e3:.0f} ms of motion left)")
+        return None
+
+    def stop_alone(self, reason: str) -> None:
+        """Slow the motion held to rest along its path (hardware_sim.selfstop); every
+        frame of the job still to come is dropped."""
+        m = self.machine
+        item = self.rx.next(timeout=0.0)  # first, every frame the link holds
+        while item is not None and self.end is None:
+            self.handle(item)
+            item = self.rx.next(timeout=0.0)
+        if self.end is not None or m.state != OK:
+            return  # the job's end came with them: it runs out as sent
+        idx = (m.ring.head + np.arange(m.ring.ready)) % len(m.ring.slots)
+        held = np.concatenate([m.ring.slots[idx]] + [f.data[done:] for f, done in
+                                                      self.writing])
+        motion, at_rest = motion_held(held)
+        if m.dwell_left:  # a dwell runs at the head: the path is at rest
+            motion, at_rest = motion[:0], True
+        steps = motion["steps"].astype(np.int64)
+        self.cut(2**62, 0)  # drops the ring (but a dwell running) and the link FIFO
+        self.alone = frames.motion_entries((steps if at_rest else ramp_to_rest(steps)).T)
+        self.alone_reason = reason
+        self.node.emit("stopping", f"{reason}: the machine stops on the path by itself "
+                       f"over {len(self.alone) * self.period * 1e3:.0f} ms", job=self.job,
+                       data={"period": m.period, "entries": len(self.alone)})
 
     def account(self, ran: Ran) -> None:
         """Credits for the entries run, encoder samples, relay and limit events."""
@@ -256,6 +330,7 @@ class Coprocessor:
         self.machine.stop(state, reason)
         self.credit_freed()
         self.drop_queued()
+        self.flush_encoders(force=True)  # (the last samples: where it stopped)
         self.announce(state, kind)
 
     def announce(self, state: str, kind: str) -> None:
@@ -408,13 +483,6 @@ def start(node: Node) -> Callable[[], None]:
     node.on_command("reset", on_reset)
     node.on_command("state", on_state)
 
-    def handle(item) -> None:
-        if isinstance(item, JobStart):
-            cp.start(item)
-        elif isinstance(item, frames.Frame):
-            cp.receive(item)
-        elif isinstance(item, StreamEnd):
-            cp.end = item
 
     def receive_timeout() -> float:
         m = cp.machine
@@ -428,7 +496,7 @@ def start(node: Node) -> Callable[[], None]:
             item = cp.rx.next(timeout=receive_timeout())
             while item is not None:
                 with cp.lock:
-                    handle(item)
+                    cp.handle(item)
                 if isinstance(item, StreamEnd) or cp.unwritten() >= m.ring.free:
                     break
                 item = cp.rx.next(timeout=0.0)
@@ -436,9 +504,12 @@ def start(node: Node) -> Callable[[], None]:
             time.sleep(TICK_S)  # frames wait in the link: let the clock run a tick, then
             # top the ring up (without this the loop spun a whole core)
         with cp.lock:
+            lost = cp.executor_lost()
+            if lost is not None:
+                cp.stop_alone(lost)
             cp.fill_ring()
             cp.run_clock()
-            if cp.end is not None and not cp.writing and (m.ring.ready == 0
+            if cp.end is not None and not cp.unwritten() and (m.ring.ready == 0
                                                           or m.state != OK):
                 cp.finish()
 

@@ -31,6 +31,7 @@ from typing import Any, Callable, Iterable
 import zenoh
 
 from protocol import keys, messages
+from protocol.access import acl as access_acl, login_from_env, users as users_of
 from protocol.config import ConfigError, MachineConfig, load_machine
 from protocol.errors import ProtocolError
 from protocol.messages import Credit, ErrorReply, Event, Info, StreamEnd
@@ -92,30 +93,11 @@ def zenoh_config(endpoint: str, listen: bool, lease_ms: int,
                "connect_certificate": access["tls_cert"],
                "connect_private_key": access["tls_key"], "enable_mtls": True}
         conf.insert_json5("transport/link/tls", json.dumps(tls))
-    if access.get("operators"):
-        conf.insert_json5("access_control", json.dumps(
-            acl(access["operators"], _users(access["credentials"]))))
+    rules = access_acl(users_of(access["credentials"]), access.get("operators") or []) \
+        if access.get("credentials") else None
+    if rules is not None:
+        conf.insert_json5("access_control", json.dumps(rules))
     return conf
-
-
-def acl(operators: list[str], users: list[str]) -> dict[str, Any]:
-    """Zenoh access control: the ``users`` that are not ``operators`` may subscribe and
-    query everything but the operator commands (``keys.OPERATOR_COMMANDS``).  Each process
-    applies it to what comes in, so the first snapcnc process a message reaches stops it;
-    a client without valid credentials does not get a connection at all."""
-    observers = [u for u in users if u not in operators]
-    return {"enabled": True, "default_permission": "allow",
-            "rules": [{"id": "operator-commands", "permission": "deny",
-                       "flows": ["ingress"], "messages": ["query"],
-                       "key_exprs": keys.operator_commands()}],
-            "subjects": [{"id": "observers", "usernames": observers or ["-"]}],
-            "policies": [{"rules": ["operator-commands"], "subjects": ["observers"]}]}
-
-
-def _users(path: str) -> list[str]:
-    """The user names of a zenoh credentials file (``user:password`` lines)."""
-    with open(path, encoding="utf-8") as f:
-        return [line.split(":", 1)[0].strip() for line in f if ":" in line]
 
 
 class RequestFailed(RuntimeError):
@@ -144,8 +126,9 @@ class Node:
     """One process on the bus: a session, a liveliness token, its commands and events."""
 
     def __init__(self, process: str, cfg: MachineConfig, endpoint: str, *,
-                 listen: bool = False) -> None:
+                 listen: bool = False, login: dict[str, str] | None = None) -> None:
         self.process = process
+        self.login = login or {}  # the launcher's login for this process (else [bus])
         self.cfg = cfg
         self.machine = cfg.name
         self.endpoint = endpoint
@@ -165,7 +148,7 @@ class Node:
         lease = self.cfg.section("bus")["lease_ms"]
         self.probe = StallProbe().start()
         self.session = zenoh.open(zenoh_config(self.endpoint, self.listen, lease,
-                                               self.cfg.section("bus")))
+                                               {**self.cfg.section("bus"), **self.login}))
         self._decls.append(self.session.liveliness().declare_subscriber(
             keys.alive_any(self.machine), self._guard(self._on_alive), history=True))
         self._decls.append(self.session.declare_queryable(
@@ -431,12 +414,30 @@ class StreamReceiver:
         self.duplicates = 0
         self.received = 0
         self.credit_every = 0  # items per credit; 0: a quarter of the window
+        self.last_arrival = self.room_opened = time.monotonic()
+        self.ended: int | None = None  # the last job whose end arrived (taken or not)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
+        self.last_arrival = time.monotonic()
         try:
-            self.q.put(self.decode(sample.payload.to_bytes()))
+            item = self.decode(sample.payload.to_bytes())
+            if isinstance(item, StreamEnd):
+                self.ended = item.job
+            self.q.put(item)
         except ProtocolError as exc:
             self.node.report(f"{self.topic}: dropped a bad item: {exc.code}: {exc.message}")
+
+    def _full(self) -> bool:
+        """The producer has sent all the window allows."""
+        return self.expected + self.q.qsize() >= self.credited + self.window
+
+    def idle_for(self) -> float:
+        """Seconds the producer has left room unused: since its last item came, or since
+        a credit gave room to a full window (0 while the window is full, or once the
+        job's end came: it has nothing to send)."""
+        if self._full() or self.ended == self.job:
+            return 0.0
+        return time.monotonic() - max(self.last_arrival, self.room_opened)
 
     def waiting(self) -> int:
         """Items arrived and not taken yet (what the link holds)."""
@@ -482,7 +483,10 @@ class StreamReceiver:
         self._credit(end.seq + 1, end=True, summary=summary or {})
 
     def _credit(self, n: int, end: bool = False, summary: dict | None = None) -> None:
+        full = self._full()
         self.credited = n
+        if full and not self._full():
+            self.room_opened = time.monotonic()
         self.credit_pub.put(messages.encode(Credit(self.job, n, end, summary or {})))
 
 
@@ -577,7 +581,8 @@ def process_main(process: str, start: Callable[[Node], Callable[[], None]],
         return 2
     # before the session opens: threads started later (zenoh's) inherit the priority
     priority = apply_priority(process, cfg.section("machine")["priority"])
-    node = Node(process, cfg, resolve_endpoint(args.endpoint, cfg), listen=args.listen)
+    node = Node(process, cfg, resolve_endpoint(args.endpoint, cfg), listen=args.listen,
+                login=login_from_env())
     node.options = args
     node.stats["priority"] = priority
     for sig in (signal.SIGTERM, signal.SIGINT):

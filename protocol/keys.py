@@ -58,8 +58,9 @@ def stream(machine: str, topic: str) -> str:
 
 
 def credit(machine: str, topic: str) -> str:
-    """Credits and the end acknowledgement of a stream, published by its consumer."""
-    return key(machine, STREAMS[topic][0], f"{topic}/credit")
+    """Credits and the end acknowledgement of a stream, published by its consumer (under
+    its own name: every key under a process's name is that process's to write)."""
+    return key(machine, STREAMS[topic][1], f"{topic}/credit")
 
 
 def command(machine: str, process: str, name: str) -> str:

@@ -56,3 +56,26 @@ def snapcnc(*args: str, timeout: float = 120, env: dict | None = None
     return subprocess.run([sys.executable, "-m", "services.launcher", *args], cwd=ROOT,
                           capture_output=True, text=True, timeout=timeout,
                           env=dict(os.environ, **(env or {})))
+
+
+def encoder_x(node, cfg) -> list:
+    """Collect the machine's encoder batches (axis x counts, one per sample) into a list."""
+    from protocol import frames, keys
+    got: list = []
+    node.subscribe(keys.encoders(cfg.name), lambda s: got.append(
+        frames.decode(s.payload.to_bytes(), len(cfg.encoder_axes)).data["counts"][:, 0]))
+    return got
+
+
+def assert_cruised_then_rested_within_limits(batches: list, cfg, v_max: float = 50.0,
+                                             a_max: float = 1500.0) -> None:
+    """The measured x motion (speed over 8 ms windows of encoder samples) reached v_max,
+    never went beyond it or changed faster than a_max, and ended at rest (a count is
+    1/160 mm: 0.8 mm/s over 8 ms, hence the slack)."""
+    import numpy as np
+    dt = 8 / cfg.section("encoders")["rate"]
+    x = np.concatenate(batches)[::8] / cfg.counts_per_mm("x")
+    v = np.diff(x) / dt
+    assert v.max() > 0.9 * v_max and abs(v[-1]) < 0.5, (v.max(), v[-5:])
+    assert v.max() <= v_max * 1.02 + 1, v.max()
+    assert np.abs(np.diff(v)).max() / dt <= a_max * 1.05 + 200, np.abs(np.diff(v)).max() / dt

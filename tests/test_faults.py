@@ -17,7 +17,7 @@ from protocol import keys, messages
 from protocol.config import parse_machine
 from protocol.messages import Event, JobReport, LoadProgram, Status
 from services.launcher.supervisor import Supervisor
-from tests.conftest import processes_using
+from tests.conftest import assert_cruised_then_rested_within_limits, encoder_x, processes_using
 
 pytestmark = pytest.mark.integration
 CFG = parse_machine()
@@ -86,6 +86,54 @@ def test_the_machine_lost_ends_the_job_at_once_and_latches_fault(endpoint, sig):
     rep, _, state = _run_and_signal(endpoint, "hardware_sim", sig)
     assert not rep.completed and "hardware_sim lost during the job" in rep.error
     assert state == "fault"
+    assert processes_using(endpoint) == []
+
+
+def test_a_hung_executor_is_stopped_on_the_path_by_the_machine(endpoint):
+    """SIGSTOP of the executor for 2 s (under its 3 s lease) mid-move: the link goes quiet
+    and the machine, before it runs dry, slows what it holds to rest on the path (before:
+    it ran it out at 50 mm/s and stopped dead, an underrun) and latches FAULT; the executor,
+    back, ends the job with it."""
+    reports: queue.Queue = queue.Queue()
+    with Supervisor(CFG, endpoint, None) as sup:
+        node = sup.node
+        node.subscribe(keys.events_any(CFG.name), lambda s: isinstance(
+            m := messages.decode(s.payload.to_bytes(), (JobReport, Event)), JobReport)
+            and reports.put(m))
+        counts = encoder_x(node, CFG)
+        time.sleep(0.3)
+        node.request("interpreter", "load", LoadProgram(1, "long.ngc", LONG, "snap", 1.0))
+        time.sleep(2.0)  # in the first 100 mm move, at 50 mm/s
+        pid = sup.pids()["executor"]
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            time.sleep(2.0)
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        rep = reports.get(timeout=20)
+        machine = node.request("hardware_sim", "state", timeout=5).data
+    assert machine["state"] == "fault" and "no frame for" in machine["reason"] and \
+        "stopped on the path by the machine" in machine["reason"], machine
+    assert not rep.completed and rep.machine_state == "fault"
+    assert machine["steps"][1:] == [0, 0] and 0 < machine["steps"][0] < 100 * 160
+    assert_cruised_then_rested_within_limits(counts, CFG)
+    assert processes_using(endpoint) == []
+
+
+def test_a_long_dwell_is_not_taken_for_a_lost_executor(endpoint):
+    """A 2 s dwell fills the link's window with one entry: the link is quiet with little
+    held, but the executor may send nothing — the machine must not stop by itself."""
+    reports: queue.Queue = queue.Queue()
+    with Supervisor(CFG, endpoint, None) as sup:
+        sup.node.subscribe(keys.events_any(CFG.name), lambda s: isinstance(
+            m := messages.decode(s.payload.to_bytes(), (JobReport, Event)), JobReport)
+            and reports.put(m))
+        time.sleep(0.3)
+        sup.node.request("interpreter", "load", LoadProgram(
+            1, "dwell.ngc", "G21 G90\nG1 X10 F3000\nG4 P2\nG1 X0\nM30\n", "snap", 1.0))
+        rep = reports.get(timeout=30)
+    assert rep.completed and rep.machine_state == "ok", rep.error
+    assert rep.final_steps == [0, 0, 0]
     assert processes_using(endpoint) == []
 
 

@@ -169,10 +169,11 @@ def _machine_period(node: Node) -> int:
         return 0
 
 
-def test_an_underrun_faults_the_machine_without_a_step_jump(endpoint):
+def test_a_frozen_executor_is_stopped_on_the_path_by_the_machine(endpoint):
     """The executor frozen for 1.2 s in real time (twice what is in flight, 576 ms; less
-    than the lease): the ring runs dry, the machine stops where the program was and
-    FAULTs, the message says which stage fell behind; the rest of the job is dropped."""
+    than the lease): before the ring runs dry the machine slows what it holds to rest on
+    the programmed path and FAULTs (before: it ran it out and stopped dead, an underrun);
+    the message says which stage fell behind; the rest of the job is dropped."""
     run = _start(["services.launcher", "run", str(EXAMPLES / "zigzag.ngc"), "--json"],
                  endpoint)
     try:
@@ -192,12 +193,15 @@ def test_an_underrun_faults_the_machine_without_a_step_jump(endpoint):
             run.wait()
     assert run.returncode == 1, err
     s = json.loads(out)
-    assert s["machine_state"] == "fault" and s["underruns"] == 1
-    assert "underrun: no entry ready at period" in s["error"]
+    assert s["machine_state"] == "fault" and s["underruns"] == 0
+    assert "no frame for" in s["error"] and "stopped on the path by the machine" in \
+        s["error"]
     assert "the executor fell behind" in s["error"] and "machine.priority" in s["error"]
-    period = int(s["error"].rsplit("period ", 1)[1].split()[0].rstrip(")"))
+    # the whole of what it held, slowed: it stands where the program is at some period
     steps = [s["final_position"]["steps"][a] for a in "xyz"]
-    assert steps == _steps_at((EXAMPLES / "zigzag.ngc").read_text(), period - 1)
+    traj = plan_program((EXAMPLES / "zigzag.ngc").read_text(), CFG).trajectory()
+    at = np.rint(traj.evaluate(np.arange(8000, 40000) * T, 1)[0] * 160).astype(int)
+    assert (at == np.array(steps)[:, None]).all(axis=0).any()
     for axis, count in s["final_position"]["encoder_counts"].items():
         assert abs(count - s["final_position"]["steps"][axis]) <= 1
     assert processes_using(endpoint) == []

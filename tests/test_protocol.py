@@ -14,7 +14,7 @@ from protocol.messages import Block, JobStart, LoadProgram, PlannedMove, Traject
 
 def test_key_layout():
     assert keys.stream("sim", "blocks") == "snapcnc/@v1/sim/interpreter/blocks"
-    assert keys.credit("sim", "frames") == "snapcnc/@v1/sim/executor/frames/credit"
+    assert keys.credit("sim", "frames") == "snapcnc/@v1/sim/hardware_sim/frames/credit"
     assert keys.command("sim", "planner", "info") == "snapcnc/@v1/sim/planner/cmd/info"
     assert keys.everything() == "snapcnc/@v1/**"
     assert keys.process_of("snapcnc/@v1/sim/executor/status") == "executor"

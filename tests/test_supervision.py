@@ -17,7 +17,7 @@ from protocol import keys, messages
 from protocol.bus import Node, RequestFailed
 from protocol.config import parse_machine
 from protocol.messages import Event, JobReport, LoadProgram
-from tests.conftest import processes_using
+from tests.conftest import assert_cruised_then_rested_within_limits, encoder_x, processes_using
 
 pytestmark = pytest.mark.integration
 CFG = parse_machine()
@@ -122,17 +122,24 @@ def test_a_killed_planner_is_restarted_and_reset_brings_the_machine_back(up):
 
 
 def test_a_killed_executor_mid_job_comes_back_in_fault_and_reset_clears_it(up):
-    """The machine runs dry without its executor (FAULT); the new executor starts in
-    FAULT with the reason, and after `reset` the dead job's stream does not re-latch it:
-    the next program runs."""
+    """Without its executor the machine stops by itself on the path, within the limits
+    (measured on its encoders: before, it ran what it held at 50 mm/s and stopped dead),
+    and latches FAULT; the new executor starts in FAULT with the reason, and after `reset`
+    the dead job's stream does not re-latch it: the next program runs."""
     proc, node, _ = up
     events = _events(node)
+    counts = encoder_x(node, CFG)
     node.request("interpreter", "load", LoadProgram(7, "long.ngc", LONG, "snap", 1.0))
-    time.sleep(1.5)
+    time.sleep(1.5)  # cruising at 50 mm/s on the first 100 mm
     os.kill(_pid(node, "executor"), signal.SIGKILL)
-    st = _wait(lambda: node.alive("executor") and (s := _state(node))["state"] == "fault"
-               and "executor" in s["reason"] and s, timeout=60)
-    assert "SIGKILL" in st["reason"]
+    _wait(lambda: node.alive("executor") and (s := _state(node))["state"] == "fault"
+          and "SIGKILL" in s["reason"], timeout=60)  # (the launcher's word on it)
+    machine = _wait(lambda: (d := node.request("hardware_sim", "state").data)["state"]
+                    != "ok" and d, timeout=10)  # (the machine's stop takes up to 1.2 s)
+    assert machine["state"] == "fault" and "stopped on the path by the machine" in \
+        machine["reason"], machine
+    assert machine["steps"][1:] == [0, 0] and 0 < machine["steps"][0] < 100 * 160
+    assert_cruised_then_rested_within_limits(counts, CFG)
     assert _reset_when_back(node)["state"] == "idle"
     time.sleep(1.0)  # a re-latch would show here
     assert _state(node)["state"] == "idle"

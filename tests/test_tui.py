@@ -157,10 +157,11 @@ def test_a_killed_process_shows_faults_and_comes_back_after_reset(up, endpoint):
         app = SnapApp(parse_machine(), endpoint, program=str(EXAMPLES / "square.ngc"))
         async with connected(app) as pilot:
             os.kill(pid_of(endpoint, "services.planner", up), signal.SIGKILL)
-            await until(pilot, app, "#health", "planner      LOST")
             await until(pilot, app, "#log", "process planner was killed by SIGKILL")
             await until(pilot, app, "#dro", "STATE FAULT")
-            await until(pilot, app, "#health", "planner      alive", timeout=60)
+            # (LOST shows while it is down, which on a busy computer may be between two
+            # screen updates; the count stays)
+            await until(pilot, app, "#health", "planner      alive (lost 1x)", timeout=60)
             await pilot.press("R")
             await until(pilot, app, "#dro", "STATE IDLE")
             os.kill(pid_of(endpoint, "-m hardware_sim", up), signal.SIGKILL)

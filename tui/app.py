@@ -103,6 +103,7 @@ class SnapApp(App):
         self.job: int | None = None  # the job of the program loaded from here
         self.refreshes = 0  # screen updates (the benchmark's)
         self.connected = False
+        self.losses: dict[str, int] = {}  # times each process was lost (the launcher's word)
         self.replayer = None  # `snapcnc replay` of a recording opened here
 
     # ---- layout -----------------------------------------------------------------------
@@ -176,7 +177,7 @@ class SnapApp(App):
             self.replayer = None
         s = link.status
         self.panel(Dro).show(s, connected)
-        self.panel(Health).show(self.endpoint, alive, self.source)
+        self.panel(Health).show(self.endpoint, alive, self.source, self.losses)
         if s is not None:
             self.panel(Toolpath).move_to(np.asarray(s.position), link.measured)
             if self.program is not None and self.job is not None and s.job == self.job:
@@ -212,12 +213,16 @@ class SnapApp(App):
             self.event(item)
 
     def event(self, e: Event) -> None:
+        if e.kind == "process_lost" and (e.data or {}).get("process"):
+            name = e.data["process"]
+            self.losses[name] = self.losses.get(name, 0) + 1
         if e.kind in ("state", "error", "warning", "message", "estop", "hard_limit",
                       "underrun", "fault", "program", "configured", "replay_end", "pause",
-                      "process_lost", "process_restarted", "starved", "fed"):
+                      "process_lost", "process_restarted", "starved", "fed", "stopping",
+                      "link_lost"):
             line = f" line {e.line}" if e.line else ""
             color = "red" if e.kind in ("error", "estop", "hard_limit", "underrun",
-                                        "fault", "process_lost") else \
+                                        "fault", "process_lost", "stopping", "link_lost") else \
                 "cyan" if e.kind == "message" else ""
             text = f"{e.process}{line}: {e.message}"
             self.say(f"[{color}]{text}[/]" if color else text)

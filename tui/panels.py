@@ -87,13 +87,17 @@ class Dro(Static):
 
 
 class Health(Static):
-    """Each process's liveliness and the bus endpoint."""
+    """Each process's liveliness and the bus endpoint; a process lost and started again
+    says so until the UI closes (a loss is over in a second: easy to miss)."""
 
-    def show(self, endpoint: str, alive: dict[str, bool], source: str) -> None:
+    def show(self, endpoint: str, alive: dict[str, bool], source: str,
+             losses: dict[str, int] | None = None) -> None:
         out = Text(f"{source} {endpoint}\n", "bold")
         for p, ok in alive.items():
-            out.append(f"{'●' if ok else '○'} {p:<13}{'alive' if ok else 'LOST'}\n",
-                       "green" if ok else "bold red")
+            lost = (losses or {}).get(p, 0)
+            note = f" (lost {lost}x)" if lost else ""
+            out.append(f"{'●' if ok else '○'} {p:<13}{'alive' if ok else 'LOST'}{note}\n",
+                       "bold red" if not ok else "yellow" if lost else "green")
         self.update(out)
 
 

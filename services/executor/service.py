@@ -787,10 +787,10 @@ class Executor:
     def machine_event(self, kind: str, text: str) -> None:
         """The machine latched a stop by itself (e-stop input, hard limit, underrun, a
         fault): the state follows at once and the job ends where it stands."""
-        state = FAULT if kind in ("fault", "underrun") else ESTOP
+        state = FAULT if kind in ("fault", "underrun", "link_lost") else ESTOP
         with self.cv:
             job = self.job
-            if kind == "underrun" and job is not None:
+            if kind in ("underrun", "link_lost") and job is not None:
                 text = f"{text}; {self.why_underrun(job)}"
             if job is not None and not job.finished.is_set():
                 job.stopping = job.error = job.error or text
@@ -943,7 +943,7 @@ def start(node: Node) -> Callable[[], None]:
 
     def on_machine_event(ev: Event) -> None:
         kind = ev.kind
-        if kind not in ("estop", "hard_limit", "fault", "underrun", "reset") or \
+        if kind not in ("estop", "hard_limit", "fault", "underrun", "link_lost", "reset") or \
                 not confirmed(kind):
             return
         if kind != "reset":

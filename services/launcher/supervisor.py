@@ -25,6 +25,7 @@ from pathlib import Path
 import threading
 
 from protocol import keys, messages
+from protocol.access import login_env, process_logins
 from protocol.bus import Node, RequestFailed
 from protocol.config import ConfigError, MachineConfig, parse_machine
 from protocol.errors import ProtocolError
@@ -84,7 +85,15 @@ class Supervisor:
         self.modules = {n: m for n, m in MODULES.items() if only is None or n in only}
         self.record = record  # an MCAP file: a recorder starts first and stops last
         self.record_exclude = list(record_exclude)
-        self.node = Node(keys.LAUNCHER, cfg, endpoint, listen=True)
+        # with logins on, each process gets its own (protocol/access.py), when all of
+        # them run here (on several hosts they share [bus] user)
+        self._secrets = tempfile.TemporaryDirectory(prefix="snapcnc-bus-") \
+            if cfg.section("bus")["credentials"] and only is None else None
+        self.logins = process_logins(cfg.section("bus")["credentials"],
+                                     [keys.LAUNCHER, keys.RECORDER, *self.modules],
+                                     Path(self._secrets.name))[1] if self._secrets else {}
+        self.node = Node(keys.LAUNCHER, cfg, endpoint, listen=True,
+                         login=self.logins.get(keys.LAUNCHER))
         self._tmp = None if log_dir else tempfile.TemporaryDirectory(prefix="snapcnc-")
         self.log_dir = Path(log_dir or self._tmp.name)
         self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -199,6 +208,8 @@ class Supervisor:
                 log.write(f"---- {time.strftime('%Y-%m-%d %H:%M:%S')} started again by "
                           f"the launcher ----\n".encode())
                 log.flush()
+            if name in self.logins:
+                env = {**env, **login_env(self.logins[name])}
             self.procs[name] = subprocess.Popen(
                 cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                 env=env, preexec_fn=_die_with_parent)
@@ -317,3 +328,5 @@ class Supervisor:
         self.node.__exit__(None, None, None)
         if self._tmp is not None:
             self._tmp.cleanup()
+        if self._secrets is not None:
+            self._secrets.cleanup()
