@@ -344,6 +344,16 @@ def test_loop_and_recursion_guards_stop_a_runaway_program():
     assert e.code == "limit" and "1000 iterations" in e.message
     e = error("o1 sub\no1 call\no1 endsub\no1 call\n", max_call_depth=50)
     assert e.code == "limit" and "deeper than 50" in e.message
+    # each within its own bound, they multiply: counted over the whole program
+    nested = ("#1=0\no1 while [#1 LT 700]\n#2=0\no2 while [#2 LT 700]\n#2=[#2+1]\n"
+              "o2 endwhile\n#1=[#1+1]\no1 endwhile\n")
+    e = error(nested, max_loop_iterations=1000)
+    assert e.code == "limit" and "1000 loop passes and subroutine calls in all" in \
+        e.message and "loop o2" in e.message  # (each loop is under 1000 by itself)
+    branching = ("o1 sub\no2 if [#1 GT 0]\no1 call [#1-1]\no1 call [#1-1]\no2 endif\n"
+                 "o1 endsub\no1 call [20]\n")  # 2^21 calls, never deeper than 21
+    e = error(branching, max_loop_iterations=1000)
+    assert e.code == "limit" and "the call of o1" in e.message
 
 
 @pytest.mark.parametrize("prog, message", [

@@ -84,7 +84,9 @@ class Options:
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)  # machine position at start, mm
     block_delete: bool = True  # lines starting with '/' are skipped
     tool_lengths: dict[int, float] = field(default_factory=dict)  # mm, for G43 H
-    max_loop_iterations: int = 1_000_000
+    max_loop_iterations: int = 1_000_000  # per loop, and loop passes plus subroutine
+    # calls in the whole program (nested loops or branching recursion, each within its own
+    # bound, multiply: a program-wide count keeps the time bounded)
     max_call_depth: int = 100
 
 
@@ -126,6 +128,7 @@ class Interpreter:
         self.spindle: Optional[bool] = None  # None off, False cw, True ccw
         self.flood = self.mist = False
         self.stack: list[Frame] = []
+        self.passes = 0  # loop passes and calls so far (Options.max_loop_iterations)
         self.subs: dict[str, tuple[int, int]] = {}
         self.cursor = (0, 1)  # (offset in text, line number) of the next line
         self.line_start = (0, 1)  # the same, of the line just read
@@ -629,6 +632,7 @@ class Interpreter:
                                  f"{self.opt.max_call_depth} (o{label})", column=col, fatal=True)
             if len(ow.args) > 30:
                 raise GCodeError("flow", "More than 30 arguments to a subroutine", column=col)
+            self._count_pass(f"the call of o{label}", col)
             self.stack.append(Frame("call", label, self.cursor, numbered=self.params[1:31],
                                     named=self.locals))
             self.params[1:31] = ow.args + [0.0] * (30 - len(ow.args))
@@ -740,6 +744,15 @@ class Interpreter:
             raise GCodeError("limit", f"Loop o{loop.label} stopped after "
                              f"{self.opt.max_loop_iterations} iterations", column=col,
                              fatal=True)
+        self._count_pass(f"loop o{loop.label}", col)
+
+    def _count_pass(self, what: str, col: int) -> None:
+        self.passes += 1
+        if self.passes >= self.opt.max_loop_iterations:
+            raise GCodeError("limit", f"The program stopped at {what}: "
+                             f"{self.opt.max_loop_iterations} loop passes and subroutine "
+                             "calls in all (nested loops or recursion that does not end?)",
+                             column=col, fatal=True)
 
     def _pop_to(self, label: str, kw: str, col: int) -> Frame:
         """Leave the innermost call (LinuxCNC does not check a return's label)."""
