@@ -79,3 +79,18 @@ def assert_cruised_then_rested_within_limits(batches: list, cfg, v_max: float = 
     assert v.max() > 0.9 * v_max and abs(v[-1]) < 0.5, (v.max(), v[-5:])
     assert v.max() <= v_max * 1.02 + 1, v.max()
     assert np.abs(np.diff(v)).max() / dt <= a_max * 1.05 + 200, np.abs(np.diff(v)).max() / dt
+
+
+def report_from(got, job: int, timeout: float = 60.0):
+    """The job report of ``job`` from a queue of bus events (others are passed over)."""
+    import queue
+    import time
+    from protocol.messages import JobReport
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            msg = got.get(timeout=max(0.1, deadline - time.monotonic()))
+        except queue.Empty:
+            raise AssertionError(f"no report of job {job} within {timeout:g} s") from None
+        if isinstance(msg, JobReport) and msg.job == job:
+            return msg

@@ -13,7 +13,7 @@ from protocol import frames, keys, messages
 from protocol.config import parse_machine
 from protocol.messages import Credit, ErrorReply, Event, JobReport, JobStart, LoadProgram
 from services.launcher.supervisor import Supervisor
-from tests.conftest import processes_using
+from tests.conftest import processes_using, report_from
 
 pytestmark = pytest.mark.integration
 CFG = parse_machine()
@@ -32,14 +32,6 @@ def machine(endpoint):
         yield sup, node, got
         assert all(p.poll() is None for p in sup.procs.values())  # every process alive
     assert processes_using(endpoint) == []
-
-
-def _report(got: queue.Queue, job: int, timeout: float = 60.0) -> JobReport:
-    deadline = time.monotonic() + timeout
-    while True:
-        msg = got.get(timeout=max(0.1, deadline - time.monotonic()))
-        if isinstance(msg, JobReport) and msg.job == job:
-            return msg
 
 
 def _machine(node) -> dict:
@@ -104,7 +96,7 @@ def test_a_forged_gap_drops_that_item_and_every_process_serves_on(machine, topic
     assert all(p.poll() is None for p in sup.procs.values())
     node.request("interpreter", "load", LoadProgram(5, "p.ngc", "G1 X2 F3000\nM30\n",
                                                     "snap", 0.0))
-    rep = _report(got, 5)
+    rep = report_from(got, 5)
     assert rep.completed and rep.final_steps == [320, 0, 0]
 
 
@@ -112,13 +104,13 @@ def test_a_job_id_used_again_is_refused_with_a_clear_error(machine):
     _, node, got = machine
     node.request("interpreter", "load", LoadProgram(1, "p.ngc", "G1 X1 F3000\nM30\n",
                                                     "snap", 0.0))
-    assert _report(got, 1).completed
+    assert report_from(got, 1).completed
     with pytest.raises(Exception, match="job 1 was used already"):
         node.request("interpreter", "load", LoadProgram(1, "q.ngc", "G1 X2 F3000\nM30\n",
                                                         "snap", 0.0))
     node.request("interpreter", "load", LoadProgram(2, "q.ngc", "G1 X2 F3000\nM30\n",
                                                     "snap", 0.0, origin=None))
-    rep = _report(got, 2)
+    rep = report_from(got, 2)
     assert rep.completed and rep.final_steps == [320, 0, 0]
 
 
@@ -136,7 +128,7 @@ def test_a_forged_end_acknowledgement_does_not_end_a_moving_job(machine):
                                                         "frames": 1})))
         time.sleep(0.05)
     assert node.request("executor", "motion").data["state"] == "auto"  # still moving
-    rep = _report(got, 9)
+    rep = report_from(got, 9)
     assert time.monotonic() - t0 > 2.5  # the real end, not the forged one
     assert rep.completed and rep.final_steps == [0, 0, 0] and rep.violations == []
     pub.undeclare()

@@ -21,7 +21,7 @@ from protocol.bus import Node
 from protocol.config import load_machine
 from protocol.messages import Credit, Event, JobReport, JobStart, LoadProgram
 from services.launcher.supervisor import Supervisor
-from tests.conftest import processes_using
+from tests.conftest import processes_using, report_from
 
 pytestmark = pytest.mark.integration
 
@@ -49,14 +49,6 @@ def secured(endpoint, tmp_path):
         assert stat.S_IMODE(os.stat(secrets).st_mode) == 0o600
     assert not os.path.exists(secrets)  # gone with the launcher
     assert processes_using(endpoint) == []
-
-
-def _report(got: queue.Queue, job: int, timeout: float = 60.0) -> JobReport:
-    deadline = time.monotonic() + timeout
-    while True:
-        msg = got.get(timeout=max(0.1, deadline - time.monotonic()))
-        if isinstance(msg, JobReport) and msg.job == job:
-            return msg
 
 
 def test_each_process_logs_in_as_itself(secured):
@@ -111,7 +103,7 @@ def test_forged_stream_items_credits_and_events_are_not_delivered(secured):
     # the machine still runs a program loaded by the operator
     op.request("interpreter", "load", LoadProgram(5, "p.ngc", "G1 X2 F3000\nM30\n",
                                                   "snap", 0.0), timeout=5)
-    rep = _report(got, 5)
+    rep = report_from(got, 5)
     assert rep.completed and rep.final_steps == [320, 0, 0]
 
 
