@@ -113,7 +113,11 @@ def test_estop_stops_steps_latches_and_reset_clears_it(endpoint):
         ok = _report(got, 3, up)
         assert ok.completed and ok.machine_state == "ok"
         assert ok.contour["samples"] > 0
-        rows = sum(len(f.data) for f in got["trace"] if f.job == 3)
+        # the trace goes out before the report, on its own key: it may arrive after it
+        deadline = time.monotonic() + 10
+        while (rows := sum(len(f.data) for f in got["trace"] if f.job == 3)) \
+                < ok.contour["samples"] and time.monotonic() < deadline:
+            time.sleep(0.05)
         assert rows == ok.contour["samples"]
     finally:
         _stop_up(node, up, endpoint)
