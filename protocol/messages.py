@@ -39,6 +39,11 @@ def message(name: str):
 
 # ---- program and stream items -------------------------------------------------------
 
+VALIDATED_LOAD_TIMEOUT_S = 300.0  # how long a `load` with ``validate`` may take to answer:
+# the interpreter checks the whole program first (2,000,001 lines: 38 s on the reference
+# machine; a runaway loop is stopped by the program's pass limit within about 90 s)
+
+
 @message("load_program")
 class LoadProgram:
     """Command payload: interpret ``text`` — or the file at ``path`` on the interpreter's

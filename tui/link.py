@@ -20,7 +20,7 @@ from protocol import frames, keys, messages
 from protocol.bus import Node, RequestFailed
 from protocol.config import MachineConfig
 from protocol.errors import ProtocolError
-from protocol.messages import Block, Event, JobReport, JobStart, Status
+from protocol.messages import VALIDATED_LOAD_TIMEOUT_S, Block, Event, JobReport, JobStart, Status
 
 
 @dataclasses.dataclass(frozen=True)
@@ -125,12 +125,15 @@ class MachineLink:
 
     # ---- commands ---------------------------------------------------------------------------
     def send(self, process: str, name: str, msg: Any = None) -> None:
-        """Send a command on the pool; its :class:`Reply` is delivered when it answers."""
+        """Send a command on the pool; its :class:`Reply` is delivered when it answers
+        (a checked program's load may take minutes: it is not given up on after 5 s while
+        the interpreter goes on and starts it)."""
         self.pool.submit(self._send, process, name, msg)
 
     def _send(self, process: str, name: str, msg: Any) -> None:
+        timeout = VALIDATED_LOAD_TIMEOUT_S if getattr(msg, "validate", False) else 5.0
         try:
-            data = self.node.request(process, name, msg, timeout=5.0).data
+            data = self.node.request(process, name, msg, timeout=timeout).data
             self.deliver(Reply(process, name, data=data))
         except RequestFailed as exc:
             self.deliver(Reply(process, name, error=exc.error.message, code=exc.error.code))

@@ -46,11 +46,6 @@ class Progress:
             self.out.flush()
 
 
-LOAD_TIMEOUT_S = 300.0  # the interpreter checks the whole program before it answers:
-# 2,000,000 lines took 38 s here (docs/security.md); a runaway loop is stopped by the
-# program's pass limit (Options.max_loop_iterations) within about 90 s
-
-
 def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: float,
             progress: Progress, timeout: float | None = None, tolerance: float | None = None,
             blend: str | None = None, rapid_profile: str | None = None) -> Outcome:
@@ -75,7 +70,7 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
     node.request("interpreter", "load",
                  LoadProgram(job, name, text, profile, speed, validate=True,
                              tolerance=tolerance, blend=blend, rapid_profile=rapid_profile),
-                 timeout=LOAD_TIMEOUT_S)
+                 timeout=messages.VALIDATED_LOAD_TIMEOUT_S)
     out = Outcome(None, 0.0)
     while out.report is None:
         for name in sup.check():  # a lost process: the executor stops the job and
