@@ -151,6 +151,8 @@ class SnapApp(App):
     def panel(self, selector, kind=None):
         """A widget of the main screen (a picker may be on top: ``query_one`` would look
         there)."""
+        if not self.screen_stack:  # quitting: the screens are gone (a tick may still run)
+            raise NoMatches(f"no screen for {selector}")
         main = self.screen_stack[0]
         return main.query_one(selector) if kind is None else main.query_one(selector, kind)
 
@@ -188,7 +190,12 @@ class SnapApp(App):
     # ---- messages from the bus --------------------------------------------------------
     @on(Bus)
     def from_bus(self, message: Bus) -> None:
-        item = message.item
+        try:
+            self._from_bus(message.item)
+        except NoMatches:
+            pass  # the screen is being taken down (quitting)
+
+    def _from_bus(self, item: Any) -> None:
         if isinstance(item, Reply):
             if item.error is not None:
                 self.say(f"[b red]{item.name} refused:[/] {item.error}")
