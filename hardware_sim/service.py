@@ -50,8 +50,8 @@ TICK_S = 0.008  # the loop's pace in real time: the ring is topped up and the cl
 PRIME_WAIT_S = 0.05  # ... or no frame came for this long: the job sent what it has
 PRIME_LINK_FRAMES = 8  # frames waiting beyond a full ring before the clock starts (192 ms
 # primed with the ring; a jog, with fewer frames in flight, primes what it can send)
-LINK_QUIET_S = 0.25  # no frame for this long though the link has room, and less than
-LOW_HELD_S = 0.4  # LOW_HELD_S of motion held: the executor is lost (hung), whatever its
+LINK_QUIET_S = 0.4  # no frame for this long though the link has room, and less than
+LOW_HELD_S = 0.25  # LOW_HELD_S of motion held: the executor is lost (hung), whatever its
 # token says (its longest stall on a busy computer was 80 ms; the link holds 576 ms; a
 # long dwell fills the window, so its quiet is not counted): the machine stops by itself
 
