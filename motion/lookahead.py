@@ -59,6 +59,8 @@ SHARP = math.radians(60.0)  # beyond this turn a corner's zone is a whole kernel
 MIN_TURN = 1e-9  # rad: straighter than this is collinear
 NEIGHBOURS = 3  # pieces kept before the context's first (its geometry)
 WINDOW_PROBES = 9  # instants across the kernel's window whose pieces are searched
+STEP_SHARES = (1.0, 0.5)  # of the top speed a kernel may be sized for (below a half,
+# measured slower on the benchmark programs: more steps, and slower corners)
 
 
 @dataclass
@@ -119,6 +121,23 @@ class Committed:
     tau0: float  # path time of the first kept pulse
 
 
+def _cut(cuts: list, ends: np.ndarray, a: float, b: float, cap: float) -> None:
+    """Cap the speed at ``cap`` on the path from arc length ``a`` to ``b``: a cut
+    (start, end, cap) in piece coordinates on every piece it touches (piece q spans
+    ``ends[q]`` … ``ends[q + 1]``)."""
+    n = len(cuts)
+    i0 = max(int(np.searchsorted(ends, a, side="right")) - 1, 0)
+    i1 = min(int(np.searchsorted(ends, b, side="left")), n)
+    for q in range(i0, i1):
+        lo, hi = max(a, ends[q]) - ends[q], min(b, ends[q + 1]) - ends[q]
+        if hi > lo:
+            cuts[q].append((lo, hi, cap))
+
+
+def _peak(values: np.ndarray) -> float:
+    return float(values.max()) if values.size else 0.0
+
+
 def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance of points p (N, 3) to segments a→b (N, 3)."""
     ab = b - a
@@ -127,6 +146,31 @@ def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray
     t = np.clip(t, 0.0, 1.0)
     q = a + ab * t[:, None]
     return np.linalg.norm(p - q, axis=1)
+
+
+def stair(length: float, speed: float, step: float, hold: float
+          ) -> tuple[list[float], list[float]]:
+    """Durations and speeds of a straight piece of ``length`` run from rest to rest at up
+    to ``speed`` in steps of at most ``step``, each level held ``hold`` (a kernel and a
+    hair): a kernel's window sees one step, or the top level's rise and fall together
+    when it is held shorter, each then at most half a step (so their differences stay
+    within one step's).  One level when ``speed`` ≤ ``step``."""
+    levels: list[float] = []
+    used = 0.0
+    while (len(levels) + 1) * step < speed:
+        level = (len(levels) + 1) * step
+        if used + 2.0 * level * hold > length:
+            break
+        levels.append(level)
+        used += 2.0 * level * hold
+    base = levels[-1] if levels else 0.0
+    rest = length - used
+    top = min(speed, base + step)
+    if rest < top * hold:
+        top = min(top, max(rest / hold, base + 0.5 * step))
+    durations = [hold] * len(levels) + ([rest / top] if rest > 0 else []) + [hold] * len(levels)
+    speeds = levels + ([top] if rest > 0 else []) + levels[::-1]
+    return durations, speeds
 
 
 class LookAhead:
@@ -166,17 +210,30 @@ class LookAhead:
         self.low_speed = math.inf  # the lowest pulse speed inside the stretch
         self.repairs = 0
         self.defer = False  # hold every piece until told (the caller compares plans)
+        self.remainder: Optional[tuple] = None  # the last plan checked whole, past commits
+        self._plan_whole = False
         self._size(self.bounding.v)
 
-    def _size(self, top_speed: float) -> None:
-        """Choose the stretch's kernel for a velocity step of ``top_speed``."""
+    def _size(self, top_speed: float, share: float = 1.0) -> None:
+        """Choose the stretch's kernel for a velocity step of ``share`` of ``top_speed``
+        (below 1, starts and stops are staircases of such steps: :func:`stair`)."""
         self.top_speed = max(min(top_speed, self.bounding.v), 1e-9)
+        self.share = share
         # room beyond a start's own step for the turns the kernel sees meanwhile
-        self.kernel = kernel_for(self.order, STEP_ROOM * self.top_speed, self.bounding)
+        self.kernel = kernel_for(self.order, STEP_ROOM * share * self.top_speed,
+                                 self.bounding)
         lim = np.array([[q.a, q.j, q.d] for q in [self.path] + list(self.axes)])  # (4, 3)
         self.caps = lim[:, :len(self.kernel.boxes)]
         self.step_cap = min([self.kernel.capacity(self.path)]
                             + [self.kernel.capacity(a) for a in self.axes])
+        # a start or a stop at the top speed is one step, or a staircase of them
+        self.stair_step = CORNER_ROOM * self.step_cap
+        self.stairs = 0.0 < self.stair_step < self.top_speed
+        # path time kept open: ``LAG`` kernels, or what a stop from the top speed takes
+        # at the rate speed changes are spread by (a plan's hypothetical stop must not
+        # reach back into what it commits)
+        self.lag = self.kernel.length * max(
+            LAG, LAG + self.top_speed / (RATE_SHARE * self.step_cap) if self.stairs else 0.0)
 
     # ---- the interface ---------------------------------------------------------------
     def add(self, piece: Piece) -> list[tuple[float, FilteredMove]]:
@@ -208,25 +265,44 @@ class LookAhead:
         return out
 
     def _size_from_pieces(self, whole: bool = False) -> None:
-        """Size the kernel for the top speed of the pieces known; when they are the
-        whole stretch (``whole``), for the speed that ends it soonest: a short stretch
-        never reaches its feed, and a kernel for less is shorter (its time is about
-        Σ L_i / min(v_i, v) + T_K(v))."""
+        """Size the kernel from the pieces known: for their top speed, as one step or a
+        staircase of ``STEP_SHARES`` of it, whichever the estimate below finds sooner —
+        a shorter kernel averages a curve less (its cap √(2ε/(σ²κ)) rises as 1/T_K) but
+        takes more steps to start and stop.  When the pieces are the whole stretch
+        (``whole``), a single step may also be sized for less than their top speed: a
+        short stretch never reaches its feed.  The estimate is
+        Σ L_i / min(v_i, curve cap_i, v) + stops·steps·T_K + the slow corners' zones."""
         self.sized = True
         if not self.pieces:
             return
-        top = max(p.speed for p in self.pieces)
-        if whole:
-            lengths = np.array([p.length for p in self.pieces])
-            caps = np.array([p.speed for p in self.pieces])
-            best = (math.inf, top)
-            for v in top * np.geomspace(1.0 / 256.0, 1.0, 49):
-                k = kernel_for(self.order, STEP_ROOM * v, self.bounding)
-                t = float(np.sum(lengths / np.minimum(caps, v))) + k.length
+        lengths = np.array([p.length for p in self.pieces])
+        caps = np.array([p.speed for p in self.pieces])
+        ends = np.concatenate(([0.0], np.cumsum(lengths)))
+        top = float(caps.max())
+        best = (math.inf, top, 1.0)
+        # the trapezoid's one box accelerates no faster in a staircase (a = Δv/T either
+        # way), and its corners are slower under a shorter box: one step there
+        for share in STEP_SHARES if self.order > 2 else (1.0,):
+            self._size(top, share)
+            curve = self._curve_caps(self.first, self._end, lengths, ends)
+            reach = np.minimum(caps, curve)
+            # a start and a stop (only a start is certain when more is to come), a rest
+            # at each corner that stops, and the time of each slow corner's zone
+            vcap, width = self._vertex_caps(self.first, self._end - 1)
+            stops = (1.0 if whole else 0.5) + int(np.count_nonzero(vcap <= 0.0))
+            slow = np.isfinite(vcap) & (vcap > 0.0) & (vcap < top)
+            zones = float(np.sum(2.0 * width[slow] * (1.0 - vcap[slow] / top)))
+            speeds = top * np.geomspace(1.0 / 256.0, 1.0, 49) if whole and share == 1.0 \
+                else [top]
+            for v in speeds:
+                k = kernel_for(self.order, STEP_ROOM * share * v, self.bounding)
+                steps = math.ceil(v / (CORNER_ROOM * min(
+                    [k.capacity(self.path)] + [k.capacity(q) for q in self.axes])) - 1e-9)
+                t = float(np.sum(lengths / np.minimum(reach, v))) + stops * steps * k.length \
+                    + zones
                 if t < best[0]:
-                    best = (t, float(v))
-            top = best[1]
-        self._size(top)
+                    best = (t, float(v), share)
+        self._size(best[1], best[2])
         for p in self.pieces:
             p.speed = min(p.speed, self.top_speed)
 
@@ -368,32 +444,32 @@ class LookAhead:
                         self._curve_cuts[q].append((s0, s1, c))
         return caps
 
-    def _rate_limited(self, speed: np.ndarray, lengths: np.ndarray, curved: np.ndarray,
+    def _rate_limited(self, speed: np.ndarray, lengths: np.ndarray, curve_step: np.ndarray,
                       rest_after: np.ndarray, from_rest: bool) -> np.ndarray:
         """Speed changes between pieces spread so that a kernel's window sees at most
         ``RATE_SHARE`` of the step capacity of them (forward for rises, backward for
         falls): v_i ≤ v_{i−1} + c·min(1, d_{i−1}/T_K).  A start or a stop on a straight
-        piece stays one step; on a curve (``curved``) it ramps too, since a step there
-        averages the curve from one side only."""
+        piece stays one step; on a curve, where one step would average the curve from
+        one side by more than the tolerance, it ramps from ``curve_step`` (inf: one step
+        of any size)."""
         c = RATE_SHARE * self.step_cap
         t_k = self.kernel.length
         v = speed.copy()
         n = v.size
-        if n and from_rest and curved[0]:
-            v[0] = min(v[0], c * min(1.0, lengths[0] / v[0] / t_k))
+        first = curve_step  # a piece's speed next to a rest
+        if n and from_rest:
+            v[0] = min(v[0], first[0])
         for i in range(1, n):
             if rest_after[i - 1]:  # a rest a kernel long: the piece starts afresh
-                if curved[i]:
-                    v[i] = min(v[i], c * min(1.0, lengths[i] / v[i] / t_k))
+                v[i] = min(v[i], first[i])
                 continue
             d = lengths[i - 1] / v[i - 1]
             v[i] = min(v[i], v[i - 1] + c * min(1.0, d / t_k))
-        if n and curved[-1]:
-            v[-1] = min(v[-1], c * min(1.0, lengths[-1] / v[-1] / t_k))
+        if n:
+            v[-1] = min(v[-1], first[-1])
         for i in range(n - 2, -1, -1):
             if rest_after[i]:
-                if curved[i]:
-                    v[i] = min(v[i], c * min(1.0, lengths[i] / v[i] / t_k))
+                v[i] = min(v[i], first[i])
                 continue
             d = lengths[i + 1] / v[i + 1]
             v[i] = min(v[i], v[i + 1] + c * min(1.0, d / t_k))
@@ -408,14 +484,22 @@ class LookAhead:
         ends = np.concatenate(([0.0], np.cumsum(lengths)))  # arc length at piece starts
         curve = self._curve_caps(lo, hi, lengths, ends)
         # repairs scale what the caps allow, so a repair always slows the piece
-        speed = np.minimum(speed, curve) * np.array([self.scale.get(i, 1.0)
-                                                     for i in range(lo, hi)])
+        scale = np.array([self.scale.get(i, 1.0) for i in range(lo, hi)])
+        speed = np.minimum(speed, curve) * scale
         # a start or stop step on a curve averages it from one side, off by about
-        # κv²(σ² + μ²)/2: where that exceeds the tolerance, it ramps instead
+        # κv²(σ² + μ²)/2: beyond the step that keeps that within the tolerance, it ramps
         k = self.kernel
         moment = sum(t * t for t in k.boxes) / 12.0 + k.delay ** 2
         eps = np.array([self.piece(i).eps for i in range(lo, hi)])
-        ramp = np.isfinite(curve) & (0.5 * self._kappa * speed ** 2 * moment > eps)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            curve_step = np.where(np.isfinite(curve) & (self._kappa > 0),
+                                  np.sqrt(2.0 * eps / (self._kappa * moment)), math.inf)
+        # where it does not, the piece next to the rest starts the ramp of speed changes
+        # (c per kernel: v ≤ c·min(1, d/T_K) with d = L/v its own time, so
+        # v ≤ min(c, √(c·L/T_K))), scaled by the repairs so that they always slow it
+        c = RATE_SHARE * self.step_cap
+        curve_step = np.where(speed > curve_step, np.minimum(
+            c, np.sqrt(c * lengths / k.length)) * scale, math.inf)
         first_vertex = lo - 1 if self.context is not None and lo - 1 >= self.first else lo
         vcap, vwidth = self._vertex_caps(first_vertex, hi - 1)
         caps = {i: (float(vcap[i - first_vertex]), float(vwidth[i - first_vertex]))
@@ -424,7 +508,8 @@ class LookAhead:
         if n > 1:
             rest_after[max(first_vertex, lo) - lo:n - 1] = vcap[max(lo - first_vertex, 0):] <= 0.0
         rest_after[-1] = True  # the window ends at rest
-        speed = self._rate_limited(speed, lengths, ramp, rest_after, self.context is None)
+        speed = self._rate_limited(speed, lengths, curve_step, rest_after,
+                                   self.context is None)
         cuts = self._curve_cuts  # parts of long pieces near a curve, at its speed
         rests = np.zeros(n)  # a rest after piece lo + j: a stop at that vertex
         self._zoned: list[int] = []  # vertices slowed by a zone (after piece i)
@@ -439,15 +524,10 @@ class LookAhead:
                     rests[j] = self.kernel.length * ZONE_MARGIN
                 continue
             self._zoned.append(i)
-            s_v = ends[j + 1]
             z = vc * width
-            a_, b_ = s_v - z, s_v + z
-            i0 = max(int(np.searchsorted(ends, a_, side="right")) - 1, 0)
-            i1 = min(int(np.searchsorted(ends, b_, side="left")), n)
-            for q in range(i0, i1):
-                lo_s, hi_s = max(a_, ends[q]) - ends[q], min(b_, ends[q + 1]) - ends[q]
-                if hi_s > lo_s:
-                    cuts[q].append((lo_s, hi_s, vc))
+            _cut(cuts, ends, ends[j + 1] - z, ends[j + 1] + z, vc)
+        if self.stairs:
+            self._stair_cuts(cuts, ends, np.flatnonzero(rests > 0))
         dur, vel, idx = [], [], []
         for q in range(n):
             p = self.piece(lo + q)
@@ -472,6 +552,24 @@ class LookAhead:
                 vel.append(np.zeros(3))
                 idx.append(lo + q)
         return np.array(dur), np.array(vel).reshape(-1, 3), np.array(idx, dtype=np.int64)
+
+    def _stair_cuts(self, cuts: list, ends: np.ndarray, rest_after: np.ndarray) -> None:
+        """Where the window starts from rest, stops at a corner (after the pieces
+        ``rest_after``) or ends, the path near it capped as a staircase (:func:`stair`):
+        level k·step over k·step·hold of path, a kernel's time at that level."""
+        step, hold = self.stair_step, self.kernel.length * ZONE_MARGIN
+        edges = [(ends[j + 1], side) for j in rest_after for side in (-1.0, 1.0)]
+        edges.append((ends[-1], -1.0))
+        if self.context is None:
+            edges.append((0.0, 1.0))
+        reach, k = 0.0, 1
+        while k * step < self.top_speed:
+            width = k * step * hold
+            for at, side in edges:
+                a, b = sorted((at + side * reach, at + side * (reach + width)))
+                _cut(cuts, ends, a, b, k * step)
+            reach += width
+            k += 1
 
     def _assemble(self, lo: int, hi: int):
         """Context pulses + the window's: (start, tau0, durations, velocities, pieces,
@@ -592,11 +690,14 @@ class LookAhead:
             if self.context is not None and lo - 1 >= self.first and \
                     self._vertex_caps(lo - 1, lo)[0][0] <= 0.0 and \
                     not self._context_rests():
+                if self.remainder is not None:
+                    return None  # the committed motion goes on by the last plan's end
                 self.context_break()
             start, tau0, d, v, idx, first_new = self._assemble(lo, hi)
             bad, (t_dev, devs) = self._violations(start, tau0, d, v, idx, first_new)
+            self._plan_whole = not bad
             stop_at = until if until is not None else \
-                pulse_knots(d)[-1] - (LAG - 1.0) * self.kernel.length
+                pulse_knots(d)[-1] - self.lag + self.kernel.length
             bad = [b_ for b_ in bad if b_[0] <= stop_at]
             if not bad:
                 return start, tau0, d, v, idx, first_new, (t_dev, devs)
@@ -613,14 +714,15 @@ class LookAhead:
         self.stops.update(range(lo - 1, hi))
         self.context_break()
         dur, vel, idx = [], [], []
+        hold = self.kernel.length * ZONE_MARGIN
         for i in range(lo, hi):
             p = self.piece(i)
-            v = min(p.speed, max(0.5 * self.step_cap,
-                                 p.length / (self.kernel.length * ZONE_MARGIN)))
-            dur += [p.length / v, self.kernel.length * ZONE_MARGIN]
-            vel += [p.unit * v, np.zeros(3)]
-            idx += [i, i]
+            ds, vs = stair(p.length, p.speed, self.stair_step, hold)
+            dur += ds + [hold]
+            vel += [p.unit * v for v in vs] + [np.zeros(3)]
+            idx += [i] * (len(ds) + 1)
         d, v_ = np.array(dur[:-1]), np.array(vel[:-1]).reshape(-1, 3)
+        self._plan_whole = True
         return (self.position, self.tau, d, v_, np.array(idx[:-1], dtype=np.int64), 0,
                 (np.zeros(0), np.zeros(0)))
 
@@ -644,8 +746,17 @@ class LookAhead:
         if lo >= hi:
             return []
         self._forget_provisional()
-        until = math.inf if final else None
+        # a staircase's stop cannot follow the committed motion at once: every plan is
+        # then checked to its end, the one that may be followed when the next cannot fit
+        until = math.inf if final or self.stairs else None
+        out: list[tuple[float, FilteredMove]] = []
         plan = self._plan(lo, hi, until)
+        if plan is None and self.remainder is not None:
+            out += self._commit_remainder()  # the last plan, to its stop
+            lo = self.open_from
+            if lo >= hi:
+                return out
+            plan = self._plan(lo, hi, until)
         if plan is None and self.context is not None:
             self.context_break()  # stop after what is committed (the commit rule held)
             plan = self._plan(lo, hi, until)
@@ -654,32 +765,54 @@ class LookAhead:
         start, tau0, d, v, idx, first_new, (t_dev, devs) = plan
         knots = pulse_knots(d)
         new_idx = idx[first_new:]
-        n = new_idx.size if final else self._commit_count(d, v, idx, first_new)
+        n = new_idx.size if final else self._commit_count(d, v, idx, first_new,
+                                                          self._plan_whole)
         # repairs within two kernels of the plan's end answered its hypothetical stop
-        tail = int(np.searchsorted(knots, knots[-1] - (LAG - 1.0) * self.kernel.length)) - 1
+        tail = int(np.searchsorted(knots, knots[-1] - self.lag + self.kernel.length)) - 1
         self.provisional_from = hi if final else \
             int(idx[min(max(tail, first_new), idx.size - 1)])
         if n <= 0:
-            return []
+            if self._plan_whole and not final:
+                self.remainder = (d[first_new:], v[first_new:], new_idx, _peak(devs))
+            return out
         committed_until = knots[first_new + n] + self.kernel.length
         seen = devs[t_dev <= committed_until]
         dev = float(seen.max()) if seen.size else 0.0
         self.max_deviation = max(self.max_deviation, dev)
-        out = self._commit(d[first_new:first_new + n], v[first_new:first_new + n],
-                           new_idx[:n], dev)
+        self.remainder = (d[first_new + n:], v[first_new + n:], new_idx[n:],
+                          _peak(devs[t_dev > knots[first_new + n]])) \
+            if self._plan_whole and not final and n < new_idx.size else None
+        out += self._commit(d[first_new:first_new + n], v[first_new:first_new + n],
+                            new_idx[:n], dev)
         self._keep_context(start, tau0, d, v, idx, first_new + n)
         self._forget()
         return out
 
-    def _commit_count(self, d, v, idx, first_new: int) -> int:
+    def _commit_remainder(self) -> list[tuple[float, FilteredMove]]:
+        """Commit the rest of the last plan checked whole: it ends at rest after the
+        pieces it knew, from where the stretch starts afresh."""
+        d, v, idx, dev = self.remainder
+        self.remainder = None
+        self.max_deviation = max(self.max_deviation, dev)
+        out = self._commit(d, v, idx, dev)
+        self.context = None
+        self.tau += self.kernel.length  # the filtered motion comes to rest a kernel later
+        self.stops.add(int(idx[-1]))
+        self._forget()
+        return out
+
+    def _commit_count(self, d, v, idx, first_new: int, whole: bool) -> int:
         """How many of the window's pulses become final: whole pieces ending more than
-        ``LAG`` kernels before the window's end, where a stop right after them would
-        keep every limit (the fallback if the next plan cannot fit)."""
+        ``LAG`` kernels before the window's end, where the plan holds to its end
+        (``whole``: the rest of it is the fallback if the next plan cannot fit) or a stop
+        right after them would keep every limit (then that stop is)."""
         knots = pulse_knots(d)
-        horizon = knots[-1] - LAG * self.kernel.length
+        horizon = knots[-1] - self.lag
         new_idx = idx[first_new:]
         ends = np.flatnonzero(np.diff(new_idx) != 0)  # the last pulse of a piece
         ends = ends[knots[first_new + ends + 1] <= horizon]
+        if whole and ends.size:
+            return int(ends[-1]) + 1
         for e in ends[::-1][:8]:
             n = int(e) + 1
             tail = knots[first_new + n] - 1.5 * self.kernel.length

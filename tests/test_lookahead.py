@@ -13,7 +13,9 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from benchmarks.lookahead import random_chain
+from motion import lookahead
 from motion.fir import FilteredMove, difference_peaks, kernel_for
+from motion.lookahead import stair
 from motion.profiles import Limits, plan_profile
 from protocol.config import parse_machine
 from services.planner.offline import plan_program
@@ -165,3 +167,48 @@ def test_a_program_of_short_moves_runs_near_its_feed():
     single = plan_profile(2, plan.path_length, Limits(50.0, PATH.a)).duration
     assert plan.cycle_time <= single * 1.05
     _check(text, 0.1, "trapezoid")
+
+
+# ---- staircases: a kernel sized for a share of the top speed ---------------------------
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(st.floats(0.001, 50.0), st.floats(0.1, 50.0), st.floats(0.5, 30.0),
+       st.floats(0.01, 0.3))
+def test_a_stair_covers_its_piece_in_steps_a_kernel_apart(length, speed, step, hold):
+    durations, speeds = stair(length, speed, step, hold)
+    d, v = np.array(durations), np.array(speeds)
+    assert float(np.sum(d * v)) == pytest.approx(length, rel=1e-9)
+    assert v.max() <= speed * (1 + 1e-12) and v.min() > 0
+    jumps = np.abs(np.diff(np.concatenate(([0.0], v, [0.0]))))
+    assert jumps.max() <= step * (1 + 1e-12)
+    # every step a kernel (``hold``) after the one before it, but the top level's rise
+    # and fall, which may come sooner only when each is at most half a step
+    starts = np.concatenate(([0.0], np.cumsum(d)))
+    times = starts[np.flatnonzero(jumps > 0)]
+    close = np.flatnonzero(np.diff(times) < hold * (1 - 1e-12))
+    assert close.size <= 1
+    if close.size:
+        assert jumps[jumps > 0][close[0]] <= 0.5 * step * (1 + 1e-12)
+
+
+def _circle_720() -> str:
+    lines = ["G21 G90 G17 G0 X20 Y0 F3000"]
+    for i in range(1, 721):
+        a = 2 * math.pi * i / 720
+        lines.append(f"G1 X{20 * math.cos(a):.4f} Y{20 * math.sin(a):.4f}")
+    return "\n".join(lines) + "\nM2\n"
+
+
+def test_a_staircase_kernel_holds_every_limit_and_runs_a_curve_sooner(monkeypatch):
+    """The 720-chord circle under snap: the kernel of half the top speed's step averages
+    the circle less, so it runs nearer its feed than one step's kernel would let it, its
+    starts and stops are staircases, and every limit and the tolerance hold on the
+    executed motion."""
+    text = _circle_720()
+    plan = plan_program(text, CFG, "snap")
+    one_step = kernel_for(4, 1.1 * 50.0, PATH).length
+    kernels = {m.move.kernel.length for m in plan.moves if hasattr(m.move, "kernel")}
+    assert kernels and max(kernels) < 0.9 * one_step  # a staircase's kernel was chosen
+    _check(text, 0.1, "snap")
+    monkeypatch.setattr(lookahead, "STEP_SHARES", (1.0,))
+    assert plan.cycle_time < plan_program(text, CFG, "snap").cycle_time
