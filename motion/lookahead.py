@@ -6,8 +6,11 @@ pulse train V(t) — each piece at its own constant velocity — through the box
 program requires).  The kernel is sized for a velocity step of the stretch's top speed,
 so a start or a stop is one step and *any* speed can stop within the kernel's length:
 the window always covers the stopping distance (pitfall 5) and speed changes span move
-boundaries by construction (pitfall 1).  What the planner chooses is the speed of each
-piece:
+boundaries by construction (pitfall 1).  Under jerk and snap it may instead be sized for
+half that step (``STEP_SHARES``, where an estimate of the stretch's time finds it sooner:
+a shorter kernel averages a curve less); starts and stops are then staircases of steps a
+kernel apart (:func:`stair`), and the window is as long as such a stop.  What the planner
+chooses is the speed of each piece:
 
 1. each piece at its cap (feed, path and axis velocity, eq. 4.1);
 2. at each vertex turning by θ, a corner speed v_c that keeps the filtered corner within
@@ -25,8 +28,10 @@ as if the program stopped after its last piece, checked up to what may be commit
 and the pieces more than ``LAG`` kernels before its end are committed — only where a
 stop right after them would keep every limit, so a later plan that cannot fit falls
 back to that stop (a stop's path stays on the last pieces, within the tolerance but for
-the averaging of a curve the kernel was already allowed).  Repairs made for a plan's
-hypothetical stop are forgotten at the next plan.  Committed pulses never change
+the averaging of a curve the kernel was already allowed), or where the plan held to its
+end, whose uncommitted rest is then the fallback (the only one with staircases, whose
+every plan is checked to its end).  Repairs made for a plan's hypothetical stop are
+forgotten at the next plan.  Committed pulses never change
 (pitfall 6); memory is the window, not the program.
 
 Naming: positions in mm, speeds mm/s, ``tau`` path time in s (before the kernel's delay),

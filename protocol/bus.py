@@ -19,7 +19,6 @@ import json
 import logging
 import os
 import queue
-import signal
 import socket
 import sys
 import threading
@@ -35,7 +34,7 @@ from protocol.access import acl as access_acl, login_from_env, users as users_of
 from protocol.config import ConfigError, MachineConfig, load_machine
 from protocol.errors import ProtocolError
 from protocol.messages import Credit, ErrorReply, Event, Info, StreamEnd
-from protocol.runtime import StallProbe, apply_priority
+from protocol.runtime import StallProbe, apply_priority, stop_on_signals
 
 ENDPOINT_ENV = "SNAPCNC_ENDPOINT"
 log = logging.getLogger("snapcnc")
@@ -585,8 +584,7 @@ def process_main(process: str, start: Callable[[Node], Callable[[], None]],
                 login=login_from_env())
     node.options = args
     node.stats["priority"] = priority
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: node.stopping.set())
+    stop_on_signals(node.stopping)
     with node:
         loop = start(node)
         node.announce()

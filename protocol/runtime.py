@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import collections
 import os
+import signal
 import threading
 import time
 from typing import Any
@@ -113,3 +114,25 @@ def apply_priority(process: str, mode: str) -> str:
         except (OSError, AttributeError) as exc:
             got.append(f"SCHED_RR not permitted ({getattr(exc, 'strerror', exc)})")
     return ", ".join(got)
+
+
+def stop_on_signals(stop: threading.Event, signals=(signal.SIGTERM, signal.SIGINT)) -> None:
+    """Set ``stop`` when one of ``signals`` arrives — from a thread, never in the handler.
+
+    A Python signal handler runs in the main thread between any two bytecodes, also
+    inside the handler of an earlier signal: ``Event.set`` there takes the event's lock,
+    and a second signal arriving while the first handler holds it waits on that lock
+    forever (a planner hung so at ``up``'s stop: SIGTERM from the launcher and again as
+    its parent-death signal).  So the handler does nothing; the signal's number reaches a
+    pipe through the interpreter's wakeup fd (written by the C-level handler), and a
+    thread reading it sets ``stop``.  Call from the main thread."""
+    read_fd, write_fd = os.pipe()
+    os.set_blocking(write_fd, False)
+    for sig in signals:
+        signal.signal(sig, lambda *_: None)
+    signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+
+    def watch() -> None:
+        while os.read(read_fd, 64):
+            stop.set()
+    threading.Thread(target=watch, name="stop-signals", daemon=True).start()

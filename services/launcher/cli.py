@@ -308,10 +308,15 @@ def cmd_router(args: argparse.Namespace) -> int:
 
 def cmd_up(args: argparse.Namespace) -> int:
     from protocol.bus import resolve_endpoint
+    from protocol.runtime import stop_on_signals
     from services.launcher.supervisor import ProcessDied, Supervisor
     cfg = load_machine(args.machine)
     endpoint = resolve_endpoint(args.endpoint, cfg)
     record = recordings.record_path(args.record, "up") if args.record is not None else None
+    # SIGTERM as Ctrl-C: the processes are stopped (SIGTERM, then SIGKILL after a grace)
+    # before the launcher exits
+    stop = threading.Event()
+    stop_on_signals(stop)
     try:
         with Supervisor(cfg, endpoint, args.machine, log_dir=LOG_DIR / cfg.name,
                         record=record, record_exclude=args.record_exclude,
@@ -319,13 +324,14 @@ def cmd_up(args: argparse.Namespace) -> int:
             print(f"snapcnc up: machine {cfg.name} on {endpoint}; processes "
                   + ", ".join(f"{n} ({pid})" for n, pid in sup.pids().items())
                   + f"; logs in {sup.log_dir}; Ctrl-C to stop", flush=True)
-            _supervise(sup, threading.Event(), sys.stderr)
+            _supervise(sup, stop, sys.stderr)
     except ProcessDied as exc:
         print(f"snapcnc up: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print("snapcnc up: stopped", file=sys.stderr)
-        return 0
+        pass
+    print("snapcnc up: stopped", file=sys.stderr)
+    return 0
 
 
 def cmd_schema(args: argparse.Namespace) -> int:

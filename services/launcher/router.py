@@ -8,7 +8,6 @@ comes in (``protocol.bus.zenoh_config``), the same as on every process."""
 from __future__ import annotations
 
 import json
-import signal
 import sys
 import threading
 
@@ -16,6 +15,7 @@ import zenoh
 
 from protocol.bus import zenoh_config
 from protocol.config import MachineConfig
+from protocol.runtime import stop_on_signals
 
 
 def router_config(cfg: MachineConfig, listen: list[str]) -> zenoh.Config:
@@ -30,8 +30,7 @@ def router_config(cfg: MachineConfig, listen: list[str]) -> zenoh.Config:
 def run_router(cfg: MachineConfig, listen: list[str]) -> int:
     """Route until SIGINT or SIGTERM."""
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals(stop)
     try:
         session = zenoh.open(router_config(cfg, listen))
     except zenoh.ZError as exc:
