@@ -23,11 +23,18 @@ def machine() -> dict:
             "numpy": np.__version__, "system": platform.platform()}
 
 
+def _plain(value):
+    """numpy scalars and arrays as JSON numbers and lists."""
+    if isinstance(value, (np.generic, np.ndarray)):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serializable")
+
+
 def report(result: dict, as_json: bool, render: Callable[[dict], list[str]]) -> None:
     """Print ``result`` (with the machine) as JSON, or as the lines ``render`` makes."""
     result = {"machine": machine(), **result}
     if as_json:
-        print(json.dumps(result, indent=1))
+        print(json.dumps(result, indent=1, default=_plain))
         return
     m = result["machine"]
     print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}")

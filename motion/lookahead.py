@@ -54,8 +54,10 @@ CORNER_ROOM = 0.95  # of the kernel's step a corner's own step may take: a hold'
 # composed with motion at a limit cannot fit until that motion has passed
 ZONE_MARGIN = 1.0 + 1e-6  # a zone's time a hair over its width: no step shares a window
 BASELINE_PIECES = 100  # at most, either side, for the curvature a kernel sees
-CURVE_SHARE = 0.5  # of a, j, d a steady curve may use
 RATE_SHARE = 0.5  # of the kernel's step capacity speed changes may use per kernel
+# of a, j, d a steady curve may use: its normal acceleration and a speed change's
+# tangential one add in quadrature, 0.8² + 0.5² < 1 (the exact checks hold the rest)
+CURVE_SHARE = 0.8
 CURVE_MARGIN = 0.97  # of the curvature rule's speed (the rule is for a steady arc)
 LAG = 3.0  # kernels of path time kept open behind the newest piece
 REPAIRS = 16  # slow-down rounds before a violation becomes a stop
@@ -219,21 +221,20 @@ class LookAhead:
         self._plan_whole = False
         self._size(self.bounding.v)
 
-    def _size(self, top_speed: float, share: float = 1.0) -> None:
+    def _size(self, top_speed: float, share: float = 1.0, room: float = STEP_ROOM) -> None:
         """Choose the stretch's kernel for a velocity step of ``share`` of ``top_speed``
-        (below 1, starts and stops are staircases of such steps: :func:`stair`)."""
+        (below 1, starts and stops are staircases of such steps: :func:`stair`), with
+        ``room`` beyond it for the turns the kernel sees meanwhile."""
         self.top_speed = max(min(top_speed, self.bounding.v), 1e-9)
         self.share = share
-        # room beyond a start's own step for the turns the kernel sees meanwhile
-        self.kernel = kernel_for(self.order, STEP_ROOM * share * self.top_speed,
-                                 self.bounding)
+        self.kernel = kernel_for(self.order, room * share * self.top_speed, self.bounding)
         lim = np.array([[q.a, q.j, q.d] for q in [self.path] + list(self.axes)])  # (4, 3)
         self.caps = lim[:, :len(self.kernel.boxes)]
         self.step_cap = min([self.kernel.capacity(self.path)]
                             + [self.kernel.capacity(a) for a in self.axes])
         # a start or a stop at the top speed is one step, or a staircase of them
         self.stair_step = CORNER_ROOM * self.step_cap
-        self.stairs = 0.0 < self.stair_step < self.top_speed
+        self.stairs = 0.0 < self.step_cap < self.top_speed
         # path time kept open: ``LAG`` kernels, or what a stop from the top speed takes
         # at the rate speed changes are spread by (a plan's hypothetical stop must not
         # reach back into what it commits)
@@ -276,7 +277,8 @@ class LookAhead:
         takes more steps to start and stop.  When the pieces are the whole stretch
         (``whole``), a single step may also be sized for less than their top speed: a
         short stretch never reaches its feed.  The estimate is
-        Σ L_i / min(v_i, curve cap_i, v) + stops·steps·T_K + the slow corners' zones."""
+        Σ L_i / min(v_i, curve cap_i, v) + stops·steps·T_K + the slow corners' zones
+        (stops: the rests at corners, and the start and the stop when ``whole``)."""
         self.sized = True
         if not self.pieces:
             return
@@ -285,29 +287,35 @@ class LookAhead:
         ends = np.concatenate(([0.0], np.cumsum(lengths)))
         top = float(caps.max())
         best = (math.inf, top, 1.0)
+        # pieces that do not turn need no room for turns (a hair, for rounding: a step
+        # of exactly the capacity meets the limit); a turn later is the checks' to fit
+        units = np.array([p.unit for p in self.pieces])
+        cos = np.einsum("ij,ij->i", units[:-1], units[1:])
+        room = 1.0 + 1e-6 if bool(np.all(cos >= math.cos(MIN_TURN))) else STEP_ROOM
         # the trapezoid's one box accelerates no faster in a staircase (a = Δv/T either
         # way), and its corners are slower under a shorter box: one step there
         for share in STEP_SHARES if self.order > 2 else (1.0,):
-            self._size(top, share)
+            self._size(top, share, room)
             curve = self._curve_caps(self.first, self._end, lengths, ends)
             reach = np.minimum(caps, curve)
-            # a start and a stop (only a start is certain when more is to come), a rest
-            # at each corner that stops, and the time of each slow corner's zone
+            # a start and a stop of a stretch known whole (else the pieces are a sample
+            # of what is to come: a start's cost is not theirs alone), a rest at each
+            # corner that stops, and the time of each slow corner's zone
             vcap, width = self._vertex_caps(self.first, self._end - 1)
-            stops = (1.0 if whole else 0.5) + int(np.count_nonzero(vcap <= 0.0))
+            stops = (1.0 if whole else 0.0) + int(np.count_nonzero(vcap <= 0.0))
             slow = np.isfinite(vcap) & (vcap > 0.0) & (vcap < top)
             zones = float(np.sum(2.0 * width[slow] * (1.0 - vcap[slow] / top)))
             speeds = top * np.geomspace(1.0 / 256.0, 1.0, 49) if whole and share == 1.0 \
                 else [top]
             for v in speeds:
-                k = kernel_for(self.order, STEP_ROOM * share * v, self.bounding)
+                k = kernel_for(self.order, room * share * v, self.bounding)
                 steps = math.ceil(v / (CORNER_ROOM * min(
                     [k.capacity(self.path)] + [k.capacity(q) for q in self.axes])) - 1e-9)
                 t = float(np.sum(lengths / np.minimum(reach, v))) + stops * steps * k.length \
                     + zones
                 if t < best[0]:
                     best = (t, float(v), share)
-        self._size(best[1], best[2])
+        self._size(best[1], best[2], room)
         for p in self.pieces:
             p.speed = min(p.speed, self.top_speed)
 

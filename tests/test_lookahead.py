@@ -123,8 +123,12 @@ FAST = dict(deadline=None, derandomize=True, phases=[Phase.explicit, Phase.gener
 @settings(max_examples=30, **FAST)
 @given(programs(), st.sampled_from(["trapezoid", "jerk", "snap"]))
 def test_random_chains_hold_every_limit_and_the_tolerance(prog, profile):
+    """... and are never slower (beyond 1 %) than the superposition blend of the same
+    program (a short group is compared whole with it, exact arcs included)."""
     text, tol = prog
-    _check(text, tol, profile)
+    look = _check(text, tol, profile)["cycle"]
+    sup = plan_program(text, CFG, profile, blend="superposition").cycle_time
+    assert look <= 1.01 * sup, f"look-ahead {look:.4f} s, superposition {sup:.4f} s"
 
 
 def test_exact_path_stops_at_corners_and_runs_through_collinear_moves():
@@ -212,3 +216,30 @@ def test_a_staircase_kernel_holds_every_limit_and_runs_a_curve_sooner(monkeypatc
     _check(text, 0.1, "snap")
     monkeypatch.setattr(lookahead, "STEP_SHARES", (1.0,))
     assert plan.cycle_time < plan_program(text, CFG, "snap").cycle_time
+
+
+def test_a_short_program_with_exact_arcs_is_compared_whole_with_superposition():
+    """Arcs too tight for the kernel run exactly, from rest to rest; the short program
+    around them is still compared whole with its superposition blend, which overlaps an
+    arc's stop with its neighbours' (a random chain of benchmarks.lookahead, seed 11: the
+    look-ahead was 8 % slower, in parts)."""
+    text = """G21 G90 G17 G64 P0.005 F600
+G1 X0.085664 Y0.051592
+G1 X1.652958 Y-4.696417
+G1 X1.487344 Y-5.682608
+G2 X1.387356 Y-5.683032 Z0.100000 I-0.058464 J1.999145
+G1 X1.287362 Y-5.684182
+G1 X1.704003 Y-6.593253
+G1 X1.587914 Y-7.079590
+G2 X2.269393 Y-6.890948 I0.246419 J0.435061
+G1 X1.964564 Y-6.494616
+G1 X2.425957 Y-4.548565
+G1 X0.458958 Y-4.910387
+G1 X2.053680 Y-0.171520
+G1 X2.037728 Y-0.183585
+G1 X1.047524 Y-0.043962
+M2
+"""
+    look = _check(text, 0.005, "snap")["cycle"]
+    sup = plan_program(text, CFG, "snap", blend="superposition").cycle_time
+    assert look <= 1.01 * sup, f"look-ahead {look:.4f} s, superposition {sup:.4f} s"

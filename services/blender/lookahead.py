@@ -69,9 +69,14 @@ class LookAheadBlender:
         self.low_speed = math.inf  # the lowest speed inside any stretch
         self.max_deviation = 0.0  # the largest deviation the planner measured
         self.pieces = 0
-        self.moves: Optional[list] = []  # the stretch's moves while it is short and whole
-        self.stretch_t0 = 0.0
-        self.emitted = False  # a part of the stretch was handed out already
+        # a *group*: the stretches and exact arcs since the last stop while they are short
+        # (``SHORT_STRETCH`` moves) and nothing of them was handed out: held back and
+        # compared whole with the superposition blend of the same moves
+        self.moves: Optional[list] = []  # the group's moves while it is short and whole
+        self.stretch_t0 = 0.0  # where the group starts
+        self.emitted = False  # a part of the group was handed out already
+        self.pending: list[Placed] = []  # the group's placements held back
+        self.held: list[LookAhead] = []  # its stretches, noted if their plans run
 
     # ---- the Blender interface ----------------------------------------------------------
     def add(self, move, order: int, tolerance: float, line: int = 0, payload: Any = None,
@@ -88,20 +93,26 @@ class LookAheadBlender:
             out += self.flush()
         if self.stretch is None:
             self.stretch = LookAhead(order, self.path, self.axes, move.start, self.clock)
-            self.moves, self.stretch_t0, self.emitted = [], self.clock, False
-            self.stretch.defer = True  # while short, the stretch is planned whole
+            if not self.pending:
+                self.moves, self.stretch_t0, self.emitted = [], self.clock, False
+            self.stretch.defer = self.moves is not None  # while short, planned whole
         if self.moves is not None:
             self.moves.append((move, order, tolerance, line))
-            if len(self.moves) > SHORT_STRETCH:
+            if len(self.moves) > SHORT_STRETCH:  # too long to hold: it streams
                 self.moves = None
                 self.stretch.defer = False
+                out += self._release()
         exact = self._exact_if_sooner(move, order, tolerance) if move.arc is not None \
             else None
         if exact is not None:
-            out += self.flush()  # the arc on its own, exactly, from rest to rest
+            # the arc on its own, exactly, from rest to rest; a short group goes on past it
+            out += self._end_stretch() if self.moves is not None else self.flush()
             placed = Placed(self.clock, self.clock + exact.duration, exact, order, line,
                             ("arc", "lookahead"))
             self.clock = placed.committed
+            if self.moves is not None:
+                self.pending.append(placed)
+                return out
             return out + [placed]
         if move.arc is not None:
             out += self._close_chain()
@@ -115,27 +126,51 @@ class LookAheadBlender:
 
     def flush(self) -> list[Placed]:
         """An exact stop: the stretch comes to rest; the clock moves to its end."""
+        out = self._end_stretch()
+        whole = bool(self.moves) and not self.emitted
+        placed, self.pending = self.pending, []
+        if whole and placed:
+            # a short group, known whole: the thesis's superposition blend is sooner
+            # where sharp corners dominate (it overlaps a move's stop with the next one's
+            # start, where the filter stops for a kernel, and an exact arc's with its
+            # neighbours'): keep the faster
+            sup, end = self._superposed(self.moves, self.stretch_t0)
+            if sup is not None and end < self.clock - 1e-9:
+                placed, self.clock = sup, end
+                self.held = []  # the look-ahead's plans did not run
+        for la in self.held:
+            self._note(la)
+        self.moves, self.held = [], []
+        return out + placed
+
+    def _end_stretch(self) -> list[Placed]:
+        """Bring the stretch to rest: its parts (held back while the group is whole)."""
         out = self._close_chain()
         if self.stretch is None:
             return out
-        whole = bool(self.moves) and not self.emitted
         parts = self.stretch.stop()
         self.clock = self.stretch.clock
         placed = self._placed(parts)
         if placed:
             last = placed[-1]
             last.committed = last.t0 + last.move.duration
-        if whole:
-            # a short stretch, known whole: the thesis's superposition blend is sooner
-            # where sharp corners dominate (it overlaps a move's stop with the next one's
-            # start, where the filter stops for a kernel): keep the faster
-            sup, end = self._superposed(self.moves, self.stretch_t0)
-            if sup is not None and end < self.clock - 1e-9:
-                placed, self.clock = sup, end
-                self.stretch.low_speed = math.nan
-        self._note(self.stretch)
-        self.stretch, self.moves = None, []
+        la, self.stretch = self.stretch, None
+        if self.moves is not None and not self.emitted:
+            self.pending += out + placed
+            self.held.append(la)
+            return []
+        self._note(la)
+        self.emitted = self.emitted or bool(out or placed)
         return out + placed
+
+    def _release(self) -> list[Placed]:
+        """The group grew too long to compare: what it held goes out as planned."""
+        out, self.pending = self.pending, []
+        for la in self.held:
+            self._note(la)
+        self.held = []
+        self.emitted = self.emitted or bool(out)
+        return out
 
     def _superposed(self, moves: list, t0: float) -> tuple[Optional[list], float]:
         """The stretch's moves as rest-to-rest profiles overlapped by the superposition
@@ -166,10 +201,11 @@ class LookAheadBlender:
     # ---- pieces ------------------------------------------------------------------------
     def _piece(self, piece: Piece) -> list[Placed]:
         self.pieces += 1
-        return self._placed(self.stretch.add(piece))
+        placed = self._placed(self.stretch.add(piece))  # (none while the group is held)
+        self.emitted = self.emitted or bool(placed)
+        return placed
 
     def _placed(self, parts) -> list[Placed]:
-        self.emitted = self.emitted or bool(parts)
         return [Placed(t0, t0 + m.span, m, m.order, int(m.lines[0]) if m.lines.size else 0,
                        ("filtered", "lookahead")) for t0, m in parts]
 
