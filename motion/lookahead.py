@@ -141,6 +141,21 @@ def _cut(cuts: list, ends: np.ndarray, a: float, b: float, cap: float) -> None:
             cuts[q].append((lo, hi, cap))
 
 
+def _cut_pulses(length: float, speed: float, cuts: list) -> tuple[list, list]:
+    """Durations and speeds of a piece at ``speed`` but where ``cuts`` (start, end, cap)
+    cap it (in the piece's arc length)."""
+    marks = sorted({0.0, length, *(c[0] for c in cuts), *(c[1] for c in cuts)})
+    durations, speeds = [], []
+    for s0, s1 in zip(marks[:-1], marks[1:]):
+        if s1 - s0 <= 1e-12 * max(1.0, length):
+            continue
+        mid = 0.5 * (s0 + s1)
+        vs = min([speed] + [c[2] for c in cuts if c[0] <= mid <= c[1]])
+        durations.append((s1 - s0) / vs)
+        speeds.append(vs)
+    return durations, speeds
+
+
 def _peak(values: np.ndarray) -> float:
     return float(values.max()) if values.size else 0.0
 
@@ -430,31 +445,23 @@ class LookAhead:
         whole_to = np.searchsorted(ends, hi_s, side="right") - 1
         touch_from = np.maximum(np.searchsorted(ends, lo_s, side="right") - 1, 0)
         touch_to = np.minimum(np.searchsorted(ends, hi_s, side="left"), n)
-        nxt = np.arange(n + 1)  # the next unpainted piece (union-find with skipping)
-
-        def find(q: int) -> int:
-            root = q
-            while nxt[root] != root:
-                root = nxt[root]
-            while nxt[q] != root:
-                nxt[q], q = root, nxt[q]
-            return root
-        for m in np.argsort(vcap):
-            c = float(vcap[m])
-            if not math.isfinite(c):
-                break
-            a, b = int(whole_from[m]), int(whole_to[m])
-            q = find(a) if a < n else n
-            while q < b:
-                caps[q] = c
-                nxt[q] = q + 1
-                q = find(q + 1)
-            for q in {int(touch_from[m]), int(touch_to[m]) - 1}:
-                if 0 <= q < n and not (a <= q < b):
-                    s0 = max(lo_s[m], ends[q]) - ends[q]
-                    s1 = min(hi_s[m], ends[q + 1]) - ends[q]
-                    if s1 > s0:
-                        self._curve_cuts[q].append((s0, s1, c))
+        fin = np.flatnonzero(np.isfinite(vcap))
+        first, last = whole_from[fin], np.minimum(whole_to[fin], n)
+        count = np.maximum(last - first, 0)
+        if count.sum():  # each piece the lowest cap of the vertices reaching over it
+            rows = np.repeat(np.arange(fin.size), count)
+            cols = first[rows] + np.arange(int(count.sum())) - np.repeat(
+                np.cumsum(count) - count, count)
+            np.minimum.at(caps, cols, vcap[fin][rows])
+        for side in (touch_from[fin], touch_to[fin] - 1):  # a piece only partly reached
+            ok = (side >= 0) & (side < n) & ~((first <= side) & (side < last))
+            q = side[ok]
+            m = fin[ok]
+            s0 = np.maximum(lo_s[m], ends[q]) - ends[q]
+            s1 = np.minimum(hi_s[m], ends[np.minimum(q + 1, n)]) - ends[q]
+            for k in np.flatnonzero(s1 > s0):
+                self._curve_cuts[int(q[k])].append((float(s0[k]), float(s1[k]),
+                                                    float(vcap[m[k]])))
         return caps
 
     def _rate_limited(self, speed: np.ndarray, lengths: np.ndarray, curve_step: np.ndarray,
@@ -541,30 +548,33 @@ class LookAhead:
             _cut(cuts, ends, ends[j + 1] - z, ends[j + 1] + z, vc)
         if self.stairs:
             self._stair_cuts(cuts, ends, np.flatnonzero(rests > 0))
+        # pieces run whole at their speed, as arrays; those cut (zones, curves, stairs)
+        # or followed by a rest, one by one
+        units = np.array([self.piece(i).unit for i in range(lo, hi)]).reshape(-1, 3)
+        for q in range(n):  # a cut no lower than the piece's speed changes nothing
+            if cuts[q]:
+                cuts[q] = [c for c in cuts[q] if c[2] < speed[q]]
+        special = [q for q in range(n) if cuts[q] or rests[q] > 0]
         dur, vel, idx = [], [], []
-        for q in range(n):
-            p = self.piece(lo + q)
-            v = float(speed[q])
-            if not cuts[q]:
-                dur.append(p.length / v)
-                vel.append(p.unit * v)
-                idx.append(lo + q)
-            else:
-                marks = sorted({0.0, p.length, *(c[0] for c in cuts[q]),
-                                *(c[1] for c in cuts[q])})
-                for s0, s1 in zip(marks[:-1], marks[1:]):
-                    if s1 - s0 <= 1e-12 * max(1.0, p.length):
-                        continue
-                    mid = 0.5 * (s0 + s1)
-                    vs = min([v] + [c[2] for c in cuts[q] if c[0] <= mid <= c[1]])
-                    dur.append((s1 - s0) / vs)
-                    vel.append(p.unit * vs)
-                    idx.append(lo + q)
+        prev = 0
+        for q in special + [n]:
+            if q > prev:
+                dur.append(lengths[prev:q] / speed[prev:q])
+                vel.append(units[prev:q] * speed[prev:q, None])
+                idx.append(np.arange(lo + prev, lo + q, dtype=np.int64))
+            if q == n:
+                break
+            prev = q + 1
+            d_q, v_q = _cut_pulses(float(lengths[q]), float(speed[q]), cuts[q])
             if rests[q] > 0:
-                dur.append(float(rests[q]))
-                vel.append(np.zeros(3))
-                idx.append(lo + q)
-        return np.array(dur), np.array(vel).reshape(-1, 3), np.array(idx, dtype=np.int64)
+                d_q.append(float(rests[q]))
+                v_q.append(0.0)
+            dur.append(np.array(d_q))
+            vel.append(units[q] * np.array(v_q)[:, None])
+            idx.append(np.full(len(d_q), lo + q, dtype=np.int64))
+        if not dur:
+            return np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
+        return np.concatenate(dur), np.concatenate(vel), np.concatenate(idx)
 
     def _stair_cuts(self, cuts: list, ends: np.ndarray, rest_after: np.ndarray) -> None:
         """Where the window starts from rest, stops at a corner (after the pieces
