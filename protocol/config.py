@@ -17,6 +17,8 @@ or override change cuts through them (the executor's ``cut``), so they do not sl
 """
 from __future__ import annotations
 
+import functools
+
 import copy
 import math
 import re
@@ -115,9 +117,10 @@ class MachineConfig:
     def control_period(self) -> float:
         return self.data["machine"]["control_period"]
 
-    @property
-    def axes(self) -> list[Axis]:
-        return [Axis(n, **self.data["axes"][n]) for n in AXIS_NAMES]
+    @functools.cached_property
+    def axes(self) -> tuple[Axis, ...]:
+        """Built once (the planner asks for them per block)."""
+        return tuple(Axis(n, **self.data["axes"][n]) for n in AXIS_NAMES)
 
     @property
     def path_limits(self) -> tuple[float, float, float, float]:

@@ -39,22 +39,34 @@ class _Chain:
     speed: float
     q: float
     eps: float
-    points: list = field(default_factory=list)  # (point, line)
+    xyz: np.ndarray = field(default_factory=lambda: np.empty((MERGE_POINTS, 3)))
+    count: int = 0  # points buffered (in ``xyz``)
+    line: int = 0  # the last point's program line
+
+    def add(self, point: np.ndarray, line: int) -> None:
+        self.xyz[self.count] = point
+        self.count += 1
+        self.line = line
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.xyz[self.count - 1]
 
     def linkable(self, end: np.ndarray) -> bool:
         """Every buffered point within Q of the segment from the chain's start to ``end``."""
-        if len(self.points) >= MERGE_POINTS or np.array_equal(end, self.start):
+        if self.count >= MERGE_POINTS or np.array_equal(end, self.start):
             return False
-        return self.deviation(end, [p for p, _ in self.points]) <= self.q
+        return self.deviation(end, self.xyz[:self.count]) <= self.q
 
-    def deviation(self, end: np.ndarray, pts: list) -> float:
-        if not pts:
+    def deviation(self, end: np.ndarray, p: np.ndarray) -> float:
+        """The farthest of points ``p`` (N, 3) from the segment start → ``end``."""
+        if not len(p):
             return 0.0
-        p = np.array(pts)
         m = end - self.start
         mm = float(m @ m)
-        t = np.clip((p - self.start) @ m / mm, 0.0, 1.0) if mm > 0 else np.zeros(len(pts))
-        return float(np.linalg.norm(p - (self.start + t[:, None] * m), axis=1).max())
+        t = np.clip((p - self.start) @ m / mm, 0.0, 1.0) if mm > 0 else np.zeros(len(p))
+        d = p - (self.start + t[:, None] * m)
+        return math.sqrt(float(np.max(np.einsum("ij,ij->i", d, d))))
 
 
 class LookAheadBlender:
@@ -268,17 +280,17 @@ class LookAheadBlender:
             out = []
         if c is None:
             self.chain = c = _Chain(np.asarray(move.start, float), move.speed, q, tolerance)
-        c.points.append((np.asarray(move.end, float), line))
+        c.add(np.asarray(move.end, float), line)
         return out
 
     def _close_chain(self) -> list[Placed]:
         """The buffered feeds as one line from the chain's start to its last point, its
         tolerance less how far the merged points lie from it."""
         c = self.chain
-        if c is None or not c.points:
+        if c is None or not c.count:
             self.chain = None
             return []
         self.chain = None
-        end, line = c.points[-1]
-        used = c.deviation(end, [p for p, _ in c.points[:-1]])
+        end, line = c.end.copy(), c.line
+        used = c.deviation(end, c.xyz[:c.count - 1])
         return self._line(c.start, end, c.speed, line, max(c.eps - used, 0.0))

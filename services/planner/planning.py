@@ -14,8 +14,18 @@ from services.blender.core import top_share
 from motion.lookahead import Unplanned
 
 
+_last: tuple = (None, None)  # the last machine asked about and its limits (one reference)
+
+
 def machine_limits(cfg: MachineConfig) -> tuple[Limits, list[Limits]]:
-    return Limits(*cfg.path_limits), [Limits(*ax.limits) for ax in cfg.axes]
+    """The path's and the axes' limits (kept for the last machine: asked per block)."""
+    global _last
+    last = _last
+    if last[0] is not cfg:
+        last = (cfg, (Limits(*cfg.path_limits), tuple(Limits(*ax.limits) for ax in cfg.axes)))
+        _last = last
+    path, axes = last[1]
+    return path, list(axes)
 
 
 def plan_block(cfg: MachineConfig, profile: str, kind: str, start: np.ndarray,
