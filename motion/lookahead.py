@@ -54,7 +54,7 @@ CORNER_ROOM = 0.95  # of the kernel's step a corner's own step may take: a hold'
 # composed with motion at a limit cannot fit until that motion has passed
 ZONE_MARGIN = 1.0 + 1e-6  # a zone's time a hair over its width: no step shares a window
 BASELINE_PIECES = 100  # at most, either side, for the curvature a kernel sees
-RATE_SHARE = 0.5  # of the kernel's step capacity speed changes may use per kernel
+RATE_SHARE = 0.5  # of the kernel's step capacity speed changes may use per first box
 # of a, j, d a steady curve may use: its normal acceleration and a speed change's
 # tangential one add in quadrature, 0.8² + 0.5² < 1 (the exact checks hold the rest)
 CURVE_SHARE = 0.8
@@ -466,14 +466,17 @@ class LookAhead:
 
     def _rate_limited(self, speed: np.ndarray, lengths: np.ndarray, curve_step: np.ndarray,
                       rest_after: np.ndarray, from_rest: bool) -> np.ndarray:
-        """Speed changes between pieces spread so that a kernel's window sees at most
-        ``RATE_SHARE`` of the step capacity of them (forward for rises, backward for
-        falls): v_i ≤ v_{i−1} + c·min(1, d_{i−1}/T_K).  A start or a stop on a straight
+        """Speed changes between pieces spread so that the first box's window (T1) sees
+        at most ``RATE_SHARE`` (c) of the step capacity of them (forward for rises,
+        backward for falls): v_i ≤ v_{i−1} + c·min(1, d_{i−1}/T1) — steps of c at least
+        T1 apart, or a ramp of slope c/T1, keep each difference of the train within 2c,
+        the capacity (it was c per whole kernel, half or less that slope under jerk and
+        snap, for no limit measured).  A start or a stop on a straight
         piece stays one step; on a curve, where one step would average the curve from
         one side by more than the tolerance, it ramps from ``curve_step`` (inf: one step
         of any size)."""
         c = RATE_SHARE * self.step_cap
-        t_k = self.kernel.length
+        t_k = self.kernel.boxes[0]
         v = speed.copy()
         n = v.size
         first = curve_step  # a piece's speed next to a rest
@@ -515,11 +518,11 @@ class LookAhead:
             curve_step = np.where(np.isfinite(curve) & (self._kappa > 0),
                                   np.sqrt(2.0 * eps / (self._kappa * moment)), math.inf)
         # where it does not, the piece next to the rest starts the ramp of speed changes
-        # (c per kernel: v ≤ c·min(1, d/T_K) with d = L/v its own time, so
-        # v ≤ min(c, √(c·L/T_K))), scaled by the repairs so that they always slow it
+        # (v ≤ c·min(1, d/T1) with d = L/v its own time, so v ≤ min(c, √(c·L/T1))),
+        # scaled by the repairs so that they always slow it
         c = RATE_SHARE * self.step_cap
         curve_step = np.where(speed > curve_step, np.minimum(
-            c, np.sqrt(c * lengths / k.length)) * scale, math.inf)
+            c, np.sqrt(c * lengths / k.boxes[0])) * scale, math.inf)
         first_vertex = lo - 1 if self.context is not None and lo - 1 >= self.first else lo
         vcap, vwidth = self._vertex_caps(first_vertex, hi - 1)
         caps = {i: (float(vcap[i - first_vertex]), float(vwidth[i - first_vertex]))
