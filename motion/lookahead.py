@@ -469,9 +469,10 @@ class LookAhead:
         """Speed changes between pieces spread so that the first box's window (T1) sees
         at most ``RATE_SHARE`` (c) of the step capacity of them (forward for rises,
         backward for falls): v_i ≤ v_{i−1} + c·min(1, d_{i−1}/T1) — steps of c at least
-        T1 apart, or a ramp of slope c/T1, keep each difference of the train within 2c,
-        the capacity (it was c per whole kernel, half or less that slope under jerk and
-        snap, for no limit measured).  A start or a stop on a straight
+        T1 apart, or a ramp of slope c/T1, keep the first difference within 2c, the
+        capacity, and the others as a single step's; the exact checks hold what the
+        turns add (it was c per whole kernel: half or less that slope under jerk and
+        snap).  A start or a stop on a straight
         piece stays one step; on a curve, where one step would average the curve from
         one side by more than the tolerance, it ramps from ``curve_step`` (inf: one step
         of any size)."""
