@@ -243,3 +243,15 @@ M2
     look = _check(text, 0.005, "snap")["cycle"]
     sup = plan_program(text, CFG, "snap", blend="superposition").cycle_time
     assert look <= 1.01 * sup, f"look-ahead {look:.4f} s, superposition {sup:.4f} s"
+
+
+@settings(max_examples=30, **FAST)
+@given(programs(), st.sampled_from(["trapezoid", "jerk", "snap"]))
+def test_blending_is_never_slower_than_exact_stop(prog, profile):
+    """A machinist's floor: the default blend never takes longer than stopping at every
+    move at full limits (``--blend none``; a blend plans its moves with half the top
+    derivative, and the look-ahead stops at sharp corners for a kernel)."""
+    text, _ = prog
+    look = plan_program(text, CFG, profile).cycle_time
+    exact = plan_program(text, CFG, profile, blend="none").cycle_time
+    assert look <= exact * (1 + 1e-9), f"look-ahead {look:.4f} s, exact stop {exact:.4f} s"

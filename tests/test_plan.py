@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from protocol.config import parse_machine
-from services.planner.offline import PlanError, plan_program
+from services.planner.offline import PlanError, peak_speed, plan_program
 from tests.conftest import EXAMPLES, snapcnc
 
 CFG = parse_machine()
@@ -26,8 +26,8 @@ def test_plan_table_and_totals():
                                                 rel=1e-12)
     assert out["verify"]["violations"] == []
     # the look-ahead's parts, or — a short program, known whole — the superposition
-    # blend where that is sooner
-    assert {b["bound"] for b in out["blocks"]} <= {"lookahead", "superposition"}
+    # blend or exact stops where that is sooner
+    assert {b["bound"] for b in out["blocks"]} <= {"lookahead", "superposition", "exact"}
     assert {b["bound"] for b in exact["blocks"]} <= {"feed", "centripetal", "v", "a", "j",
                                                      "d", "distance"}
     assert out["path_length"] > 0 and out["planning_time"] > 0
@@ -58,7 +58,8 @@ def test_plan_writes_exact_samples(tmp_path, suffix):
 def test_program_profile_choice_overrides_from_there_on():
     text = "G1 X10 F600\n(PROFILE,trapezoid)\nG1 X20\n(PROFILE, JERK)\nG1 X30\n"
     plan = plan_program(text, CFG, profile="snap")
-    assert [m.move.order for m in plan.moves] == [4, 2, 3]  # a stretch each
+    order = lambda m: getattr(m, "order", None) or m.profile.order  # noqa: E731
+    assert [order(m.move) for m in plan.moves] == [4, 2, 3]  # a stretch or a move each
     plan = plan_program(text, CFG, profile="snap", blend="superposition")
     assert [m.move.profile.order for m in plan.moves] == [4, 2, 3]
 
@@ -66,7 +67,7 @@ def test_program_profile_choice_overrides_from_there_on():
 def test_rapids_use_the_rapid_velocity():
     cfg = parse_machine("[machine]\nrapid_velocity = 20\n")
     plan = plan_program("G0 X200\n", cfg)
-    assert plan.moves[0].move.peak_speed == pytest.approx(20, rel=1e-12)
+    assert peak_speed(plan.moves[0].move) == pytest.approx(20, rel=1e-12)
     plan = plan_program("G0 X200\n", cfg, blend="superposition")
     assert abs(plan.moves[0].move.profile.peak_velocity) == pytest.approx(20, rel=1e-12)
 

@@ -145,11 +145,16 @@ class LookAheadBlender:
             # a short group, known whole: the thesis's superposition blend is sooner
             # where sharp corners dominate (it overlaps a move's stop with the next one's
             # start, where the filter stops for a kernel, and an exact arc's with its
-            # neighbours'): keep the faster
-            sup, end = self._superposed(self.moves, self.stretch_t0)
-            if sup is not None and end < self.clock - 1e-9:
-                placed, self.clock = sup, end
-                self.held = []  # the look-ahead's plans did not run
+            # neighbours'), and exact stops at full limits can be sooner still (a blend
+            # gives half the top derivative): keep the fastest
+            corners: list = []
+            for exact_stop in (False, True):
+                alt, end, alt_corners = self._superposed(self.moves, self.stretch_t0,
+                                                         exact_stop)
+                if alt is not None and end < self.clock - 1e-9:
+                    placed, self.clock, corners = alt, end, alt_corners
+                    self.held = []  # the look-ahead's plans did not run
+            self.corners += corners
         for la in self.held:
             self._note(la)
         self.moves, self.held = [], []
@@ -184,14 +189,19 @@ class LookAheadBlender:
         self.emitted = self.emitted or bool(out)
         return out
 
-    def _superposed(self, moves: list, t0: float) -> tuple[Optional[list], float]:
-        """The stretch's moves as rest-to-rest profiles overlapped by the superposition
-        blend (planned with half the top derivative, as ``--blend superposition``)."""
+    def _superposed(self, moves: list, t0: float, exact_stop: bool = False
+                    ) -> tuple[Optional[list], float, list]:
+        """The group's moves as rest-to-rest profiles overlapped by the superposition
+        blend (planned with half the top derivative, as ``--blend superposition``), or
+        with ``exact_stop`` one after the other at full limits (``--blend none``):
+        placements, end and the blended corners."""
         blender = Blender(self.path, self.axes)
         blender.clock = t0
         placed = []
+        how = "exact" if exact_stop else "superposition"
         try:
             for move, order, tolerance, line in moves:
+                tolerance = 0.0 if exact_stop else tolerance
                 path = top_share(self.path, order, 0.5) if tolerance > 0 else self.path
                 axes = [top_share(a, order, 0.5) for a in self.axes] if tolerance > 0 \
                     else self.axes
@@ -199,13 +209,11 @@ class LookAheadBlender:
                 planned = (plan_arc(move.start, g.center, g.normal, g.sweep, move.end, order,
                                     path, axes, move.speed) if g is not None else
                            plan_line(move.start, move.end, order, path, axes, move.speed))
-                placed += blender.add(planned, order, tolerance, line,
-                                      (move.kind, "superposition"))
+                placed += blender.add(planned, order, tolerance, line, (move.kind, how))
             placed += blender.flush()
         except InfeasibleProfile:
-            return None, math.inf
-        self.corners += blender.corners
-        return placed, blender.clock
+            return None, math.inf, []
+        return placed, blender.clock, blender.corners
 
     def wait(self, seconds: float) -> None:
         self.clock += seconds
