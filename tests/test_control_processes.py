@@ -306,12 +306,19 @@ def test_hold_inside_a_stretch_of_short_moves_stops_on_the_path(machine):
     node, got, status, up = machine
     node.request("interpreter", "load", LoadProgram(5, "chords.ngc", CHORDS, "snap", 1.0))
     _wait_state(status, "auto")
-    time.sleep(2.0)  # well inside the circle (5.5 s in all)
+    deadline = time.monotonic() + 20.0
+    while status[-1].t < 2.0:  # well inside the circle (about 4.4 s in all), by the
+        assert time.monotonic() < deadline  # job's own clock (a busy host lags it)
+        time.sleep(0.01)
     assert _cmd(node, "hold")["state"] == "hold"
     t_cmd = time.monotonic()
-    while _speed(status[-1]) > 1e-9 or status[-1].state != "hold":
+    while True:  # held: at rest with the job's clock stopped (the program has rests too)
         assert time.monotonic() - t_cmd < 6.0  # (a ramp is fitted where the limits allow)
-        time.sleep(0.01)
+        before = status[-1]
+        time.sleep(0.2)
+        now = status[-1]
+        if now.state == "hold" and _speed(now) <= 1e-9 and now.t == before.t:
+            break
     held = np.array(status[-1].position)
     radius = float(np.hypot(held[0], held[1]))
     assert abs(radius - 20.0) < 0.1 and not (abs(held[0] - 20.0) < 1e-6 and held[1] == 0.0)

@@ -95,7 +95,10 @@ def test_the_jog_script_jogs_steps_and_retargets(endpoint):
         assert lines[0] == "continuous y+: manual"
         released = float(lines[1].split("y=")[1].split()[0])
         assert 0 < released < 20 and "x=0.0000" in lines[1] and "within" in lines[1]
-        assert f"y={released + 5:.4f}" in lines[2]  # two increments from there
+        # two increments from there (both printed to 4 decimals: a position on a
+        # half-step, 1/160 mm, may round either way)
+        stepped = float(lines[2].split("y=")[1].split()[0])
+        assert abs(stepped - (released + 5.0)) <= 1.5e-4, lines[2]
         assert lines[3] == "re-targeted mid-move to [20.0, -10.0, 5.0]"
         assert "at rest at x=20.0000 y=-10.0000 z=5.0000 mm, within the limits" in lines[4]
     finally:
