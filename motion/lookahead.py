@@ -233,7 +233,6 @@ class LookAhead:
         self.repairs = 0
         self.defer = False  # hold every piece until told (the caller compares plans)
         self.remainder: Optional[tuple] = None  # the last plan checked whole, past commits
-        self._plan_whole = False
         self._size(self.bounding.v)
 
     def _size(self, top_speed: float, share: float = 1.0, room: float = STEP_ROOM) -> None:
@@ -245,8 +244,7 @@ class LookAhead:
         self.kernel = kernel_for(self.order, room * share * self.top_speed, self.bounding)
         lim = np.array([[q.a, q.j, q.d] for q in [self.path] + list(self.axes)])  # (4, 3)
         self.caps = lim[:, :len(self.kernel.boxes)]
-        self.step_cap = min([self.kernel.capacity(self.path)]
-                            + [self.kernel.capacity(a) for a in self.axes])
+        self.step_cap = self._step_cap(self.kernel)
         # a start or a stop at the top speed is one step, or a staircase of them
         self.stair_step = CORNER_ROOM * self.step_cap
         self.stairs = 0.0 < self.step_cap < self.top_speed
@@ -255,6 +253,11 @@ class LookAhead:
         # reach back into what it commits)
         self.lag = self.kernel.length * max(
             LAG, LAG + self.top_speed / (RATE_SHARE * self.step_cap) if self.stairs else 0.0)
+
+    def _step_cap(self, kernel: Kernel) -> float:
+        """The largest velocity step ``kernel`` takes within the path's and every axis's
+        limits."""
+        return min([kernel.capacity(self.path)] + [kernel.capacity(a) for a in self.axes])
 
     # ---- the interface ---------------------------------------------------------------
     def add(self, piece: Piece) -> list[tuple[float, FilteredMove]]:
@@ -280,9 +283,7 @@ class LookAhead:
         if not self.sized:
             self._size_from_pieces(whole=True)
         out = self._plan_and_commit(final=True) if self.open_from < self._end else []
-        if self.context is not None:
-            self.context = None
-            self.tau += self.kernel.length  # the filtered motion comes to rest a kernel later
+        self.context_break()  # the filtered motion comes to rest a kernel later
         return out
 
     def _size_from_pieces(self, whole: bool = False) -> None:
@@ -324,8 +325,7 @@ class LookAhead:
                 else [top]
             for v in speeds:
                 k = kernel_for(self.order, room * share * v, self.bounding)
-                steps = math.ceil(v / (CORNER_ROOM * min(
-                    [k.capacity(self.path)] + [k.capacity(q) for q in self.axes])) - 1e-9)
+                steps = math.ceil(v / (CORNER_ROOM * self._step_cap(k)) - 1e-9)
                 t = float(np.sum(lengths / np.minimum(reach, v))) + stops * steps * k.length \
                     + zones
                 if t < best[0]:
@@ -464,7 +464,7 @@ class LookAhead:
                                                     float(vcap[m[k]])))
         return caps
 
-    def _rate_limited(self, speed: np.ndarray, lengths: np.ndarray, curve_step: np.ndarray,
+    def _rate_limited(self, speed: np.ndarray, lengths: np.ndarray, first: np.ndarray,
                       rest_after: np.ndarray, from_rest: bool) -> np.ndarray:
         """Speed changes between pieces spread so that the first box's window (T1) sees
         at most ``RATE_SHARE`` (c) of the step capacity of them (forward for rises,
@@ -472,15 +472,14 @@ class LookAhead:
         T1 apart, or a ramp of slope c/T1, keep the first difference within 2c, the
         capacity, and the others as a single step's; the exact checks hold what the
         turns add (it was c per whole kernel: half or less that slope under jerk and
-        snap).  A start or a stop on a straight
-        piece stays one step; on a curve, where one step would average the curve from
-        one side by more than the tolerance, it ramps from ``curve_step`` (inf: one step
-        of any size)."""
+        snap).  A start or a stop on a straight piece stays one step; on a curve,
+        where one step would average the curve from one side by more than the
+        tolerance, it ramps from ``first`` (a piece's speed next to a rest; inf: one
+        step of any size)."""
         c = RATE_SHARE * self.step_cap
-        t_k = self.kernel.boxes[0]
+        t1 = self.kernel.boxes[0]
         v = speed.copy()
         n = v.size
-        first = curve_step  # a piece's speed next to a rest
         if n and from_rest:
             v[0] = min(v[0], first[0])
         for i in range(1, n):
@@ -488,7 +487,7 @@ class LookAhead:
                 v[i] = min(v[i], first[i])
                 continue
             d = lengths[i - 1] / v[i - 1]
-            v[i] = min(v[i], v[i - 1] + c * min(1.0, d / t_k))
+            v[i] = min(v[i], v[i - 1] + c * min(1.0, d / t1))
         if n:
             v[-1] = min(v[-1], first[-1])
         for i in range(n - 2, -1, -1):
@@ -496,7 +495,7 @@ class LookAhead:
                 v[i] = min(v[i], first[i])
                 continue
             d = lengths[i + 1] / v[i + 1]
-            v[i] = min(v[i], v[i + 1] + c * min(1.0, d / t_k))
+            v[i] = min(v[i], v[i + 1] + c * min(1.0, d / t1))
         return v
 
     def _pulses(self, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -516,13 +515,13 @@ class LookAhead:
         moment = sum(t * t for t in k.boxes) / 12.0 + k.delay ** 2
         eps = np.array([self.piece(i).eps for i in range(lo, hi)])
         with np.errstate(divide="ignore", invalid="ignore"):
-            curve_step = np.where(np.isfinite(curve) & (self._kappa > 0),
-                                  np.sqrt(2.0 * eps / (self._kappa * moment)), math.inf)
+            one_step = np.where(np.isfinite(curve) & (self._kappa > 0),
+                                np.sqrt(2.0 * eps / (self._kappa * moment)), math.inf)
         # where it does not, the piece next to the rest starts the ramp of speed changes
         # (v ≤ c·min(1, d/T1) with d = L/v its own time, so v ≤ min(c, √(c·L/T1))),
         # scaled by the repairs so that they always slow it
         c = RATE_SHARE * self.step_cap
-        curve_step = np.where(speed > curve_step, np.minimum(
+        first = np.where(speed > one_step, np.minimum(
             c, np.sqrt(c * lengths / k.boxes[0])) * scale, math.inf)
         first_vertex = lo - 1 if self.context is not None and lo - 1 >= self.first else lo
         vcap, vwidth = self._vertex_caps(first_vertex, hi - 1)
@@ -532,7 +531,7 @@ class LookAhead:
         if n > 1:
             rest_after[max(first_vertex, lo) - lo:n - 1] = vcap[max(lo - first_vertex, 0):] <= 0.0
         rest_after[-1] = True  # the window ends at rest
-        speed = self._rate_limited(speed, lengths, curve_step, rest_after,
+        speed = self._rate_limited(speed, lengths, first, rest_after,
                                    self.context is None)
         cuts = self._curve_cuts  # parts of long pieces near a curve, at its speed
         rests = np.zeros(n)  # a rest after piece lo + j: a stop at that vertex
@@ -711,8 +710,9 @@ class LookAhead:
 
     def _plan(self, lo: int, hi: int, until: Optional[float]):
         """Plan pieces lo … hi−1 after the context (stopping after hi−1), repairing until
-        every check up to path time ``until`` holds (None: up to the last LAG − 1
-        kernels); None when ``REPAIRS`` rounds were not enough."""
+        every check up to path time ``until`` holds (None: up to the last ``lag`` less a
+        kernel); None when ``REPAIRS`` rounds were not enough.  The plan's last item says
+        whether it holds to its end (no check failed anywhere)."""
         for rounds in range(REPAIRS + 4):
             if self.context is not None and lo - 1 >= self.first and \
                     self._vertex_caps(lo - 1, lo)[0][0] <= 0.0 and \
@@ -722,12 +722,12 @@ class LookAhead:
                 self.context_break()
             start, tau0, d, v, idx, first_new = self._assemble(lo, hi)
             bad, (t_dev, devs) = self._violations(start, tau0, d, v, idx, first_new)
-            self._plan_whole = not bad
+            whole = not bad
             stop_at = until if until is not None else \
                 pulse_knots(d)[-1] - self.lag + self.kernel.length
             bad = [b_ for b_ in bad if b_[0] <= stop_at]
             if not bad:
-                return start, tau0, d, v, idx, first_new, (t_dev, devs)
+                return start, tau0, d, v, idx, first_new, (t_dev, devs), whole
             self.repairs += 1
             self._resting = ~np.any(v != 0.0, axis=1)
             self._repair(bad, pulse_knots(d), idx, lo, rounds)
@@ -749,9 +749,8 @@ class LookAhead:
             vel += [p.unit * v for v in vs] + [np.zeros(3)]
             idx += [i] * (len(ds) + 1)
         d, v_ = np.array(dur[:-1]), np.array(vel[:-1]).reshape(-1, 3)
-        self._plan_whole = True
         return (self.position, self.tau, d, v_, np.array(idx[:-1], dtype=np.int64), 0,
-                (np.zeros(0), np.zeros(0)))
+                (np.zeros(0), np.zeros(0)), True)
 
     def _context_rests(self) -> bool:
         """The committed pulses end with a rest a kernel long (a stop already made)."""
@@ -789,17 +788,16 @@ class LookAhead:
             plan = self._plan(lo, hi, until)
         if plan is None:
             plan = self._plan_stops(lo, hi)
-        start, tau0, d, v, idx, first_new, (t_dev, devs) = plan
+        start, tau0, d, v, idx, first_new, (t_dev, devs), whole = plan
         knots = pulse_knots(d)
         new_idx = idx[first_new:]
-        n = new_idx.size if final else self._commit_count(d, v, idx, first_new,
-                                                          self._plan_whole)
+        n = new_idx.size if final else self._commit_count(d, v, idx, first_new, whole)
         # repairs within two kernels of the plan's end answered its hypothetical stop
         tail = int(np.searchsorted(knots, knots[-1] - self.lag + self.kernel.length)) - 1
         self.provisional_from = hi if final else \
             int(idx[min(max(tail, first_new), idx.size - 1)])
         if n <= 0:
-            if self._plan_whole and not final:
+            if whole and not final:
                 self.remainder = (d[first_new:], v[first_new:], new_idx, _peak(devs))
             return out
         committed_until = knots[first_new + n] + self.kernel.length
@@ -808,7 +806,7 @@ class LookAhead:
         self.max_deviation = max(self.max_deviation, dev)
         self.remainder = (d[first_new + n:], v[first_new + n:], new_idx[n:],
                           _peak(devs[t_dev > knots[first_new + n]])) \
-            if self._plan_whole and not final and n < new_idx.size else None
+            if whole and not final and n < new_idx.size else None
         out += self._commit(d[first_new:first_new + n], v[first_new:first_new + n],
                             new_idx[:n], dev)
         self._keep_context(start, tau0, d, v, idx, first_new + n)
@@ -822,9 +820,9 @@ class LookAhead:
         self.remainder = None
         self.max_deviation = max(self.max_deviation, dev)
         out = self._commit(d, v, idx, dev)
+        # the stretch starts afresh a kernel later (with or without a context kept)
         self.context = None
-        self.tau += self.kernel.length  # the filtered motion comes to rest a kernel later
-        self.stops.add(int(idx[-1]))
+        self.tau += self.kernel.length
         self._forget()
         return out
 

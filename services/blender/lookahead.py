@@ -149,7 +149,7 @@ class LookAheadBlender:
             # gives half the top derivative): keep the fastest
             corners: list = []
             for exact_stop in (False, True):
-                alt, end, alt_corners = self._superposed(self.moves, self.stretch_t0,
+                alt, end, alt_corners = self._planned_as_moves(self.moves, self.stretch_t0,
                                                          exact_stop)
                 if alt is not None and end < self.clock - 1e-9:
                     placed, self.clock, corners = alt, end, alt_corners
@@ -189,7 +189,7 @@ class LookAheadBlender:
         self.emitted = self.emitted or bool(out)
         return out
 
-    def _superposed(self, moves: list, t0: float, exact_stop: bool = False
+    def _planned_as_moves(self, moves: list, t0: float, exact_stop: bool = False
                     ) -> tuple[Optional[list], float, list]:
         """The group's moves as rest-to-rest profiles overlapped by the superposition
         blend (planned with half the top derivative, as ``--blend superposition``), or

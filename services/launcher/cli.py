@@ -328,8 +328,6 @@ def cmd_up(args: argparse.Namespace) -> int:
     except ProcessDied as exc:
         print(f"snapcnc up: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        pass
     print("snapcnc up: stopped", file=sys.stderr)
     return 0
 
