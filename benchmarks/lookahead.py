@@ -2,7 +2,8 @@
 order, its ratio to one exact move of the same length at the same feed, the peers' times
 (LinuxCNC 2.9, grbl 1.1h, as measured for issue 16), the lowest speed inside a stretch,
 the largest deviation from the programmed path and the largest |v| |a| |j| |snap| —
-both measured on the executed motion at every control period — and planning speed.
+both measured on the executed motion at every control period — and planning speed, with
+the blender's own cost per move (median and 99th percentile).
 Then, on random chains of short lines, arcs and helices: how the cycle time compares
 with the superposition blend's and across tolerances.
 
@@ -22,7 +23,7 @@ from motion.profiles import ORDERS, Limits, plan_profile
 from protocol.config import parse_machine
 from services.interpreter import blocks as b
 from services.interpreter.interpreter import Interpreter, Options
-from services.planner.offline import plan_program
+from services.planner.offline import PlanStream, plan_program
 from services.planner.pathcheck import SPACING, path_deviation, programmed_points
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -94,7 +95,20 @@ def measure(text: str, profile: str, rate: float) -> dict:
             "tolerance": CFG.section("machine")["tolerance"],
             "peak": peak_path.tolist(), "peak_axes": peak_axes.tolist(),
             "limits": list(CFG.path_limits)[:order], "planning_time": planning,
-            "moves": moves, "moves_per_s": moves / planning if planning > 0 else math.inf}
+            "moves": moves, "moves_per_s": moves / planning if planning > 0 else math.inf,
+            "blender_per_move": blender_costs(text, profile)}
+
+
+def blender_costs(text: str, profile: str) -> dict:
+    """The blender's time per move (``add_move``: the look-ahead's planning, checks and
+    commits; the final stop's counted in the summary's planning time only)."""
+    stream = PlanStream(text, CFG, profile)
+    stream.move_costs = []
+    for _ in stream:
+        pass
+    c = np.array(stream.move_costs) * 1e6
+    return {"median_us": float(np.median(c)), "p99_us": float(np.percentile(c, 99)),
+            "max_us": float(c.max()), "mean_us": float(c.mean())}
 
 
 def random_chain(rng: np.random.Generator) -> str:
@@ -172,15 +186,17 @@ def render(result: dict) -> list[str]:
     out = [f"executed motion sampled at {result['sample_rate']:g} Hz; tolerance "
            f"{result['rows'][0]['tolerance']} mm; thesis machine limits",
            "| program | profile | cycle s | ratio | LinuxCNC / Q0 / grbl s | lowest v | "
-           "deviation mm | max v a j snap | planning s | moves/s |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+           "deviation mm | max v a j snap | planning s | moves/s | blender µs/move "
+           "median / p99 |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in result["rows"]:
         peers = " / ".join(f"{p:g}" for p in r["peers"]) if r["peers"] else "—"
         peak = " ".join(f"{p:.4g}" for p in r["peak"][:len(r["limits"])])
         out.append(f"| {r['program']} | {r['profile']} | {r['cycle_time']:.3f} | "
                    f"{r['ratio']:.2f} | {peers} | {r['low_speed']:.2f} | "
                    f"{r['deviation']:.4f} | {peak} | {r['planning_time']:.2f} | "
-                   f"{r['moves_per_s']:.0f} |")
+                   f"{r['moves_per_s']:.0f} | {r['blender_per_move']['median_us']:.0f} / "
+                   f"{r['blender_per_move']['p99_us']:.0f} |")
     c = result["random"]
     out.append(f"random chains: {c['programs']} programs, look-ahead / superposition cycle "
                f"median {c['median_ratio_to_superposition']:.3f}, worst "

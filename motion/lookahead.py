@@ -61,11 +61,14 @@ CURVE_SHARE = 0.8
 CURVE_MARGIN = 0.97  # of the curvature rule's speed (the rule is for a steady arc)
 LAG = 3.0  # kernels of path time kept open behind the newest piece
 REPAIRS = 16  # slow-down rounds before a violation becomes a stop
+REPAIR_POWER = 0.7  # a repair slows what the kernel saw by excess ** -REPAIR_POWER,
+REPAIR_LEAST = 0.005  # and by at least this share
 SLACK = 1.0 - 1e-9  # limits are held to within rounding
 SHARP = math.radians(60.0)  # beyond this turn a corner's zone is a whole kernel wide
 MIN_TURN = 1e-9  # rad: straighter than this is collinear
 NEIGHBOURS = 3  # pieces kept before the context's first (its geometry)
-WINDOW_PROBES = 9  # instants across the kernel's window whose pieces are searched
+WINDOW_PROBES = 9
+DEVIATION_CHUNK = 4096  # samples whose candidate segments are measured at once  # instants across the kernel's window whose pieces are searched
 STEP_SHARES = (1.0, 0.5)  # of the top speed a kernel may be sized for (below a half,
 # measured slower on the benchmark programs: more steps, and slower corners)
 
@@ -154,6 +157,9 @@ def _cut_pulses(length: float, speed: float, cuts: list) -> tuple[list, list]:
         durations.append((s1 - s0) / vs)
         speeds.append(vs)
     return durations, speeds
+
+
+_NEIGHBOUR_RUNS = np.array([-1, 0, 1])[:, None, None]  # a probed run and those beside it
 
 
 def _peak(values: np.ndarray) -> float:
@@ -631,24 +637,38 @@ class LookAhead:
         # the instants a corner is passed (the train's vertex times, delayed by the mean)
         t = np.unique(np.concatenate((t, knots[knots >= t_from] + k.delay, [span])))
         t = t[(t >= t_from) & (t <= span)]
-        pos = move.displacement(t, 1)[0].T + start
         run_of, run_a, run_b, eps = self._geometry()
-        best = np.full(t.size, np.inf)
+        if run_a.shape[0] == 1:  # one straight run: the filter averages along it
+            return np.zeros(t.size), t, np.full(t.size, np.inf)
+        pos = move.displacement(t, 1)[0].T + start
         eps_at = np.full(t.size, np.inf)
         # the filtered point is an average of the path over the kernel's window: look
         # for the nearest programmed point around the pieces the window spans, pieces in
-        # line taken as one (an upper bound of the true distance: never too lenient)
-        for frac in np.linspace(0.0, 1.0, WINDOW_PROBES):
+        # line taken as one (an upper bound of the true distance: never too lenient):
+        # the runs seen at WINDOW_PROBES instants across the window and their
+        # neighbours, each distinct one measured once
+        runs = np.empty((WINDOW_PROBES, t.size), dtype=np.int64)
+        for n, frac in enumerate(np.linspace(0.0, 1.0, WINDOW_PROBES)):
             j = np.clip(np.searchsorted(knots, t - frac * k.length, side="right") - 1, 0,
                         d.size - 1)
             pid = np.clip(idx[j], self.first, self._end - 1) - self.first
-            run = run_of[pid]
-            for off in (-1, 0, 1):
-                q = np.clip(run + off, 0, run_a.shape[0] - 1)
-                best = np.minimum(best, _segment_distance(pos, run_a[q], run_b[q]))
+            runs[n] = run_of[pid]
             if abs(frac - 0.5) < 0.5 / WINDOW_PROBES:
                 for off in (-1, 0, 1):
                     eps_at = np.minimum(eps_at, eps[np.clip(pid + off, 0, eps.size - 1)])
+        best = np.zeros(t.size)
+        for lo in range(0, t.size, DEVIATION_CHUNK):  # (bounded memory)
+            hi = min(lo + DEVIATION_CHUNK, t.size)
+            cand = np.clip((runs[None, :, lo:hi] + _NEIGHBOUR_RUNS).reshape(-1, hi - lo), 0,
+                           run_a.shape[0] - 1).T  # (samples, candidates)
+            cand.sort(axis=1)
+            fresh = np.ones(cand.shape, dtype=bool)
+            fresh[:, 1:] = cand[:, 1:] != cand[:, :-1]
+            sample, col = np.nonzero(fresh)  # sample-major: a sample's candidates together
+            q = cand[sample, col]
+            dist = _segment_distance(pos[lo + sample], run_a[q], run_b[q])
+            starts = np.flatnonzero(np.r_[True, sample[1:] != sample[:-1]])
+            best[lo:hi] = np.minimum.reduceat(dist, starts)
         return best, t, eps_at
 
     def _geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -679,7 +699,7 @@ class LookAhead:
         for t, ratio in bad:
             a = int(np.searchsorted(tau_knots, t - k.length, side="right")) - 1
             b = int(np.searchsorted(tau_knots, t, side="right"))
-            f = min(0.995, max(0.5, ratio ** -0.7))
+            f = min(1.0 - REPAIR_LEAST, max(0.5, ratio ** -REPAIR_POWER))
             a, b = max(a, 0), min(max(b, 1), idx.size)
             # a rest that ended before t isolates what came before it; rests themselves
             # are no one's speed

@@ -95,6 +95,49 @@ class Trajectory:
         self.active = keep
 
 
+class Sampling:
+    """Exact samples at ``rate`` (times k/rate from 0) of moves that arrive in time
+    order, in chunks of ``CHUNK`` samples: a chunk is evaluated once a move has arrived
+    that starts after its last sample (no later move can reach it), so memory is the
+    moves a chunk spans, not the program's, and the samples do not depend on how the
+    moves were delivered (a whole plan and a stream give the same numbers)."""
+
+    CHUNK = 65536
+
+    def __init__(self, origin: np.ndarray, rate: float) -> None:
+        if not rate > 0:
+            raise ValueError(f"sample rate must be positive, not {rate!r}")
+        self.rate = float(rate)
+        self.traj = Trajectory(origin)
+        self.next = 0  # index of the first sample not yet evaluated
+        self.frontier = -np.inf  # the latest start so far
+
+    def add(self, piece: TimedMove) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Take the next move; return the chunks (times, (5, 3, N) states) now final."""
+        if piece.t0 < self.frontier:
+            raise ValueError(f"a move at t = {piece.t0!r} s arrived after one at "
+                             f"{self.frontier!r} s: moves must come in time order")
+        self.frontier = piece.t0
+        out = []
+        while (self.next + self.CHUNK - 1) / self.rate < piece.t0:
+            out.append(self._chunk(self.next + self.CHUNK))
+        self.traj.append(piece)
+        return out
+
+    def finish(self, end_time: float) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The remaining chunks, up to the last sample at or before ``end_time``."""
+        n = int(np.floor(end_time * self.rate + 1e-9)) + 1
+        out = []
+        while self.next < n:
+            out.append(self._chunk(min(self.next + self.CHUNK, n)))
+        return out
+
+    def _chunk(self, stop: int) -> tuple[np.ndarray, np.ndarray]:
+        t = np.arange(self.next, stop) / self.rate
+        self.next = stop
+        return t, self.traj.evaluate(t)
+
+
 def positions(pieces: list[TimedMove], origin: np.ndarray, t: np.ndarray,
               chunk: int = 2048) -> np.ndarray:
     """Positions (N, 3) at increasing times ``t`` of the moves ``pieces`` from ``origin``,

@@ -51,7 +51,7 @@ def test_a_program_under_each_law_keeps_every_limit_and_ends_exactly(name):
     """Lines, helical arcs and rapids under a law: every move an exact stop (at rest
     between moves), the program's end reached exactly, and the exact motion sampled at
     8 kHz within each axis's and the path's limits the law bounds."""
-    from services.launcher.offline import _verify
+    from services.launcher.samples import LimitCheck
     cfg = load_config(None)
     plan = plan_program(PROGRAM, cfg, name)
     assert all(isinstance(m.move.profile, (LawProfile, HermiteProfile)) for m in plan.moves)
@@ -60,7 +60,11 @@ def test_a_program_under_each_law_keeps_every_limit_and_ends_exactly(name):
     t, s = plan.samples(8000.0)
     end = plan.trajectory().evaluate(np.array([plan.cycle_time]))[:, :, 0]
     assert end[0] == pytest.approx([0.0, 0.0, 0.0], abs=1e-12) and not end[1:].any()
-    v = _verify(plan, cfg)
+    check = LimitCheck(cfg, 8000.0)  # what plan --verify does
+    for m in plan.moves:
+        check.move(m.move)
+    check.chunk(t, s)
+    v = check.result()
     assert v["violations"] == [] and v["limited"] == list("vajd"[:order_of(name)])
     speeds = np.linalg.norm(s[1], axis=0)
     for m in plan.moves:  # at rest at every move's end

@@ -84,14 +84,21 @@ def test_plan_reports_gcode_errors():
     assert res.returncode == 1 and "cannot read" in res.stderr
 
 
-def test_check_summarises_valid_programs_with_the_planned_time():
+def test_check_summarises_valid_programs_with_a_time_bound_or_the_planned_time():
     res = snapcnc("check", str(EXAMPLES / "arcs.ngc"), "--json")
     assert res.returncode == 0, res.stderr
     (out,) = json.loads(res.stdout)
     assert out["valid"] and out["arcs"] == 5 and out["moves"] == 3
     plan = plan_program((EXAMPLES / "arcs.ngc").read_text(), CFG)
-    assert out["estimated_time"] == pytest.approx(plan.cycle_time, rel=1e-12)
+    assert out["planned_time"] is None  # no plan unless asked
+    # a lower bound: the path at its programmed speeds, no acceleration
+    assert 0.5 * plan.cycle_time < out["time_bound"] < plan.cycle_time
     assert out["length"] == pytest.approx(plan.path_length, rel=1e-9)
+    (timed,) = json.loads(snapcnc("check", str(EXAMPLES / "arcs.ngc"), "--json",
+                                  "--time").stdout)
+    assert timed["planned_time"] == pytest.approx(plan.cycle_time, rel=1e-12)
+    text = snapcnc("check", str(EXAMPLES / "arcs.ngc")).stdout
+    assert f"at least {out['time_bound']:.2f} s" in text
 
 
 def test_check_reports_every_error_and_fails(tmp_path):

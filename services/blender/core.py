@@ -13,6 +13,7 @@ derivative is piecewise constant, so two overlapping moves could otherwise add u
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 from typing import Any, Optional
 
@@ -20,6 +21,8 @@ from motion.profiles import Limits
 from services.blender.superposition import BlendResult, blend
 
 MERGE_SHARE = 0.5  # of the tolerance the naive-CAM merge takes when G64 names no Q
+CORNERS_KEPT = 256  # the latest corners a blender keeps for inspection (a long job's
+# memory stays bounded; ``snapcnc plan`` takes each as it is placed)
 
 
 @dataclass
@@ -90,7 +93,7 @@ class Blender:
         self.path, self.axes = path, axes
         self.clock = 0.0  # where the next move starts after an exact stop
         self.pending: Optional[_Pending] = None
-        self.corners: list[BlendResult] = []
+        self.corners: deque[BlendResult] = deque(maxlen=CORNERS_KEPT)
         self.before_end = 0.0  # the end of the move before the pending one
 
     def add(self, move, order: int, tolerance: float, line: int = 0, payload: Any = None

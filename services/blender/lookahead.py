@@ -12,6 +12,7 @@ it, so the executed path stays within the tolerance of the programmed points and
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -19,11 +20,11 @@ import numpy as np
 
 from motion.arcs import plan_arc
 from motion.fir import kernel_for
-from motion.lookahead import STEP_ROOM, LookAhead, Piece, Unplanned
+from motion.lookahead import MIN_TURN, STEP_ROOM, LookAhead, Piece, Unplanned
 from motion.moves import line_limits
 from motion.profiles import InfeasibleProfile, Limits
 from motion.moves import plan_line
-from services.blender.core import Blender, Placed, top_share
+from services.blender.core import CORNERS_KEPT, Blender, Placed, top_share
 
 CHORD_ERROR = 0.01  # mm: the most an arc's chords stray from it
 SHORT_STRETCH = 64  # moves: a stretch known whole up to this long is also superposed
@@ -77,7 +78,7 @@ class LookAheadBlender:
         self.clock = 0.0
         self.stretch: Optional[LookAhead] = None
         self.chain: Optional[_Chain] = None
-        self.corners: list = []  # (superposition's; none here)
+        self.corners: deque = deque(maxlen=CORNERS_KEPT)  # a short group's superposition's
         self.low_speed = math.inf  # the lowest speed inside any stretch
         self.max_deviation = 0.0  # the largest deviation the planner measured
         self.pieces = 0
@@ -101,7 +102,8 @@ class LookAheadBlender:
             self.clock = placed.committed
             return out + [placed]
         out = []
-        if self.stretch is not None and self.stretch.order != order:
+        if self.stretch is not None and (self.stretch.order != order or
+                                         self._turns_from_rest(move, tolerance)):
             out += self.flush()
         if self.stretch is None:
             self.stretch = LookAhead(order, self.path, self.axes, move.start, self.clock)
@@ -136,8 +138,32 @@ class LookAheadBlender:
             out += self._line(move.start, move.end, move.speed, line, tolerance)
         return out
 
+    def _turns_from_rest(self, move: Unplanned, tolerance: float) -> bool:
+        """A line that turns from the stretch's last piece where the tolerance is 0 (G61,
+        ``--tolerance 0``) starts from rest anyway: it starts a stretch — and so a group —
+        of its own, which is compared whole with an exact stop (a stretch of stops in
+        the filter is no sooner, and costs a plan per piece)."""
+        la = self.stretch
+        if move.arc is not None or self.chain is not None or not la.pieces:
+            return False
+        last = la.pieces[-1]
+        if min(last.eps, tolerance) > 0:
+            return False
+        d = np.asarray(move.end, float) - np.asarray(move.start, float)
+        norm = math.sqrt(float(d @ d))
+        return norm > 0 and float(d @ last.unit) / norm < math.cos(MIN_TURN)
+
     def flush(self) -> list[Placed]:
         """An exact stop: the stretch comes to rest; the clock moves to its end."""
+        if self.moves and len(self.moves) == 1 and self.moves[0][0].arc is None and \
+                not self.emitted and not self.pending:
+            # a group of one line, rest to rest: its exact stop at full limits is the
+            # soonest there is (the filter's motion along the line keeps the same limits)
+            placed, end, _ = self._planned_as_moves(self.moves, self.stretch_t0, True)
+            if placed is not None:
+                self.stretch, self.chain, self.moves, self.held = None, None, [], []
+                self.clock = end
+                return placed
         out = self._end_stretch()
         whole = bool(self.moves) and not self.emitted
         placed, self.pending = self.pending, []

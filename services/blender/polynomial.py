@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Any, Optional
 
@@ -35,7 +36,7 @@ from motion.polyblend import (PolyMove, arc_length, corner_blend, derivative, mi
                               shortest_time)
 from motion.profiles import (InfeasibleProfile, Limits, change_time, plan_profile_between,
                              reachable_speed)
-from services.blender.core import Placed
+from services.blender.core import CORNERS_KEPT, Placed
 
 SHARE = 0.4  # of each line a blend may use
 SHAPES = (2.0, 2.5, 3.0)  # end-derivative factors k tried at each corner
@@ -83,7 +84,7 @@ class PolyBlender:
         self.path, self.axes = path, axes
         self.clock = 0.0
         self.pending: Optional[_Line | Placed] = None  # a line, or an arc as planned
-        self.corners: list[PolyCorner] = []
+        self.corners: deque[PolyCorner] = deque(maxlen=CORNERS_KEPT)
 
     def add(self, move, order: int, tolerance: float, line: int = 0, payload: Any = None
             ) -> list[Placed]:

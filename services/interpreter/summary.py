@@ -16,31 +16,69 @@ class ProgramSummary:
     arcs: int = 0
     length: float = 0.0  # mm, feeds and rapids
     dwell: float = 0.0  # s
-    low: np.ndarray = field(default_factory=lambda: np.full(3, np.inf))
-    high: np.ndarray = field(default_factory=lambda: np.full(3, -np.inf))
+    low: list = field(default_factory=lambda: [math.inf] * 3)
+    high: list = field(default_factory=lambda: [-math.inf] * 3)
 
     def add(self, block: Block) -> None:
         self.blocks += 1
-        if isinstance(block, LineMove):
+        if isinstance(block, LineMove):  # plain floats: this runs at the interpreter's pace
             self.moves += 1
             self.length += math.dist(block.start, block.end)
-            self._extend(np.array([block.start, block.end]))
+            for i in range(3):
+                a, b = block.start[i], block.end[i]
+                lo, hi = (a, b) if a <= b else (b, a)
+                if lo < self.low[i]:
+                    self.low[i] = lo
+                if hi > self.high[i]:
+                    self.high[i] = hi
         elif isinstance(block, ArcMove):
             self.arcs += 1
             self.length += arc_length(block)
-            self._extend(arc_extremes(block))
+            pts = arc_extremes(block)
+            self.low = np.minimum(self.low, pts.min(axis=0)).tolist()
+            self.high = np.maximum(self.high, pts.max(axis=0)).tolist()
         elif isinstance(block, Dwell):
             self.dwell += block.seconds
 
-    def _extend(self, pts: np.ndarray) -> None:
-        self.low = np.minimum(self.low, pts.min(axis=0))
-        self.high = np.maximum(self.high, pts.max(axis=0))
-
     @property
     def bbox(self) -> tuple[list[float], list[float]] | None:
-        if not np.all(np.isfinite(self.low)):
+        if not all(math.isfinite(x) for x in self.low):
             return None
-        return self.low.tolist(), self.high.tolist()
+        return [float(x) for x in self.low], [float(x) for x in self.high]
+
+
+@dataclass
+class TimeBound:
+    """A lower bound of any plan's cycle time (``snapcnc check`` without ``--time``):
+    every move at its top speed from end to end — the feed (or the rapid velocity),
+    capped by the path's velocity limit and, for a line, each axis's along its
+    direction — with no time to accelerate; plus the dwells."""
+
+    rapid: float  # mm/s
+    path_v: float
+    axis_v: tuple[float, float, float]
+    seconds: float = 0.0
+
+    @classmethod
+    def of(cls, cfg) -> "TimeBound":
+        return cls(cfg.section("machine")["rapid_velocity"], cfg.path_limits[0],
+                   tuple(ax.limits[0] for ax in cfg.axes))
+
+    def add(self, block: Block) -> None:
+        if isinstance(block, LineMove):
+            length = math.dist(block.start, block.end)
+            if length <= 0:
+                return
+            v = min(self.rapid if block.kind == "rapid" else block.feed, self.path_v)
+            for i in range(3):
+                d = abs(block.end[i] - block.start[i])
+                if d > 0:
+                    v = min(v, self.axis_v[i] * length / d)
+            self.seconds += length / v
+        elif isinstance(block, ArcMove):
+            self.seconds += arc_length(block) / min(block.feed, self.path_v)
+        elif isinstance(block, Dwell):
+            self.seconds += block.seconds
 
 
 def arc_radius(arc: ArcMove) -> float:

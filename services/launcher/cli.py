@@ -157,10 +157,13 @@ def _parser() -> argparse.ArgumentParser:
 
     chk = sub.add_parser("check", help="interpret programs without running them",
                          description="Interpret each PROGRAM: a one-line summary when it is "
-                         "valid (blocks, path length, bounding box, planned time); otherwise "
-                         "every error as file:line:col: message, exit 1.")
+                         "valid (blocks, path length, bounding box, a lower bound of its "
+                         "time — or with --time the planned time); otherwise every error "
+                         "as file:line:col: message, exit 1.")
     chk.add_argument("programs", nargs="+", metavar="PROGRAM")
-    chk.add_argument("--machine", metavar="FILE", help="machine TOML (for the time estimate)")
+    chk.add_argument("--machine", metavar="FILE", help="machine TOML (speeds and limits)")
+    chk.add_argument("--time", action="store_true",
+                     help="also plan each program to give its cycle time (as long as plan)")
     chk.add_argument("--json", action="store_true", help="print JSON")
 
     pl = sub.add_parser("plan", help="interpret and plan a program offline",

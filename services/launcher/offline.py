@@ -13,8 +13,10 @@ import numpy as np
 from motion.profiles import ORDER_NAMES, InfeasibleProfile, Limits, plan_profile
 from motion.spectrum import amplitude_spectrum, threshold_frequency
 from protocol.config import load_machine
+from services.launcher.progress import ReadProgress
+from services.launcher.samples import AXES, LimitCheck, SampleFile
 
-AXES = ("x", "y", "z")
+VERIFY_RATE = 8000.0  # Hz: plan --verify samples the exact motion at this rate
 
 
 def cmd_profile(args: argparse.Namespace) -> int:
@@ -148,7 +150,8 @@ def _law(args: argparse.Namespace) -> int:
 
 def cmd_check(args: argparse.Namespace) -> int:
     from services.interpreter.interpreter import Interpreter, Options
-    from services.interpreter.summary import ProgramSummary
+    from services.interpreter.summary import ProgramSummary, TimeBound
+    cfg = load_machine(getattr(args, "machine", None))
     status, results = 0, []
     for name in args.programs:
         try:
@@ -158,24 +161,33 @@ def cmd_check(args: argparse.Namespace) -> int:
             status = 1
             continue
         interp = Interpreter(text, Options(file=name))
-        summary = ProgramSummary()
+        summary, bound = ProgramSummary(), TimeBound.of(cfg)
+        progress = ReadProgress.for_terminal(name, args.json, "checking")
+        size = max(len(text), 1)
         for block in interp.check():
             summary.add(block)
+            bound.add(block)
+            progress.show(interp.line_start[1], interp.cursor[0] / size)
+        progress.clear()
         errors = [str(e) for e in interp.errors]
         if errors:
             status = 1
             for e in errors:
                 print(e, file=sys.stderr)
+        planned = _planned_time(text, name, cfg, args) if args.time and not errors else None
         bbox = summary.bbox
-        estimate = None if errors else _estimate(text, name, args)
         results.append({"program": name, "valid": not errors, "errors": errors,
                         "blocks": summary.blocks, "moves": summary.moves,
                         "arcs": summary.arcs, "length": summary.length,
-                        "dwell": summary.dwell, "bbox": bbox, "estimated_time": estimate})
+                        "dwell": summary.dwell, "bbox": bbox,
+                        "time_bound": None if errors else bound.seconds,
+                        "planned_time": planned})
         if not errors and not args.json:
             box = ("" if bbox is None else " box " + " ".join(
                 f"{a}[{lo:.3f}, {hi:.3f}]" for a, lo, hi in zip("XYZ", *bbox)))
-            time_ = "" if estimate is None else f", about {estimate:.2f} s"
+            time_ = (f", planned {planned:.2f} s" if planned is not None else
+                     f", at least {bound.seconds:.2f} s (the programmed speeds, no "
+                     "acceleration; --time plans it)")
             print(f"{name}: ok, {summary.blocks} blocks ({summary.moves} lines, "
                   f"{summary.arcs} arcs), path {summary.length:.3f} mm{box}{time_}")
     if args.json:
@@ -183,14 +195,21 @@ def cmd_check(args: argparse.Namespace) -> int:
     return status
 
 
-def _estimate(text: str, name: str, args: argparse.Namespace) -> float | None:
-    """The planned cycle time on the machine (None when a block cannot be planned)."""
-    from services.planner.offline import PlanError, plan_program
+def _planned_time(text: str, name: str, cfg, args: argparse.Namespace) -> float | None:
+    """``check --time``: the cycle time the real planner gives (None, said, when a block
+    cannot be planned)."""
+    from services.planner.offline import PlanError, PlanStream
+    stream = PlanStream(text, cfg, file=name)
+    progress = ReadProgress.for_terminal(name, args.json, "planning")
     try:
-        return plan_program(text, load_machine(getattr(args, "machine", None)),
-                            file=name).cycle_time
-    except PlanError:
+        for _ in stream:
+            progress.show(stream.line, stream.fraction)
+    except PlanError as exc:
+        progress.clear()
+        print(f"{exc} (no planned time)", file=sys.stderr)
         return None
+    progress.clear()
+    return stream.cycle_time
 
 
 def _read(path: str) -> str | None:
@@ -201,96 +220,153 @@ def _read(path: str) -> str | None:
         return None
 
 
-def _plan(args: argparse.Namespace):
+def _stream(args: argparse.Namespace):
+    """The program's :class:`PlanStream`, its text interpreted once first so that a
+    G-code error is said before any output (None, said, on an error)."""
     from services.interpreter.errors import GCodeError
-    from services.planner.offline import PlanError, plan_program
+    from services.interpreter.interpreter import Interpreter, Options
+    from services.planner.offline import PlanStream
     text = _read(args.program)
     if text is None:
         return None
+    progress = ReadProgress.for_terminal(args.program, args.json, "checking")
+    interp = Interpreter(text, Options(file=args.program))
+    size = max(len(text), 1)
     try:
-        return plan_program(text, load_machine(args.machine), args.profile, args.program,
-                            tolerance=args.tolerance, blend=args.blend,
-                            rapid_profile=args.rapid_profile)
-    except (GCodeError, PlanError) as exc:
+        for _ in interp.blocks():
+            progress.show(interp.line_start[1], interp.cursor[0] / size)
+    except GCodeError as exc:
+        progress.clear()
         print(str(exc), file=sys.stderr)
         return None
+    progress.clear()
+    return PlanStream(text, load_machine(args.machine), args.profile, args.program,
+                      tolerance=args.tolerance, blend=args.blend,
+                      rapid_profile=args.rapid_profile)
+
+
+def _run_stream(stream, args, on_rows, sinks: list) -> str | None:
+    """Plan ``stream`` to its end: each placement's rows to ``on_rows``, its moves
+    sampled at each sink's ``rate`` for its ``chunk`` (and each move to its ``move``,
+    if it has one).
+    The error message when a block cannot be planned, else None."""
+    from services.planner.offline import PlanError
+    from motion.trajectory import Sampling
+    origin = np.asarray(stream.origin, dtype=float)
+    samplings = [(Sampling(origin, sink.rate), sink) for sink in sinks]
+    progress = ReadProgress.for_terminal(args.program, args.json, "planning")
+    try:
+        for placement in stream:
+            progress.clear()
+            on_rows(placement.rows)
+            for m in placement.moves:
+                for sampling, sink in samplings:
+                    if hasattr(sink, "move"):
+                        sink.move(m.move)
+                    for chunk in sampling.add(m):
+                        sink.chunk(*chunk)
+            progress.show(stream.line, stream.fraction)
+    except PlanError as exc:
+        progress.clear()
+        return str(exc)
+    progress.clear()
+    for sampling, sink in samplings:
+        for chunk in sampling.finish(stream.cycle_time):
+            sink.chunk(*chunk)
+    return None
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    plan = _plan(args)
-    if plan is None:
+    if args.out and (not args.samples or args.samples <= 0):
+        print("snapcnc plan: --out needs --samples RATE (Hz)", file=sys.stderr)
+        return 2
+    stream = _stream(args)
+    if stream is None:
         return 1
-    result = {"program": args.program, "cycle_time": plan.cycle_time,
-              "path_length": plan.path_length, "planning_time": plan.planning_time,
-              "blocks": [vars(b) for b in plan.blocks]}
-    if args.verify:
-        result["verify"] = _verify(plan, load_machine(args.machine))
-    if args.out:
-        if not args.samples or args.samples <= 0:
-            print("snapcnc plan: --out needs --samples RATE (Hz)", file=sys.stderr)
-            return 2
-        result["samples"] = _write_samples(plan, args.samples, args.out)
+    check = LimitCheck(load_machine(args.machine), VERIFY_RATE) if args.verify else None
+    out_file = SampleFile(args.out, args.samples) if args.out else None
+    sinks = [sink for sink in (check, out_file) if sink is not None]
+    rows = [0]
+    if args.json:  # one JSON document, written as the rows come (a row per line)
+        sys.stdout.write("{" + f'"program": {json.dumps(args.program)}, "blocks": [')
+
+        def on_rows(batch) -> None:
+            for b in batch:
+                sys.stdout.write(("\n" if not rows[0] else ",\n") + json.dumps(vars(b)))
+                rows[0] += 1
+    else:
+        print(f"{'line':>6} {'kind':<6} {'length mm':>11} {'time s':>9} {'peak mm/s':>10}"
+              "  bound")
+
+        def on_rows(batch) -> None:
+            for b in batch:
+                print(f"{b.line:6d} {b.kind:<6} {b.length:11.4f} {b.duration:9.4f} "
+                      f"{b.peak_speed:10.3f}  {b.bound}")
+            rows[0] += len(batch)
+    try:
+        error = _run_stream(stream, args, on_rows, sinks)
+    except BaseException:
+        if out_file:
+            out_file.abort()
+        raise
+    if error is not None and out_file:
+        out_file.abort()
+    result = {"cycle_time": stream.cycle_time, "path_length": stream.path_length,
+              "planning_time": stream.planning_time}
+    if error is not None:
+        result = {"error": error}
+    else:
+        if check:
+            result["verify"] = check.result()
+        if out_file:
+            result["samples"] = out_file.close()
+    failed = error is not None or bool(result.get("verify", {}).get("violations"))
     if args.json:
-        print(json.dumps(result, indent=1))
-        return 0 if not result.get("verify", {}).get("violations") else 1
-    print(f"{'line':>6} {'kind':<6} {'length mm':>11} {'time s':>9} {'peak mm/s':>10}  bound")
-    for b in plan.blocks:
-        print(f"{b.line:6d} {b.kind:<6} {b.length:11.4f} {b.duration:9.4f} "
-              f"{b.peak_speed:10.3f}  {b.bound}")
-    print(f"cycle time {plan.cycle_time:.4f} s, path {plan.path_length:.3f} mm, "
-          f"{len(plan.blocks)} moves planned in {plan.planning_time * 1e3:.1f} ms")
-    if args.verify:
+        tail = json.dumps(result)[1:]
+        sys.stdout.write("\n]," + tail + "\n")
+        if error is not None:
+            print(error, file=sys.stderr)
+        return 1 if failed else 0
+    if error is not None:
+        print(error, file=sys.stderr)
+        return 1
+    print(f"cycle time {stream.cycle_time:.4f} s, path {stream.path_length:.3f} mm, "
+          f"{rows[0]} moves planned in {stream.planning_time * 1e3:.1f} ms")
+    if check:
         v = result["verify"]
         print(f"verified at {v['rate']:g} Hz: " + ("no limit exceeded" if not v["violations"]
                                                   else "; ".join(v["violations"])))
-    if args.out:
+    if out_file:
         print(f"wrote {result['samples']['count']} samples at {args.samples:g} Hz to {args.out}")
-    return 0 if not result.get("verify", {}).get("violations") else 1
+    return 1 if failed else 0
 
 
-def _verify(plan, cfg, rate: float = 8000.0) -> dict:
-    """Sample the exact motion and compare each axis and the path with the limits its
-    profiles limit (a trapezoid limits v and a; jerk adds j; snap all four)."""
-    t, state = plan.samples(rate)
-    order = min((m.move.profile.order if hasattr(m.move, "profile") else m.move.order
-                 for m in plan.moves), default=4)
-    names = ("v", "a", "j", "d")[:order]
-    axis_lim = np.array([a.limits for a in cfg.axes]).T
-    path_lim = np.array(cfg.path_limits)
-    out = []
-    for r, name in enumerate(names, start=1):
-        comp = np.abs(state[r]).max(axis=1)
-        mag = np.linalg.norm(state[r], axis=0).max()
-        for i, ax in enumerate(AXES):
-            if comp[i] > axis_lim[r - 1, i] * (1 + 1e-6):
-                out.append(f"{ax} |{name}| {comp[i]:.6g} > {axis_lim[r - 1, i]:g}")
-        if mag > path_lim[r - 1] * (1 + 1e-6):
-            out.append(f"path |{name}| {mag:.6g} > {path_lim[r - 1]:g}")
-    return {"rate": rate, "samples": len(t), "limited": list(names), "violations": out}
+class _Acceleration:
+    """The acceleration samples ``spectrum`` transforms (its FFT needs them all: memory
+    is 24 bytes a sample, not the program's)."""
 
+    def __init__(self, rate: float) -> None:
+        self.rate, self.parts = rate, []
 
-def _write_samples(plan, rate: float, out: str) -> dict:
-    t, state = plan.samples(rate)
-    names = ("position", "v", "a", "j", "snap")
-    if out.endswith(".npz"):
-        np.savez_compressed(out, t=t, **{n: state[i].T for i, n in enumerate(names)})
-    else:
-        header = ["t"] + [f"{n}_{a}" if n != "position" else a for n in names for a in AXES]
-        with open(out, "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(header)
-            w.writerows(np.column_stack([t] + [state[i, j] for i in range(5)
-                                               for j in range(3)]).tolist())
-    return {"count": len(t), "file": out}
+    def chunk(self, t, state) -> None:
+        self.parts.append(state[2].copy())
+
+    def signals(self) -> dict:
+        a = np.concatenate(self.parts, axis=1) if self.parts else np.zeros((3, 0))
+        return {ax: a[i] for i, ax in enumerate(AXES)}
 
 
 def cmd_spectrum(args: argparse.Namespace) -> int:
     if args.program:
-        plan = _plan(args)
-        if plan is None:
+        stream = _stream(args)
+        if stream is None:
             return 1
-        _, state = plan.samples(args.rate)
-        signals = {ax: state[2, i] for i, ax in enumerate(AXES)}
+        acc = _Acceleration(args.rate)
+        error = _run_stream(stream, args, lambda rows: None, [acc])
+        if error is not None:
+            print(error, file=sys.stderr)
+            return 1
+        signals = acc.signals()
     else:
         if None in (args.order, args.dx, args.v, args.a):
             print("snapcnc spectrum: give PROGRAM, or --order --dx --v --a [--j --d]",
