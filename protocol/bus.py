@@ -1,6 +1,6 @@
 """The one zenoh adapter every process uses: session, liveliness, commands, motion streams.
 
-Rules learned the hard way (SYSTEM.md "The bus"):
+Rules learned the hard way (ARCHITECTURE.md, "Motion streams"):
 
 * peers on loopback with multicast scouting off; one process listens on the endpoint and
   the others connect to it (gossip then meshes them directly);

@@ -1,4 +1,5 @@
-"""Machine configuration: one TOML file, defaults from the thesis prototype (SYSTEM.md).
+"""Machine configuration: one TOML file, defaults from the thesis prototype
+(``machines/thesis.toml`` lists them).
 
 A user file only names what differs from the defaults; every key is checked, and an
 unknown key or a bad value is a :class:`ConfigError` naming the file and the key.

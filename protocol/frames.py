@@ -1,6 +1,6 @@
 """Binary frames: the coprocessor's 16-byte step-buffer entry and encoder sample batches.
 
-An entry is what a real coprocessor would consume (SYSTEM.md "Machine time"):
+An entry is what a real coprocessor would consume (ARCHITECTURE.md, "Machine time"):
 ``bufferState`` u8 (0 free, 1 being written, 2 ready, 3 being executed), ``cmdType`` u8
 (0 motion, 1 spindle, 2 coolant, 3 dwell) and a 14-byte body.  The motion body is seven
 little-endian int16 step counts (X, Y, Z, then spare axes); the other bodies are views of

@@ -29,12 +29,14 @@ def test_stream_delivers_every_item_once_in_order_under_credit(endpoint):
         producer.announce()
         consumer.announce()
         producer.wait_alive(["planner"], 10)
-        seen, backlog = [], []
+        seen, backlog, failures = [], [], []
 
         def consume():
             while True:
                 item = rx.next(timeout=10)
-                assert item is not None
+                if item is None:  # said to the test's own thread (an assert here fails
+                    failures.append(f"nothing within 10 s after {len(seen)} items")
+                    return  # nothing)
                 backlog.append(rx.q.qsize())
                 if isinstance(item, StreamEnd):
                     rx.ack_end(item, {"items": len(seen)})
@@ -46,15 +48,21 @@ def test_stream_delivers_every_item_once_in_order_under_credit(endpoint):
 
         t = threading.Thread(target=consume)
         t.start()
-        tx.begin(JobStart(7, 0, "p", "snap", 0.0, [0, 0, 0]))
+        t0 = time.monotonic()
+        tx.begin(JobStart(7, 0, "p", "snap", 0.0, [0, 0, 0]), handshake_s=0.1)
+        handshake = time.monotonic() - t0
         for i in range(n):
             tx.send_message(Block(7, 0, "feed", i, [float(i), 0, 0], 1.0, start=[0, 0, 0]))
         ack = tx.finish()
         t.join(10)
+        assert not t.is_alive() and failures == []
         assert ack == {"items": n + 1}
         assert seen == list(range(n + 1))  # item 0 is the JobStart
         assert max(backlog) <= window  # never more in flight than the credit allows
-        assert rx.duplicates >= 0 and rx.received == n + 2
+        # each item counted once; what was dropped as a duplicate can only be the
+        # handshake's repeats (one each 0.1 s until the first credit)
+        assert rx.received == n + 2
+        assert rx.duplicates <= handshake / 0.1 + 1
     finally:
         consumer.__exit__()
         producer.__exit__()

@@ -76,6 +76,22 @@ def test_property_generic_is_smooth_and_through_every_point(steps, spans, sign):
     assert s[1, 0] == 0 and abs(s[1, 1]) < 1e-9 * max(1.0, np.abs(steps).max())
 
 
+def test_generic_accepts_most_random_point_sets():
+    """The property above checks the trajectories it is given: most of its kind of draws
+    must be trajectories, or it would pass on refusals alone."""
+    rng = np.random.default_rng(5)
+    accepted = 0
+    for _ in range(200):
+        steps = rng.uniform(0.5, 20.0, rng.integers(3, 10))
+        points = list(np.concatenate(([0.0], np.cumsum(steps))))
+        try:
+            generic(points, list(rng.uniform(0.2, 3.0, len(points) - 3)))
+            accepted += 1
+        except HermiteError:
+            pass
+    assert accepted >= 100, accepted
+
+
 def test_generic_h62_row_and_why_it_differs():
     """H62's generic row (thesis Table 6.2: 76.97, 78.78) does not reproduce: whatever
     the travel span, a/v² is fixed by the points (time scaling moves v as 1/T and a as

@@ -253,7 +253,3 @@ def frames_of(records: list[Recorded], kind: str, channels: int | None = None
     for r in records:
         if r.type == kind:
             yield frames.decode(r.payload, channels)
-
-
-def concat(batches: list[np.ndarray]) -> np.ndarray | None:
-    return np.concatenate(batches) if batches else None

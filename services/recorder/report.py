@@ -140,10 +140,6 @@ def job_summary(cfg: MachineConfig, a: JobAnalysis) -> dict:
     }
 
 
-def build_report(path: str | Path) -> dict:
-    return report_of(path, *analyse(path))
-
-
 def report_of(path: str | Path, cfg: MachineConfig, meta: dict, jobs: list[JobAnalysis]
               ) -> dict:
     programs = {k.split("/", 1)[1]: v.get("name", "") for k, v in meta.items()
