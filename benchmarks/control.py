@@ -68,7 +68,7 @@ def run(holds: int, queries: int, jogs: int) -> dict:
             r = node.request("executor", "jog", Jog("continuous", "x", 0)).data
             jog_rtt.append((time.perf_counter() - t0) * 1e3)
             jog_reaction.append((r["replanned_at"] - before * cfg.control_period) * 1e3)
-            rep = _next(events, lambda e: isinstance(e, JobReport) and e.job >= 2**31)
+            rep = _next(events, lambda e: isinstance(e, JobReport) and e.job >= messages.JOG_JOBS)
             if not rep.completed or rep.violations:
                 raise SystemExit(f"jog {rep.job} failed: {rep.error} {rep.violations}")
     return {"jogs": jogs, "jog_reaction_median_ms": statistics.median(jog_reaction or [0]),

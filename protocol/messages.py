@@ -39,6 +39,14 @@ def message(name: str):
 
 # ---- program and stream items -------------------------------------------------------
 
+JOG_JOBS = 2**31  # job ids from here on are the executor's own jogs; programs use those below
+
+
+def new_job_id(now_s: float) -> int:
+    """A program's job id from the wall clock (ms), below ``JOG_JOBS``."""
+    return int(now_s * 1000) % JOG_JOBS
+
+
 VALIDATED_LOAD_TIMEOUT_S = 300.0  # how long a `load` with ``validate`` may take to answer:
 # the interpreter checks the whole program first (2,000,001 lines: 38 s on the reference
 # machine; a runaway loop is stopped by the program's pass limit within about 90 s)

@@ -61,6 +61,17 @@ def _wait_state(status, state, timeout=10.0) -> Status:
     raise AssertionError(f"state {state} not reached: last {status[-1] if status else None}")
 
 
+def _wait_job_clock(status, t: float, timeout: float = 20.0) -> Status:
+    """The first status whose job clock is at ``t`` or past it: where the motion is,
+    whatever a busy host does to wall time (a short program's first moves may wait
+    for the blender's plan of the whole group)."""
+    deadline = time.monotonic() + timeout
+    while not status or status[-1].t < t:
+        assert time.monotonic() < deadline, f"job clock not at {t} s: {status[-1:]}"
+        time.sleep(0.01)
+    return status[-1]
+
+
 def _speed(s: Status) -> float:
     return float(np.linalg.norm(s.velocity))
 
@@ -102,8 +113,8 @@ def test_feed_override_slows_the_motion_within_the_limits(machine):
     assert _cmd(node, "feed", FeedOverride(0.5))["feed"] == 0.5
     node.request("interpreter", "load", LoadProgram(2, "long.ngc", LONG, "snap", 1.0))
     _wait_state(status, "auto")
-    time.sleep(1.5)
-    assert _speed(status[-1]) == pytest.approx(25.0, rel=1e-6)  # half the programmed 50
+    cruise = _wait_job_clock(status, 1.0)  # well inside the first move's cruise
+    assert _speed(cruise) == pytest.approx(25.0, rel=1e-6)  # half the programmed 50
     _cmd(node, "feed", FeedOverride(2.0))  # above 100 %: only where the limits allow
     time.sleep(1.0)
     assert _speed(status[-1]) <= 50.0 * (1 + 1e-9)
@@ -306,10 +317,7 @@ def test_hold_inside_a_stretch_of_short_moves_stops_on_the_path(machine):
     node, got, status, up = machine
     node.request("interpreter", "load", LoadProgram(5, "chords.ngc", CHORDS, "snap", 1.0))
     _wait_state(status, "auto")
-    deadline = time.monotonic() + 20.0
-    while status[-1].t < 2.0:  # well inside the circle (about 4.4 s in all), by the
-        assert time.monotonic() < deadline  # job's own clock (a busy host lags it)
-        time.sleep(0.01)
+    _wait_job_clock(status, 2.0)  # well inside the circle (about 4.4 s in all)
     assert _cmd(node, "hold")["state"] == "hold"
     t_cmd = time.monotonic()
     while True:  # held: at rest with the job's clock stopped (the program has rests too)

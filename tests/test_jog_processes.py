@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from protocol.bus import RequestFailed
-from protocol.messages import Configure, Jog, LoadProgram
+from protocol.messages import JOG_JOBS, Configure, Jog, LoadProgram
 from tests import test_control_processes
 from tests.test_control_processes import _cmd, _speed, _wait_state
 from tests.test_machine_processes import CFG, _report
 
 pytestmark = pytest.mark.integration
-JOG_BASE = 2**31
+JOG_BASE = JOG_JOBS
 machine = test_control_processes.machine  # the fixture: `snapcnc up` and an observer
 SPM = np.array([a.steps_per_mm for a in CFG.axes])
 TRAVEL = [(a.travel_min, a.travel_max) for a in CFG.axes]

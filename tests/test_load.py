@@ -78,7 +78,8 @@ def test_a_jog_and_a_hold_resume_under_load(loaded, endpoint, tmp_path):
             got = []
             while not reports.empty():
                 got.append(reports.get())
-            assert any(r.job >= 2**31 for r in got) and any(r.job < 2**31 for r in got)
+            assert any(r.job >= messages.JOG_JOBS for r in got)
+            assert any(r.job < messages.JOG_JOBS for r in got)
             for r in got:
                 assert r.completed and r.violations == [], r.error
                 assert r.underruns == 0 and r.clock_slips == 0, (r.job, r.underruns,

@@ -25,7 +25,8 @@ from textual.screen import ModalScreen, Screen
 from textual.widgets import Button, DirectoryTree, Footer, Header, RichLog, Static
 
 from protocol.config import MachineConfig
-from protocol.messages import Event, FeedOverride, JobReport, Jog, LoadProgram
+from protocol.messages import (JOG_JOBS, Event, FeedOverride, JobReport, Jog, LoadProgram,
+                               new_job_id)
 from tui.link import MachineLink, Path, Reply
 from tui.panels import JOG_STEPS, Dro, Health, JogPanel, SourceView
 from tui.toolpath import Toolpath
@@ -213,7 +214,7 @@ class SnapApp(App):
             where = " ".join(f"{a}={v:.4f}" for a, v in zip("xyz", item.final_position))
             self.say(f"job {item.job} {'completed' if item.completed else 'FAILED'}: "
                      f"{where}" + (f" ({item.error})" if item.error else ""))
-            if item.job >= 2**31:
+            if item.job >= JOG_JOBS:
                 self.panel(JogPanel).held = {}
                 self.panel(JogPanel).show()
         elif isinstance(item, Event):
@@ -292,7 +293,7 @@ class SnapApp(App):
             self.command("start")
             return
         path, text = self.program
-        self.job = int(time.time() * 1000) % 2**31
+        self.job = new_job_id(time.time())
         self.link.send("interpreter", "load", LoadProgram(
             self.job, FilePath(path).name, text, origin=None, validate=True))
 

@@ -42,7 +42,7 @@ def main() -> int:
     ap.add_argument("--hold-for", type=float, default=1.0)
     ap.add_argument("--feed", type=float, default=100.0, help="feed override, percent")
     args = ap.parse_args()
-    job = int(time.time() * 1000) % 2**31
+    job = messages.new_job_id(time.time())
     reports: queue.Queue = queue.Queue()
     latest: dict[str, Status] = {}
 

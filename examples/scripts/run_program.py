@@ -53,7 +53,7 @@ def main() -> int:
     args = ap.parse_args()
     text = Path(args.program).read_text()
     speed = 0.0 if args.speed == "max" else float(args.speed)
-    job = int(time.time() * 1000) % 2**31
+    job = messages.new_job_id(time.time())
     reports: queue.Queue = queue.Queue()
 
     def on_event(sample: zenoh.Sample) -> None:

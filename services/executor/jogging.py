@@ -31,7 +31,7 @@ from services.executor import control
 if TYPE_CHECKING:
     from services.executor.service import Executor, Job
 
-JOG_BASE = 2**31  # job ids from here on are the executor's jogs; programs use those below
+JOG_BASE = messages.JOG_JOBS  # the executor's jog job ids start here
 PLAN_GUARD = 0.03  # s: a re-plan starts this far past production (the time to plan it;
 # doubled on each retry when production got there first)
 JOG_LINK_FRAMES = 2  # frames in flight beyond the ring while jogging: the reaction time

@@ -122,7 +122,7 @@ def start(node: Node) -> Callable[[], None]:
 
     def load(payload: bytes) -> Reply:
         msg = messages.decode(payload, LoadProgram)
-        if not 0 <= msg.job < 2**31:
+        if not 0 <= msg.job < messages.JOG_JOBS:
             raise ProtocolError("invalid_field", "load_program.job must be in [0, 2^31) "
                                 "(from 2^31 on: the executor's jogs)", field="job")
         if msg.tolerance is not None and msg.tolerance < 0:

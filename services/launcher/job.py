@@ -53,7 +53,7 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
     node = sup.node
     inbox: queue.Queue = queue.Queue()
     latest: dict[str, Any] = {}
-    job = int(time.time() * 1000) % 2**31
+    job = messages.new_job_id(time.time())
 
     def on_event(sample) -> None:
         try:

@@ -109,7 +109,7 @@ def cmd_ctl(args: argparse.Namespace) -> int:
 def _run(node: Node, program: tuple[str, str], speed: float) -> int:
     """Load ``program`` from where the machine stands and print its job report."""
     reports: queue.Queue = queue.Queue()
-    job = int(time.time() * 1000) % 2**31
+    job = messages.new_job_id(time.time())
 
     def on_event(sample) -> None:
         msg = messages.decode(sample.payload.to_bytes(), (JobReport, Event))
