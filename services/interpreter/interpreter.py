@@ -170,6 +170,11 @@ class Interpreter:
         line = self.text[off:end]
         return number, line[:-1] if line.endswith("\r") else line
 
+    @property
+    def read_fraction(self) -> float:
+        """How much of the text has been read (0–1): a long command's progress."""
+        return min(1.0, self.cursor[0] / max(len(self.text), 1))
+
     def blocks(self) -> Iterator[Block]:
         """The program's canonical blocks, lazily; raises GCodeError at the first error."""
         return self._run(collect=False)

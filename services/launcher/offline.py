@@ -163,11 +163,10 @@ def cmd_check(args: argparse.Namespace) -> int:
         interp = Interpreter(text, Options(file=name))
         summary, bound = ProgramSummary(), TimeBound.of(cfg)
         progress = ReadProgress.for_terminal(name, args.json, "checking")
-        size = max(len(text), 1)
         for block in interp.check():
             summary.add(block)
             bound.add(block)
-            progress.show(interp.line_start[1], interp.cursor[0] / size)
+            progress.show(interp.line_start[1], interp.read_fraction)
         progress.clear()
         errors = [str(e) for e in interp.errors]
         if errors:
@@ -231,10 +230,9 @@ def _stream(args: argparse.Namespace):
         return None
     progress = ReadProgress.for_terminal(args.program, args.json, "checking")
     interp = Interpreter(text, Options(file=args.program))
-    size = max(len(text), 1)
     try:
         for _ in interp.blocks():
-            progress.show(interp.line_start[1], interp.cursor[0] / size)
+            progress.show(interp.line_start[1], interp.read_fraction)
     except GCodeError as exc:
         progress.clear()
         print(str(exc), file=sys.stderr)

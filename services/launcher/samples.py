@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import os
 import zipfile
+from pathlib import Path
 
 import numpy as np
 
@@ -107,14 +108,7 @@ class SampleFile:
 
     def abort(self) -> None:
         """Planning failed: leave nothing behind."""
-        files = [f for f in self.parts.values()] if self.npz else [self.file]
-        for f in files:
+        for f in (list(self.parts.values()) if self.npz else [self.file]):
             f.close()
-            try:
-                os.unlink(f.name)
-            except OSError:
-                pass
-        try:
-            os.unlink(self.partial)
-        except OSError:
-            pass
+            Path(f.name).unlink(missing_ok=True)
+        Path(self.partial).unlink(missing_ok=True)

@@ -134,7 +134,6 @@ class PlanStream:
         self.blender = make_blender(self.path_state.mode, path, axes)
         self.origin = tuple(origin)
         self.interp = Interpreter(text, Options(file=file, origin=self.origin))
-        self.size = max(len(text), 1)
         self.cycle_time = self.path_length = self.planning_time = 0.0
         self.low_speed = self.max_deviation = math.nan
         self.move_costs: list[float] | None = None  # a list: each move's seconds in the
@@ -152,7 +151,7 @@ class PlanStream:
 
     @property
     def fraction(self) -> float:
-        return min(1.0, self.interp.cursor[0] / self.size)
+        return self.interp.read_fraction
 
     def __iter__(self) -> Iterator[Placement]:
         pos = np.asarray(self.origin, dtype=float)
