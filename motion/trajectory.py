@@ -42,6 +42,19 @@ class Trajectory:
         self.active: list[TimedMove] = []
         self.end_time = 0.0
 
+    @classmethod
+    def from_pieces(cls, origin: np.ndarray, pieces: list[TimedMove], tau: float
+                    ) -> "Trajectory":
+        """``pieces`` from ``origin``, to evaluate from time ``tau`` on (those ended by
+        then folded into the base): production rewound after a cut."""
+        tr = cls(origin)
+        for p in pieces:
+            if p.t1 <= tau:
+                tr.base += p.move.end - p.move.start
+            else:
+                tr.append(p)
+        return tr
+
     def append(self, piece: TimedMove) -> None:
         self.active.append(piece)
         self.end_time = max(self.end_time, piece.t1)

@@ -17,6 +17,12 @@ motion path wins over the UI, the recorder and other programs:
   (priority :data:`RR_PRIORITY`), where allowed.  Linux's real-time throttling still
   leaves 5 % of each second to other work; use it on a machine dedicated to the
   controller.
+
+On Linux a nice value and a scheduling policy belong to a thread: threads started
+before the priority is asked for (numpy's OpenBLAS worker, started at import) would
+keep the default, and a call that waits on such a thread waits as long as the busy
+programs beside it let it run (the executor measured 60-100 ms stalls so with 4 busy
+processes on 2 cores). So the priority is applied to every thread the process has.
 """
 from __future__ import annotations
 
@@ -101,19 +107,30 @@ def apply_priority(process: str, mode: str) -> str:
     got = []
     want = NICE[process]
     try:
-        now = os.nice(0)
-        if now > want:
-            os.nice(want - now)
+        for tid in _threads():
+            if os.getpriority(os.PRIO_PROCESS, tid) > want:
+                os.setpriority(os.PRIO_PROCESS, tid, want)
         got.append(f"nice {os.nice(0)}")
     except OSError as exc:
         got.append(f"nice not permitted ({exc.strerror})")
     if mode == "realtime" and process in RR_PRIORITY:
         try:
-            os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(RR_PRIORITY[process]))
+            for tid in _threads():
+                os.sched_setscheduler(tid, os.SCHED_RR,
+                                      os.sched_param(RR_PRIORITY[process]))
             got.append(f"SCHED_RR {RR_PRIORITY[process]}")
         except (OSError, AttributeError) as exc:
             got.append(f"SCHED_RR not permitted ({getattr(exc, 'strerror', exc)})")
     return ", ".join(got)
+
+
+def _threads() -> list[int]:
+    """The ids of this process's threads (Linux; elsewhere 0, the calling one: where a
+    priority is the process's)."""
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return [0]
 
 
 def stop_on_signals(stop: threading.Event, signals=(signal.SIGTERM, signal.SIGINT)) -> None:

@@ -4,6 +4,8 @@ motion continuous through the re-plan, the end exact, the travel kept, and a re-
 jog that keeps moving where it can."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -104,3 +106,52 @@ def test_where_a_jog_goes():
     p, clipped = clip_to_travel(np.array([10.0, 200, -60]), TRAVEL)
     assert p.tolist() == [10, 150, -50] and clipped == "y, z"
     assert clip_to_travel(np.array([1.0, 2, 3]), None) == (pytest.approx([1, 2, 3]), None)
+
+
+def test_a_jog_rewound_into_its_replans_produces_what_it_produced():
+    """The executor's jog cut: production rewound to a period before and after a re-plan
+    (the JogPath's versions, swapped in at their times) re-makes the same step counts,
+    and the motion after the re-plan's time is the new plan's."""
+    from services.executor.jogging import Jogger, JogPath
+    from services.executor.stepper import Stepper
+
+    class Job:  # the fields Jogger.swap uses
+        def __init__(self, stepper):
+            self.stepper, self.swaps = stepper, []
+
+    line = plan_line(np.zeros(3), np.array([60.0, 0.0, 0.0]), LIM.order, LIM.path,
+                     LIM.axes, 50.0)
+    first = TimedMove(0.0, line)
+    path = JogPath(np.zeros(3), first)
+    t_r = 4000 * PERIOD
+    here = path.trajectory_from(t_r).position_at(t_r)
+    new = redirect([first], here, t_r, np.array([20.0, 30.0, 0.0]), 50.0, LIM)
+    path.add(t_r, here, new)
+    assert path.last_time == t_r and len(path.after(0.0, 1.0)) == 1
+
+    def produce(rewind_to=None, total=12000):
+        st = Stepper(np.zeros(3), np.array([160.0] * 3), PERIOD, chunk=1000)
+        st.add(first)
+        job = Job(st)
+        job.swaps = path.after(0.0, math.inf)
+        out = []
+        while st.next_period < total:
+            Jogger.swap(job)
+            limit = job.swaps[0][0] if job.swaps else math.inf
+            n = min(st.count_until(limit, 700) if job.swaps else 700, total - st.next_period)
+            out.append(st.produce(n)[1])
+            if rewind_to is not None and st.next_period > rewind_to + 2000:
+                st.rewind(rewind_to, path.trajectory_from)
+                job.swaps = path.after(rewind_to * PERIOD, math.inf)
+                del out[:]
+                out.append(np.zeros((3, 0), dtype=np.int16))
+                rewind_to = None
+        return np.concatenate(out, axis=1)
+
+    whole = produce()
+    assert whole.shape[1] == 12000
+    for k in (2500, 4000, 6000):  # before, at and after the re-plan's time
+        again = produce(rewind_to=k)
+        assert np.array_equal(again, whole[:, k:]), k
+    # past the re-plan's time the motion turned towards the new target
+    assert np.abs(whole[1, 4000:]).sum() > 0 and not whole[1, :4000].any()

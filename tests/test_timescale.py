@@ -107,7 +107,7 @@ def test_a_rewound_stepper_produces_exactly_what_it_produced_before():
     """The executor's cut: production rewound to a period re-makes the same step counts
     (from its log of absolute steps, the rebuilt trajectory and the clock)."""
     from services.executor.stepper import Stepper
-    from motion.trajectory import TimedMove
+    from motion.trajectory import TimedMove, Trajectory
     a = plan_line(np.zeros(3), np.array([30.0, 10.0, 0.0]), 4, L, [L] * 3, 50.0)
     b = plan_line(a.end, np.array([0.0, 25.0, 0.0]), 4, L, [L] * 3, 50.0)
     pieces = [TimedMove(0.0, a), TimedMove(a.duration, b)]
@@ -116,11 +116,15 @@ def test_a_rewound_stepper_produces_exactly_what_it_produced_before():
         st.add(p)
     st.clock.change(0.3, 0.5, 0.2)
     _, first = st.produce(9000)
-    st.rewind(6123, pieces, np.zeros(3))
+
+    def rebuild(tau: float) -> Trajectory:
+        return Trajectory.from_pieces(np.zeros(3), pieces, tau)
+
+    st.rewind(6123, rebuild)
     assert st.next_period == 6123
     _, again = st.produce(2877)
     assert np.array_equal(again, first[:, 6123:])
-    st.rewind(9000 - 1, pieces, np.zeros(3))  # and the ramp is applied after a rewind
+    st.rewind(9000 - 1, rebuild)  # and the ramp is applied after a rewind
     st.clock.change(st.next_period * T_S, 0.0, 0.3)
     _, rest = st.produce(int(0.4 / T_S))
     assert not rest[:, -100:].any()  # stands still at the end of the ramp

@@ -3,18 +3,26 @@ limits as a program (the motion math is :mod:`motion.jog`).
 
 A jog from rest is a job of the executor's own (id ``JOG_BASE`` + n, from where the
 machine stands) whose trajectory is one line; it ends, and the state returns to IDLE,
-when the motion is at rest with no continuous jog held.  A jog command during a jog
-re-plans from ``PLAN_GUARD`` s of path time past what has been produced (twice that on
-each retry), outside the lock (the producer goes on meanwhile), and replaces the trajectory from there if
-production has not reached that time yet (else it plans again from later).  What the
-machine does differently starts once the frames in flight have run: a jog runs with
-``JOG_LINK_FRAMES`` link frames beyond the ring (≈ 100 ms at real time), so a jog
-change reaches the machine ≈ 130 ms after the command (``benchmarks.control``).
+when the motion is at rest with no continuous jog held.  A jog runs with the whole link
+in flight, as a program does (half a second: a busy computer's stalls do not run the
+machine dry; with two frames beyond the ring, 96 ms, about half the jogs of
+``examples/scripts/jog.py`` underran with 4 busy processes on 2 cores).
+
+A jog command during a jog re-plans, outside the lock (the producer goes on meanwhile),
+from a time a little ahead of the machine: where the machine is at most, plus what a cut
+leaves in its ring and 1.5 times the last re-plan's duration (doubled on each retry).  The
+producer, the only sender, applies it (:meth:`Jogger.apply`): it has the machine cut
+its ring and link, rewinds production to where the ring now ends, makes the motion as
+it was up to the re-plan's time and the new one from there.  If the machine had passed
+that time, the jog is planned again from later.  The trajectory is kept as re-planned
+(:class:`JogPath`), so production can be rewound to any period of it.
 """
 from __future__ import annotations
 
 import math
 import threading
+import time
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -22,7 +30,7 @@ import numpy as np
 from motion.jog import AXES, JogLimits, clip_to_travel, redirect, travel_end
 from motion.moves import plan_line
 from motion.profiles import Limits
-from motion.trajectory import TimedMove
+from motion.trajectory import TimedMove, Trajectory
 from protocol import messages
 from protocol.errors import ProtocolError
 from protocol.messages import Jog, JobStart, Reply, StreamEnd
@@ -32,10 +40,57 @@ if TYPE_CHECKING:
     from services.executor.service import Executor, Job
 
 JOG_BASE = messages.JOG_JOBS  # the executor's jog job ids start here
-PLAN_GUARD = 0.03  # s: a re-plan starts this far past production (the time to plan it;
-# doubled on each retry when production got there first)
-JOG_LINK_FRAMES = 2  # frames in flight beyond the ring while jogging: the reaction time
+PLAN_GUARD = 0.02  # s: a re-plan starts this far past the machine, beyond the cut's
+# margin and 1.5 times the last re-plan's duration of its kind (all doubled on each retry)
+PLAN_S = {"stop": 0.05, "target": 0.3}  # s: a re-plan's duration before one is measured
+# (a stop took 8-16 ms, a new target 40-175 ms here, idle)
 ATTEMPTS = 8
+APPLY_WAIT_S = 5.0  # the producer applies a re-plan within a frame; past this, refused
+KEPT_VERSIONS = 64  # a jog's re-plans kept to rewind into (a cut reaches back < 0.6 s)
+
+
+class JogPath:
+    """A jog's trajectory as re-planned: from each re-plan's time on, the position then
+    and the moves.  A re-plan replaces the trajectory in place and what has been
+    evaluated cannot be evaluated again; this can, from any time."""
+
+    def __init__(self, origin: np.ndarray, first: TimedMove) -> None:
+        self.versions: list[tuple[float, np.ndarray, list[TimedMove]]] = [
+            (0.0, np.asarray(origin, float).copy(), [first])]
+
+    def add(self, t: float, here: np.ndarray, pieces: list[TimedMove]) -> None:
+        """From ``t`` on, ``pieces`` (later versions are superseded)."""
+        self.versions = [v for v in self.versions if v[0] < t][-KEPT_VERSIONS:]
+        self.versions.append((t, np.asarray(here, float).copy(), list(pieces)))
+
+    @property
+    def last_time(self) -> float:
+        return self.versions[-1][0]
+
+    def after(self, t: float, until: float) -> list[tuple[float, np.ndarray, list[TimedMove]]]:
+        """The versions that begin in (``t``, ``until``)."""
+        return [v for v in self.versions if t < v[0] < until]
+
+    def trajectory_from(self, t: float) -> Trajectory:
+        """The trajectory of the version in force at ``t``, to evaluate from ``t`` on."""
+        t0, here, pieces = next(v for v in reversed(self.versions) if v[0] <= t)
+        tr = Trajectory(np.zeros(3))
+        tr.replace(t0, here, pieces)
+        return tr
+
+
+@dataclass
+class Replan:
+    """A jog's new motion from ``t`` on, handed to the producer (the only sender)."""
+    t: float
+    here: np.ndarray
+    pieces: list[TimedMove]
+    applied: bool = False  # False once done: the machine had passed ``t`` (or the jog ended)
+    done: threading.Event = field(default_factory=threading.Event)
+
+
+def _kind(target: np.ndarray | None) -> str:
+    return "stop" if target is None else "target"
 
 
 class Jogger:
@@ -52,6 +107,7 @@ class Jogger:
         self.default_speed = float(cfg.data["machine"]["jog_velocity"])
         self.flags: dict[str, int] = {}  # continuous jogs held: axis -> +1 / -1
         self.count = 0
+        self.plan_s = dict(PLAN_S)  # how long the last re-plan of each kind took
         self.lock = threading.Lock()
 
     # ---- the command ----------------------------------------------------------------
@@ -80,7 +136,7 @@ class Jogger:
                 if not active:
                     begin = self._from_rest(msg, speed)
                 elif not job.closing:
-                    plan = self._snapshot(job, msg, PLAN_GUARD * 2 ** attempt)
+                    plan = self._snapshot(job, msg, attempt)
             if not active:
                 if isinstance(begin, Reply):
                     return begin  # nothing to move
@@ -93,23 +149,72 @@ class Jogger:
                 job.finished.wait(2.0)
                 continue
             t, here, pieces, target, flags = plan
+            began = time.monotonic()
             new = redirect(pieces, here, t, target, speed, self.lim)
+            self.plan_s[_kind(target)] = time.monotonic() - began
+            replan = Replan(t, here, new)
             with ex.cv:
-                st = job.stepper
-                if job.finished.is_set() or job.closing or \
-                        st.next_period * st.period > t - st.period:
-                    continue  # production got there first: plan again from later
-                # the periods up to t come from the motion as it was (the new plan holds
-                # from t on: evaluated before, it put a jump of up to 1 mm into one period)
-                n = st.periods_until(t)
-                if n:
-                    job.produce(n)
-                st.trajectory.replace(t, here, new)
-                self.flags = flags
+                if job.finished.is_set() or job.closing:
+                    continue
+                job.replan = replan
                 ex.cv.notify_all()
-                return Reply(True, self._reply(target, t))
+            if not replan.done.wait(APPLY_WAIT_S):
+                with ex.cv:
+                    if job.replan is replan:
+                        job.replan = None
+                break
+            if replan.applied:
+                with ex.cv:
+                    self.flags = flags
+                    return Reply(True, self._reply(target, t))
         raise ProtocolError("refused", "jog: the executor is too busy to re-plan the jog "
-                            "(production kept passing the re-plan time)", state=ex.state)
+                            "(the machine kept passing the re-plan time)", state=ex.state)
+
+    # ---- the producer's side ------------------------------------------------------------
+    def apply(self, job: "Job") -> None:
+        """Take the jog's pending re-plan (the producer, cv held): to swap in at its time
+        (:meth:`swap`) if production has not reached it, else after a cut of the
+        machine's ring and link back to a period before it, production rewound there
+        (the re-plans since swapped in again at their times).  Until its time the motion
+        is as it was: a re-plan evaluated before its time put a jump into one period."""
+        r, job.replan = job.replan, None
+        st = job.stepper
+        period = None
+        try:
+            if st.next_period * st.period > r.t - st.period:
+                period = self.ex.cut_frames(job, job.path.trajectory_from)
+                if period is not None:
+                    t = period * st.period
+                    job.swaps = job.path.after(t, math.inf if t > r.t - st.period else r.t)
+                if period is None or period * st.period > r.t - st.period:
+                    return  # the machine had passed r.t: planned again from later
+            job.swaps = [v for v in job.swaps if v[0] < r.t] + [(r.t, r.here, r.pieces)]
+            job.path.add(r.t, r.here, r.pieces)
+            r.applied = True
+        finally:
+            if period is None:
+                r.done.set()
+            else:  # answered once the ring's worth is sent again: the next re-plan's
+                # planning (the interpreter lock) must not slow this refill (a 69 ms
+                # stall ran the 48 ms left by the cut dry)
+                job.refill = (r, period + self.ex.cfg.section("machine")["buffer_entries"])
+
+    @staticmethod
+    def refilled(job: "Job") -> None:
+        """Answer the re-plan whose cut is refilled (cv held; also when the job ends)."""
+        if job.refill is not None and (job.pending_first >= job.refill[1]
+                                       or job.finished.is_set()):
+            job.refill[0].done.set()
+            job.refill = None
+
+    @staticmethod
+    def swap(job: "Job") -> None:
+        """Swap in the re-plans whose time production has reached (cv held): it produces
+        up to the first one's time (``Executor.produce_step``), never past it."""
+        st = job.stepper
+        while job.swaps and st.count_until(job.swaps[0][0], 1) == 0:
+            t0, here, pieces = job.swaps.pop(0)
+            st.trajectory.replace(t0, here, pieces)
 
     # ---- where a jog goes -----------------------------------------------------------
     def _check(self, msg: Jog) -> float:
@@ -174,16 +279,25 @@ class Jogger:
         def prepare(job: "Job") -> None:
             job.jog = True
             job.end = StreamEnd(start.job, 0, 0)
-            job.stepper.add(TimedMove(0.0, line))
+            first = TimedMove(0.0, line)
+            job.stepper.add(first)
+            job.path = JogPath(here, first)
 
         return start, prepare, target, flags
 
-    def _snapshot(self, job: "Job", msg: Jog | None, guard: float):
-        """What a re-plan starts from (lock held): its time, the position then, the moves
-        under way, the new target and flags."""
-        st = job.stepper
-        t = st.next_period * st.period + guard
-        traj = st.trajectory
+    def _snapshot(self, job: "Job", msg: Jog | None, attempt: int):
+        """What a re-plan starts from (lock held): its time (the guard doubled on each
+        ``attempt``), the position then, the moves under way, the new target and flags."""
+        ex = self.ex
+        # (where it goes decides the time to plan it; from the motion now, close enough)
+        t_m = ex.machine_time(job)
+        now = job.path.trajectory_from(t_m)
+        ahead = self._target(msg, now.position_at(t_m),
+                             now.position_at(max(t_m, now.end_time)))[0]
+        guard = ex.cut_keep(job.start.speed) * job.period + PLAN_GUARD \
+            + 1.5 * self.plan_s[_kind(ahead)]
+        t = max(t_m + guard * 2 ** attempt, job.path.last_time)
+        traj = job.path.trajectory_from(t)
         here = traj.position_at(t)
         going = traj.position_at(max(t, traj.end_time))
         target, flags = self._target(msg, here, going)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import bisect
 import collections
+import logging
 import threading
 import time
 from typing import Any, Callable
@@ -46,9 +47,11 @@ from protocol.messages import (Action, Cut, Event, FeedOverride, JobReport, JobS
 from services.codec import move_from_message
 from services.executor import control
 from services.executor.control import AUTO, ESTOP, FAULT, HOLD, IDLE, MANUAL
-from services.executor.jogging import JOG_LINK_FRAMES, Jogger
+from services.executor.jogging import JogPath, Jogger, Replan
 from services.executor.measure import EncoderLog, measure, trace_frames
 from services.executor.stepper import DERIVS, Stepper
+
+log = logging.getLogger("snapcnc")
 
 WINDOW = 64
 STATUS_HZ = 50.0
@@ -60,8 +63,9 @@ STARVE_AHEAD = 0.5  # s of path known ahead of production below which a job hold
 STARVE_RESUME = 1.0  # ... and above which it goes on
 RESET_WAIT = 3.0  # s a reset waits for the stopped job to end before it is refused
 STALL_MEMORY_S = 10.0  # s of this process's stalls a cut's margin remembers
-CUT_MARGIN = 0.032  # s of wall time a cut leaves in the machine's ring: the time the
-# executor has to fit the ramp and send the first new frame
+CUT_MARGIN = 0.048  # s of wall time a cut leaves in the machine's ring: the time the
+# executor has to fit the ramp and send the first new frame (32 ms ran dry after a 39 ms
+# stall on an idle 2-core VM, 24 ms before that)
 
 
 class Stopped(JobFailed):
@@ -83,7 +87,7 @@ class Job:
         self.pending_first = 0  # the period the first pending entry runs in
         self.frame_ends: list[int] = [0]  # period after each stream item (item 0: start)
         self.pieces: list[TimedMove] = []  # the program's moves as streamed (a jog's
-        # trajectory is re-planned in place, never rewound or measured: none)
+        # are in ``path``)
         self.actions: list[Action] = []  # non-motion blocks waiting for their path time
         self.done_actions: list[tuple[int, Action]] = []  # (period, action) performed
         self.last_cut: dict | None = None  # the machine's answer to the last cut
@@ -110,6 +114,11 @@ class Job:
         self.failed_fit: tuple | None = None
         self.lost: str | None = None  # a process on the motion path that went away
         self.jog = False  # the executor's own jog (services.executor.jogging)
+        self.path: JogPath | None = None  # a jog's trajectory as re-planned (to rewind)
+        self.replan: Replan | None = None  # a jog's re-plan for the producer to apply
+        self.swaps: list[tuple] = []  # a jog's re-plans to swap in at their times
+        self.refill: tuple | None = None  # (a jog's re-plan, the period sent up to which
+        # it is answered)
         self.closing = False  # the producer reached the end: the job is finishing
         self.linked = False  # the machine took the job's start (the link's handshake
         # ended, or failed): the producer waits for it (a stop before it ended the stream
@@ -130,6 +139,12 @@ class Job:
         for p in self.stepper.trajectory.active:
             tr.append(p)
         tr.end_time = self.stepper.trajectory.end_time
+        return tr
+
+    def program_from(self, tau: float) -> Trajectory:
+        """The program's trajectory to evaluate from path time ``tau`` on (a rewind)."""
+        tr = Trajectory.from_pieces(np.asarray(self.start.origin, float), self.pieces, tau)
+        tr.end_time = self.stepper.trajectory.end_time  # (a dwell may hold it longer)
         return tr
 
     def produce(self, n: int) -> None:
@@ -174,8 +189,11 @@ class Executor:
         if state != self.state:
             old, self.state, self.reason = self.state, state, reason
             job = self.job.start.job if self.job else None
-            self.node.emit("state", f"{old.upper()} -> {state.upper()}"
-                           + (f": {reason}" if reason else ""), job=job,
+            text = f"{old.upper()} -> {state.upper()}" + (f": {reason}" if reason else "")
+            # (in the process log too: a latch must say why where the operator looks)
+            log.log(logging.WARNING if state in (ESTOP, FAULT) else logging.INFO,
+                    "executor: %s", text)
+            self.node.emit("state", text, job=job,
                            data={"from": old, "to": state, "reason": reason})
 
     # ---- receiver side --------------------------------------------------------------
@@ -205,7 +223,7 @@ class Executor:
                                     state=self.state)
             job = Job(item, self.node, True)
             prepare(job)
-        self.tx.window = self.cfg.frame_window(item.speed, JOG_LINK_FRAMES)
+        self.tx.window = self.cfg.frame_window(item.speed)  # (a re-plan cuts through it)
         self.tx.begin(item)
         with self.cv:
             job.linked = True
@@ -302,6 +320,11 @@ class Executor:
         self.send_frames(job, final=False)
         with self.cv:
             st = job.stepper
+            self.jogger.refilled(job)
+            if job.replan is not None:
+                self.jogger.apply(job)
+            if job.swaps:
+                self.jogger.swap(job)
             self.apply_rate(job)
             if len(job.pending) >= job.frame_entries and job.stopping is None:
                 self.cv.wait(0.002)  # a frame waits for its credit
@@ -311,6 +334,8 @@ class Executor:
                 return
             limit = job.actions[0].t if job.actions else job.known_until()
             ended = job.end is not None and not job.actions
+            if job.swaps:  # a jog's re-plan: up to its time, then it is swapped in
+                limit, ended = job.swaps[0][0], False
             if job.stopping is not None and not job.actions:
                 # stopping and no ramp fits the path known: run the known moves out (each
                 # ends at rest by itself), never past them
@@ -424,18 +449,23 @@ class Executor:
                         known_until=known, ladder=ladder)
 
     def cut(self, job: Job) -> bool:
-        """Have the machine drop the frames that have not reached its ring and rewind
-        production to where the ring ends (called by the producer, the only sender, so
-        nothing is being sent meanwhile)."""
+        """A program's cut for the operator's hold, stop, resume or override (called by
+        the producer, the only sender, so nothing is being sent meanwhile)."""
         st = job.stepper
         if self.tx.sent <= 1 or job.start.speed <= 0 or job.jog:
             return False  # nothing sent yet; at full speed the link is the pace; a jog
-            # keeps two frames beyond the ring (its reaction) and its trajectory is
-            # re-planned in place, never rewound (a rewind put its steps back to the
-            # start: a jump the machine now refuses)
+            # cuts for its re-plans only (Jogger.apply)
         reach = self.tx.window * job.frame_entries * st.period  # how far back a cut goes
         if st.clock.ramping_until() > st.next_period * st.period - reach:
             return False  # it could land inside the last ramp: start after it instead
+        return self.cut_frames(job, job.program_from) is not None
+
+    def cut_frames(self, job: Job, rebuild: Callable[[float], Trajectory]) -> int | None:
+        """Have the machine drop the frames that have not reached its ring and rewind
+        production to where the ring ends (``rebuild``: the trajectory from a path time
+        on); the period production goes on from, or None if nothing was cut (producer
+        only, cv held)."""
+        st = job.stepper
         keep = self.cut_keep(job.start.speed)
         try:
             reply = self.node.request("hardware_sim", "cut", Cut(job.start.job,
@@ -444,19 +474,25 @@ class Executor:
         except (RequestFailed, TimeoutError) as exc:
             self.node.report(f"job {job.start.job}: the machine did not cut: {exc}",
                              level="warning")
-            return False
+            return None
         period = int(reply.data["period"])
         job.last_cut = dict(reply.data, producing=st.next_period)
         if period >= st.next_period - len(job.pending):
-            return False  # nothing the machine has not got yet
-        st.rewind(period, job.pieces, np.asarray(job.start.origin, float))
+            return None  # nothing the machine has not got yet
+        st.rewind(period, rebuild)
         job.pending = np.zeros(0, dtype=frames.ENTRY)
         job.pending_first = period
         job.frame_ends = [min(f, period) for f in job.frame_ends]
         redo = [a for p, a in job.done_actions if p >= period]
         job.done_actions = [(p, a) for p, a in job.done_actions if p < period]
         job.actions = redo + job.actions
-        return True
+        return period
+
+    def machine_time(self, job: Job) -> float:
+        """Where the machine is, at most (machine time): the end of the frame it runs,
+        the oldest not credited yet (cv held)."""
+        ends = job.frame_ends
+        return ends[min(self.tx.consumed, len(ends) - 1)] * job.period
 
     def cut_keep(self, speed: float) -> int:
         """Ring entries a cut leaves: ``CUT_MARGIN``, or on a busy computer twice the
@@ -548,6 +584,9 @@ class Executor:
             if job.jog:
                 self.jogger.flags = {}
             job.finished.set()
+            if job.replan is not None:  # (not applied: the jog ended first)
+                job.replan.done.set()
+            self.jogger.refilled(job)
             state = summary.get("state", "ok") if summary else "ok"
             if state == "estop":
                 self.set_state(ESTOP, summary.get("reason", ""))

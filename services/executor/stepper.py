@@ -10,6 +10,7 @@ with the clock's, so the limits are checked on the motion the machine is sent.
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import numpy as np
 
@@ -122,23 +123,17 @@ class Stepper:
             self.abs_log.pop(0)
         return inc
 
-    def rewind(self, period: int, pieces: list[TimedMove], origin: np.ndarray) -> None:
+    def rewind(self, period: int, rebuild: Callable[[float], Trajectory]) -> None:
         """Back to the end of entry ``period`` − 1 (the machine's ring ends there; what
-        came after was cut): the trajectory, the clock, the steps and the status history
-        as they were then, so production continues from there exactly."""
+        came after was cut): the trajectory (``rebuild``: the one to evaluate from a path
+        time on), the clock, the steps and the status history as they were then, so
+        production continues from there exactly."""
         if period >= self.next_period:
             return
         t = period * self.period
         self.clock.truncate(t)
         tau = float(self.clock.at(np.array([t]))[0, 0])
-        end_time = self.trajectory.end_time
-        self.trajectory = Trajectory(origin)
-        for p in pieces:
-            if p.t1 <= tau:
-                self.trajectory.base += p.move.end - p.move.start
-            else:
-                self.trajectory.append(p)
-        self.trajectory.end_time = end_time
+        self.trajectory = rebuild(tau)
         self.last_abs = self._abs_at(period)
         self.next_period, self.tau = period, tau
         state = self.trajectory.evaluate(np.array([tau]), 2)

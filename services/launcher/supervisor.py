@@ -125,9 +125,13 @@ class Supervisor:
 
     @staticmethod
     def _env() -> dict:
+        """The processes' environment: this one's, the project on the path, and numpy's
+        BLAS in the calling thread unless said otherwise (its worker threads spin after
+        each call and make a call wait for them: latency, not speed, counts here; the
+        butterfly planned as fast with one)."""
         root = str(Path(__file__).resolve().parents[2])
-        return dict(os.environ, PYTHONPATH=os.pathsep.join(
-            [root] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+        return {"OPENBLAS_NUM_THREADS": "1", **os.environ, "PYTHONPATH": os.pathsep.join(
+            [root] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])}
 
     def _start_all(self) -> None:
         env = self._env()
