@@ -70,7 +70,7 @@ def test_every_program_interprets_or_names_an_unsupported_feature():
             errors.append((rel, message))
     assert {rel for rel, _ in errors} == RADIUS_CHECKED, errors
     assert all(m.startswith("Radius to end of arc differs") for _, m in errors)
-    assert counts["ok"] >= 280  # 284 on the 2.10.0~pre1 corpus (see README)
+    assert counts["ok"] >= 280  # 284 on the 2.10.0~pre1 corpus (see docs/results.md)
 
 
 def _bad() -> list[Path]:

@@ -84,7 +84,7 @@ def test_baseline_segments_meet_their_conditions():
 def test_four_pieces_h62_and_the_h61_timing():
     """PCH-4: H62's row (−100, −90, 0, 90, 100 in 4.5 s: 1.35 s middle pieces) exactly;
     H61's timing (five points evenly over −200…−350, 0.329 s middle pieces: 3.0015 s)
-    exactly, its extremes not (README: −122.97 / 163.87 against −121.37 / 159.64)."""
+    exactly, its extremes not (docs/results.md: −122.97 / 163.87 against −121.37 / 159.64)."""
     from motion.hermite import four_piece
     pieces = four_piece([-100.0, -90.0, 0.0, 90.0, 100.0], 1.35)
     e = extremes(pieces)

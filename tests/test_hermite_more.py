@@ -29,7 +29,7 @@ def _junctions_continuous(pieces, rel=1e-9):
 def test_precision_three_pieces_h61():
     """H61's PCH-3 precision row (thesis Table 6.1): the durations the thesis prints
     (1.30, 0.40, 1.30 s) and max |a| 176.80 to the published digits; v_min is −132.38
-    against the published −132.30 (0.06 %; README)."""
+    against the published −132.30 (0.06 %; docs/results.md)."""
     p = three_piece_precision([-200.0, -250.0, -300.0, -350.0], 3.0, 3.3)
     assert [round(q.t1 - q.t0, 2) for q in p] == [1.30, 0.39, 1.30] or \
         [round(q.t1 - q.t0, 1) for q in p] == [1.3, 0.4, 1.3]
@@ -96,7 +96,7 @@ def test_generic_h62_row_and_why_it_differs():
     """H62's generic row (thesis Table 6.2: 76.97, 78.78) does not reproduce: whatever
     the travel span, a/v² is fixed by the points (time scaling moves v as 1/T and a as
     1/T²), and it is 0.0185 here against the published 0.0133 — the published row used
-    a parameter the text does not give (README)."""
+    a parameter the text does not give (docs/results.md)."""
     from motion.hermite import GENERIC, formulation_rows
     row = [r for r in formulation_rows() if r["table"] == "H62"][0]
     assert sum(row["durations"]) == pytest.approx(4.5, rel=1e-12)

@@ -69,7 +69,7 @@ def test_paper_p3_proximity_condition():
     """P3: P1 (0, 420, 425), P2 (0, 600, 1000), P3 (0, 800, 630).  With the blend from P1
     to P3 (the paper's end points), the 8th-order curve with d = 50 mm passes at 50 mm
     from P2; the 7th passes farther.  The paper's 75.1 mm for the 7th depends on the end
-    speeds it gave the polynomial, which it does not state (README)."""
+    speeds it gave the polynomial, which it does not state (docs/results.md)."""
     p1, p2, p3 = (np.array(v, float) for v in ((0, 420, 425), (0, 600, 1000), (0, 800, 630)))
     u1 = (p2 - p1) / np.linalg.norm(p2 - p1)
     u2 = (p3 - p2) / np.linalg.norm(p3 - p2)

@@ -148,7 +148,7 @@ def test_snap_profile_uses_the_corrected_equations():
 @pytest.mark.parametrize("order, low, high", [(4, 3.5, 4.5), (3, 8.5, 9.5), (2, 50.0, 1e9)])
 def test_f6_acceleration_spectrum_thresholds(order, low, high):
     """F6: the F5 profiles at 1 kHz drop under 0.05 mm/s² beyond ≈4 Hz (snap), 8.9 Hz
-    (jerk) and beyond 50 Hz (trapezoid); measured values are in the README."""
+    (jerk) and beyond 50 Hz (trapezoid); measured values are in docs/results.md."""
     from motion.spectrum import amplitude_spectrum, threshold_frequency
     p = plan_profile(order, 5, Limits(5, 10, 50, 250))
     t = np.arange(int(np.floor(p.duration * 1000 + 1e-9)) + 1) / 1000

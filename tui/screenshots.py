@@ -1,5 +1,5 @@
 """Screenshots of the main screen while the butterfly runs (SVG, Textual's
-``save_screenshot``), for the README: ``python -m tui.screenshots [OUTDIR]``.
+``save_screenshot``), for docs/manual.md: ``python -m tui.screenshots [OUTDIR]``.
 
 It starts ``snapcnc up`` on a free loopback endpoint (a subprocess: the UI reaches the
 machine only over the bus), opens ``examples/butterfly.ngc``, starts it, and saves the

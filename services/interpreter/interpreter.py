@@ -6,7 +6,7 @@ text itself aside).  O-word jumps move a cursor in the text; loops and recursion
 bounded.  Every word this interpreter does not support is an error naming the feature:
 nothing is skipped or guessed.
 
-Choices where LinuxCNC leaves them to the machine (documented in the README):
+Choices where LinuxCNC leaves them to the machine (documented in docs/manual.md, "Programs"):
 the program starts in G17 G21 G90 G91.1 G94 G54 G40 G49 G64 G80 (motion mode cancelled),
 at ``origin``, with block delete on; a file may end without M2/M30 or ``%``; zero-length
 moves produce no block; tool lengths come from ``tool_lengths`` (0 for unknown tools);
