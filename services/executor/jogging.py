@@ -10,7 +10,8 @@ machine dry; with two frames beyond the ring, 96 ms, about half the jogs of
 
 A jog command during a jog re-plans, outside the lock (the producer goes on meanwhile),
 from a time a little ahead of the machine: where the machine is at most, plus what a cut
-leaves in its ring and 1.5 times the last re-plan's duration (doubled on each retry).  The
+leaves in its ring and twice the last re-plan's duration (once more of that on each
+retry: the duration measured by the one that came too late).  The
 producer, the only sender, applies it (:meth:`Jogger.apply`): it has the machine cut
 its ring and link, rewinds production to where the ring now ends, makes the motion as
 it was up to the re-plan's time and the new one from there.  If the machine had passed
@@ -19,6 +20,7 @@ that time, the jog is planned again from later.  The trajectory is kept as re-pl
 """
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
@@ -36,12 +38,15 @@ from protocol.errors import ProtocolError
 from protocol.messages import Jog, JobStart, Reply, StreamEnd
 from services.executor import control
 
+log = logging.getLogger("snapcnc")
+
 if TYPE_CHECKING:
     from services.executor.service import Executor, Job
 
 JOG_BASE = messages.JOG_JOBS  # the executor's jog job ids start here
 PLAN_GUARD = 0.02  # s: a re-plan starts this far past the machine, beyond the cut's
-# margin and 1.5 times the last re-plan's duration of its kind (all doubled on each retry)
+# margin and twice the last re-plan's duration of its kind (once more on each retry: a
+# doubling on each made a re-plan under load start seconds ahead, the jog held that long)
 PLAN_S = {"stop": 0.05, "target": 0.3}  # s: a re-plan's duration before one is measured
 # (a stop took 8-16 ms, a new target 40-175 ms here, idle)
 ATTEMPTS = 8
@@ -187,6 +192,8 @@ class Jogger:
                     t = period * st.period
                     job.swaps = job.path.after(t, math.inf if t > r.t - st.period else r.t)
                 if period is None or period * st.period > r.t - st.period:
+                    log.info("executor: jog re-plan at t=%.3f s came late (the ring ends at "
+                             "%s): planned again from later", r.t, period)
                     return  # the machine had passed r.t: planned again from later
             job.swaps = [v for v in job.swaps if v[0] < r.t] + [(r.t, r.here, r.pieces)]
             job.path.add(r.t, r.here, r.pieces)
@@ -286,8 +293,9 @@ class Jogger:
         return start, prepare, target, flags
 
     def _snapshot(self, job: "Job", msg: Jog | None, attempt: int):
-        """What a re-plan starts from (lock held): its time (the guard doubled on each
-        ``attempt``), the position then, the moves under way, the new target and flags."""
+        """What a re-plan starts from (lock held): its time (a re-plan's duration more on
+        each ``attempt``), the position then, the moves under way, the new target and
+        flags."""
         ex = self.ex
         # (where it goes decides the time to plan it; from the motion now, close enough)
         t_m = ex.machine_time(job)
@@ -295,8 +303,8 @@ class Jogger:
         ahead = self._target(msg, now.position_at(t_m),
                              now.position_at(max(t_m, now.end_time)))[0]
         guard = ex.cut_keep(job.start.speed) * job.period + PLAN_GUARD \
-            + 1.5 * self.plan_s[_kind(ahead)]
-        t = max(t_m + guard * 2 ** attempt, job.path.last_time)
+            + (2 + attempt) * self.plan_s[_kind(ahead)]
+        t = max(t_m + guard, job.path.last_time)
         traj = job.path.trajectory_from(t)
         here = traj.position_at(t)
         going = traj.position_at(max(t, traj.end_time))
