@@ -458,6 +458,10 @@ class Executor:
         reach = self.tx.window * job.frame_entries * st.period  # how far back a cut goes
         if st.clock.ramping_until() > st.next_period * st.period - reach:
             return False  # it could land inside the last ramp: start after it instead
+        if self.cut_margin() * job.start.speed > self.cut_room():
+            return False  # too busy a computer for what the ring can keep: the change
+            # starts after the frames in flight (late, never a machine run dry: a resume
+            # cut to 56 ms underran at the next stall under 4 busy processes on 2 cores)
         return self.cut_frames(job, job.program_from) is not None
 
     def cut_frames(self, job: Job, rebuild: Callable[[float], Trajectory]) -> int | None:
@@ -499,11 +503,19 @@ class Executor:
         longest stall this process had in the last ``STALL_MEMORY_S``, so the first frame
         after the cut arrives in time (a hold that starts later, never one that runs the
         machine dry); at most 7/8 of the ring (a cut drops the link FIFO whole)."""
+        return min(int(self.cut_margin() * speed / self.cfg.control_period),
+                   int(self.cut_room() / self.cfg.control_period))
+
+    def cut_margin(self) -> float:
+        """The wall time a cut should leave in the ring: ``CUT_MARGIN`` or twice the
+        recent longest stall."""
         probe = self.node.probe
         stall = probe.longest_since(STALL_MEMORY_S) / 1e3 if probe else 0.0
-        margin = max(CUT_MARGIN, 2 * stall)
-        return min(int(margin * speed / self.cfg.control_period),
-                   self.cfg.section("machine")["buffer_entries"] * 7 // 8)
+        return max(CUT_MARGIN, 2 * stall)
+
+    def cut_room(self) -> float:
+        """The most a cut can leave: 7/8 of the ring (it drops the link FIFO whole)."""
+        return self.cfg.section("machine")["buffer_entries"] * 7 // 8 * self.cfg.control_period
 
     def rate_cap(self, job: Job) -> float:
         """The highest constant rate the next ``LOOKAHEAD`` s of path allow (an override
