@@ -52,10 +52,12 @@ def _cmd(node, name, msg=None):
     return node.request("executor", name, msg, timeout=5.0).data
 
 
-def _wait_state(status, state, timeout=10.0) -> Status:
+def _wait_state(status, state, timeout=10.0, job: int | None = None) -> Status:
+    """The first status in ``state`` (of ``job`` when given: right after a job's report
+    the status may still show that job's last "auto")."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if status and status[-1].state == state:
+        if status and status[-1].state == state and job in (None, status[-1].job):
             return status[-1]
         time.sleep(0.02)
     raise AssertionError(f"state {state} not reached: last {status[-1] if status else None}")
@@ -124,7 +126,7 @@ def test_feed_override_slows_the_motion_within_the_limits(machine):
     # a slow feed has room: 200 % doubles it in the cruise and brings it back for the stop
     node.request("interpreter", "load", LoadProgram(22, "slow.ngc", "G1 X60 F600\nM30\n",
                                                     "snap", 1.0))
-    _wait_state(status, "auto")
+    _wait_state(status, "auto", job=22)
     top, deadline = 0.0, time.monotonic() + 8.0
     while time.monotonic() < deadline and status[-1].state == "auto":
         top = max(top, _speed(status[-1]))
