@@ -15,9 +15,9 @@ from benchmarks.common import report
 from motion.moves import plan_line
 from motion.profiles import Limits
 from protocol.config import parse_machine
-from services.blender.core import top_share
-from services.blender.superposition import blend
-from services.planner.offline import plan_program
+from motion.profiles import top_share
+from planning.blend_superposition import blend
+from planning.stream import plan_program
 
 ROOT = Path(__file__).resolve().parents[1]
 T1_LIMITS = "[limits]\nvelocity = 10\nacceleration = 50\njerk = 1000\nsnap = 5000\n" + "".join(

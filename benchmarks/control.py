@@ -21,7 +21,7 @@ from protocol import keys, messages
 from protocol.bus import free_endpoint
 from protocol.config import parse_machine
 from protocol.messages import Event, JobReport, Jog, LoadProgram
-from services.launcher.supervisor import Supervisor
+from snapcnc.supervisor import Supervisor
 
 LONG = "G21 G90\nG1 X100 F3000\nG1 X0\nM30\n"
 

@@ -20,7 +20,7 @@ from benchmarks.common import report
 from motion.moves import plan_line
 from motion.profiles import Limits
 from motion.trajectory import TimedMove
-from services.executor.stepper import Stepper
+from execution.stepper import Stepper
 
 PATH = Limits(50, 1500, 5000, 60000)
 AXES = [PATH] * 3
@@ -69,7 +69,7 @@ def bench_end_to_end(moves: int) -> dict:
         prog = Path(tmp) / "bench.ngc"
         prog.write_text("\n".join(lines) + "\n")
         t0 = time.perf_counter()
-        res = subprocess.run([sys.executable, "-m", "services.launcher", "run", str(prog),
+        res = subprocess.run([sys.executable, "-m", "snapcnc", "run", str(prog),
                               "--speed", "max", "--json"], cwd=ROOT, capture_output=True,
                              text=True)
         total = time.perf_counter() - t0

@@ -16,7 +16,7 @@ import tracemalloc
 from pathlib import Path
 
 from benchmarks.common import report
-from services.interpreter.interpreter import Interpreter, Options
+from gcode.interpreter import Interpreter, Options
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -21,10 +21,10 @@ import numpy as np
 from benchmarks.common import report
 from motion.profiles import ORDERS, Limits, plan_profile
 from protocol.config import parse_machine
-from services.interpreter import blocks as b
-from services.interpreter.interpreter import Interpreter, Options
-from services.planner.offline import PlanStream, plan_program
-from services.planner.pathcheck import SPACING, path_deviation, programmed_points
+from gcode import blocks as b
+from gcode.interpreter import Interpreter, Options
+from planning.stream import PlanStream, plan_program
+from planning.pathcheck import SPACING, path_deviation, programmed_points
 
 ROOT = Path(__file__).resolve().parents[1]
 CORPUS = ROOT.parent / "shared" / "corpus" / "linuxcnc" / "trajectory-planner" / "performance"

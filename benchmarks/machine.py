@@ -23,10 +23,10 @@ import numpy as np
 
 from benchmarks.common import report
 from hardware_sim.machine import Machine
-from hardware_sim.service import machine_spec
+from services.hardware_sim.service import machine_spec
 from protocol import frames
 from protocol.config import load_machine, parse_machine
-from services.planner.offline import plan_program
+from planning.stream import plan_program
 
 ROOT = Path(__file__).resolve().parents[1]
 PROFILES = ("trapezoid", "jerk", "snap")
@@ -65,7 +65,7 @@ def bench_rate(entries: int) -> dict:
 
 def _run(program: Path, profile: str, machine: str | None) -> dict:
     extra = ["--machine", machine] if machine else []
-    res = subprocess.run([sys.executable, "-m", "services.launcher", "run", str(program),
+    res = subprocess.run([sys.executable, "-m", "snapcnc", "run", str(program),
                           "--speed", "max", "--json", "--profile", profile, *extra], cwd=ROOT,
                          capture_output=True, text=True, timeout=600)
     if res.returncode not in (0, 1) or not res.stdout.strip():

@@ -15,10 +15,10 @@ import numpy as np
 from benchmarks.common import report
 from motion.trajectory import TimedMove, Trajectory
 from protocol.config import parse_machine
-from services.executor.stepper import Stepper
-from services.interpreter import blocks as b
-from services.interpreter.interpreter import Interpreter, Options
-from services.planner.planning import plan_block
+from execution.stepper import Stepper
+from gcode import blocks as b
+from gcode.interpreter import Interpreter, Options
+from planning.planner import plan_block
 
 ROOT = Path(__file__).resolve().parents[1]
 CFG = parse_machine()

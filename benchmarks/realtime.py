@@ -22,8 +22,8 @@ from protocol import keys
 from protocol.bus import Node, free_endpoint
 from protocol.config import load_machine
 from protocol.runtime import longest_stall
-from services.launcher.job import Progress, run_job
-from services.launcher.supervisor import MODULES, Supervisor
+from snapcnc.job import Progress, run_job
+from snapcnc.supervisor import MODULES, Supervisor
 
 ROOT = Path(__file__).resolve().parents[1]
 TICK = os.sysconf("SC_CLK_TCK")

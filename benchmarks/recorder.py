@@ -18,13 +18,13 @@ import tempfile
 from pathlib import Path
 
 from benchmarks.common import report
-from services.recorder.mcapio import read
+from protocol.recording import read
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _run(program: Path, record: Path | None) -> dict:
-    cmd = [sys.executable, "-m", "services.launcher", "run", str(program), "--speed", "max",
+    cmd = [sys.executable, "-m", "snapcnc", "run", str(program), "--speed", "max",
            "--json"] + (["--record", str(record)] if record else [])
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
     if res.returncode != 0:

@@ -37,7 +37,7 @@ def sh(*cmd: str) -> None:
 def snapcnc(ns: str | None, *args: str, **kw) -> subprocess.Popen:
     prefix = ["ip", "netns", "exec", ns] if ns else []
     env = {k: v for k, v in os.environ.items() if k != "SNAPCNC_ENDPOINT"}  # the file's
-    return subprocess.Popen([*prefix, sys.executable, "-m", "services.launcher", *args],
+    return subprocess.Popen([*prefix, sys.executable, "-m", "snapcnc", *args],
                             cwd=ROOT, stdin=subprocess.DEVNULL, text=True, env=env,
                             start_new_session=True, **kw)
 

@@ -389,3 +389,10 @@ def plan_profile_between(order: int, dx: float, limits: Limits, v0: float, v1: f
     periods = {"v0": v0, "v1": v1, "v_cruise": vc}
     return Profile(order, np.asarray(durations, dtype=float), coeffs, periods,
                    "v" if vc >= vmax else "distance")
+
+
+def top_share(limits: Limits, order: int, share: float) -> Limits:
+    """``limits`` with the top derivative of ``order`` scaled by ``share``."""
+    q = list(limits.as_tuple())
+    q[order - 1] *= share
+    return Limits(*q)

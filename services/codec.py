@@ -11,7 +11,7 @@ from motion.polyblend import PolyMove
 from motion.families import from_rows, name_of, point_to_point
 from motion.profiles import Limits, Profile
 from protocol.messages import Block, PlannedMove
-from services.interpreter import blocks
+from gcode import blocks
 
 
 KERNEL_KEYS = ("T1", "T2", "T3")

@@ -1,5 +1,5 @@
 import sys
 
-from services.launcher.cli import main
+from snapcnc.cli import main
 
 sys.exit(main())

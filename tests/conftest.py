@@ -53,7 +53,7 @@ def pid_of(endpoint: str, module: str, run, timeout: float = 30.0) -> int:
 def snapcnc(*args: str, timeout: float = 120, env: dict | None = None
             ) -> subprocess.CompletedProcess:
     """Run the real CLI as a separate process."""
-    return subprocess.run([sys.executable, "-m", "services.launcher", *args], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "snapcnc", *args], cwd=ROOT,
                           capture_output=True, text=True, timeout=timeout,
                           env=dict(os.environ, **(env or {})))
 

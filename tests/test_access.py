@@ -40,7 +40,7 @@ def _as(cfg, user: str, password: str):
 def test_observers_read_operators_command_strangers_get_nothing(endpoint, tmp_path):
     path = _machine(tmp_path)
     cfg = load_machine(path)
-    up = _start(["services.launcher", "up", "--machine", str(path)], endpoint)
+    up = _start(["snapcnc", "up", "--machine", str(path)], endpoint)
     try:
         with Node("operator", _as(cfg, "operator", "op-secret"), endpoint) as op:
             op.wait_alive(keys.PROCESSES, 30)

@@ -12,7 +12,7 @@ import pytest
 from protocol import frames, keys, messages
 from protocol.config import parse_machine
 from protocol.messages import Credit, ErrorReply, Event, JobReport, JobStart, LoadProgram
-from services.launcher.supervisor import Supervisor
+from snapcnc.supervisor import Supervisor
 from tests.conftest import processes_using, report_from
 
 pytestmark = pytest.mark.integration

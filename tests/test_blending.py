@@ -11,8 +11,9 @@ from hypothesis import strategies as st
 from motion.arcs import plan_arc
 from motion.moves import plan_line
 from motion.profiles import Limits
-from services.blender.core import Blender, top_share
-from services.blender.superposition import blend
+from motion.profiles import top_share
+from planning.blend_superposition import SuperpositionBlender
+from planning.blend_superposition import blend
 
 TABLE2 = Limits(50, 1500, 5000, 60000)
 
@@ -52,7 +53,7 @@ def _chain(spec, order, path, axes, feed):
 
 
 def _place(moves, tolerance, path, axes):
-    b = Blender(path, axes)
+    b = SuperpositionBlender(path, axes)
     placed = []
     for m in moves:
         placed += b.add(m, m.profile.order, tolerance)

@@ -17,7 +17,7 @@ import pytest
 from protocol import keys, messages
 from protocol.bus import RequestFailed
 from protocol.messages import FeedOverride, LoadProgram, Status
-from services.planner.offline import plan_program
+from planning.stream import plan_program
 from tests.conftest import ROOT, snapcnc
 from tests.test_machine_processes import CFG, _observer_on_up, _report, _stop_up
 

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from services.interpreter.errors import GCodeError
-from services.interpreter.interpreter import Interpreter, Options
+from gcode.errors import GCodeError
+from gcode.interpreter import Interpreter, Options
 from tests.conftest import CORPUS
 
 LINUXCNC = CORPUS / "linuxcnc"

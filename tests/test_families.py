@@ -19,8 +19,8 @@ from protocol import messages
 from protocol.config import PROFILES, ConfigError, load_machine as load_config
 from protocol.errors import ProtocolError
 from services.codec import move_from_message, move_to_message
-from services.interpreter.errors import GCodeError
-from services.planner.offline import plan_program
+from gcode.errors import GCodeError
+from planning.stream import plan_program
 from tests.conftest import EXAMPLES, processes_using, snapcnc
 
 LAW_NAMES = ["poly5", "poly7", "poly9", "hermite3", "hermite3:6.5"]
@@ -51,7 +51,7 @@ def test_a_program_under_each_law_keeps_every_limit_and_ends_exactly(name):
     """Lines, helical arcs and rapids under a law: every move an exact stop (at rest
     between moves), the program's end reached exactly, and the exact motion sampled at
     8 kHz within each axis's and the path's limits the law bounds."""
-    from services.launcher.samples import LimitCheck
+    from snapcnc.samples import LimitCheck
     cfg = load_config(None)
     plan = plan_program(PROGRAM, cfg, name)
     assert all(isinstance(m.move.profile, (LawProfile, HermiteProfile)) for m in plan.moves)

@@ -16,7 +16,7 @@ import zenoh
 from protocol import keys, messages
 from protocol.config import parse_machine
 from protocol.messages import Event, JobReport, LoadProgram, Status
-from services.launcher.supervisor import Supervisor
+from snapcnc.supervisor import Supervisor
 from tests.conftest import assert_cruised_then_rested_within_limits, encoder_x, processes_using
 
 pytestmark = pytest.mark.integration

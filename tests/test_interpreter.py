@@ -5,9 +5,9 @@ import math
 
 import pytest
 
-from services.interpreter.blocks import ArcMove, Coolant, End, LineMove, Message, Spindle
-from services.interpreter.errors import GCodeError
-from services.interpreter.interpreter import Interpreter, Options
+from gcode.blocks import ArcMove, Coolant, End, LineMove, Message, Spindle
+from gcode.errors import GCodeError
+from gcode.interpreter import Interpreter, Options
 
 
 def run(text: str, **opt) -> list:

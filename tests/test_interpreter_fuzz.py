@@ -5,8 +5,8 @@ from __future__ import annotations
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from services.interpreter.errors import GCodeError
-from services.interpreter.interpreter import Interpreter, Options
+from gcode.errors import GCodeError
+from gcode.interpreter import Interpreter, Options
 from tests.conftest import EXAMPLES
 
 TOKENS = ["G0", "G1", "G2", "G3", "G4", "G17", "G18", "G19", "G20", "G21", "G90", "G91",

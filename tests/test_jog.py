@@ -113,7 +113,7 @@ def test_a_jog_rewound_into_its_replans_produces_what_it_produced():
     (the JogPath's versions, swapped in at their times) re-makes the same step counts,
     and the motion after the re-plan's time is the new plan's."""
     from services.executor.jogging import Jogger, JogPath
-    from services.executor.stepper import Stepper
+    from execution.stepper import Stepper
 
     class Job:  # the fields Jogger.swap uses
         def __init__(self, stepper):

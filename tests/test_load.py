@@ -60,7 +60,7 @@ def test_a_jog_and_a_hold_resume_under_load(loaded, endpoint, tmp_path):
     prog = tmp_path / "line.ngc"
     prog.write_text("G21 G90\nG1 X80 F3000\nG1 X0\nM30\n")
     reports: queue.Queue = queue.Queue()
-    up = _start(["services.launcher", "up"], endpoint)
+    up = _start(["snapcnc", "up"], endpoint)
     try:
         with Node("test", parse_machine(), endpoint) as node:
             node.wait_alive(keys.PROCESSES, 60.0)

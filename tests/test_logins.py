@@ -20,7 +20,7 @@ from protocol.access import PROCESS_USER
 from protocol.bus import Node
 from protocol.config import load_machine
 from protocol.messages import Credit, Event, JobReport, JobStart, LoadProgram
-from services.launcher.supervisor import Supervisor
+from snapcnc.supervisor import Supervisor
 from tests.conftest import processes_using, report_from
 
 pytestmark = pytest.mark.integration

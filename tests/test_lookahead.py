@@ -1,4 +1,4 @@
-"""The look-ahead (motion.fir, motion.lookahead, services.blender.lookahead): exact
+"""The look-ahead (motion.fir, motion.lookahead, planning.blend_lookahead): exact
 filtered moves, and on random chains of short lines, arcs and helices the limits and the
 tolerance held on the motion sampled at the control period, and the exact end.  (How its
 cycle time compares with the superposition blend's and across tolerances is measured by
@@ -18,8 +18,8 @@ from motion.fir import FilteredMove, difference_peaks, kernel_for
 from motion.lookahead import stair
 from motion.profiles import Limits, plan_profile
 from protocol.config import parse_machine
-from services.planner.offline import plan_program
-from services.planner.pathcheck import SPACING, path_deviation, programmed_points
+from planning.stream import plan_program
+from planning.pathcheck import SPACING, path_deviation, programmed_points
 
 CFG = parse_machine()
 PATH = Limits(*CFG.path_limits)

@@ -12,7 +12,7 @@ from hardware_sim.encoder import QuadratureEncoder
 from hardware_sim.machine import ESTOP, OK, Machine
 from hardware_sim.plant import AxisPlant, lag
 from hardware_sim.ring import Overrun
-from hardware_sim.service import machine_spec
+from services.hardware_sim.service import machine_spec
 from motion.contour import contour_errors, corners
 from motion.moves import LineMove
 from protocol import frames

@@ -14,7 +14,7 @@ from protocol import frames, keys, messages
 from protocol.bus import Node
 from protocol.config import parse_machine
 from protocol.messages import Event, JobReport, LoadProgram
-from services.planner.offline import plan_program
+from planning.stream import plan_program
 from tests.conftest import EXAMPLES, pid_of, processes_using, snapcnc
 from tests.test_processes import _start
 
@@ -48,7 +48,7 @@ def test_spindle_coolant_and_dwell_reach_the_machine_as_entries(endpoint, tmp_pa
 
 
 def _observer_on_up(endpoint):
-    up = _start(["services.launcher", "up"], endpoint)
+    up = _start(["snapcnc", "up"], endpoint)
     node = Node("observer", CFG, endpoint).__enter__()
     got: dict[str, list] = {"reports": [], "events": [], "trace": []}
 
@@ -178,7 +178,7 @@ def test_a_frozen_executor_is_stopped_on_the_path_by_the_machine(endpoint):
     than the lease): before the ring runs dry the machine slows what it holds to rest on
     the programmed path and FAULTs (before: it ran it out and stopped dead, an underrun);
     the message says which stage fell behind; the rest of the job is dropped."""
-    run = _start(["services.launcher", "run", str(EXAMPLES / "zigzag.ngc"), "--json"],
+    run = _start(["snapcnc", "run", str(EXAMPLES / "zigzag.ngc"), "--json"],
                  endpoint)
     try:
         victim = pid_of(endpoint, "services.executor", run)

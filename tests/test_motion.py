@@ -10,7 +10,7 @@ from motion.moves import line_limits, plan_line
 from motion.profiles import Limits
 from motion.steps import StepOverflow, absolute_steps, step_increments
 from motion.trajectory import TimedMove
-from services.executor.stepper import Stepper
+from execution.stepper import Stepper
 
 PATH = Limits(50, 1500, 5000, 60000)
 AXES = [Limits(50, 1500, 5000, 60000), Limits(30, 800, 4000, 50000), Limits(10, 300, 900, 9000)]

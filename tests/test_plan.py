@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from protocol.config import parse_machine
-from services.planner.offline import PlanError, peak_speed, plan_program
+from planning.stream import PlanError, peak_speed, plan_program
 from tests.conftest import EXAMPLES, snapcnc
 
 CFG = parse_machine()

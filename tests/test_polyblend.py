@@ -14,7 +14,7 @@ from motion.polyblend import blend_polynomial, corner_blend, derivative, min_dis
 from motion.profiles import (InfeasibleProfile, Limits, change_distance, plan_profile,
                              plan_profile_between)
 from numpy.polynomial import polynomial as P
-from services.blender.polynomial import PolyBlender
+from planning.blend_polynomial import PolyBlender
 from motion.trajectory import TimedMove, Trajectory
 from tests.test_blending import TABLE2, _rotate, assert_within_limits_and_ends
 

@@ -16,8 +16,8 @@ from protocol import frames, keys, messages
 from protocol.bus import Node
 from protocol.config import parse_machine
 from protocol.messages import ErrorReply, Event, JobReport, LoadProgram
-from services.interpreter.blocks import MOTION
-from services.interpreter.interpreter import Interpreter
+from gcode.blocks import MOTION
+from gcode.interpreter import Interpreter
 from tests.conftest import EXAMPLES, ROOT, pid_of, processes_using, snapcnc
 
 pytestmark = pytest.mark.integration
@@ -104,7 +104,7 @@ def test_malformed_command_payload_gets_an_error_reply_and_the_process_lives(end
 def test_up_serves_a_script_and_every_stream_item_arrives_once(endpoint):
     """A script with nothing but the bus watches all four motion streams while it runs
     the square, the 3-D example and the zig-zag as three jobs on one machine."""
-    up = _start(["services.launcher", "up"], endpoint)
+    up = _start(["snapcnc", "up"], endpoint)
     seqs: dict[str, list[tuple[int, int]]] = {t: [] for t in keys.STREAMS}
     lock = threading.Lock()
     try:
@@ -161,7 +161,7 @@ def test_up_serves_a_script_and_every_stream_item_arrives_once(endpoint):
 def test_run_shows_progress_on_a_terminal_only(endpoint):
     import pty
     leader, follower = pty.openpty()
-    proc = subprocess.Popen([sys.executable, "-m", "services.launcher", "run",
+    proc = subprocess.Popen([sys.executable, "-m", "snapcnc", "run",
                              str(EXAMPLES / "square.ngc"), "--speed", "2"], cwd=ROOT,
                             stdin=subprocess.DEVNULL, stdout=follower, stderr=subprocess.PIPE,
                             env=dict(os.environ, SNAPCNC_ENDPOINT=endpoint))
@@ -193,7 +193,7 @@ def test_service_help_and_version():
 
 
 def test_launcher_names_a_process_that_dies(endpoint):
-    run = _start(["services.launcher", "run", str(EXAMPLES / "zigzag.ngc")], endpoint)
+    run = _start(["snapcnc", "run", str(EXAMPLES / "zigzag.ngc")], endpoint)
     try:
         victim = pid_of(endpoint, "services.executor", run)
         time.sleep(2.0)  # the job is running in real time (19 s)
@@ -242,7 +242,7 @@ def test_blended_run_matches_the_offline_plan(endpoint):
 def test_an_error_part_way_ends_the_job_at_that_line(endpoint):
     """validate: false streams at once; the blocks before the error run, then the job
     ends with the error, and the machine is ready for the next program."""
-    up = _start(["services.launcher", "up"], endpoint)
+    up = _start(["snapcnc", "up"], endpoint)
     try:
         with Node("observer", CFG, endpoint) as node:
             reports, errors = [], []

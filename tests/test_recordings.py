@@ -17,7 +17,7 @@ from protocol import frames, keys, messages
 from protocol.bus import Node
 from protocol.config import parse_machine
 from protocol.messages import Event
-from services.recorder.mcapio import item_dtype, read
+from protocol.recording import item_dtype, read
 from tests.conftest import EXAMPLES, ROOT, processes_using, snapcnc
 
 pytestmark = pytest.mark.integration
@@ -134,7 +134,7 @@ def test_replay_sends_the_recorded_messages_in_order(recorded, endpoint):
     _, records = read(path)
     got: list[tuple[str, bytes]] = []
     done = threading.Event()
-    rp = subprocess.Popen([sys.executable, "-m", "services.launcher", "replay", str(path),
+    rp = subprocess.Popen([sys.executable, "-m", "snapcnc", "replay", str(path),
                            "--speed", "max", "--endpoint", endpoint], cwd=ROOT,
                           stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                           stderr=subprocess.PIPE, text=True)
@@ -182,7 +182,7 @@ def test_bad_recording_files_are_named(tmp_path):
 
 def test_up_records_the_jobs_scripts_run(endpoint, tmp_path):
     out = tmp_path / "up.mcap"
-    up = subprocess.Popen([sys.executable, "-m", "services.launcher", "up", "--record",
+    up = subprocess.Popen([sys.executable, "-m", "snapcnc", "up", "--record",
                            str(out), "--endpoint", endpoint], cwd=ROOT,
                           stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                           stderr=subprocess.PIPE, text=True)
@@ -228,7 +228,7 @@ def test_the_sample_recordings_report_what_their_runs_said(name):
 def test_recover_skips_a_damaged_chunk_and_keeps_the_rest(tmp_path):
     """One flipped byte in the middle of a recording: that chunk is lost, not everything
     after it (before: every later chunk was dropped)."""
-    from services.recorder.mcapio import recover
+    from protocol.recording import recover
     whole = recover(ROOT / "recordings" / "pocket.mcap", tmp_path / "whole.mcap")
     data = bytearray((ROOT / "recordings" / "pocket.mcap").read_bytes())
     data[len(data) // 3] ^= 0xFF

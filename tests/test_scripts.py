@@ -25,7 +25,7 @@ def _script(name: str, *args: str, endpoint: str) -> subprocess.Popen:
 
 
 def test_scripts_run_a_program_and_watch_it(endpoint):
-    up = _start(["services.launcher", "up"], endpoint)
+    up = _start(["snapcnc", "up"], endpoint)
     try:
         watch = _script("watch_status.py", "--until-report", "--seconds", "60",
                         endpoint=endpoint)
@@ -52,7 +52,7 @@ def test_scripts_run_a_program_and_watch_it(endpoint):
 def test_the_hold_and_resume_script_stops_on_the_path_and_finishes(endpoint, tmp_path):
     prog = tmp_path / "line.ngc"
     prog.write_text("G21 G90\nG1 X80 F3000\nG1 X0\nM30\n")
-    up = _start(["services.launcher", "up"], endpoint)
+    up = _start(["snapcnc", "up"], endpoint)
     try:
         run = _script("hold_resume.py", str(prog), "--hold-after", "1.0", "--hold-for",
                       "0.5", endpoint=endpoint)
@@ -85,7 +85,7 @@ def test_schema_prints_every_message_type():
 
 
 def test_the_jog_script_jogs_steps_and_retargets(endpoint):
-    up = _start(["services.launcher", "up"], endpoint)
+    up = _start(["snapcnc", "up"], endpoint)
     try:
         run = _script("jog.py", "--axis", "y", "--hold", "0.4", "--step", "2.5",
                       "--to", "20,-10,5", endpoint=endpoint)

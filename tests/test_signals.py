@@ -58,7 +58,7 @@ def test_a_burst_of_sigterm_stops_a_process(endpoint, module):
 
 
 def test_sigterm_to_up_stops_every_process_it_started(endpoint, tmp_path):
-    proc = subprocess.Popen([sys.executable, "-m", "services.launcher", "up", "--endpoint",
+    proc = subprocess.Popen([sys.executable, "-m", "snapcnc", "up", "--endpoint",
                              endpoint], cwd=tmp_path, text=True, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT,
                             env=dict(os.environ, PYTHONPATH=str(ROOT)))

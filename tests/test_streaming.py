@@ -13,12 +13,12 @@ import pytest
 
 from motion.trajectory import Sampling
 from protocol.config import parse_machine
-from services.interpreter.interpreter import Interpreter
-from services.interpreter.summary import TimeBound
-from services.launcher import progress as progress_mod
-from services.launcher.progress import ReadProgress
-from services.launcher.samples import SampleFile
-from services.planner.offline import PlanStream, plan_program
+from gcode.interpreter import Interpreter
+from gcode.summary import TimeBound
+from snapcnc import progress as progress_mod
+from snapcnc.progress import ReadProgress
+from snapcnc.samples import SampleFile
+from planning.stream import PlanStream, plan_program
 from tests.conftest import EXAMPLES, snapcnc
 
 CFG = parse_machine()

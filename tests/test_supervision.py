@@ -28,7 +28,7 @@ LONG = "G21 G90\nG1 X100 F3000\nG1 X0\nM30\n"  # 4.5 s in real time
 @pytest.fixture
 def up(endpoint, tmp_path):
     """`snapcnc up` in its own folder (its logs/ there), and a node to talk to it."""
-    proc = subprocess.Popen([sys.executable, "-m", "services.launcher", "up", "--endpoint",
+    proc = subprocess.Popen([sys.executable, "-m", "snapcnc", "up", "--endpoint",
                              endpoint], cwd=tmp_path, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
@@ -114,7 +114,7 @@ def test_a_killed_planner_is_restarted_and_reset_brings_the_machine_back(up):
     assert proc.poll() is None  # `up` is still up
     log = (folder / "logs" / CFG.name / "planner.log").read_text()
     assert "started again by the launcher" in log
-    res = subprocess.run([sys.executable, "-m", "services.launcher", "ctl", "logs",
+    res = subprocess.run([sys.executable, "-m", "snapcnc", "ctl", "logs",
                           "planner", "5", "--endpoint", node.endpoint], capture_output=True,
                          text=True, timeout=60)
     assert res.returncode == 0 and "planner.log" in res.stdout, res.stderr

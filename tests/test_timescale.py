@@ -1,4 +1,4 @@
-"""The path clock (motion.timescale) and the state table (services.executor.control),
+"""The path clock (motion.timescale) and the state table (execution.states),
 directly: exact composition, continuity, ramps fitted to the limits, refusals."""
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from motion.profiles import Limits
 from motion.timescale import PathClock, Segment, allowed_rate, compose, excess, fit_ramp
 from motion.trajectory import TimedMove, Trajectory
 from protocol.errors import ProtocolError
-from services.executor import control
+from execution import states
 
 L = Limits(50.0, 1500.0, 5000.0, 60000.0)
 AX = np.array([L.as_tuple()] * 3).T
@@ -91,22 +91,22 @@ def test_the_allowed_rate_scales_each_derivative_by_its_power():
 
 
 def test_every_command_in_every_state_is_allowed_or_refused_naming_the_state():
-    for command, allowed in control.ALLOWED.items():
-        for state in control.STATES:
+    for command, allowed in states.ALLOWED.items():
+        for state in states.STATES:
             if state in allowed:
-                control.check(command, state)
+                states.check(command, state)
             else:
                 with pytest.raises(ProtocolError) as exc:
-                    control.check(command, state)
+                    states.check(command, state)
                 assert exc.value.code == "refused" and exc.value.where["state"] == state
                 assert state.upper() in exc.value.message
-    assert {r["command"] for r in control.table()} == set(control.ALLOWED)
+    assert {r["command"] for r in states.table()} == set(states.ALLOWED)
 
 
 def test_a_rewound_stepper_produces_exactly_what_it_produced_before():
     """The executor's cut: production rewound to a period re-makes the same step counts
     (from its log of absolute steps, the rebuilt trajectory and the clock)."""
-    from services.executor.stepper import Stepper
+    from execution.stepper import Stepper
     from motion.trajectory import TimedMove, Trajectory
     a = plan_line(np.zeros(3), np.array([30.0, 10.0, 0.0]), 4, L, [L] * 3, 50.0)
     b = plan_line(a.end, np.array([0.0, 25.0, 0.0]), 4, L, [L] * 3, 50.0)

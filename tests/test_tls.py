@@ -14,7 +14,7 @@ from protocol import keys, messages
 from protocol.bus import Node, RequestFailed
 from protocol.config import load_machine
 from protocol.messages import Event, JobReport, LoadProgram
-from services.launcher.supervisor import Supervisor
+from snapcnc.supervisor import Supervisor
 from tests.conftest import EXAMPLES, processes_using
 
 pytestmark = [pytest.mark.integration,

@@ -23,7 +23,7 @@ SIZE = (160, 48)
 
 @pytest.fixture
 def up(endpoint):
-    proc = _start(["services.launcher", "up"], endpoint)
+    proc = _start(["snapcnc", "up"], endpoint)
     assert "snapcnc up:" in proc.stdout.readline()
     try:
         yield proc
@@ -164,7 +164,7 @@ def test_a_killed_process_shows_faults_and_comes_back_after_reset(up, endpoint):
             await until(pilot, app, "#health", "planner      alive (lost 1x)", timeout=60)
             await pilot.press("R")
             await until(pilot, app, "#dro", "STATE IDLE")
-            os.kill(pid_of(endpoint, "-m hardware_sim", up), signal.SIGKILL)
+            os.kill(pid_of(endpoint, "-m services.hardware_sim", up), signal.SIGKILL)
             await until(pilot, app, "#log", "machine LOST: motion commands disabled")
             assert app.query_one("#b-start").disabled
             await pilot.press("r")

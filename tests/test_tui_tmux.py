@@ -39,7 +39,7 @@ def test_the_ui_runs_a_program_to_the_end_in_a_real_terminal(endpoint, tmp_path)
     prog.write_text("G21 G90\nG1 X20 Y10 F3000\nG0 X12.5 Y-7.25 Z3\nM30\n")
     sock = f"snapcnc-test-{os.getpid()}"
     cmd = (f"cd {ROOT} && env -u COLUMNS -u LINES SNAPCNC_ENDPOINT={endpoint} "
-           f"{sys.executable} -m services.launcher "
+           f"{sys.executable} -m snapcnc "
            f"tui --program {prog}")
     _tmux(sock, "new-session", "-d", "-s", "tui", "-x", "160", "-y", "48", cmd, ";",
           "set-option", "-t", "tui", "window-size", "manual", ";",

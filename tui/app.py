@@ -274,7 +274,7 @@ class SnapApp(App):
         if self.replayer is not None:
             self.replayer.terminate()
         self.replayer = subprocess.Popen(
-            [sys.executable, "-m", "services.launcher", "replay", path, "--endpoint",
+            [sys.executable, "-m", "snapcnc", "replay", path, "--endpoint",
              endpoint, "--machine", self.cfg.name, "--wait", "30"],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         self.link.__exit__(None, None, None)

@@ -52,7 +52,7 @@ async def _shoot(endpoint: str, out: Path) -> list[str]:
 def main() -> None:
     out = Path(sys.argv[1] if len(sys.argv) > 1 else ROOT / "docs")
     endpoint = _free_endpoint()
-    up = subprocess.Popen([sys.executable, "-m", "services.launcher", "up", "--endpoint",
+    up = subprocess.Popen([sys.executable, "-m", "snapcnc", "up", "--endpoint",
                            endpoint], cwd=ROOT, stdout=subprocess.PIPE, text=True)
     try:
         up.stdout.readline()

@@ -1,8 +1,8 @@
 """Blender adapter: places the moves on the clock — by default with the look-ahead over
-many moves (``services.blender.lookahead``: filtered parts sent as moves of kind
+many moves (``planning.blend_lookahead``: filtered parts sent as moves of kind
 ``filtered``), or with look-ahead of one move, blending corners within the path
-tolerance by superposition (``services.blender.core``) or by polynomials
-(``services.blender.polynomial``: the lines re-planned between speeds and the blends
+tolerance by superposition (``planning.blend``) or by polynomials
+(``planning.blend_polynomial``: the lines re-planned between speeds and the blends
 sent as moves of kind ``blend``)."""
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ from typing import Callable
 
 from protocol.bus import Node, StreamReceiver, StreamSender, decode_json_stream, run_stage
 from protocol.messages import Action, Block, JobStart, PlannedMove, StreamEnd, TrajectoryPiece
-from services.blender.core import PathControl, add_move, make_blender
-from services.blender.lookahead import LookAheadBlender
-from services.blender.polynomial import Replanned
+from planning.blend import PathControl, add_move, make_blender
+from planning.blend_lookahead import LookAheadBlender
+from planning.blend_polynomial import Replanned
 from services.codec import blendable, move_from_message, move_to_message
-from services.planner.planning import machine_limits
+from planning.planner import machine_limits
 
 WINDOW = 64
 STARVED = 0.5  # s without an item before the look-ahead stops at the end of what it knows

@@ -36,7 +36,7 @@ from motion.trajectory import TimedMove, Trajectory
 from protocol import messages
 from protocol.errors import ProtocolError
 from protocol.messages import Jog, JobStart, Reply, StreamEnd
-from services.executor import control
+from execution import states
 
 log = logging.getLogger("snapcnc")
 
@@ -132,7 +132,7 @@ class Jogger:
         ex = self.ex
         for attempt in range(ATTEMPTS):
             with ex.cv:
-                control.check("jog", ex.state)
+                states.check("jog", ex.state)
                 job = ex.job
                 active = job is not None and not job.finished.is_set()
                 if active and not job.jog:

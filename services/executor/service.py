@@ -9,7 +9,7 @@ evaluates frame after frame up to what is committed, sends them (blocking on the
 machine's credits: that paces it in real time), and applies the operator's rate changes
 as ramps of the path clock (``motion.timescale``) fitted to the limits.
 
-Operator commands (``cmd/<name>``; ``services.executor.control`` says which state allows
+Operator commands (``cmd/<name>``; ``execution.states`` says which state allows
 which): ``start`` (a program loaded with ``start: false``), ``hold`` (decelerate along the
 path and stop), ``resume``, ``stop`` (hold, then end the job: the rest of the program is
 dropped), ``estop`` (the machine's e-stop: step output stops in the period it arrives),
@@ -45,11 +45,12 @@ from protocol.errors import ProtocolError
 from protocol.messages import (Action, Cut, Event, FeedOverride, JobReport, JobStart,
                                Reply, Status, StreamEnd, TrajectoryPiece)
 from services.codec import move_from_message
-from services.executor import control
-from services.executor.control import AUTO, ESTOP, FAULT, HOLD, IDLE, MANUAL
+from execution import states
+from execution.states import AUTO, ESTOP, FAULT, HOLD, IDLE, MANUAL
 from services.executor.jogging import JogPath, Jogger, Replan
-from services.executor.measure import EncoderLog, measure, trace_frames
-from services.executor.stepper import DERIVS, Stepper
+from execution.measure import measure, trace_frames
+from services.executor.encoders import EncoderLog
+from execution.stepper import DERIVS, Stepper
 
 log = logging.getLogger("snapcnc")
 
@@ -711,7 +712,7 @@ class Executor:
             no_payload(name, payload)
             msg = None
         with self.cv:
-            control.check(name, self.state)
+            states.check(name, self.state)
             if not (name == "stop" and self.state == MANUAL):
                 self._apply(name, msg)
                 self.cv.notify_all()
@@ -767,7 +768,7 @@ class Executor:
     def reset(self, payload: bytes) -> Reply:
         no_payload("reset", payload)
         with self.cv:
-            control.check("reset", self.state)
+            states.check("reset", self.state)
             job = self.job
         if job is not None and not job.finished.wait(RESET_WAIT):  # (an e-stop's job ends
             # once the machine has said where it stopped: a moment)
@@ -966,7 +967,7 @@ def start(node: Node) -> Callable[[], None]:
         True, {"software": software_version(), "protocol": messages.VERSION}))
     node.on_command("config", lambda p: no_payload("config", p) or Reply(True, cfg.public()))
     node.on_command("states", lambda p: no_payload("states", p) or Reply(
-        True, {"states": list(control.STATES), "commands": control.table()}))
+        True, {"states": list(states.STATES), "commands": states.table()}))
     def events_of(process: str, handle: Callable[[Event], None]) -> None:
         """Subscribe ``handle`` to ``process``'s events; a bad one is reported, dropped."""
         def on_event(sample) -> None:

@@ -21,9 +21,9 @@ from protocol.errors import ProtocolError
 from protocol.messages import JobStart, LoadProgram, Reply
 from motion.travel import move_outside
 from services.codec import block_to_message
-from services.interpreter import blocks
-from services.interpreter.errors import GCodeError
-from services.interpreter.interpreter import Interpreter, Options
+from gcode import blocks
+from gcode.errors import GCodeError
+from gcode.interpreter import Interpreter, Options
 
 WINDOW = 64
 QUEUED = 8  # programs accepted while one streams

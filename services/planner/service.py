@@ -12,9 +12,9 @@ from motion.travel import move_outside
 from protocol.bus import (JobFailed, Node, StreamBroken, StreamReceiver, StreamSender,
                           decode_json_stream, run_stage)
 from protocol.messages import Block, JobStart, StreamEnd
-from services.blender.core import PathControl
+from planning.blend import PathControl
 from services.codec import move_to_message
-from services.planner.planning import plan_move, profile_for
+from planning.planner import plan_move, profile_for
 
 WINDOW = 64
 MOTION_KINDS = ("rapid", "feed", "arc")

@@ -19,7 +19,7 @@ import mcap
 from protocol import VERSION, keys, messages
 from protocol.bus import Node, software_version
 from protocol.errors import ProtocolError
-from services.recorder.mcapio import RecordingWriter
+from protocol.recording import RecordingWriter
 
 FLUSH_S = 0.25
 

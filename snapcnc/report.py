@@ -5,7 +5,7 @@ trajectory is rebuilt from the recorded ``piece`` and ``action`` messages with t
 executor's own codec, evaluated exactly at every control period (per-axis maxima of |v|,
 |a|, |j|, |snap|) and at 1 kHz (speed, acceleration spectra); the contour measurement is
 recomputed from the recorded encoder batches with the executor's own code
-(services.executor.measure), up to where the machine stopped if it did.  So a report
+(execution.measure), up to where the machine stopped if it did.  So a report
 equals the live run's summary to rounding, and a difference would show a recording that
 lost something.
 """
@@ -22,8 +22,8 @@ from motion.trajectory import TimedMove, Trajectory
 from protocol.config import AXIS_NAMES, MachineConfig
 from protocol.messages import JobReport, JobStart
 from services.codec import move_from_message
-from services.executor.measure import measure
-from services.recorder.mcapio import Recorded, frames_of, messages_of, read
+from execution.measure import measure
+from protocol.recording import Recorded, frames_of, messages_of, read
 
 DERIVS = ("v", "a", "j", "d")
 SPECTRUM_RATE, SPECTRUM_THRESHOLD = 1000.0, 0.05  # Hz, mm/s² (thesis Fig. 6)

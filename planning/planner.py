@@ -10,7 +10,7 @@ from motion.moves import LineMove, plan_line
 from motion.families import point_to_point
 from motion.profiles import ORDERS, InfeasibleProfile, Limits
 from protocol.config import MachineConfig
-from services.blender.core import top_share
+from motion.profiles import top_share
 from motion.lookahead import Unplanned
 
 
@@ -35,7 +35,7 @@ def plan_block(cfg: MachineConfig, profile: str, kind: str, start: np.ndarray,
 
     ``profile``: any profile name (motion.families).  ``arc``: center, normal, sweep of an
     arc block.  ``blending``: the move may overlap its neighbours, so its top derivative
-    gets half the limit (see services.blender.core) — never for a point-to-point law,
+    gets half the limit (see planning.blend) — never for a point-to-point law,
     which is not blended."""
     path, axes = machine_limits(cfg)
     law: int | str = ORDERS[profile] if profile in ORDERS else profile
@@ -56,7 +56,7 @@ def plan_move(cfg: MachineConfig, profile: str, kind: str, start: np.ndarray,
     geometry and speed cap (:class:`Unplanned`: the look-ahead plans stretches, not
     moves) — except an arc without tolerance, which must follow its exact helix, and a
     point-to-point law — otherwise the rest-to-rest move (:func:`plan_block`).
-    ``control``: the job's :class:`services.blender.core.PathControl`."""
+    ``control``: the job's :class:`planning.blend.PathControl`."""
     if control.lookahead and not point_to_point(profile) and \
             (kind != "arc" or control.blending):
         path, _ = machine_limits(cfg)

@@ -36,7 +36,7 @@ from motion.polyblend import (PolyMove, arc_length, corner_blend, derivative, mi
                               shortest_time)
 from motion.profiles import (InfeasibleProfile, Limits, change_time, plan_profile_between,
                              reachable_speed)
-from services.blender.core import CORNERS_KEPT, Placed
+from planning.placed import CORNERS_KEPT, Placed
 
 SHARE = 0.4  # of each line a blend may use
 SHAPES = (2.0, 2.5, 3.0)  # end-derivative factors k tried at each corner

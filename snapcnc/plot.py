@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from protocol.config import AXIS_NAMES, MachineConfig
-from services.recorder.report import JobAnalysis
+from snapcnc.report import JobAnalysis
 
 
 def plot(cfg: MachineConfig, a: JobAnalysis, out: str | Path) -> None:

@@ -17,7 +17,7 @@ from protocol import keys, messages
 from protocol.bus import Node
 from protocol.config import MachineConfig, parse_machine
 from protocol.messages import Event
-from services.recorder.mcapio import read
+from protocol.recording import read
 
 
 def replay(path: str | Path, endpoint: str, speed: float = 1.0, machine: str | None = None,

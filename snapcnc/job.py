@@ -12,7 +12,7 @@ from protocol import keys, messages
 from protocol.bus import RequestFailed
 from protocol.errors import ProtocolError
 from protocol.messages import Event, JobReport, LoadProgram, Status
-from services.launcher.supervisor import Supervisor
+from snapcnc.supervisor import Supervisor
 
 
 @dataclass

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from services.interpreter.errors import GCodeError
+from gcode.errors import GCodeError
 
 PLANES = {17: (0, 1, 2), 18: (2, 0, 1), 19: (1, 2, 0)}
 AXIS = "XYZ"

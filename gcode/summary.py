@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from services.interpreter.blocks import ArcMove, Block, Dwell, LineMove
+from gcode.blocks import ArcMove, Block, Dwell, LineMove
 
 
 @dataclass

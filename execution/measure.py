@@ -1,14 +1,11 @@
 """Measured like the thesis: the encoder batches of a job against its reference.
 
 The machine publishes encoder counts in batches; the executor keeps those of the job it
-runs and, once the machine has acknowledged the end (saying how many batches it sent),
-lines them up with the free reference and the commanded steps at the same periods
-(motion.contour), in the plane of the encoder axes.
+runs (``services.executor.encoders``) and, once the machine has acknowledged the end
+(saying how many batches it sent), lines them up with the free reference and the
+commanded steps at the same periods (motion.contour), in the plane of the encoder axes.
 """
 from __future__ import annotations
-
-import threading
-import time
 
 import numpy as np
 
@@ -16,35 +13,6 @@ from motion.contour import REF_STEP, ContourErrors, contour_errors, corners
 from motion.trajectory import TimedMove, positions
 from protocol import frames
 from protocol.config import AXIS_NAMES, MachineConfig
-
-
-class EncoderLog:
-    """Encoder batches of one job, collected from the bus (a zenoh callback adds them)."""
-
-    def __init__(self, job: int) -> None:
-        self.job = job
-        self.batches: dict[int, np.ndarray] = {}
-        self.arrived = threading.Condition()
-
-    def add(self, frame: frames.Frame) -> None:
-        if frame.job != self.job:
-            return
-        with self.arrived:
-            self.batches[frame.seq] = frame.data.copy()
-            self.arrived.notify_all()
-
-    def wait(self, count: int, timeout: float = 2.0) -> np.ndarray | None:
-        """All ``count`` batches in order, or None if some did not arrive in time."""
-        deadline = time.monotonic() + timeout
-        with self.arrived:
-            while len(self.batches) < count:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return None
-                self.arrived.wait(left)
-        if count == 0:
-            return None
-        return np.concatenate([self.batches[i] for i in range(count)])
 
 
 def measure(cfg: MachineConfig, pieces: list[TimedMove], origin: np.ndarray,

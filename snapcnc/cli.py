@@ -12,23 +12,11 @@ from pathlib import Path
 from protocol import keys
 from protocol.bus import ENDPOINT_ENV, RequestFailed, free_endpoint, software_version
 from protocol.config import ConfigError, load_machine
-from services.launcher import offline, operate, recordings
-from services.launcher.supervisor import LOG_DIR
+from snapcnc import offline, operate, recordings
+from snapcnc.arguments import speed_factor
+from snapcnc.supervisor import LOG_DIR
 
 SERVICES = ("interpreter", "planner", "blender", "executor", "hardware_sim")
-
-
-def _speed(text: str) -> float:
-    """``max`` -> 0 (as fast as possible), else a positive factor of real time."""
-    if text == "max":
-        return 0.0
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"speed must be 'max' or a number, got {text!r}")
-    if not (value > 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"speed must be positive, got {text!r}")
-    return value
 
 
 def _tolerance(text: str) -> float:
@@ -77,7 +65,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("program", metavar="PROGRAM", help="G-code file")
     run.add_argument("--machine", metavar="FILE", help="machine TOML (defaults: thesis prototype)")
     _profile_options(run)
-    run.add_argument("--speed", type=_speed, default=1.0, metavar="max|FACTOR",
+    run.add_argument("--speed", type=speed_factor, default=1.0, metavar="max|FACTOR",
                      help="machine clock: 1 = real time (default), max = as fast as possible")
     run.add_argument("--json", action="store_true", help="print the summary as JSON")
     _path_options(run)
@@ -211,8 +199,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from services.launcher.job import Progress, print_summary, run_job, summary
-    from services.launcher.supervisor import ProcessDied, Supervisor
+    from snapcnc.job import Progress, print_summary, run_job, summary
+    from snapcnc.supervisor import ProcessDied, Supervisor
     cfg = load_machine(args.machine)
     path = Path(args.program)
     try:
@@ -267,7 +255,7 @@ def cmd_tui(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from protocol.bus import resolve_endpoint
-    from services.launcher.supervisor import Supervisor
+    from snapcnc.supervisor import Supervisor
     from tui.app import SnapApp
     cfg = load_machine(args.config)
     if args.machine:
@@ -305,14 +293,14 @@ def _supervise(sup, stop: threading.Event, out) -> None:
 
 
 def cmd_router(args: argparse.Namespace) -> int:
-    from services.launcher.router import run_router
+    from protocol.router import run_router
     return run_router(load_machine(args.machine), args.listen)
 
 
 def cmd_up(args: argparse.Namespace) -> int:
     from protocol.bus import resolve_endpoint
     from protocol.runtime import stop_on_signals
-    from services.launcher.supervisor import ProcessDied, Supervisor
+    from snapcnc.supervisor import ProcessDied, Supervisor
     cfg = load_machine(args.machine)
     endpoint = resolve_endpoint(args.endpoint, cfg)
     record = recordings.record_path(args.record, "up") if args.record is not None else None
@@ -350,7 +338,7 @@ def cmd_schema(args: argparse.Namespace) -> int:
 
 def cmd_service(args: argparse.Namespace) -> int:
     import runpy
-    from services.launcher.supervisor import MODULES
+    from snapcnc.supervisor import MODULES
     rest = args.rest + (["--help"] if args.svc_help else [])
     sys.argv = [f"snapcnc service {args.name}"] + rest
     runpy.run_module(MODULES[args.name], run_name="__main__")

@@ -13,8 +13,8 @@ import numpy as np
 from motion.profiles import ORDER_NAMES, InfeasibleProfile, Limits, plan_profile
 from motion.spectrum import amplitude_spectrum, threshold_frequency
 from protocol.config import load_machine
-from services.launcher.progress import ReadProgress
-from services.launcher.samples import AXES, LimitCheck, SampleFile
+from snapcnc.progress import ReadProgress
+from snapcnc.samples import AXES, LimitCheck, SampleFile
 
 VERIFY_RATE = 8000.0  # Hz: plan --verify samples the exact motion at this rate
 
@@ -149,8 +149,8 @@ def _law(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from services.interpreter.interpreter import Interpreter, Options
-    from services.interpreter.summary import ProgramSummary, TimeBound
+    from gcode.interpreter import Interpreter, Options
+    from gcode.summary import ProgramSummary, TimeBound
     cfg = load_machine(getattr(args, "machine", None))
     status, results = 0, []
     for name in args.programs:
@@ -197,7 +197,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 def _planned_time(text: str, name: str, cfg, args: argparse.Namespace) -> float | None:
     """``check --time``: the cycle time the real planner gives (None, said, when a block
     cannot be planned)."""
-    from services.planner.offline import PlanError, PlanStream
+    from planning.stream import PlanError, PlanStream
     stream = PlanStream(text, cfg, file=name)
     progress = ReadProgress.for_terminal(name, args.json, "planning")
     try:
@@ -222,9 +222,9 @@ def _read(path: str) -> str | None:
 def _stream(args: argparse.Namespace):
     """The program's :class:`PlanStream`, its text interpreted once first so that a
     G-code error is said before any output (None, said, on an error)."""
-    from services.interpreter.errors import GCodeError
-    from services.interpreter.interpreter import Interpreter, Options
-    from services.planner.offline import PlanStream
+    from gcode.errors import GCodeError
+    from gcode.interpreter import Interpreter, Options
+    from planning.stream import PlanStream
     text = _read(args.program)
     if text is None:
         return None
@@ -248,7 +248,7 @@ def _run_stream(stream, args, on_rows, sinks: list) -> str | None:
     sampled at each sink's ``rate`` for its ``chunk`` (and each move to its ``move``,
     if it has one).
     The error message when a block cannot be planned, else None."""
-    from services.planner.offline import PlanError
+    from planning.stream import PlanError
     from motion.trajectory import Sampling
     origin = np.asarray(stream.origin, dtype=float)
     samplings = [(Sampling(origin, sink.rate), sink) for sink in sinks]

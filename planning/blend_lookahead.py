@@ -1,4 +1,4 @@
-"""The look-ahead blender (pure): the Blender's interface over :mod:`motion.lookahead`.
+"""The look-ahead blender (pure): the blenders' interface over :mod:`motion.lookahead`.
 
 Moves the planner left unplanned (:class:`Unplanned`: geometry and a speed cap) become
 the pieces of a stretch — lines as they are (or merged, G64 Q, as LinuxCNC's naive-CAM
@@ -24,7 +24,9 @@ from motion.lookahead import MIN_TURN, STEP_ROOM, LookAhead, Piece, Unplanned
 from motion.moves import line_limits
 from motion.profiles import InfeasibleProfile, Limits
 from motion.moves import plan_line
-from services.blender.core import CORNERS_KEPT, Blender, Placed, top_share
+from motion.profiles import top_share
+from planning.blend_superposition import SuperpositionBlender
+from planning.placed import CORNERS_KEPT, Placed
 
 CHORD_ERROR = 0.01  # mm: the most an arc's chords stray from it
 SHORT_STRETCH = 64  # moves: a stretch known whole up to this long is also superposed
@@ -71,7 +73,7 @@ class _Chain:
 
 
 class LookAheadBlender:
-    """add / flush / wait / clock, as :class:`services.blender.core.Blender`."""
+    """add / flush / wait / clock, as :class:`planning.blend_superposition.SuperpositionBlender`."""
 
     def __init__(self, path: Limits, axes: list[Limits]) -> None:
         self.path, self.axes = path, axes
@@ -91,7 +93,7 @@ class LookAheadBlender:
         self.pending: list[Placed] = []  # the group's placements held back
         self.held: list[LookAhead] = []  # its stretches, noted if their plans run
 
-    # ---- the Blender interface ----------------------------------------------------------
+    # ---- the blenders' interface ----------------------------------------------------------
     def add(self, move, order: int, tolerance: float, line: int = 0, payload: Any = None,
             merge: float = 0.0) -> list[Placed]:
         """A move: ``Unplanned`` joins the stretch (``tolerance`` 0: its corners stop);
@@ -221,7 +223,7 @@ class LookAheadBlender:
         blend (planned with half the top derivative, as ``--blend superposition``), or
         with ``exact_stop`` one after the other at full limits (``--blend none``):
         placements, end and the blended corners."""
-        blender = Blender(self.path, self.axes)
+        blender = SuperpositionBlender(self.path, self.axes)
         blender.clock = t0
         placed = []
         how = "exact" if exact_stop else "superposition"

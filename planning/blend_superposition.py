@@ -18,11 +18,14 @@ from __future__ import annotations
 
 import functools
 import time
+from collections import deque
 from dataclasses import dataclass, field
+from typing import Any, Optional
 
 import numpy as np
 
 from motion.profiles import Limits
+from planning.placed import CORNERS_KEPT, Placed
 
 GRID = 12  # candidate overlaps across the window
 WINDOW_SAMPLES = 16  # samples of the overlap per candidate (limits; plus every knot)
@@ -284,3 +287,63 @@ def _refine(feasible, lo: float, hi: float, below_of: float = np.inf) -> float:
         first = int(np.argmin(ok))  # the first infeasible (or too large) candidate
         lo, hi = (taus[first - 1] if first else lo), taus[first]
     return lo
+
+
+@dataclass
+class _Pending:
+    placed: Placed
+    tolerance: float  # 0 when this move may not be blended with the next
+
+
+class SuperpositionBlender:
+    """The thesis's blend: each move overlaps the previous one at their corner (look-ahead:
+    one move)."""
+
+
+    def __init__(self, path: Limits, axes: list[Limits]) -> None:
+        self.path, self.axes = path, axes
+        self.clock = 0.0  # where the next move starts after an exact stop
+        self.pending: Optional[_Pending] = None
+        self.corners: deque[BlendResult] = deque(maxlen=CORNERS_KEPT)
+        self.before_end = 0.0  # the end of the move before the pending one
+
+    def add(self, move, order: int, tolerance: float, line: int = 0, payload: Any = None
+            ) -> list[Placed]:
+        """A planned move; ``tolerance`` 0 for an exact stop before it.  Returns the
+        moves now final (the previous one, once its overlap with this one is known)."""
+        out = []
+        prev = self.pending
+        t0, corner = self.clock, None
+        if prev is not None:
+            tol = min(prev.tolerance, tolerance) if prev.tolerance > 0 else 0.0
+            corner = blend(prev.placed.move, move, tol, self.path, self.axes,
+                           min(prev.placed.order, order))
+            self.corners.append(corner)
+            t0 = prev.placed.t0 + prev.placed.move.duration - corner.overlap
+            # never before the move two back has ended: the phases rule that out, and a
+            # picosecond keeps rounding ((t0 + T) - t0 < T) from joining three moves at an
+            # instant
+            if self.before_end > 0:
+                t0 = max(t0, self.before_end + 1e-12 * max(1.0, self.before_end))
+            self.before_end = prev.placed.t0 + prev.placed.move.duration
+            prev.placed.committed = t0
+            out.append(prev.placed)
+        self.pending = _Pending(Placed(t0, t0 + move.duration, move, order, line, payload,
+                                       corner), tolerance)
+        self.clock = t0 + move.duration
+        return out
+
+    def flush(self) -> list[Placed]:
+        """An exact stop: the pending move ends at rest; the clock moves to its end."""
+        if self.pending is None:
+            return []
+        placed = self.pending.placed
+        self.pending = None
+        placed.committed = placed.t0 + placed.move.duration
+        self.before_end = placed.committed
+        self.clock = max(self.clock, placed.committed)
+        return [placed]
+
+    def wait(self, seconds: float) -> None:
+        """A dwell after an exact stop."""
+        self.clock += seconds

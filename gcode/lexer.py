@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 from protocol.config import PROFILE_HELP, profile_error
-from services.interpreter.errors import GCodeError, unsupported
+from gcode.errors import GCodeError, unsupported
 
 MAX_PARAMETER = 5601  # LinuxCNC: RS274NGC_MAX_PARAMETERS = 5602
 EQUAL_TOLERANCE = 0.0001  # LinuxCNC's TOLERANCE_EQUAL for EQ/NE

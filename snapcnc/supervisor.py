@@ -33,7 +33,7 @@ from protocol.messages import Configure, Reply
 
 MODULES = {"interpreter": "services.interpreter", "planner": "services.planner",
            "blender": "services.blender", "executor": "services.executor",
-           "hardware_sim": "hardware_sim"}
+           "hardware_sim": "services.hardware_sim"}
 START_TIMEOUT_S = 30.0
 RESTART_LIMIT = 5  # deaths within RESTART_WINDOW_S after which a process stays down
 RESTART_WINDOW_S = 60.0

@@ -19,12 +19,12 @@ import re
 from dataclasses import dataclass, field
 from typing import Iterator, Optional
 
-from services.interpreter import arcs
-from services.interpreter.blocks import (ArcMove, Block, Coolant, Dwell, End, LineMove,
+from gcode import arcs
+from gcode.blocks import (ArcMove, Block, Coolant, Dwell, End, LineMove,
                                          Message, Overrides, PathControl, Pause,
                                          ProfileChoice, Source, Spindle, ToolChange)
-from services.interpreter.errors import GCodeError, unsupported
-from services.interpreter.lexer import LineItems, Word, oword_of, read_line
+from gcode.errors import GCodeError, unsupported
+from gcode.lexer import LineItems, Word, oword_of, read_line
 
 INCH = 25.4
 AXES = "xyz"

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from protocol.bus import ENDPOINT_ENV, resolve_endpoint
 from protocol.config import parse_machine
+from snapcnc.arguments import speed_factor
 
 DEFAULT_DIR = Path("recordings")
 
@@ -41,8 +42,7 @@ def add_parsers(sub) -> None:
                         description="Republish FILE on the bus as a live machine would, "
                         "for scripts and the UI.")
     rp.add_argument("file", metavar="FILE")
-    from services.launcher.cli import _speed
-    rp.add_argument("--speed", type=_speed, default=1.0, metavar="max|FACTOR",
+    rp.add_argument("--speed", type=speed_factor, default=1.0, metavar="max|FACTOR",
                     help="pace: 1 = as recorded (default), max = as fast as possible")
     rp.add_argument("--machine", metavar="NAME", help="publish under this machine name")
     rp.add_argument("--endpoint", help=f"endpoint to listen on (default: ${ENDPOINT_ENV} "
@@ -66,7 +66,7 @@ def _exists(path: str) -> bool:
 
 
 def cmd_recover(args: argparse.Namespace) -> int:
-    from services.recorder.mcapio import recover
+    from protocol.recording import recover
     if not _exists(args.file):
         return 2
     try:
@@ -80,7 +80,7 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from services.recorder.replay import replay
+    from snapcnc.replay import replay
     if not _exists(args.file):
         return 2
     endpoint = resolve_endpoint(args.endpoint, parse_machine())  # as `snapcnc up` does
@@ -95,7 +95,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from services.recorder.report import analyse, print_report, report_of
+    from snapcnc.report import analyse, print_report, report_of
     if not _exists(args.file):
         return 2
     try:
@@ -106,7 +106,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     rep = report_of(args.file, cfg, meta, jobs)
     print(json.dumps(rep, indent=1) if args.json else "\n".join(print_report(rep)))
     if args.plot:  # the numbers above never need matplotlib; the picture does
-        from services.recorder.plot import plot
+        from snapcnc.plot import plot
         if not jobs:
             print("snapcnc report: no job to plot", file=sys.stderr)
             return 1

@@ -24,13 +24,13 @@ from protocol.config import MachineConfig
 from motion.polyblend import PolyMove, max_norm, derivative
 from motion.fir import FilteredMove
 from motion.lookahead import Unplanned
-from services.blender.core import PathControl, add_move, make_blender
-from services.blender.lookahead import LookAheadBlender
-from services.blender.polynomial import PolyBlender, Replanned
-from services.interpreter import blocks as b
-from services.interpreter.errors import GCodeError
-from services.interpreter.interpreter import Interpreter, Options
-from services.planner.planning import bound_of, machine_limits, plan_move, profile_for
+from planning.blend import PathControl, add_move, make_blender
+from planning.blend_lookahead import LookAheadBlender
+from planning.blend_polynomial import PolyBlender, Replanned
+from gcode import blocks as b
+from gcode.errors import GCodeError
+from gcode.interpreter import Interpreter, Options
+from planning.planner import bound_of, machine_limits, plan_move, profile_for
 
 
 @dataclass

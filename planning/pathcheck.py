@@ -14,8 +14,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from motion.arcs import HelixGeometry
-from services.interpreter import blocks as b
-from services.interpreter.interpreter import Interpreter, Options
+from gcode import blocks as b
+from gcode.interpreter import Interpreter, Options
 
 SPACING = 2e-4  # mm between the programmed path's samples
 

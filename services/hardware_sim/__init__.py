@@ -1,0 +1,2 @@
+"""The simulated machine's process: the bus adapter of ``hardware_sim`` (frames in,
+encoder counts and machine events out)."""

@@ -1,1 +1,0 @@
-"""Launcher and CLI: starts the processes, watches their liveliness, runs jobs."""
