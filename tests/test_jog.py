@@ -112,7 +112,8 @@ def test_a_jog_rewound_into_its_replans_produces_what_it_produced():
     """The executor's jog cut: production rewound to a period before and after a re-plan
     (the JogPath's versions, swapped in at their times) re-makes the same step counts,
     and the motion after the re-plan's time is the new plan's."""
-    from services.executor.jogging import Jogger, JogPath
+    from services.executor.jogging import Jogger
+    from services.executor.jogpath import JogPath
     from execution.stepper import Stepper
 
     class Job:  # the fields Jogger.swap uses

@@ -24,8 +24,7 @@ import logging
 import math
 import threading
 import time
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import Callable, Protocol
 
 import numpy as np
 
@@ -33,15 +32,15 @@ from motion.jog import AXES, JogLimits, clip_to_travel, redirect, travel_end
 from motion.moves import plan_line
 from motion.profiles import Limits
 from motion.trajectory import TimedMove, Trajectory
+from execution import states
 from protocol import messages
+from protocol.config import MachineConfig
 from protocol.errors import ProtocolError
 from protocol.messages import Jog, JobStart, Reply, StreamEnd
-from execution import states
+from services.executor.job import Job
+from services.executor.jogpath import JogPath, Replan
 
 log = logging.getLogger("snapcnc")
-
-if TYPE_CHECKING:
-    from services.executor.service import Executor, Job
 
 JOG_BASE = messages.JOG_JOBS  # the executor's jog job ids start here
 PLAN_GUARD = 0.02  # s: a re-plan starts this far past the machine, beyond the cut's
@@ -51,58 +50,42 @@ PLAN_S = {"stop": 0.05, "target": 0.3}  # s: a re-plan's duration before one is 
 # (a stop took 8-16 ms, a new target 40-175 ms here, idle)
 ATTEMPTS = 8
 APPLY_WAIT_S = 5.0  # the producer applies a re-plan within a frame; past this, refused
-KEPT_VERSIONS = 64  # a jog's re-plans kept to rewind into (a cut reaches back < 0.6 s)
-
-
-class JogPath:
-    """A jog's trajectory as re-planned: from each re-plan's time on, the position then
-    and the moves.  A re-plan replaces the trajectory in place and what has been
-    evaluated cannot be evaluated again; this can, from any time."""
-
-    def __init__(self, origin: np.ndarray, first: TimedMove) -> None:
-        self.versions: list[tuple[float, np.ndarray, list[TimedMove]]] = [
-            (0.0, np.asarray(origin, float).copy(), [first])]
-
-    def add(self, t: float, here: np.ndarray, pieces: list[TimedMove]) -> None:
-        """From ``t`` on, ``pieces`` (later versions are superseded)."""
-        self.versions = [v for v in self.versions if v[0] < t][-KEPT_VERSIONS:]
-        self.versions.append((t, np.asarray(here, float).copy(), list(pieces)))
-
-    @property
-    def last_time(self) -> float:
-        return self.versions[-1][0]
-
-    def after(self, t: float, until: float) -> list[tuple[float, np.ndarray, list[TimedMove]]]:
-        """The versions that begin in (``t``, ``until``)."""
-        return [v for v in self.versions if t < v[0] < until]
-
-    def trajectory_from(self, t: float) -> Trajectory:
-        """The trajectory of the version in force at ``t``, to evaluate from ``t`` on."""
-        t0, here, pieces = next(v for v in reversed(self.versions) if v[0] <= t)
-        tr = Trajectory(np.zeros(3))
-        tr.replace(t0, here, pieces)
-        return tr
-
-
-@dataclass
-class Replan:
-    """A jog's new motion from ``t`` on, handed to the producer (the only sender)."""
-    t: float
-    here: np.ndarray
-    pieces: list[TimedMove]
-    applied: bool = False  # False once done: the machine had passed ``t`` (or the jog ended)
-    done: threading.Event = field(default_factory=threading.Event)
 
 
 def _kind(target: np.ndarray | None) -> str:
     return "stop" if target is None else "target"
 
 
+class JogHost(Protocol):
+    """What jogging needs of the executor: its state and job under ``cv``, where the
+    machine stands, a jog job's start, and the state's snapshot for the reply."""
+    cfg: MachineConfig
+    cv: threading.Condition
+    state: str
+    job: Job | None
+    here: np.ndarray
+
+    def begin_jog(self, item: JobStart, prepare: Callable[[Job], None]) -> None: ...
+
+    def snapshot(self) -> dict: ...
+
+
+class JogCuts(Protocol):
+    """What jogging needs of the path clock's cuts (:class:`services.executor.retime.Retimer`)."""
+
+    def cut_frames(self, job: Job, rebuild: Callable[[float], Trajectory]) -> int | None: ...
+
+    def machine_time(self, job: Job) -> float: ...
+
+    def cut_keep(self, speed: float) -> int: ...
+
+
 class Jogger:
     """Continuous-jog flags and the jog jobs of one executor."""
 
-    def __init__(self, ex: "Executor") -> None:
+    def __init__(self, ex: JogHost, cuts: JogCuts) -> None:
         self.ex = ex
+        self.cuts = cuts
         cfg = ex.cfg
         axes = [Limits(*a.limits) for a in cfg.axes]
         self.travel = [(a.travel_min, a.travel_max) for a in cfg.axes]
@@ -176,7 +159,7 @@ class Jogger:
                             "(the machine kept passing the re-plan time)", state=ex.state)
 
     # ---- the producer's side ------------------------------------------------------------
-    def apply(self, job: "Job") -> None:
+    def apply(self, job: Job) -> None:
         """Take the jog's pending re-plan (the producer, cv held): to swap in at its time
         (:meth:`swap`) if production has not reached it, else after a cut of the
         machine's ring and link back to a period before it, production rewound there
@@ -187,7 +170,7 @@ class Jogger:
         period = None
         try:
             if st.next_period * st.period > r.t - st.period:
-                period = self.ex.cut_frames(job, job.path.trajectory_from)
+                period = self.cuts.cut_frames(job, job.path.trajectory_from)
                 if period is not None:
                     t = period * st.period
                     job.swaps = job.path.after(t, math.inf if t > r.t - st.period else r.t)
@@ -207,7 +190,7 @@ class Jogger:
                 job.refill = (r, period + self.ex.cfg.section("machine")["buffer_entries"])
 
     @staticmethod
-    def refilled(job: "Job") -> None:
+    def refilled(job: Job) -> None:
         """Answer the re-plan whose cut is refilled (cv held; also when the job ends)."""
         if job.refill is not None and (job.pending_first >= job.refill[1]
                                        or job.finished.is_set()):
@@ -215,7 +198,7 @@ class Jogger:
             job.refill = None
 
     @staticmethod
-    def swap(job: "Job") -> None:
+    def swap(job: Job) -> None:
         """Swap in the re-plans whose time production has reached (cv held): it produces
         up to the first one's time (``Executor.produce_step``), never past it."""
         st = job.stepper
@@ -283,7 +266,7 @@ class Jogger:
                          here.tolist())
         line = plan_line(here, target, self.lim.order, self.lim.path, self.lim.axes, speed)
 
-        def prepare(job: "Job") -> None:
+        def prepare(job: Job) -> None:
             job.jog = True
             job.end = StreamEnd(start.job, 0, 0)
             first = TimedMove(0.0, line)
@@ -292,17 +275,16 @@ class Jogger:
 
         return start, prepare, target, flags
 
-    def _snapshot(self, job: "Job", msg: Jog | None, attempt: int):
+    def _snapshot(self, job: Job, msg: Jog | None, attempt: int):
         """What a re-plan starts from (lock held): its time (a re-plan's duration more on
         each ``attempt``), the position then, the moves under way, the new target and
         flags."""
-        ex = self.ex
         # (where it goes decides the time to plan it; from the motion now, close enough)
-        t_m = ex.machine_time(job)
+        t_m = self.cuts.machine_time(job)
         now = job.path.trajectory_from(t_m)
         ahead = self._target(msg, now.position_at(t_m),
                              now.position_at(max(t_m, now.end_time)))[0]
-        guard = ex.cut_keep(job.start.speed) * job.period + PLAN_GUARD \
+        guard = self.cuts.cut_keep(job.start.speed) * job.period + PLAN_GUARD \
             + (2 + attempt) * self.plan_s[_kind(ahead)]
         t = max(t_m + guard, job.path.last_time)
         traj = job.path.trajectory_from(t)

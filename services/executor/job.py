@@ -1,0 +1,107 @@
+"""What the executor keeps of the job it runs: the stream's items as they came, the
+stepper that evaluates them on the path clock, the frames sent, and the job's lifecycle
+flags (set by the receiver, the producer, the operator's commands and the watch, all
+under the executor's ``cv``)."""
+from __future__ import annotations
+
+import bisect
+import threading
+
+import numpy as np
+
+from execution.stepper import Stepper
+from motion.timescale import PathClock
+from motion.trajectory import TimedMove, Trajectory
+from protocol import frames
+from protocol.bus import JobFailed, Node
+from protocol.messages import Action, JobStart, StreamEnd
+from services.executor.encoders import EncoderLog
+from services.executor.jogpath import JogPath, Replan
+
+
+class Stopped(JobFailed):
+    """The operator stopped the job: the rest of its stream is dropped."""
+
+
+class Job:
+    """What the executor keeps of the job it is running."""
+
+    def __init__(self, start: JobStart, node: Node, autostart: bool, feed: float = 1.0
+                 ) -> None:
+        cfg = node.cfg
+        self.start = start
+        self.period = cfg.control_period
+        self.frame_entries = cfg.frame_entries(start.speed)
+        self.stepper = Stepper(np.asarray(start.origin, float),
+                               np.array([a.steps_per_mm for a in cfg.axes]), self.period)
+        self.pending = np.zeros(0, dtype=frames.ENTRY)
+        self.pending_first = 0  # the period the first pending entry runs in
+        self.frame_ends: list[int] = [0]  # period after each stream item (item 0: start)
+        self.pieces: list[TimedMove] = []  # the program's moves as streamed (a jog's
+        # are in ``path``)
+        self.actions: list[Action] = []  # non-motion blocks waiting for their path time
+        self.done_actions: list[tuple[int, Action]] = []  # (period, action) performed
+        self.last_cut: dict | None = None  # the machine's answer to the last cut
+        self.cap: tuple[float, float] | None = None  # (valid until t, rate cap)
+        self.urgent = False  # the operator's hold or stop: cut what is in flight
+        self.cut_next = False  # the operator's resume or feed change: cut, once
+        self.starved = False  # holding because the trajectory is late (Executor.starved)
+        self.encoders = EncoderLog(start.job)
+        self.t0s: list[float] = []
+        self.lines: list[int] = []
+        self.frames = 0
+        self.min_order = 4  # the lowest profile order of the job's moves: what is limited
+        self.error: str | None = None
+        self.horizon = 0.0  # path time up to which the trajectory is final
+        self.end: StreamEnd | None = None
+        self.started = autostart
+        self.rate_changed = False  # the path clock left τ = t
+        self.target = feed  # the rate the operator asked for (hold: 0)
+        if feed != 1.0:  # the override set before the job: its clock starts at that rate
+            self.stepper.clock = PathClock(min(feed, 1.0))
+            self.rate_changed = True
+        self.stopping: str | None = None  # why the job ends once the clock stands still
+        self.finished = threading.Event()
+        self.failed_fit: tuple | None = None
+        self.lost: str | None = None  # a process on the motion path that went away
+        self.jog = False  # the executor's own jog (services.executor.jogging)
+        self.path: JogPath | None = None  # a jog's trajectory as re-planned (to rewind)
+        self.replan: Replan | None = None  # a jog's re-plan for the producer to apply
+        self.swaps: list[tuple] = []  # a jog's re-plans to swap in at their times
+        self.refill: tuple | None = None  # (a jog's re-plan, the period sent up to which
+        # it is answered)
+        self.closing = False  # the producer reached the end: the job is finishing
+        self.linked = False  # the machine took the job's start (the link's handshake
+        # ended, or failed): the producer waits for it (a stop before it ended the stream
+        # with an item the machine took for the start repeated, and waited forever)
+
+    def line_at(self, t: float) -> int:
+        i = bisect.bisect_right(self.t0s, t) - 1
+        if i < 0:
+            return 0
+        move = self.pieces[i].move if i < len(self.pieces) else None
+        if hasattr(move, "line_at"):  # a look-ahead part: many lines, one per pulse
+            return move.line_at(t - self.t0s[i])
+        return self.lines[i]
+
+    def lookahead(self) -> Trajectory:
+        """A copy of the trajectory to evaluate ahead of production (it retires moves)."""
+        tr = Trajectory(self.stepper.trajectory.base)
+        for p in self.stepper.trajectory.active:
+            tr.append(p)
+        tr.end_time = self.stepper.trajectory.end_time
+        return tr
+
+    def program_from(self, tau: float) -> Trajectory:
+        """The program's trajectory to evaluate from path time ``tau`` on (a rewind)."""
+        tr = Trajectory.from_pieces(np.asarray(self.start.origin, float), self.pieces, tau)
+        tr.end_time = self.stepper.trajectory.end_time  # (a dwell may hold it longer)
+        return tr
+
+    def produce(self, n: int) -> None:
+        """The next ``n`` periods' motion entries, evaluated and queued to be sent."""
+        _, steps = self.stepper.produce(n)
+        self.pending = np.concatenate((self.pending, frames.motion_entries(steps)))
+
+    def known_until(self) -> float:
+        return self.stepper.trajectory.end_time if self.end is not None else self.horizon

@@ -1,0 +1,153 @@
+"""Production of frames: the producer thread evaluates the job's trajectory period after
+period up to what is committed, queues the entries (motion, and the non-motion blocks
+as command entries at their path time), and sends full frames as the machine's credits
+allow — never blocking, so an operator's command reaches production within a couple of
+milliseconds.  It is the only sender: the jogs' re-plans and the path clock's ramps and
+cuts are applied here, between two frames."""
+from __future__ import annotations
+
+import threading
+import traceback
+from typing import Protocol
+
+import numpy as np
+
+from motion.steps import StepOverflow
+from protocol import frames, messages
+from protocol.bus import Node, StreamBroken, StreamSender
+from protocol.messages import Action
+from services.executor.job import Job
+from services.executor.jogging import Jogger
+from services.executor.retime import Retimer
+
+
+class ProducerHost(Protocol):
+    """What production needs of the executor: the job under ``cv``, the link, and the
+    job's end (the report, the state after it)."""
+    node: Node
+    cv: threading.Condition
+    job: Job | None
+    tx: StreamSender
+
+    def finish(self, job: Job, summary: dict) -> None: ...
+
+    def machine_done(self, summary: dict) -> str | None: ...
+
+
+class Producer:
+    """The producer thread's work for one executor."""
+
+    def __init__(self, ex: ProducerHost, retimer: Retimer, jogger: Jogger) -> None:
+        self.ex, self.retimer, self.jogger = ex, retimer, jogger
+        self.node, self.cv, self.tx = ex.node, ex.cv, ex.tx
+
+    def produce_forever(self) -> None:
+        while not self.node.stopping.is_set():
+            with self.cv:
+                job = self.ex.job
+                if job is None or job.finished.is_set() or not (job.started and job.linked):
+                    self.cv.wait(0.05)
+                    continue
+            try:
+                self.produce_step(job)
+            except (StreamBroken, StepOverflow) as exc:
+                self.node.report(f"job {job.start.job}: {exc}", job=job.start.job)
+                job.error = job.error or str(exc)
+                if not self.node.alive("hardware_sim"):
+                    job.lost = job.lost or "hardware_sim lost during the job"
+                    job.error = job.lost
+                self.ex.finish(job, {})
+            except Exception as exc:  # a bug fails the job, never the process
+                self.node.report(f"job {job.start.job}: internal error {exc!r}\n"
+                                 + traceback.format_exc(), job=job.start.job)
+                job.error = job.error or f"executor: internal error: {exc!r}"
+                self.ex.finish(job, {})
+
+    def produce_step(self, job: Job) -> None:
+        """One frame's worth of entries (or less, up to the committed horizon), an action
+        whose time has come, or the job's end.  Frames go out as credits allow, never
+        blocking: so a command reaches production within a couple of milliseconds."""
+        self.send_frames(job, final=False)
+        with self.cv:
+            st = job.stepper
+            self.jogger.refilled(job)
+            if job.replan is not None:
+                self.jogger.apply(job)
+            if job.swaps:
+                self.jogger.swap(job)
+            self.retimer.apply_rate(job)
+            if len(job.pending) >= job.frame_entries and job.stopping is None:
+                self.cv.wait(0.002)  # a frame waits for its credit
+                return
+            if job.actions and st.count_until(job.actions[0].t, 1) == 0:
+                self.act(job, job.actions.pop(0))  # the path has reached it
+                return
+            limit = job.actions[0].t if job.actions else job.known_until()
+            ended = job.end is not None and not job.actions
+            if job.swaps:  # a jog's re-plan: up to its time, then it is swapped in
+                limit, ended = job.swaps[0][0], False
+            if job.stopping is not None and not job.actions:
+                # stopping and no ramp fits the path known: run the known moves out (each
+                # ends at rest by itself), never past them
+                limit, ended = st.trajectory.end_time, True
+            held = st.clock.steady(st.next_period * st.period) == 0.0
+            done = (job.stopping is not None and held) or \
+                (ended and st.tau >= st.trajectory.end_time)
+            job.closing = done
+            if not done:
+                n = st.count_until(limit, job.frame_entries, crossing=ended)
+                if n == 0:
+                    self.cv.wait(0.01)
+                    return
+                job.produce(n)
+        if not done:
+            self.send_frames(job, final=False)
+            return
+        if job.stopping is not None and job.error is None:
+            job.error = job.stopping
+        self.send_frames(job, final=True)
+        self.ex.finish(job, self.tx.finish(job.error, verify=self.ex.machine_done))
+
+    def act(self, job: Job, item: Action) -> None:
+        """Non-motion blocks, at rest at ``item.t``: spindle, coolant and dwell become
+        command entries, the others events."""
+        b = item.block
+        st = job.stepper
+        job.done_actions.append((st.next_period, item))  # (redone if production rewinds)
+        if b.kind == "dwell":
+            st.trajectory.hold_until(item.t + b.seconds)
+            n = st.periods_until(item.t + b.seconds, limit=job.frame_entries * 64)
+            if n and st.clock.steady(st.next_period * st.period) == 1.0:
+                job.pending = np.concatenate((job.pending, frames.command_entry(
+                    frames.CMD_DWELL, periods=n)))
+                st.skip(n)
+            return  # otherwise in path time: the held trajectory makes still entries
+        if b.kind == "spindle":
+            job.pending = np.concatenate((job.pending, frames.command_entry(
+                frames.CMD_SPINDLE, on=int(b.on), ccw=int(b.ccw), rpm=float(b.rpm))))
+        elif b.kind == "coolant":
+            job.pending = np.concatenate((job.pending, frames.command_entry(
+                frames.CMD_COOLANT, flood=int(b.flood), mist=int(b.mist))))
+        text = b.text if b.kind == "message" else f"{b.kind.replace('_', ' ')} at t={item.t:.3f} s"
+        self.node.emit(b.kind, text, job=item.job, line=b.line,
+                       data={k: v for k, v in messages.to_obj(b).items()
+                             if v is not None and k not in ("type", "v", "job", "seq")})
+
+    def send_frames(self, job: Job, final: bool) -> None:
+        """Send every full frame of pending entries (and the rest when ``final``)."""
+        fe = job.frame_entries
+        tx = self.tx
+        while True:
+            with self.cv:
+                if len(job.pending) < (1 if final else fe):
+                    return
+                if not final and tx.sent >= tx.consumed + tx.window:
+                    return  # no credit yet: the producer comes back
+                chunk = job.pending[:fe]
+                job.pending = job.pending[len(chunk):]
+                first = job.pending_first
+                job.pending_first += int(frames.ticks(chunk).sum())
+                job.frame_ends.append(job.pending_first)
+                job.frames += 1
+            self.tx.send(lambda seq: frames.encode(frames.KIND_STEPS, job.start.job, seq,
+                                                   first, chunk))
