@@ -64,7 +64,7 @@ def programs(corpus: Path) -> dict[str, str]:
 def single_move_time(text: str, length: float, order: int) -> float:
     """One exact rest-to-rest move of the program's path length at its (top) feed."""
     feeds = [blk.feed for blk in Interpreter(text, Options()).blocks()
-             if isinstance(blk, (b.LineMove, b.ArcMove)) and blk.feed]
+             if isinstance(blk, (b.Line, b.Arc)) and blk.feed]
     path = Limits(*CFG.path_limits)
     v = min([path.v] + ([max(feeds)] if feeds else []))
     return plan_profile(order, length, Limits(v, path.a, path.j, path.d)).duration
@@ -75,7 +75,7 @@ def measure(text: str, profile: str, rate: float) -> dict:
     plan = plan_program(text, CFG, profile)
     planning = time.perf_counter() - t0
     moves = sum(1 for blk in Interpreter(text, Options()).blocks()
-                if isinstance(blk, (b.LineMove, b.ArcMove)))
+                if isinstance(blk, (b.Line, b.Arc)))
     order = ORDERS[profile]
     points = programmed_points(text)
     dev, peak_path, peak_axes = 0.0, np.zeros(4), np.zeros(4)

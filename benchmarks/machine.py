@@ -30,7 +30,7 @@ from planning.stream import plan_program
 
 ROOT = Path(__file__).resolve().parents[1]
 PROFILES = ("trapezoid", "jerk", "snap")
-PUBLISHED = {  # EXPERIMENTS.md T3, T4: cycle s, RMS µm, max µm, compute ms, area mm²
+PUBLISHED = {  # spec/EXPERIMENTS.md T3, T4: cycle s, RMS µm, max µm, compute ms, area mm²
     "butterfly": {"trapezoid": (30.009, 24.3, 53.4, 312, None),
                   "jerk": (37.438, 19.6, 47.5, 636, None),
                   "snap": (39.612, 19.2, 45.5, 743, None)},

@@ -50,9 +50,9 @@ def plan_all(text: str) -> dict:
     interp = list(Interpreter(text, Options()).blocks())
     t_all = time.perf_counter()
     for block in interp:
-        if not isinstance(block, (b.LineMove, b.ArcMove)):
+        if not isinstance(block, (b.Line, b.Arc)):
             continue
-        arc = isinstance(block, b.ArcMove)
+        arc = isinstance(block, b.Arc)
         args = (CFG, "snap", "arc" if arc else block.kind, pos, np.asarray(block.end),
                 block.feed, {"center": block.center, "normal": block.normal,
                              "sweep": block.sweep} if arc else None)
@@ -90,7 +90,7 @@ def evaluation_rate() -> dict:
     pos, traj, t0 = np.zeros(3), Trajectory(np.zeros(3)), 0.0
     stepper = Stepper(np.zeros(3), np.array([160.0] * 3), 125e-6)
     for block in Interpreter(text).blocks():
-        if isinstance(block, b.ArcMove):
+        if isinstance(block, b.Arc):
             m = plan_block(CFG, "snap", "arc", pos, np.asarray(block.end), block.feed,
                            {"center": block.center, "normal": block.normal,
                             "sweep": block.sweep})

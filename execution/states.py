@@ -12,7 +12,7 @@ state named, and nothing changes.
 """
 from __future__ import annotations
 
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 
 IDLE, AUTO, HOLD, MANUAL, ESTOP, FAULT = "idle", "auto", "hold", "manual", "estop", "fault"
 STATES = (IDLE, AUTO, HOLD, MANUAL, ESTOP, FAULT)
@@ -35,7 +35,7 @@ def check(command: str, state: str) -> None:
     """Raise the refusal for ``command`` in ``state`` (no-op when it is allowed)."""
     allowed = ALLOWED[command]
     if state not in allowed:
-        raise ProtocolError("refused", f"{command} is refused in state {state.upper()} "
+        raise ProtocolError(ErrorCode.REFUSED, f"{command} is refused in state {state.upper()} "
                             f"(allowed in {', '.join(s.upper() for s in allowed)})",
                             state=state)
 

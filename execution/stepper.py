@@ -14,11 +14,11 @@ from typing import Callable
 
 import numpy as np
 
+from motion.profiles import DERIVATIVES
 from motion.steps import absolute_steps, step_increments
 from motion.timescale import PathClock, compose
 from motion.trajectory import TimedMove, Trajectory
 
-DERIVS = ("v", "a", "j", "d")
 HISTORY = 8192  # status samples kept (one per ``HISTORY_EVERY`` periods)
 HISTORY_EVERY = 8
 REWIND_PERIODS = 65536  # how far back production can be rewound (8 s at 125 µs)
@@ -167,7 +167,7 @@ class Stepper:
         """Limits the sampled reference exceeded (relative slack ``rel`` for rounding),
         up to the derivative ``order`` the job's profiles limit (a trapezoid limits v, a)."""
         out = []
-        for r, name in enumerate(DERIVS[:order]):
+        for r, name in enumerate(DERIVATIVES[:order]):
             for i, axis in enumerate("xyz"):
                 if self.max_abs[r, i] > axis_limits[r, i] * (1 + rel):
                     out.append(f"{axis} |{name}| {self.max_abs[r, i]:.6g} > "

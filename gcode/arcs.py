@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from gcode.errors import GCodeError
+from gcode.errors import GCodeCode, GCodeError
 
 PLANES = {17: (0, 1, 2), 18: (2, 0, 1), 19: (1, 2, 0)}
 AXIS = "XYZ"
@@ -33,13 +33,13 @@ def check_radius(start: tuple[float, float], center: tuple[float, float],
     if abs_err > 100 * t_abs or (abs_err > t_abs and rel_err > REL_TOL):
         a, b, _ = (AXIS[i] for i in PLANES[plane])
         raise GCodeError(
-            "arc", "Radius to end of arc differs from radius to start: "
+            GCodeCode.ARC, "Radius to end of arc differs from radius to start: "
             f"start=({a}{start[0]:.4f},{b}{start[1]:.4f}) "
             f"center=({a}{center[0]:.4f},{b}{center[1]:.4f}) "
             f"end=({a}{end[0]:.4f},{b}{end[1]:.4f}) r1={r1:.4f} r2={r2:.4f} "
             f"abs_err={abs_err:.4g} rel_err={rel_err * 100:.4f}%")
     if r1 == 0.0 or r2 == 0.0:
-        raise GCodeError("arc", "Zero-radius arc")
+        raise GCodeError(GCodeCode.ARC, "Zero-radius arc")
 
 
 def center_from_radius(start: tuple[float, float], end: tuple[float, float], radius: float,
@@ -48,12 +48,12 @@ def center_from_radius(start: tuple[float, float], end: tuple[float, float], rad
     dx, dy = end[0] - start[0], end[1] - start[1]
     chord = math.hypot(dx, dy)
     if chord == 0.0:
-        raise GCodeError("arc", "Current point same as end point of arc")
+        raise GCodeError(GCodeCode.ARC, "Current point same as end point of arc")
     r = abs(radius)
     half = chord / 2.0
     if r < half:
         if half - r > tolerance:
-            raise GCodeError("arc", "Arc radius too small to reach end point")
+            raise GCodeError(GCodeCode.ARC, "Arc radius too small to reach end point")
         r = half
     h = math.sqrt(max(0.0, r * r - half * half))
     # left of the chord for a counter-clockwise minor arc; R < 0 or clockwise flips it

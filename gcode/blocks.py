@@ -21,7 +21,7 @@ class Source:
 
 
 @dataclass(frozen=True)
-class LineMove:
+class Line:
     kind: str  # "rapid" | "feed"
     start: Vec
     end: Vec
@@ -30,7 +30,7 @@ class LineMove:
 
 
 @dataclass(frozen=True)
-class ArcMove:
+class Arc:
     start: Vec
     end: Vec
     center: Vec
@@ -82,7 +82,7 @@ class Message:
 
 
 @dataclass(frozen=True)
-class PathControl:
+class PathMode:
     mode: str  # "exact_path" (G61) | "exact_stop" (G61.1) | "blend" (G64)
     tolerance: Optional[float]  # mm, G64 P; None: the machine default
     src: Source
@@ -107,6 +107,6 @@ class End:
     src: Source
 
 
-Block = (LineMove | ArcMove | Dwell | Spindle | Coolant | ToolChange | Pause | Message
-         | PathControl | Overrides | ProfileChoice | End)
-MOTION = (LineMove, ArcMove)
+Block = (Line | Arc | Dwell | Spindle | Coolant | ToolChange | Pause | Message
+         | PathMode | Overrides | ProfileChoice | End)
+MOTION = (Line, Arc)

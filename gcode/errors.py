@@ -1,13 +1,29 @@
 """The interpreter's one error type: where (file, line, column), a stable code, a message."""
 from __future__ import annotations
 
-# stable codes: syntax, expression, parameter, modal, word, arc, feed, flow, unsupported,
-# limit (loop/recursion guards), value
+from enum import StrEnum
+
+
+class GCodeCode(StrEnum):
+    """The interpreter's stable error codes (said with every error, also on the bus)."""
+    SYNTAX = "syntax"  # the line cannot be read
+    EXPRESSION = "expression"  # an expression cannot be evaluated
+    PARAMETER = "parameter"  # a parameter's name or number
+    RANGE = "range"  # a number out of the range the machine can hold
+    MODAL = "modal"  # modal groups: two codes of one group, axes without a motion mode
+    WORD = "word"  # a word missing, repeated or out of place
+    ARC = "arc"  # an arc that cannot be made
+    FEED = "feed"  # no feed, or a feed out of range
+    FLOW = "flow"  # O-word control flow
+    UNSUPPORTED = "unsupported"  # a feature refused by name
+    LIMIT = "limit"  # loop and recursion guards
+
+
 class GCodeError(ValueError):
-    def __init__(self, code: str, message: str, line: int = 0, column: int = 0,
+    def __init__(self, code: GCodeCode | str, message: str, line: int = 0, column: int = 0,
                  file: str = "", fatal: bool = False) -> None:
         super().__init__(message)
-        self.code, self.message = code, message
+        self.code, self.message = GCodeCode(code).value, message
         self.line, self.column, self.file = line, column, file
         self.fatal = fatal  # the program's structure is broken: nothing after can be trusted
 
@@ -23,4 +39,5 @@ class GCodeError(ValueError):
 
 
 def unsupported(feature: str, column: int = 0) -> GCodeError:
-    return GCodeError("unsupported", f"{feature} is not supported by snapcnc", column=column)
+    return GCodeError(GCodeCode.UNSUPPORTED,
+                      f"{feature} is not supported by snapcnc", column=column)

@@ -20,10 +20,17 @@ from dataclasses import dataclass, field
 from typing import Iterator, Optional
 
 from gcode import arcs
-from gcode.blocks import (ArcMove, Block, Coolant, Dwell, End, LineMove,
-                                         Message, Overrides, PathControl, Pause,
-                                         ProfileChoice, Source, Spindle, ToolChange)
-from gcode.errors import GCodeError, unsupported
+from gcode.blocks import (Arc, Block, Coolant, Dwell, End, Line, Message, Overrides, PathMode,
+                          Pause, ProfileChoice, Source, Spindle, ToolChange)
+from gcode.codes import (GGroup, G_0, G_1, G_10, G_17, G_18, G_19, G_2, G_20, G_21,
+                         G_28, G_28_1, G_3, G_30, G_30_1, G_4, G_40, G_43, G_43_1, G_49,
+                         G_53, G_54, G_55, G_56, G_57, G_58, G_59, G_59_1, G_59_2,
+                         G_59_3, G_61, G_61_1, G_64, G_80, G_90, G_90_1, G_91, G_91_1,
+                         G_92, G_92_1, G_92_2, G_92_3, G_93, G_94, G_97, G_98, G_99,
+                         MGroup, M_0, M_1, M_2, M_3, M_30, M_4, M_48, M_49, M_5, M_6,
+                         M_7, M_8, M_9, PARAMETERS, P_COORD_SYSTEM, P_G28, P_G30, P_G92,
+                         P_G92_ON, system_number, system_offset)
+from gcode.errors import GCodeCode, GCodeError, unsupported
 from gcode.lexer import LineItems, Word, oword_of, read_line
 
 INCH = 25.4
@@ -33,21 +40,22 @@ MIN_FEED = 1e-3  # mm/min (or inch/min): a slower F is an error, not a move of y
 MAX_DWELL_S = 86400.0  # G4 P: one day
 MAX_TURNS = 1000  # G2/G3 P: turns of one helix (its chords are bounded by it)
 
-# G codes ×10 by modal group (0: non-modal)
+# G codes ×10 by modal group (gcode.codes names them)
 G_GROUPS = {
-    0: {40, 100, 280, 281, 300, 301, 530, 920, 921, 922, 923},
-    1: {0, 10, 20, 30, 800},
-    2: {170, 180, 190},
-    3: {900, 910},
-    4: {901, 911},
-    5: {930, 940},
-    6: {200, 210},
-    7: {400},
-    8: {430, 431, 490},
-    10: {980, 990},
-    12: {540, 550, 560, 570, 580, 590, 591, 592, 593},
-    13: {610, 611, 640},
-    14: {970},
+    GGroup.NON_MODAL: {G_4, G_10, G_28, G_28_1, G_30, G_30_1, G_53, G_92, G_92_1, G_92_2,
+                       G_92_3},
+    GGroup.MOTION: {G_0, G_1, G_2, G_3, G_80},
+    GGroup.PLANE: {G_17, G_18, G_19},
+    GGroup.DISTANCE: {G_90, G_91},
+    GGroup.ARC_DISTANCE: {G_90_1, G_91_1},
+    GGroup.FEED_MODE: {G_93, G_94},
+    GGroup.UNITS: {G_20, G_21},
+    GGroup.CUTTER_COMP: {G_40},
+    GGroup.TOOL_LENGTH: {G_43, G_43_1, G_49},
+    GGroup.RETURN_MODE: {G_98, G_99},
+    GGroup.COORD_SYSTEM: {G_54, G_55, G_56, G_57, G_58, G_59, G_59_1, G_59_2, G_59_3},
+    GGroup.PATH_CONTROL: {G_61, G_61_1, G_64},
+    GGroup.SPINDLE_MODE: {G_97},
 }
 G_GROUP_OF = {g: grp for grp, codes in G_GROUPS.items() for g in codes}
 UNSUPPORTED_G = {
@@ -64,7 +72,9 @@ UNSUPPORTED_G = {
     520: "local coordinate offsets (G52)", 950: "feed per revolution (G95)",
     960: "constant surface speed (G96)",
 }
-M_GROUPS = {4: {0, 1, 2, 30}, 6: {6}, 7: {3, 4, 5}, 8: {7, 8, 9}, 9: {48, 49}}
+M_GROUPS = {MGroup.STOPPING: {M_0, M_1, M_2, M_30}, MGroup.TOOL_CHANGE: {M_6},
+            MGroup.SPINDLE: {M_3, M_4, M_5}, MGroup.COOLANT: {M_7, M_8, M_9},
+            MGroup.OVERRIDES: {M_48, M_49}}
 M_GROUP_OF = {m: grp for grp, codes in M_GROUPS.items() for m in codes}
 UNSUPPORTED_M = {19: "spindle orientation (M19)", 60: "pallet change (M60)",
                  61: "set current tool (M61)", 50: "feed override control (M50)",
@@ -75,7 +85,7 @@ UNSUPPORTED_M = {19: "spindle orientation (M19)", 60: "pallet change (M60)",
                  67: "analog outputs (M67/M68)", 68: "analog outputs (M67/M68)",
                  70: "modal state save/restore (M70-M73)", 71: "modal state save/restore (M70-M73)",
                  72: "modal state save/restore (M70-M73)", 73: "modal state save/restore (M70-M73)"}
-PATH_MODES = {610: "exact_path", 611: "exact_stop", 640: "blend"}
+PATH_MODES = {G_61: "exact_path", G_61_1: "exact_stop", G_64: "blend"}
 
 
 @dataclass
@@ -109,18 +119,18 @@ class Interpreter:
     def __init__(self, text: str, options: Options | None = None) -> None:
         self.text = text
         self.opt = options or Options()
-        self.params = [0.0] * 5602
+        self.params = [0.0] * PARAMETERS
         self.globals: dict[str, float] = {}
         self.locals: dict[str, float] = {}
         self.pos = list(self.opt.origin)
         self.inch = False
         self.absolute = True
         self.arc_absolute = False
-        self.plane = 17
+        self.plane = 17  # G17 (XY), G18 (XZ), G19 (YZ): the code
         self.inverse_time = False
         self.feed = 0.0  # program units/min (G94) or 1/min (G93)
         self.motion: Optional[int] = None
-        self.params[5220] = 1.0  # G54
+        self.params[P_COORD_SYSTEM] = 1.0  # G54
         self.tool_offset = 0.0  # mm on Z
         self.tool_selected = 0
         self.tool = 0
@@ -142,7 +152,7 @@ class Interpreter:
             return self.params[key]
         table = self.globals if key.startswith("_") else self.locals
         if key not in table:
-            raise GCodeError("parameter", f"Named parameter #<{key}> not defined")
+            raise GCodeError(GCodeCode.PARAMETER, f"Named parameter #<{key}> not defined")
         return table[key]
 
     def exists(self, key: str) -> bool:
@@ -206,7 +216,7 @@ class Interpreter:
         if not self.ended:
             if self.stack:
                 top = self.stack[-1]
-                exc = GCodeError("flow", f"o{top.label} {top.kind} is never closed",
+                exc = GCodeError(GCodeCode.FLOW, f"o{top.label} {top.kind} is never closed",
                                  last.line, 1, self.opt.file, fatal=True)
                 if collect:
                     self.errors.append(exc)
@@ -219,7 +229,7 @@ class Interpreter:
         stripped = line.strip()
         if stripped.startswith("%"):
             if stripped != "%" and not stripped[1:].lstrip().startswith(("(", ";")):
-                raise GCodeError("syntax", "Text after % on the program delimiter line",
+                raise GCodeError(GCodeCode.SYNTAX, "Text after % on the program delimiter line",
                                  column=line.index("%") + 2)
             if self.percent or self._seen_code:
                 self.ended = True
@@ -231,7 +241,7 @@ class Interpreter:
         items = read_line(line, self)
         if items.oword is not None:
             if items.words:
-                raise GCodeError("syntax", "Words after an O-word control statement",
+                raise GCodeError(GCodeCode.SYNTAX, "Words after an O-word control statement",
                                  column=items.words[0].column)
             self._seen_code = True
             self.control(items, src)
@@ -254,49 +264,52 @@ class Interpreter:
             if letter == "g":
                 code = round(word.value * 10)
                 if abs(word.value * 10 - code) > 1e-6:
-                    raise GCodeError("word", "Unknown g code used", column=word.column)
+                    raise GCodeError(GCodeCode.WORD, "Unknown g code used", column=word.column)
                 if code in UNSUPPORTED_G:
                     raise unsupported(UNSUPPORTED_G[code], word.column)
                 grp = G_GROUP_OF.get(code)
                 if grp is None:
-                    raise GCodeError("word", "Unknown g code used", column=word.column)
-                if grp == 1 and 1 in w.groups and 800 in (code, w.groups[1][0]):
-                    if code == 800:  # "G80 G0": cancel, then the other motion mode
+                    raise GCodeError(GCodeCode.WORD, "Unknown g code used", column=word.column)
+                motion = GGroup.MOTION
+                if grp == motion and motion in w.groups and G_80 in (code, w.groups[motion][0]):
+                    if code == G_80:  # "G80 G0": cancel, then the other motion mode
                         continue
-                elif grp in w.groups and grp != 0:
-                    raise GCodeError("modal", "Two G codes used from same modal group",
+                elif grp in w.groups and grp != GGroup.NON_MODAL:
+                    raise GCodeError(GCodeCode.MODAL, "Two G codes used from same modal group",
                                      column=word.column)
-                if grp == 0 and code != 530 and 0 in w.groups:
-                    raise GCodeError("modal", "Two G codes used from same modal group",
+                if grp == GGroup.NON_MODAL and code != G_53 and GGroup.NON_MODAL in w.groups:
+                    raise GCodeError(GCodeCode.MODAL, "Two G codes used from same modal group",
                                      column=word.column)
-                if grp == 0 and code == 530:
+                if code == G_53:
                     w.g53 = True
                 else:
                     w.groups[grp] = (code, word.column)
             elif letter == "m":
                 code = round(word.value)
                 if abs(word.value - code) > 1e-6:
-                    raise GCodeError("word", "Unknown m code used", column=word.column)
+                    raise GCodeError(GCodeCode.WORD, "Unknown m code used", column=word.column)
                 if code in UNSUPPORTED_M or 100 <= code <= 199:
                     raise unsupported(UNSUPPORTED_M.get(code, f"user M code M{code}"),
                                       word.column)
                 grp = M_GROUP_OF.get(code)
                 if grp is None:
-                    raise GCodeError("word", "Unknown m code used", column=word.column)
-                if grp in w.mgroups and not (grp == 8 and {code, w.mgroups[8][0]} == {7, 8}):
-                    raise GCodeError("modal", "Two M codes used from same modal group",
+                    raise GCodeError(GCodeCode.WORD, "Unknown m code used", column=word.column)
+                coolant = MGroup.COOLANT
+                if grp in w.mgroups and not (grp == coolant and
+                                             {code, w.mgroups[coolant][0]} == {M_7, M_8}):
+                    raise GCodeError(GCodeCode.MODAL, "Two M codes used from same modal group",
                                      column=word.column)
-                if grp == 8 and 8 in w.mgroups:
+                if grp == coolant and coolant in w.mgroups:
                     w.mist_and_flood = True
                 w.mgroups[grp] = (code, word.column)
             elif letter in EXTRA_AXES:
                 raise unsupported("rotary and extra axes (A, B, C, U, V, W)", word.column)
             elif letter in "ne":
-                raise GCodeError("word", f"Unknown word starting with {letter}",
+                raise GCodeError(GCodeCode.WORD, f"Unknown word starting with {letter}",
                                  column=word.column)
             else:
                 if letter in w.values:
-                    raise GCodeError("word", f"Multiple {letter} words on one line",
+                    raise GCodeError(GCodeCode.WORD, f"Multiple {letter} words on one line",
                                      column=word.column)
                 w.values[letter] = (word.value, word.column)
         return w
@@ -304,125 +317,128 @@ class Interpreter:
     # ---- actions in RS-274/NGC order -------------------------------------------------------------
     def actions(self, w: "Words", src: Source) -> Iterator[Block]:
         k = INCH if self.inch else 1.0
-        if 5 in w.groups:
-            self.inverse_time = w.groups[5][0] == 930
+        g = w.groups
+        if GGroup.FEED_MODE in g:
+            self.inverse_time = g[GGroup.FEED_MODE][0] == G_93
         if "f" in w.values:
             f, col = w.values["f"]
             if f < 0:
-                raise GCodeError("feed", "Negative F word found", column=col)
+                raise GCodeError(GCodeCode.FEED, "Negative F word found", column=col)
             if 0 < f < MIN_FEED:  # (a move at such a feed would take years)
-                raise GCodeError("feed", f"F{f:g} is below the slowest feed the machine "
+                raise GCodeError(GCodeCode.FEED, f"F{f:g} is below the slowest feed the machine "
                                  f"runs (F{MIN_FEED:g})", column=col)
             self.feed = f
         if "s" in w.values:
             s, col = w.values["s"]
             if s < 0:
-                raise GCodeError("word", "Negative spindle speed used", column=col)
+                raise GCodeError(GCodeCode.WORD, "Negative spindle speed used", column=col)
             self.rpm = s
-            if self.spindle is not None and 7 not in w.mgroups:
+            if self.spindle is not None and MGroup.SPINDLE not in w.mgroups:
                 yield Spindle(True, self.spindle, s, src)
         if "t" in w.values:
             t, col = w.values["t"]
             if t < 0 or t != int(t):
-                raise GCodeError("word", "Negative tool id used" if t < 0 else
+                raise GCodeError(GCodeCode.WORD, "Negative tool id used" if t < 0 else
                                  "Tool id must be an integer", column=col)
             self.tool_selected = int(t)
-        if 6 in w.mgroups:
+        if MGroup.TOOL_CHANGE in w.mgroups:
             self.tool = self.tool_selected
             yield ToolChange(self.tool, src)
-        if 7 in w.mgroups:
-            m = w.mgroups[7][0]
-            self.spindle = None if m == 5 else (m == 4)
-            yield Spindle(m != 5, m == 4, self.rpm, src)
-        if 8 in w.mgroups:
-            m = w.mgroups[8][0]
-            if m == 9:
+        if MGroup.SPINDLE in w.mgroups:
+            m = w.mgroups[MGroup.SPINDLE][0]
+            self.spindle = None if m == M_5 else (m == M_4)
+            yield Spindle(m != M_5, m == M_4, self.rpm, src)
+        if MGroup.COOLANT in w.mgroups:
+            m = w.mgroups[MGroup.COOLANT][0]
+            if m == M_9:
                 self.flood = self.mist = False
             else:
-                self.mist = self.mist or m == 7 or w.mist_and_flood
-                self.flood = self.flood or m == 8 or w.mist_and_flood
+                self.mist = self.mist or m == M_7 or w.mist_and_flood
+                self.flood = self.flood or m == M_8 or w.mist_and_flood
             yield Coolant(self.flood, self.mist, src)
-        if 9 in w.mgroups:
-            yield Overrides(w.mgroups[9][0] == 48, src)
-        g0 = w.groups.get(0, (None, 0))
-        if g0[0] == 40:
+        if MGroup.OVERRIDES in w.mgroups:
+            yield Overrides(w.mgroups[MGroup.OVERRIDES][0] == M_48, src)
+        g0 = g.get(GGroup.NON_MODAL, (None, 0))
+        if g0[0] == G_4:
             p = w.take("p")
             if p is None:
-                raise GCodeError("word", "Dwell time missing with G4", column=g0[1])
+                raise GCodeError(GCodeCode.WORD, "Dwell time missing with G4", column=g0[1])
             if p[0] < 0:
-                raise GCodeError("word", "Negative dwell time", column=p[1])
+                raise GCodeError(GCodeCode.WORD, "Negative dwell time", column=p[1])
             if p[0] > MAX_DWELL_S:
-                raise GCodeError("word", f"Dwell of {p[0]:g} s is longer than "
+                raise GCodeError(GCodeCode.WORD, f"Dwell of {p[0]:g} s is longer than "
                                  f"{MAX_DWELL_S:g} s (one day)", column=p[1])
             yield Dwell(p[0], src)
-        if 2 in w.groups:
-            self.plane = w.groups[2][0] // 10
-        if 6 in w.groups:
-            self.inch = w.groups[6][0] == 200
+        if GGroup.PLANE in g:
+            self.plane = g[GGroup.PLANE][0] // 10
+        if GGroup.UNITS in g:
+            self.inch = g[GGroup.UNITS][0] == G_20
             k = INCH if self.inch else 1.0
-        if 8 in w.groups:
-            code, col = w.groups[8]
-            if code == 490:
+        if GGroup.TOOL_LENGTH in g:
+            code, col = g[GGroup.TOOL_LENGTH]
+            if code == G_49:
                 self.tool_offset = 0.0
-            elif code == 430:
+            elif code == G_43:
                 h = w.take("h")
                 tool = int(h[0]) if h is not None else self.tool
                 self.tool_offset = self.opt.tool_lengths.get(tool, 0.0)
             else:  # G43.1: the offset given on the line
                 z = w.take("z")
                 if z is None:
-                    raise GCodeError("word", "G43.1 needs a Z value", column=col)
+                    raise GCodeError(GCodeCode.WORD, "G43.1 needs a Z value", column=col)
                 self.tool_offset = z[0] * k
-        if 12 in w.groups:
-            code = w.groups[12][0]
-            self.params[5220] = float((code - 540) // 10 + 1 if code < 591 else code - 584)
-        if 13 in w.groups:
-            code, col = w.groups[13]
+        if GGroup.COORD_SYSTEM in g:
+            self.params[P_COORD_SYSTEM] = float(system_number(g[GGroup.COORD_SYSTEM][0]))
+        if GGroup.PATH_CONTROL in g:
+            code, col = g[GGroup.PATH_CONTROL]
             p, q = w.take("p"), w.take("q")
-            tol = p[0] * k if p is not None and code == 640 else None
+            tol = p[0] * k if p is not None and code == G_64 else None
             # Q, the naive-CAM merge tolerance; omitted: None, the planner's default
             # (half the tolerance in effect: docs/lookahead.md)
-            merge = q[0] * k if q is not None and code == 640 else None
-            if p is not None and code != 640:
-                raise GCodeError("word", "P word with no g code that uses it", column=p[1])
-            if q is not None and code != 640:
-                raise GCodeError("word", "Q word with no g code that uses it", column=q[1])
-            yield PathControl(PATH_MODES[code], tol, src, merge)
-        if 3 in w.groups:
-            self.absolute = w.groups[3][0] == 900
-        if 4 in w.groups:
-            self.arc_absolute = w.groups[4][0] == 901
-        if g0[0] in (100, 280, 281, 300, 301, 920, 921, 922, 923):
-            if 1 in w.groups and w.has_axes():
-                raise GCodeError("modal", "Cannot use two G codes that both use axis values",
+            merge = q[0] * k if q is not None and code == G_64 else None
+            if p is not None and code != G_64:
+                raise GCodeError(GCodeCode.WORD, "P word with no g code that uses it", column=p[1])
+            if q is not None and code != G_64:
+                raise GCodeError(GCodeCode.WORD, "Q word with no g code that uses it", column=q[1])
+            yield PathMode(PATH_MODES[code], tol, src, merge)
+        if GGroup.DISTANCE in g:
+            self.absolute = g[GGroup.DISTANCE][0] == G_90
+        if GGroup.ARC_DISTANCE in g:
+            self.arc_absolute = g[GGroup.ARC_DISTANCE][0] == G_90_1
+        if g0[0] in (G_10, G_28, G_28_1, G_30, G_30_1, G_92, G_92_1, G_92_2, G_92_3):
+            if GGroup.MOTION in g and w.has_axes():
+                raise GCodeError(GCodeCode.MODAL,
+                                 "Cannot use two G codes that both use axis values",
                                  column=g0[1])
             yield from self.non_modal(g0[0], g0[1], w, src, k)
-        elif 1 in w.groups or (w.has_axes() and self.motion is not None):
-            if 1 in w.groups:
-                code = w.groups[1][0]
-                self.motion = None if code == 800 else code // 10
-            if self.motion is not None and (w.has_axes() or 1 in w.groups):
-                yield from self.motion_block(w, src, k, w.groups.get(1, (0, 1))[1])
+        elif GGroup.MOTION in g or (w.has_axes() and self.motion is not None):
+            if GGroup.MOTION in g:
+                code = g[GGroup.MOTION][0]
+                self.motion = None if code == G_80 else code // 10
+            if self.motion is not None and (w.has_axes() or GGroup.MOTION in g):
+                yield from self.motion_block(w, src, k, g.get(GGroup.MOTION, (0, 1))[1])
             elif w.has_axes():
-                raise GCodeError("modal", "Cannot use axis values without a g code that uses "
+                raise GCodeError(GCodeCode.MODAL,
+                                 "Cannot use axis values without a g code that uses "
                                  "them", column=w.first_axis_column())
         elif w.has_axes():
-            raise GCodeError("modal", "Cannot use axis values without a g code that uses them",
+            raise GCodeError(GCodeCode.MODAL,
+                             "Cannot use axis values without a g code that uses them",
                              column=w.first_axis_column())
         w.leftovers()
-        if 4 in w.mgroups:
-            m = w.mgroups[4][0]
-            if m in (2, 30):
+        if MGroup.STOPPING in w.mgroups:
+            m = w.mgroups[MGroup.STOPPING][0]
+            if m in (M_2, M_30):
                 self.ended = True
                 yield End(src)
             else:
-                yield Pause(m == 1, src)
+                yield Pause(m == M_1, src)
 
     # ---- coordinates --------------------------------------------------------------------------
     def offset(self, axis: int) -> float:
         """Program zero of ``axis`` in machine mm: work offset + G92 + tool length (Z)."""
-        cs = int(self.params[5220])
-        off = self.params[5221 + 20 * (cs - 1) + axis] + self.params[5211 + axis]
+        cs = int(self.params[P_COORD_SYSTEM])
+        off = self.params[system_offset(cs, axis)] + self.params[P_G92 + axis]
         return off + (self.tool_offset if axis == 2 else 0.0)
 
     def target(self, w: "Words", k: float, g53: bool = False) -> list[float]:
@@ -442,9 +458,9 @@ class Interpreter:
     # ---- motion ----------------------------------------------------------------------------
     def motion_block(self, w: "Words", src: Source, k: float, col: int) -> Iterator[Block]:
         if w.g53 and (self.motion not in (0, 1)):
-            raise GCodeError("modal", "Must use G0 or G1 with G53", column=col)
+            raise GCodeError(GCodeCode.MODAL, "Must use G0 or G1 with G53", column=col)
         if w.g53 and not self.absolute:
-            raise GCodeError("modal", "Cannot use G53 incremental", column=col)
+            raise GCodeError(GCodeCode.MODAL, "Cannot use G53 incremental", column=col)
         f_on_line = "f" in w.values
         if self.motion in (0, 1):
             if not w.has_axes():
@@ -454,7 +470,7 @@ class Interpreter:
             feed = None if self.motion == 0 else self.feed_rate(length, f_on_line, col, k)
             self.pos = end
             if length > 0:
-                yield LineMove("rapid" if self.motion == 0 else "feed", start, tuple(end),
+                yield Line("rapid" if self.motion == 0 else "feed", start, tuple(end),
                                feed, src)
             return
         yield from self.arc(w, src, k, col, f_on_line)
@@ -463,13 +479,14 @@ class Interpreter:
         gname = "g1" if self.motion == 1 else f"g{self.motion}"
         if self.inverse_time:
             if not f_on_line:
-                raise GCodeError("feed", f"F word missing with inverse time {gname} move",
+                raise GCodeError(GCodeCode.FEED, f"F word missing with inverse time {gname} move",
                                  column=col)
             if self.feed <= 0:
-                raise GCodeError("feed", f"Cannot do {gname} with zero feed rate", column=col)
+                raise GCodeError(GCodeCode.FEED,
+                                 f"Cannot do {gname} with zero feed rate", column=col)
             return length * self.feed / 60.0 if length > 0 else math.inf
         if self.feed <= 0:
-            raise GCodeError("feed", f"Cannot do {gname} with zero feed rate", column=col)
+            raise GCodeError(GCodeCode.FEED, f"Cannot do {gname} with zero feed rate", column=col)
         return self.feed * k / 60.0
 
     def arc(self, w: "Words", src: Source, k: float, col: int, f_on_line: bool
@@ -479,21 +496,22 @@ class Interpreter:
         bad = w.values.get(offs[2])
         if bad is not None:
             plane = {17: "XY", 18: "XZ", 19: "YZ"}[self.plane]
-            raise GCodeError("arc", f"{offs[2].upper()} word given for arc in {plane}-plane",
+            raise GCodeError(GCodeCode.ARC,
+                             f"{offs[2].upper()} word given for arc in {plane}-plane",
                              column=bad[1])
         r, ia, ib = w.take("r"), w.take(offs[0]), w.take(offs[1])
         if r is None and ia is None and ib is None:
-            raise GCodeError("arc", "R i j k words all missing for arc", column=col)
+            raise GCodeError(GCodeCode.ARC, "R i j k words all missing for arc", column=col)
         if r is not None and (ia is not None or ib is not None):
-            raise GCodeError("arc", "Mixed radius-ijk format for arc", column=r[1])
+            raise GCodeError(GCodeCode.ARC, "Mixed radius-ijk format for arc", column=r[1])
         p = w.take("p")  # no axis words: the end is the start (a full circle with I/J/K)
         turns = 1
         if p is not None:
             if p[0] < 1 or p[0] != int(p[0]):
-                raise GCodeError("arc", "P word (turns) must be a positive integer",
+                raise GCodeError(GCodeCode.ARC, "P word (turns) must be a positive integer",
                                  column=p[1])
             if p[0] > MAX_TURNS:
-                raise GCodeError("arc", f"P{p[0]:g}: at most {MAX_TURNS} turns in one arc",
+                raise GCodeError(GCodeCode.ARC, f"P{p[0]:g}: at most {MAX_TURNS} turns in one arc",
                                  column=p[1])
             turns = int(p[0])
         start = list(self.pos)
@@ -502,7 +520,7 @@ class Interpreter:
         s2, e2 = (start[a], start[b]), (end[a], end[b])
         if r is not None:
             if r[0] == 0:
-                raise GCodeError("arc", "Zero-radius arc", column=r[1])
+                raise GCodeError(GCodeCode.ARC, "Zero-radius arc", column=r[1])
             try:
                 c2 = arcs.center_from_radius(s2, e2, r[0] * k, cw,
                                              arcs.abs_tolerance(self.inch) * k)
@@ -530,21 +548,21 @@ class Interpreter:
         normal = [0.0, 0.0, 0.0]
         normal[n] = -1.0 if cw else 1.0
         self.pos = end
-        yield ArcMove(tuple(start), tuple(end), tuple(center), tuple(normal), sweep, turns,
-                      feed, src)
+        yield Arc(tuple(start), tuple(end), tuple(center), tuple(normal), sweep, turns,
+                  feed, src)
 
     # ---- G10, G28, G30, G92 -------------------------------------------------------------------
     def non_modal(self, code: int, col: int, w: "Words", src: Source, k: float
                   ) -> Iterator[Block]:
-        if code == 100:
+        if code == G_10:
             self.g10(w, k, col)
-        elif code in (280, 300):
-            base = 5161 if code == 280 else 5181
+        elif code in (G_28, G_30):
+            base = P_G28 if code == G_28 else P_G30
             if w.has_axes():
                 given = [a for a in AXES if a in w.values]
                 mid = self.target(w, k)
                 if mid != self.pos:
-                    yield LineMove("rapid", tuple(self.pos), tuple(mid), None, src)
+                    yield Line("rapid", tuple(self.pos), tuple(mid), None, src)
                 self.pos = mid
             else:
                 given = list(AXES)
@@ -553,49 +571,49 @@ class Interpreter:
                 i = AXES.index(a)
                 home[i] = self.params[base + i]
             if home != self.pos:
-                yield LineMove("rapid", tuple(self.pos), tuple(home), None, src)
+                yield Line("rapid", tuple(self.pos), tuple(home), None, src)
             self.pos = home
-        elif code in (281, 301):
-            base = 5161 if code == 281 else 5181
+        elif code in (G_28_1, G_30_1):
+            base = P_G28 if code == G_28_1 else P_G30
             for i in range(3):
                 self.params[base + i] = self.pos[i]
-        elif code == 920:
+        elif code == G_92:
             if not w.has_axes():
-                raise GCodeError("word", "All axes missing with G92", column=col)
-            cs = int(self.params[5220])
+                raise GCodeError(GCodeCode.WORD, "All axes missing with G92", column=col)
+            cs = int(self.params[P_COORD_SYSTEM])
             for i, a in enumerate(AXES):
                 v = w.take(a)
                 if v is not None:
-                    work = self.params[5221 + 20 * (cs - 1) + i]
+                    work = self.params[system_offset(cs, i)]
                     tool = self.tool_offset if i == 2 else 0.0
-                    self.params[5211 + i] = self.pos[i] - work - tool - v[0] * k
-            self.params[5210] = 1.0
-        elif code == 921:
+                    self.params[P_G92 + i] = self.pos[i] - work - tool - v[0] * k
+            self.params[P_G92_ON] = 1.0
+        elif code == G_92_1:
             for i in range(9):
-                self.params[5211 + i] = 0.0
-            self.params[5210] = 0.0
-        elif code == 922:
-            self._saved_g92 = self.params[5211:5220]
+                self.params[P_G92 + i] = 0.0
+            self.params[P_G92_ON] = 0.0
+        elif code == G_92_2:
+            self._saved_g92 = self.params[P_G92:P_G92 + 9]
             for i in range(9):
-                self.params[5211 + i] = 0.0
+                self.params[P_G92 + i] = 0.0
         else:  # G92.3
             saved = getattr(self, "_saved_g92", None)
             if saved is not None:
-                self.params[5211:5220] = saved
+                self.params[P_G92:P_G92 + 9] = saved
         return
 
     def g10(self, w: "Words", k: float, col: int) -> None:
         l, p = w.take("l"), w.take("p")
         if l is None:
-            raise GCodeError("word", "Line with G10 does not have L2 or L20", column=col)
+            raise GCodeError(GCodeCode.WORD, "Line with G10 does not have L2 or L20", column=col)
         if l[0] in (1, 10, 11):
             raise unsupported("tool table editing (G10 L1/L10/L11)", l[1])
         if l[0] not in (2, 20):
-            raise GCodeError("word", "Line with G10 does not have L2 or L20", column=l[1])
+            raise GCodeError(GCodeCode.WORD, "Line with G10 does not have L2 or L20", column=l[1])
         if p is None or p[0] != int(p[0]) or not 0 <= p[0] <= 9:
-            raise GCodeError("word", "P value out of range with G10 L2" if l[0] == 2 else
+            raise GCodeError(GCodeCode.WORD, "P value out of range with G10 L2" if l[0] == 2 else
                              "P value out of range with G10 L20", column=col)
-        cs = int(p[0]) or int(self.params[5220])
+        cs = int(p[0]) or int(self.params[P_COORD_SYSTEM])
         r = w.take("r")
         if r is not None and r[0] != 0.0:  # R0 is no rotation
             raise unsupported("rotated coordinate systems (G10 L2 R)", r[1])
@@ -603,12 +621,12 @@ class Interpreter:
             v = w.take(a)
             if v is None:
                 continue
-            idx = 5221 + 20 * (cs - 1) + i
+            idx = system_offset(cs, i)
             if l[0] == 2:
                 self.params[idx] = v[0] * k
             else:
                 tool = self.tool_offset if i == 2 else 0.0
-                self.params[idx] = self.pos[i] - self.params[5211 + i] - tool - v[0] * k
+                self.params[idx] = self.pos[i] - self.params[P_G92 + i] - tool - v[0] * k
 
     # ---- O-words ----------------------------------------------------------------------------
     def control(self, items: LineItems, src: Source) -> None:
@@ -633,10 +651,11 @@ class Interpreter:
             body = self.subs.get(label) or self.find_sub(label, col)
             depth = sum(1 for f in self.stack if f.kind == "call")
             if depth >= self.opt.max_call_depth:
-                raise GCodeError("limit", f"Subroutine calls nested deeper than "
+                raise GCodeError(GCodeCode.LIMIT, f"Subroutine calls nested deeper than "
                                  f"{self.opt.max_call_depth} (o{label})", column=col, fatal=True)
             if len(ow.args) > 30:
-                raise GCodeError("flow", "More than 30 arguments to a subroutine", column=col)
+                raise GCodeError(GCodeCode.FLOW,
+                                 "More than 30 arguments to a subroutine", column=col)
             self._count_pass(f"the call of o{label}", col)
             self.stack.append(Frame("call", label, self.cursor, numbered=self.params[1:31],
                                     named=self.locals))
@@ -654,7 +673,7 @@ class Interpreter:
                 self.skip_branch(frame, src)
         elif kw in ("elseif", "else"):
             if top is None or top.kind != "if" or top.label != label:
-                raise GCodeError("flow", f"o{label} {kw} without a matching if", column=col,
+                raise GCodeError(GCodeCode.FLOW, f"o{label} {kw} without a matching if", column=col,
                                  fatal=True)
             if top.taken:
                 self.skip_to(label, ("endif",), src)
@@ -713,7 +732,7 @@ class Interpreter:
                 break
             self.stack.pop()
         if not self.stack or self.stack[-1].label != label or self.stack[-1].kind == "call":
-            raise GCodeError("flow", f"o{label} {kw} outside a loop o{label}", column=col,
+            raise GCodeError(GCodeCode.FLOW, f"o{label} {kw} outside a loop o{label}", column=col,
                              fatal=True)
         loop = self.stack[-1]
         if kw == "break":
@@ -730,7 +749,7 @@ class Interpreter:
 
     def _expect(self, top: Frame | None, kind: str, label: str, kw: str, col: int) -> None:
         if top is None or top.kind != kind or top.label != label:
-            raise GCodeError("flow", f"o{label} {kw} without a matching {kind}", column=col,
+            raise GCodeError(GCodeCode.FLOW, f"o{label} {kw} without a matching {kind}", column=col,
                              fatal=True)
 
     def _repeat_again(self, loop: Frame, col: int) -> bool:
@@ -746,7 +765,7 @@ class Interpreter:
     def _iterate(self, loop: Frame, col: int) -> None:
         loop.iterations += 1
         if loop.iterations >= self.opt.max_loop_iterations:
-            raise GCodeError("limit", f"Loop o{loop.label} stopped after "
+            raise GCodeError(GCodeCode.LIMIT, f"Loop o{loop.label} stopped after "
                              f"{self.opt.max_loop_iterations} iterations", column=col,
                              fatal=True)
         self._count_pass(f"loop o{loop.label}", col)
@@ -754,7 +773,7 @@ class Interpreter:
     def _count_pass(self, what: str, col: int) -> None:
         self.passes += 1
         if self.passes >= self.opt.max_loop_iterations:
-            raise GCodeError("limit", f"The program stopped at {what}: "
+            raise GCodeError(GCodeCode.LIMIT, f"The program stopped at {what}: "
                              f"{self.opt.max_loop_iterations} loop passes and subroutine "
                              "calls in all (nested loops or recursion that does not end?)",
                              column=col, fatal=True)
@@ -764,7 +783,7 @@ class Interpreter:
         while self.stack and self.stack[-1].kind != "call":
             self.stack.pop()
         if not self.stack:
-            raise GCodeError("flow", f"o{label} {kw} outside a subroutine", column=col,
+            raise GCodeError(GCodeCode.FLOW, f"o{label} {kw} outside a subroutine", column=col,
                              fatal=True)
         return self.stack.pop()
 
@@ -779,13 +798,13 @@ class Interpreter:
             here = self.cursor
             nxt = self.next_line()
             if nxt is None:
-                raise GCodeError("flow", f"o{label}: no matching {' or '.join(keywords)}",
+                raise GCodeError(GCodeCode.FLOW, f"o{label}: no matching {' or '.join(keywords)}",
                                  src.line, 1, fatal=True)
             found = oword_of(nxt[1])
             if found is None:
                 continue
             if forbid_sub and found[1] == "sub":
-                raise GCodeError("flow", "Nested subroutine definition", nxt[0], 1,
+                raise GCodeError(GCodeCode.FLOW, "Nested subroutine definition", nxt[0], 1,
                                  fatal=True)
             if found[0] == label and found[1] in keywords:
                 if land_on:
@@ -836,4 +855,4 @@ class Words:
                     "d": "D word with no g code that uses it",
                     "h": "H word with no G43 code that uses it"}.get(
                 letter, f"{letter.upper()} word with no g code that uses it")
-            raise GCodeError("word", what, column=col)
+            raise GCodeError(GCodeCode.WORD, what, column=col)

@@ -14,9 +14,10 @@ from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 from protocol.config import PROFILE_HELP, profile_error
-from gcode.errors import GCodeError, unsupported
+from gcode.codes import PARAMETERS
+from gcode.errors import GCodeCode, GCodeError, unsupported
 
-MAX_PARAMETER = 5601  # LinuxCNC: RS274NGC_MAX_PARAMETERS = 5602
+MAX_PARAMETER = PARAMETERS - 1  # LinuxCNC: RS274NGC_MAX_PARAMETERS = 5602
 EQUAL_TOLERANCE = 0.0001  # LinuxCNC's TOLERANCE_EQUAL for EQ/NE
 MAX_DIGITS = 40  # characters of a number as written: more is not a number a program means
 MAX_NESTING = 100  # brackets, signs and functions nested in one value (bounded recursion)
@@ -86,14 +87,15 @@ def keyword_of(letters: str) -> str | None:
 def _number(txt: str, column: int) -> float:
     """A number as written, bounded in length (a 5,000-digit one is an error, not inf)."""
     if len(txt.lstrip("+-")) > MAX_DIGITS:
-        raise GCodeError("syntax", f"number of {len(txt)} characters (at most {MAX_DIGITS})",
+        raise GCodeError(GCodeCode.SYNTAX,
+                         f"number of {len(txt)} characters (at most {MAX_DIGITS})",
                          column=column)
     return float(txt)
 
 
 def _word(letter: str, value: float, column: int) -> Word:
     if not math.isfinite(value) or abs(value) > MAX_WORD:
-        raise GCodeError("range", f"{letter.upper()}{value:g} is out of range (|value| at "
+        raise GCodeError(GCodeCode.RANGE, f"{letter.upper()}{value:g} is out of range (|value| at "
                          f"most {MAX_WORD:g})", column=column)
     return Word(letter, value, column)
 
@@ -111,7 +113,7 @@ def read_line(text: str, params: ParamReader) -> LineItems:
                 items.line_number = items.words.pop(0).value
             if any(w.letter == "n" for w in items.words):
                 w = next(w for w in items.words if w.letter == "n")
-                raise GCodeError("syntax", "N word not at start of line", column=w.column)
+                raise GCodeError(GCodeCode.SYNTAX, "N word not at start of line", column=w.column)
             return items
     return _Reader(text, low, params).line(items)
 
@@ -158,7 +160,7 @@ class _Reader:
 
     def expect(self, ch: str, message: str) -> None:
         if self.peek() != ch:
-            raise self.error("syntax", message)
+            raise self.error(GCodeCode.SYNTAX, message)
         self.i += 1
 
     # ---- a line -------------------------------------------------------------------------
@@ -188,11 +190,11 @@ class _Reader:
             elif "a" <= c <= "z":
                 at = self.i
                 if c in "no":
-                    raise self.error("syntax", f"{c.upper()} word not at start of line")
+                    raise self.error(GCodeCode.SYNTAX, f"{c.upper()} word not at start of line")
                 self.i += 1
                 items.words.append(_word(c, self.real_value(), self.column(at)))
             else:
-                raise self.error("syntax", f"Bad character '{self.text[self.i]}' used")
+                raise self.error(GCodeCode.SYNTAX, f"Bad character '{self.text[self.i]}' used")
         return items
 
     def comment(self, items: LineItems) -> None:
@@ -200,9 +202,9 @@ class _Reader:
         close = self.s.find(")", start)
         nested = self.s.find("(", start)
         if close < 0:
-            raise self.error("syntax", "Unclosed comment found")
+            raise self.error(GCodeCode.SYNTAX, "Unclosed comment found")
         if 0 <= nested < close:
-            raise self.error("syntax", "Nested comment found", nested)
+            raise self.error(GCodeCode.SYNTAX, "Nested comment found", nested)
         self.i = close + 1
         body = self.text[start:close].strip()
         head, _, rest = body.partition(",")
@@ -212,7 +214,7 @@ class _Reader:
             if kind in ("debug", "print"):
                 text = self.substitute(text)
             if kind == "profile" and profile_error(text.lower()):
-                raise GCodeError("word", f"Unknown profile '{text}' ({PROFILE_HELP})",
+                raise GCodeError(GCodeCode.WORD, f"Unknown profile '{text}' ({PROFILE_HELP})",
                                  column=self.column(start - 1))
             items.comments.append((kind, text.lower() if kind == "profile" else text))
 
@@ -241,13 +243,13 @@ class _Reader:
             j += 1
         keyword = keyword_of(self.s[self.i:j])
         if keyword is None:
-            raise self.error("syntax", "Unknown command in O line")
+            raise self.error(GCodeCode.SYNTAX, "Unknown command in O line")
         self.i = j
         args: list[float] = []
         while self.peek() == "[":
             args.append(self.expression())
         if keyword in ("if", "elseif", "while", "repeat") and len(args) != 1:
-            raise self.error("syntax", f"Left bracket missing after '{keyword}'")
+            raise self.error(GCodeCode.SYNTAX, f"Left bracket missing after '{keyword}'")
         return OWord(label, keyword, args, self.column(at))
 
     # ---- values ---------------------------------------------------------------------------
@@ -256,7 +258,7 @@ class _Reader:
         m = _NUMBER.match(self.s, self.i)
         txt = m.group(0)
         if not txt or txt == ".":
-            raise self.error("syntax", f"bad number format (conversion failed) parsing "
+            raise self.error(GCodeCode.SYNTAX, f"bad number format (conversion failed) parsing "
                              f"'{txt}'")
         self.i = m.end()
         return _number(txt, self.column(m.start()))
@@ -265,7 +267,7 @@ class _Reader:
         """At '<': the name up to '>', without blanks, lower case."""
         close = self.s.find(">", self.i)
         if close < 0:
-            raise self.error("parameter", "Named parameter not terminated")
+            raise self.error(GCodeCode.PARAMETER, "Named parameter not terminated")
         name = self.s[self.i + 1:close].replace(" ", "").replace("\t", "")
         self.i = close + 1
         return name
@@ -278,16 +280,16 @@ class _Reader:
         index = self.real_value()
         k = round(index)
         if abs(index - k) > EQUAL_TOLERANCE:
-            raise self.error("parameter", "Parameter number must be an integer", at)
+            raise self.error(GCodeCode.PARAMETER, "Parameter number must be an integer", at)
         if not 1 <= k <= MAX_PARAMETER:
-            raise self.error("parameter", "Parameter number out of range", at)
+            raise self.error(GCodeCode.PARAMETER, "Parameter number out of range", at)
         return k
 
     def real_value(self) -> float:
         self.depth += 1
         try:
             if self.depth > MAX_NESTING:
-                raise self.error("syntax", f"a value nested more than {MAX_NESTING} deep "
+                raise self.error(GCodeCode.SYNTAX, f"a value nested more than {MAX_NESTING} deep "
                                  "(brackets, signs, functions)")
             return self._real_value()
         finally:
@@ -319,18 +321,18 @@ class _Reader:
             j += 1
         name = self.s[self.i:j]
         if name not in _FUNCS:
-            raise self.error("syntax", f"Unknown word starting with {self.s[self.i]}")
+            raise self.error(GCodeCode.SYNTAX, f"Unknown word starting with {self.s[self.i]}")
         at = self.i
         self.i = j
         if name == "exists":
             return self.exists()
         if self.peek() != "[":
-            raise self.error("syntax", "Left bracket missing after unary operation name")
+            raise self.error(GCodeCode.SYNTAX, "Left bracket missing after unary operation name")
         x = self.expression()
         if name == "atan":
             self.expect("/", "Slash missing after first ATAN argument")
             if self.peek() != "[":
-                raise self.error("syntax", "Left bracket missing after slash with ATAN")
+                raise self.error(GCodeCode.SYNTAX, "Left bracket missing after slash with ATAN")
             return math.degrees(math.atan2(x, self.expression()))
         return _unary(name, x, self.column(at) - 1)
 
@@ -357,7 +359,7 @@ class _Reader:
                 self.i += 1
                 break
             if not c:
-                raise self.error("syntax", "Unclosed expression")
+                raise self.error(GCodeCode.SYNTAX, "Unclosed expression")
             at = self.i
             op = self.operator()
             while ops and ops[-1][1] >= op[1]:
@@ -373,7 +375,7 @@ class _Reader:
             if self.s.startswith(name, self.i):
                 self.i += len(name)
                 return name, prec
-        raise self.error("syntax", "Unknown operation")
+        raise self.error(GCodeCode.SYNTAX, "Unknown operation")
 
     def _apply(self, values: list[float], op: tuple[str, int, int]) -> None:
         b, a = values.pop(), values.pop()
@@ -382,7 +384,7 @@ class _Reader:
 
 def _unary(name: str, x: float, at: int) -> float:
     def err(msg: str) -> GCodeError:
-        return GCodeError("expression", msg, column=at + 1)
+        return GCodeError(GCodeCode.EXPRESSION, msg, column=at + 1)
     if name == "abs":
         return abs(x)
     if name in ("acos", "asin"):
@@ -419,7 +421,7 @@ def _unary(name: str, x: float, at: int) -> float:
 
 def _binary(op: str, a: float, b: float, column: int) -> float:
     def err(msg: str) -> GCodeError:
-        return GCodeError("expression", msg, column=column)
+        return GCodeError(GCodeCode.EXPRESSION, msg, column=column)
     if op == "+":
         r = a + b
     elif op == "-":

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gcode.blocks import ArcMove, Block, Dwell, LineMove
+from gcode.blocks import Arc, Block, Dwell, Line
 
 
 @dataclass
@@ -21,7 +21,7 @@ class ProgramSummary:
 
     def add(self, block: Block) -> None:
         self.blocks += 1
-        if isinstance(block, LineMove):  # plain floats: this runs at the interpreter's pace
+        if isinstance(block, Line):  # plain floats: this runs at the interpreter's pace
             self.moves += 1
             self.length += math.dist(block.start, block.end)
             for i in range(3):
@@ -31,7 +31,7 @@ class ProgramSummary:
                     self.low[i] = lo
                 if hi > self.high[i]:
                     self.high[i] = hi
-        elif isinstance(block, ArcMove):
+        elif isinstance(block, Arc):
             self.arcs += 1
             self.length += arc_length(block)
             pts = arc_extremes(block)
@@ -65,7 +65,7 @@ class TimeBound:
                    tuple(ax.limits[0] for ax in cfg.axes))
 
     def add(self, block: Block) -> None:
-        if isinstance(block, LineMove):
+        if isinstance(block, Line):
             length = math.dist(block.start, block.end)
             if length <= 0:
                 return
@@ -75,24 +75,24 @@ class TimeBound:
                 if d > 0:
                     v = min(v, self.axis_v[i] * length / d)
             self.seconds += length / v
-        elif isinstance(block, ArcMove):
+        elif isinstance(block, Arc):
             self.seconds += arc_length(block) / min(block.feed, self.path_v)
         elif isinstance(block, Dwell):
             self.seconds += block.seconds
 
 
-def arc_radius(arc: ArcMove) -> float:
+def arc_radius(arc: Arc) -> float:
     d = np.subtract(arc.start, arc.center)
     n = np.asarray(arc.normal)
     return float(np.linalg.norm(d - n * np.dot(d, n)))
 
 
-def arc_length(arc: ArcMove) -> float:
+def arc_length(arc: Arc) -> float:
     rise = float(np.dot(np.subtract(arc.end, arc.start), arc.normal))
     return math.hypot(arc_radius(arc) * arc.sweep, rise)
 
 
-def arc_extremes(arc: ArcMove) -> np.ndarray:
+def arc_extremes(arc: Arc) -> np.ndarray:
     """Start, end and every axis-aligned extreme the arc passes (exact, not sampled)."""
     n = np.asarray(arc.normal, dtype=float)
     c = np.asarray(arc.center, dtype=float)

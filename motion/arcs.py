@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion.profiles import InfeasibleProfile, Limits, Profile
+from motion.profiles import DERIVATIVES, InfeasibleProfile, Limits, Profile
 
 CAP_FRACTION = 0.8  # of the centripetal caps, when they (not the feed) set the cruise speed
 BISECTIONS = 24  # the tangential fraction to 6e-8
@@ -200,7 +200,7 @@ def plan_arc(start, center, normal, sweep: float, end, order: int | str, path: L
     k, hz = g.sweep / length, g.rise / length
     k2, k3, k4 = r * k * k, r * k ** 3, r * k ** 4
     lim = arc_limits(g.normal, g.u, g.w, hz, path, axes)
-    for name in ("v", "a", "j", "d")[:order]:
+    for name in DERIVATIVES[:order]:
         q = getattr(lim, name)
         if not (q > 0 and (math.isfinite(q) or name == "v")):
             raise InfeasibleProfile(f"limit {name} must be positive and finite, got {q!r}")

@@ -1,4 +1,4 @@
-"""Motion as a filtered velocity pulse train (LOOKAHEAD.md §2): the look-ahead's trajectory.
+"""Motion as a filtered velocity pulse train (spec/LOOKAHEAD.md §2): the look-ahead's trajectory.
 
 The programmed path is a chain of straight pieces; each piece i is run at a constant
 velocity vector W_i for d_i seconds: a *pulse train* V(t), piecewise constant, whose

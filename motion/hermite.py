@@ -1,4 +1,4 @@
-"""Hermite cubic trajectories (Hermite thesis; MOTION.md §6), pure.
+"""Hermite cubic trajectories (Hermite thesis; spec/MOTION.md §6), pure.
 
 A piece is a pair of cubic Hermite polynomials x(s), t(s), s ∈ [0, 1], fixed by their
 end values and end derivatives with respect to s; the motion is x against t:
@@ -525,7 +525,7 @@ def extremes(pieces: list[HermitePiece], per_piece: int = 4001) -> dict[str, flo
 
 H44 = {3: (-90.0, 180.0), 4: (-112.5, 150.0), 4.3: (-121.36, 143.32), 5: (-145.36, 213.27)}
 H62 = {3: (63.16, 126.32), 4: (71.12, 100.00), 5: (80.68, 82.76), 6: (90.89, 70.59),
-       7: (101.70, 72.94), 8: (113.26, 90.48)}  # EXPERIMENTS.md: v_max, a_max
+       7: (101.70, 72.94), 8: (113.26, 90.48)}  # spec/EXPERIMENTS.md: v_max, a_max
 
 
 BASELINES = {  # (points, times, degrees): published (v, a); v is v_min (H61) or v_max (H62)

@@ -1,10 +1,10 @@
-"""Point-to-point polynomial laws (polynomial-blends paper; MOTION.md §5), pure.
+"""Point-to-point polynomial laws (polynomial-blends paper; spec/MOTION.md §5), pure.
 
 A law is a normalised S(τ), τ = t/T ∈ [0, 1], S(0) = 0, S(1) = 1, at rest at both ends:
 3-4-5 (zero v, a at the ends), 4-5-6-7 (and zero jerk), and the 9th-order law with zero v,
 a, j and snap at both ends.  **Erratum:** the paper prints the 9th-order coefficients as
 68, −307, 528, −412, 124 (τ⁵…τ⁹); they sum to 1 but do not bring the move to rest:
-at τ = 1 they leave S′ = 14, S″ = 182, S‴ = 2184, S⁗ = 23976 (MOTION.md's "snap −48"
+at τ = 1 they leave S′ = 14, S″ = 182, S‴ = 2184, S⁗ = 23976 (spec/MOTION.md's "snap −48"
 does not come out of them either).  The exact law — the unique degree-9 polynomial with
 S(0) = 0, S(1) = 1 and zero v, a, j, snap at both ends — is
 126τ⁵ − 420τ⁶ + 540τ⁷ − 315τ⁸ + 70τ⁹.
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.polynomial import polynomial as P
 
-from motion.profiles import InfeasibleProfile, Limits
+from motion.profiles import DERIVATIVES, InfeasibleProfile, Limits
 
 LAWS = {  # lowest power first
     "poly5": np.array([0, 0, 0, 10, -15, 6], dtype=float),
@@ -31,7 +31,7 @@ LAWS = {  # lowest power first
 }
 PRINTED_POLY9 = np.array([0, 0, 0, 0, 0, 68, -307, 528, -412, 124], dtype=float)  # as printed
 PUBLISHED = {"poly5": (1.875, 5.7735, 60.0), "poly7": (2.1875, 7.5132, 52.5),
-             "poly9": (2.4609, 9.3720, 78.75)}  # EXPERIMENTS.md P1, P2: max S′, S″, S‴
+             "poly9": (2.4609, 9.3720, 78.75)}  # spec/EXPERIMENTS.md P1, P2: max S′, S″, S‴
 
 
 def peak(coeffs: np.ndarray, k: int) -> float:
@@ -114,7 +114,7 @@ def plan_law(law: str, dx: float, limits: Limits) -> LawProfile:
     if dist == 0:
         return LawProfile(law, dx, 0.0, "distance")
     best, bound = 0.0, "distance"
-    for k, name in enumerate(("v", "a", "j", "d")[:ORDER[law]], start=1):
+    for k, name in enumerate(DERIVATIVES[:ORDER[law]], start=1):
         lim = getattr(limits, name)
         if not (lim > 0):
             raise InfeasibleProfile(f"limit {name} must be positive, got {lim!r}")

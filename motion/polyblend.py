@@ -1,4 +1,4 @@
-"""Polynomial corner blends (polynomial-blends paper; MOTION.md §5), pure.
+"""Polynomial corner blends (polynomial-blends paper; spec/MOTION.md §5), pure.
 
 At a corner C between two lines (unit directions u1 in, u2 out) the path leaves the first
 line at P_a = C − L·u1 and rejoins the second at P_b = C + L·u2 along a polynomial
@@ -23,9 +23,8 @@ from fractions import Fraction
 import numpy as np
 from numpy.polynomial import polynomial as P
 
-from motion.profiles import Limits
+from motion.profiles import N_DERIVS, Limits
 
-N_DERIVS = 5
 
 
 def _conditions(degree: int, proximity: bool) -> list[list[Fraction]]:

@@ -17,6 +17,7 @@ import numpy as np
 ORDERS = {"trapezoid": 2, "jerk": 3, "snap": 4}
 ORDER_NAMES = {v: k for k, v in ORDERS.items()}
 N_DERIVS = 5  # x, v, a, j, snap
+DERIVATIVES = ("v", "a", "j", "d")  # the limited derivatives' names (d: snap)
 CHUNK = 8192  # samples evaluated at a time
 _FACT = np.array([1.0, 1.0, 2.0, 6.0, 24.0])
 
@@ -238,7 +239,7 @@ def _bound(order: int, coeffs: np.ndarray, durations: list[float], limits: Limit
     if durations[len(durations) // 2] > 0:
         return "v"
     rows = coeffs.tolist()
-    for r, name in ((1, "v"), (2, "a"), (3, "j"), (4, "d")):
+    for r, name in enumerate(DERIVATIVES, start=1):
         if r <= order and max(abs(row[r]) for row in rows) >= getattr(limits, name) * (1 - 1e-9):
             return name
     return "distance"
@@ -253,7 +254,7 @@ def plan_profile(order: int, dx: float, limits: Limits) -> Profile:
         raise InfeasibleProfile(f"profile order must be 2, 3 or 4, got {order!r}")
     if not math.isfinite(dx):
         raise InfeasibleProfile(f"distance must be finite, got {dx!r}")
-    names = ("v", "a", "j", "d")[:order]
+    names = DERIVATIVES[:order]
     for name in names:
         _positive(name, getattr(limits, name))
         if not math.isfinite(getattr(limits, name)) and name != "v":

@@ -24,7 +24,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from motion.profiles import Limits
+from motion.profiles import DERIVATIVES, Limits
 from planning.placed import CORNERS_KEPT, Placed
 
 GRID = 12  # candidate overlaps across the window
@@ -75,7 +75,7 @@ class Corner:
         # the knots that can fall inside an overlap: a's deceleration, b's acceleration
         self.knots_a = np.unique(a.profile.knots[a.profile.knots >= self.ta - self.window])
         self.knots_b = np.unique(b.profile.knots[b.profile.knots <= self.window])
-        names = ("v", "a", "j", "d")[:order]
+        names = DERIVATIVES[:order]
         self.limits = np.array([[getattr(path, n)] + [getattr(ax, n) for ax in axes]
                                 for n in names])  # (order, 4): vector, x, y, z
 

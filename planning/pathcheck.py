@@ -25,12 +25,12 @@ def programmed_points(text: str, origin=(0.0, 0.0, 0.0), spacing: float = SPACIN
     """Points along every motion block of ``text`` at most ``spacing`` apart: (N, 3)."""
     parts = [np.asarray(origin, dtype=float)[None, :]]
     for block in Interpreter(text, Options(origin=tuple(origin))).blocks():
-        if isinstance(block, b.LineMove):
+        if isinstance(block, b.Line):
             a, e = np.asarray(block.start, float), np.asarray(block.end, float)
             n = max(1, math.ceil(float(np.linalg.norm(e - a)) / spacing))
             s = np.linspace(0.0, 1.0, n + 1)[:, None]
             parts.append(a + s * (e - a))
-        elif isinstance(block, b.ArcMove):
+        elif isinstance(block, b.Arc):
             g = HelixGeometry.build(block.start, block.center, block.normal, block.sweep,
                                     block.end)
             n = max(1, math.ceil(g.length / spacing))

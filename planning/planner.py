@@ -8,7 +8,7 @@ import math
 from motion.arcs import CAP_FRACTION, ArcMove, HelixGeometry, plan_arc
 from motion.moves import LineMove, plan_line
 from motion.families import point_to_point
-from motion.profiles import ORDERS, InfeasibleProfile, Limits
+from motion.profiles import DERIVATIVES, ORDERS, InfeasibleProfile, Limits
 from protocol.config import MachineConfig
 from motion.profiles import top_share
 from motion.lookahead import Unplanned
@@ -80,7 +80,7 @@ def _check_axes(delta: np.ndarray, geometry, order: int, cfg: MachineConfig) -> 
     if geometry is not None:  # an arc moves the axes of its plane too
         plane = np.abs(geometry.u) + np.abs(geometry.w)
         moving = [m or p > 1e-12 for m, p in zip(moving, plane)]
-    names = ("v", "a", "j", "d")[:order]
+    names = DERIVATIVES[:order]
     for lim, on in [(path, True)] + list(zip(axes, moving)):
         if not on:
             continue

@@ -159,9 +159,9 @@ class PlanStream:
         for block in self.interp.blocks():
             if isinstance(block, b.ProfileChoice):
                 self.order_name = block.profile
-            elif isinstance(block, b.PathControl):
+            elif isinstance(block, b.PathMode):
                 state.update(block.mode, block.tolerance, self.default_tol, block.merge)
-            elif isinstance(block, (b.LineMove, b.ArcMove)):
+            elif isinstance(block, (b.Line, b.Arc)):
                 t0 = time.perf_counter()
                 placed, pos = self._move(block, pos)
                 out = self._placement(placed)
@@ -190,7 +190,7 @@ class PlanStream:
     def _move(self, block, pos: np.ndarray) -> tuple[list, np.ndarray]:
         """One line or arc planned and handed to the blender: what it placed."""
         state = self.path_state
-        kind = "arc" if isinstance(block, b.ArcMove) else block.kind
+        kind = "arc" if isinstance(block, b.Arc) else block.kind
         arc = ({"center": block.center, "normal": block.normal, "sweep": block.sweep}
                if kind == "arc" else None)
         end = np.asarray(block.end, dtype=float)

@@ -32,7 +32,7 @@ import zenoh
 from protocol import keys, messages
 from protocol.access import acl as access_acl, login_from_env, users as users_of
 from protocol.config import ConfigError, MachineConfig, load_machine
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import Credit, ErrorReply, Event, Info, StreamEnd
 from protocol.runtime import StallProbe, apply_priority, stop_on_signals
 
@@ -114,7 +114,8 @@ class StreamBroken(RuntimeError):
 def no_payload(name: str, payload: bytes) -> None:
     """Refuse a payload sent to a command that takes none."""
     if payload.strip():
-        raise ProtocolError("malformed", f"{name} takes no payload, got {len(payload)} bytes")
+        raise ProtocolError(ErrorCode.MALFORMED,
+                            f"{name} takes no payload, got {len(payload)} bytes")
 
 
 class JobFailed(RuntimeError):
@@ -232,12 +233,12 @@ class Node:
         try:
             if key != self._command_key(name):  # a wildcard spelling would slip past the
                 # access rules, which name keys: a command is asked for by its own key
-                raise ProtocolError("refused", f"commands are addressed by their exact key "
+                raise ProtocolError(ErrorCode.REFUSED, f"commands are addressed by their exact key "
                                     f"({keys.command(self.machine, self.process, 'NAME')}), "
                                     f"not {key!r}")
             handler = self.commands.get(name)
             if handler is None:
-                raise ProtocolError("unknown_command", f"{self.process} has no command "
+                raise ProtocolError(ErrorCode.UNKNOWN_COMMAND, f"{self.process} has no command "
                                     f"{name!r} (it has {', '.join(sorted(self.commands))})")
             payload = query.payload.to_bytes() if query.payload is not None else b""
             query.reply(query.key_expr, messages.encode(handler(payload)))

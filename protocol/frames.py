@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from protocol import VERSION
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 
 FREE, WRITING, READY, EXECUTING = 0, 1, 2, 3
 CMD_MOTION, CMD_SPINDLE, CMD_COOLANT, CMD_DWELL = 0, 1, 2, 3
@@ -111,7 +111,7 @@ def _check_commands(data: np.ndarray) -> None:
         if where.size:
             bad = where[bad_of(data[where].view(dtype))]
             if bad.size:
-                raise ProtocolError("malformed", f"entry {int(bad[0])}: {what}",
+                raise ProtocolError(ErrorCode.MALFORMED, f"entry {int(bad[0])}: {what}",
                                     field="entries")
 
 
@@ -128,13 +128,13 @@ def is_frame(payload: bytes) -> bool:
 def decode(payload: bytes, channels: int | None = None) -> Frame:
     """Validate and view a frame; ``channels`` is needed for encoder batches."""
     if len(payload) > MAX_FRAME_BYTES:
-        raise ProtocolError("oversized", f"frame of {len(payload)} bytes exceeds "
+        raise ProtocolError(ErrorCode.OVERSIZED, f"frame of {len(payload)} bytes exceeds "
                             f"{MAX_FRAME_BYTES}")
     if len(payload) < HEADER.itemsize or payload[:4] != MAGIC:
-        raise ProtocolError("malformed", "frame does not start with a snapcnc frame header")
+        raise ProtocolError(ErrorCode.MALFORMED, "frame does not start with a snapcnc frame header")
     h = np.frombuffer(payload, dtype=HEADER, count=1)[0]
     if int(h["version"]) != VERSION:
-        raise ProtocolError("unsupported_version", f"frame version {int(h['version'])} is "
+        raise ProtocolError(ErrorCode.UNSUPPORTED_VERSION, f"frame version {int(h['version'])} is "
                             f"not supported (v{VERSION})", field="version")
     kind = int(h["kind"])
     if kind == KIND_STEPS:
@@ -147,17 +147,18 @@ def decode(payload: bytes, channels: int | None = None) -> Frame:
         dtype = trace_sample(channels if channels is not None
                              else _channels(payload, int(h["count"]), 24, 24))
     else:
-        raise ProtocolError("malformed", f"unknown frame kind {kind}", field="kind")
+        raise ProtocolError(ErrorCode.MALFORMED, f"unknown frame kind {kind}", field="kind")
     count = int(h["count"])
     if len(payload) != HEADER.itemsize + count * dtype.itemsize:
-        raise ProtocolError("malformed", f"frame of {count} entries has {len(payload)} bytes, "
+        raise ProtocolError(ErrorCode.MALFORMED,
+                            f"frame of {count} entries has {len(payload)} bytes, "
                             f"expected {HEADER.itemsize + count * dtype.itemsize}",
                             field="count")
     data = np.frombuffer(payload, dtype=dtype, offset=HEADER.itemsize, count=count)
     if kind == KIND_STEPS:
         bad = np.flatnonzero((data["state"] != READY) | (data["cmd"] > CMD_DWELL))
         if bad.size:
-            raise ProtocolError("malformed", f"entry {int(bad[0])}: state "
+            raise ProtocolError(ErrorCode.MALFORMED, f"entry {int(bad[0])}: state "
                                 f"{int(data['state'][bad[0]])} cmd {int(data['cmd'][bad[0]])} "
                                 "is not a ready command", field="entries")
         _check_commands(data)

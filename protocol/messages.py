@@ -19,7 +19,7 @@ from typing import Annotated, Any, Literal, Optional, Union
 
 from protocol import VERSION
 from protocol.config import PROFILE_RE, profile_error
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 
 MAX_JSON_BYTES = 64 * 1024 * 1024  # a 3 MB CAM program fits with room to spare
 Vec3 = Annotated[list[float], "vec3"]  # exactly three numbers: x, y, z (mm or mm/s)
@@ -39,6 +39,8 @@ def message(name: str):
 
 # ---- program and stream items -------------------------------------------------------
 
+DERIVATIVES = ("v", "a", "j", "d")  # the limited derivatives in reports (d: snap), as
+# motion.profiles names them
 JOG_JOBS = 2**31  # job ids from here on are the executor's own jogs; programs use those below
 
 
@@ -144,10 +146,10 @@ class Block:
     def check(self) -> None:
         for name in self.REQUIRED[self.kind]:
             if getattr(self, name) is None:
-                raise ProtocolError("invalid_field", f"block.{name} is required for a "
+                raise ProtocolError(ErrorCode.INVALID_FIELD, f"block.{name} is required for a "
                                     f"{self.kind} block", field=name)
         if self.kind in ("feed", "arc") and self.feed <= 0:
-            raise ProtocolError("invalid_field", "block.feed must be > 0", field="feed")
+            raise ProtocolError(ErrorCode.INVALID_FIELD, "block.feed must be > 0", field="feed")
 
 
 @message("move")
@@ -331,7 +333,7 @@ class JobReport:
     violations: list[str]
     underruns: int = 0  # 1 when the ring ran dry mid-program (the machine then FAULTs)
     clock_slips: int = 0  # times the simulator itself fell behind its real-time clock
-    limited: list[str] = field(default_factory=lambda: ["v", "a", "j", "d"])  # checked
+    limited: list[str] = field(default_factory=lambda: list(DERIVATIVES))  # checked
     machine_state: str = "ok"  # the machine after the job: ok, estop or fault
     min_fill: Optional[int] = None  # fewest ring entries ready while the program ran
     min_margin: Optional[int] = None  # fewest entries in the ring and the link FIFO together
@@ -398,31 +400,32 @@ def encode(msg: Any) -> bytes:
 def decode(payload: bytes, expect: type | tuple[type, ...] | None = None) -> Any:
     """Parse and validate a JSON message; ``expect`` restricts the accepted types."""
     if len(payload) > MAX_JSON_BYTES:
-        raise ProtocolError("oversized", f"payload of {len(payload)} bytes exceeds "
+        raise ProtocolError(ErrorCode.OVERSIZED, f"payload of {len(payload)} bytes exceeds "
                             f"{MAX_JSON_BYTES}")
     try:
         obj = json.loads(payload)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ProtocolError("malformed", f"payload is not JSON: {exc}") from None
+        raise ProtocolError(ErrorCode.MALFORMED, f"payload is not JSON: {exc}") from None
     return from_obj(obj, expect)
 
 
 def from_obj(obj: Any, expect: type | tuple[type, ...] | None = None) -> Any:
     if not isinstance(obj, dict):
-        raise ProtocolError("malformed", "payload must be a JSON object")
+        raise ProtocolError(ErrorCode.MALFORMED, "payload must be a JSON object")
     name = obj.get("type")
     cls = REGISTRY.get(name) if isinstance(name, str) else None
     if cls is None:
-        raise ProtocolError("unknown_type", f"unknown message type {name!r}", field="type")
+        raise ProtocolError(ErrorCode.UNKNOWN_TYPE, f"unknown message type {name!r}", field="type")
     if obj.get("v") != VERSION:
-        raise ProtocolError("unsupported_version",
+        raise ProtocolError(ErrorCode.UNSUPPORTED_VERSION,
                             f"{name}: version {obj.get('v')!r} is not supported (v{VERSION})",
                             field="v")
     if expect is not None:
         allowed = expect if isinstance(expect, tuple) else (expect,)
         if cls not in allowed:
             names = ", ".join(c.TYPE for c in allowed)
-            raise ProtocolError("unknown_type", f"expected {names}, got {name}", field="type")
+            raise ProtocolError(ErrorCode.UNKNOWN_TYPE,
+                                f"expected {names}, got {name}", field="type")
     body = {k: v for k, v in obj.items() if k not in ("type", "v")}
     return _build(cls, body, name)
 
@@ -437,13 +440,13 @@ def _build(cls: type, body: dict, where: str) -> Any:
     hints, fields = _fields(cls)
     for k in body:
         if k not in fields:
-            raise ProtocolError("invalid_field", f"{where}: unknown field {k!r}", field=k)
+            raise ProtocolError(ErrorCode.INVALID_FIELD, f"{where}: unknown field {k!r}", field=k)
     values = {}
     for name, f in fields.items():
         path = f"{where}.{name}"
         if name not in body:
             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-                raise ProtocolError("invalid_field", f"{path} is required", field=name)
+                raise ProtocolError(ErrorCode.INVALID_FIELD, f"{path} is required", field=name)
             continue
         values[name] = _check(hints[name], body[name], path)
     msg = cls(**values)
@@ -461,7 +464,7 @@ def _check(tp: Any, value: Any, path: str) -> Any:
         if "vec3" in args[1:] and len(out) != 3:
             raise _bad(path, "3 numbers", value)
         if "profile" in args[1:] and profile_error(out):
-            raise ProtocolError("invalid_field", f"{path}: {profile_error(out)}",
+            raise ProtocolError(ErrorCode.INVALID_FIELD, f"{path}: {profile_error(out)}",
                                 field=path.split(".", 1)[-1])
         return out
     if origin in (Union, types.UnionType):
@@ -509,7 +512,7 @@ def _check(tp: Any, value: Any, path: str) -> Any:
 def _bad(path: str, want: str, value: Any) -> ProtocolError:
     shown = repr(value)
     shown = shown if len(shown) <= 60 else shown[:57] + "..."
-    return ProtocolError("invalid_field", f"{path} must be {want}, got {shown}",
+    return ProtocolError(ErrorCode.INVALID_FIELD, f"{path} must be {want}, got {shown}",
                          field=path.split(".", 1)[-1])
 
 

@@ -88,10 +88,10 @@ def block_to_message(block, job: int) -> Block:
     """An interpreter block as the protocol's ``block`` message."""
     src = block.src
     base = {"job": job, "seq": 0, "line": src.line, "file": src.file, "source": src.text}
-    if isinstance(block, blocks.LineMove):
+    if isinstance(block, blocks.Line):
         return Block(kind=block.kind, start=list(block.start), end=list(block.end),
                      feed=block.feed, **base)
-    if isinstance(block, blocks.ArcMove):
+    if isinstance(block, blocks.Arc):
         return Block(kind="arc", start=list(block.start), end=list(block.end),
                      center=list(block.center), normal=list(block.normal),
                      sweep=block.sweep, turns=block.turns, feed=block.feed, **base)
@@ -107,7 +107,7 @@ def block_to_message(block, job: int) -> Block:
         return Block(kind="pause", optional=block.optional, **base)
     if isinstance(block, blocks.Message):
         return Block(kind="message", text=block.text, mode=block.kind, **base)
-    if isinstance(block, blocks.PathControl):
+    if isinstance(block, blocks.PathMode):
         return Block(kind="path_control", mode=block.mode, tolerance=block.tolerance,
                      merge=block.merge, **base)
     if isinstance(block, blocks.Overrides):

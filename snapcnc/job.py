@@ -11,7 +11,7 @@ from typing import Any, TextIO
 from protocol import keys, messages
 from protocol.bus import RequestFailed
 from protocol.errors import ProtocolError
-from protocol.messages import Event, JobReport, LoadProgram, Status
+from protocol.messages import DERIVATIVES, Event, JobReport, LoadProgram, Status
 from snapcnc.supervisor import Supervisor
 
 
@@ -189,7 +189,7 @@ def print_summary(s: dict, out: TextIO = sys.stdout) -> None:
               f"{', '.join(s['limited'])}):\n")
     for ax in ("x", "y", "z"):
         cells = [f"{s['max_abs'][k][ax]:9.3f} ({s['limits'][k][ax]:g})"
-                 for k in ("v", "a", "j", "d")]
+                 for k in DERIVATIVES]
         out.write(f"    {ax}  " + "  ".join(cells) + "\n")
     for m in s["messages"]:
         out.write(f"  line {m['line']}: {m['kind']}: {m['text']}\n")

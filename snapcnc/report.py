@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from motion.profiles import DERIVATIVES
 from motion.spectrum import amplitude_spectrum, threshold_frequency
 from motion.trajectory import TimedMove, Trajectory
 from protocol.config import AXIS_NAMES, MachineConfig
@@ -25,7 +26,6 @@ from services.codec import move_from_message
 from execution.measure import measure
 from protocol.recording import Recorded, frames_of, messages_of, read
 
-DERIVS = ("v", "a", "j", "d")
 SPECTRUM_RATE, SPECTRUM_THRESHOLD = 1000.0, 0.05  # Hz, mm/s² (thesis Fig. 6)
 
 
@@ -132,8 +132,8 @@ def job_summary(cfg: MachineConfig, a: JobAnalysis) -> dict:
         "cycle_time": a.cycle_time, "path_length": a.path_length,
         "contour": contour,
         "max_abs": {d: dict(zip(AXIS_NAMES, a.maxima[i].tolist()))
-                    for i, d in enumerate(DERIVS)},
-        "limits": {d: dict(zip(AXIS_NAMES, limits[i].tolist())) for i, d in enumerate(DERIVS)},
+                    for i, d in enumerate(DERIVATIVES)},
+        "limits": {d: dict(zip(AXIS_NAMES, limits[i].tolist())) for i, d in enumerate(DERIVATIVES)},
         "limited": a.live.limited,
         "violations": a.live.violations,
         "spectrum_threshold_hz": a.spectrum,
@@ -163,7 +163,7 @@ def print_report(rep: dict) -> list[str]:
                        f"{c['tracking']['rms'] * 1e3:.2f} µm, max "
                        f"{c['tracking']['max'] * 1e3:.2f} µm; corner error area "
                        f"{c['corner_area_mean']:.5f} mm² (mean of {c['corners']})")
-        for d in DERIVS:
+        for d in DERIVATIVES:
             cells = "  ".join(f"{ax} {j['max_abs'][d][ax]:.6g}/{j['limits'][d][ax]:g}"
                               for ax in AXIS_NAMES)
             out.append(f"  max |{d}| / limit: {cells}")

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
+from motion.profiles import DERIVATIVES
 from protocol.config import MachineConfig
 
 AXES = ("x", "y", "z")
 NAMES = ("position", "v", "a", "j", "snap")
-DERIVATIVES = ("v", "a", "j", "d")
 
 
 class LimitCheck:

@@ -28,7 +28,7 @@ from protocol import keys, messages
 from protocol.access import login_env, process_logins
 from protocol.bus import Node, RequestFailed
 from protocol.config import ConfigError, MachineConfig, parse_machine
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import Configure, Reply
 
 MODULES = {"interpreter": "services.interpreter", "planner": "services.planner",
@@ -162,21 +162,22 @@ class Supervisor:
         try:
             cfg = parse_machine(msg.toml, "<configure>")
         except ConfigError as exc:
-            raise ProtocolError("invalid_field", str(exc), field="toml") from None
+            raise ProtocolError(ErrorCode.INVALID_FIELD, str(exc), field="toml") from None
         if cfg.name != self.cfg.name or cfg.data["bus"] != self.cfg.data["bus"]:
-            raise ProtocolError("refused", "configure: machine.name and [bus] cannot change "
+            raise ProtocolError(ErrorCode.REFUSED,
+                                "configure: machine.name and [bus] cannot change "
                                 "while the machine runs (restart snapcnc up with the file)")
         try:
             state = self.node.request("executor", "motion", timeout=2.0).data["state"]
         except (RequestFailed, TimeoutError) as exc:
-            raise ProtocolError("refused", f"configure: the executor does not answer: {exc}"
+            raise ProtocolError(ErrorCode.REFUSED, f"configure: the executor does not answer: {exc}"
                                 ) from None
         if state != "idle":
-            raise ProtocolError("refused", f"configure is refused in state {state.upper()} "
+            raise ProtocolError(ErrorCode.REFUSED, f"configure is refused in state {state.upper()} "
                                 "(allowed in IDLE)", state=state)
         with self.lock:
             if self.pending is not None:
-                raise ProtocolError("refused", "configure: a restart is already under way")
+                raise ProtocolError(ErrorCode.REFUSED, "configure: a restart is already under way")
             self.pending = (cfg, msg.toml)
         return Reply(True, {"restarting": list(self.modules), "config": cfg.public()})
 
@@ -298,11 +299,11 @@ class Supervisor:
         """``cmd/logs``: the last lines of a process's log (this launch's)."""
         msg = messages.decode(payload, messages.LogsRequest)
         if msg.process not in self.logs:
-            raise ProtocolError("invalid_field", f"logs: no process {msg.process!r} here "
+            raise ProtocolError(ErrorCode.INVALID_FIELD, f"logs: no process {msg.process!r} here "
                                 f"(there are {', '.join(sorted(self.logs))})",
                                 field="process")
         if not 1 <= msg.lines <= LOG_LINES_MAX:
-            raise ProtocolError("invalid_field", f"logs: lines must be 1 to "
+            raise ProtocolError(ErrorCode.INVALID_FIELD, f"logs: lines must be 1 to "
                                 f"{LOG_LINES_MAX}, got {msg.lines}", field="lines")
         return Reply(True, {"process": msg.process, "path": str(self.logs[msg.process]),
                             "lines": self.tail_lines(msg.process, msg.lines)})

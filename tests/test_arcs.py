@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from motion.arcs import CAP_FRACTION, peak_values, plan_arc
-from motion.profiles import InfeasibleProfile, Limits, plan_profile
+from motion.profiles import DERIVATIVES, InfeasibleProfile, Limits, plan_profile
 
 TABLE2 = Limits(50, 1500, 5000, 60000)
 
@@ -73,7 +73,7 @@ def test_property_arcs_hold_every_limit_on_the_circle_to_the_end(r, sweep, rise_
     assert np.abs(np.linalg.norm(radial, axis=1) - r).max() <= 1e-9 * r
     assert np.abs(move.start + move.displacement(np.array([move.duration]), 1)[0, :, 0]
                   - end).max() <= 1e-9 * max(r, abs(rise), 1.0)
-    for k, name in enumerate(("v", "a", "j", "d")[:order], start=1):
+    for k, name in enumerate(DERIVATIVES[:order], start=1):
         assert np.linalg.norm(d[k], axis=0).max() <= getattr(path, name) * (1 + 1e-6), name
         for i in range(3):
             assert np.abs(d[k, i]).max() <= getattr(axes[i], name) * (1 + 1e-6), (name, i)
@@ -131,5 +131,5 @@ def test_programmed_end_off_the_circle_is_reached_exactly():
     got = move.start + move.displacement(np.array([move.duration]), 1)[0, :, 0]
     assert np.abs(got - end).max() <= 1e-12 * 50
     t, d = _dense(move)
-    for k, name in enumerate(("v", "a", "j", "d"), start=1):
+    for k, name in enumerate(DERIVATIVES, start=1):
         assert np.linalg.norm(d[k], axis=0).max() <= getattr(TABLE2, name) * (1 + 1e-6)

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from motion.arcs import plan_arc
 from motion.moves import plan_line
-from motion.profiles import Limits
+from motion.profiles import DERIVATIVES, Limits
 from motion.profiles import top_share
 from planning.blend_superposition import SuperpositionBlender
 from planning.blend_superposition import blend
@@ -82,7 +82,7 @@ def _closest(placed, point, t0, t1):
 def assert_within_limits_and_ends(s, order, path, axes, final, end) -> None:
     """Sampled motion ``s`` (5, 3, N) within 1e-6 of every path and axis limit up to the
     profiles' order, and the program's ``final`` point exactly at its ``end``."""
-    for k, name in enumerate(("v", "a", "j", "d")[:order], start=1):
+    for k, name in enumerate(DERIVATIVES[:order], start=1):
         assert np.linalg.norm(s[k], axis=0).max() <= getattr(path, name) * (1 + 1e-6), name
         for i in range(3):
             assert np.abs(s[k, i]).max() <= getattr(axes[i], name) * (1 + 1e-6), (name, i)

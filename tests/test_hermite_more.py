@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from motion.hermite import (HermiteError, HermiteProfile, evaluate, extremes, four_piece,
@@ -68,7 +68,7 @@ def test_property_generic_is_smooth_and_through_every_point(steps, spans, sign):
         pieces = generic(points, h)
     except HermiteError as exc:  # a clear refusal is allowed, never a wrong answer
         assert "no generic trajectory" in str(exc) or "t(s)" in str(exc)
-        return
+        assume(False)  # drawn again: hypothesis fails the test if every draw is refused
     assert [p.x0 for p in pieces] + [pieces[-1].x1] == points
     assert [p.t1 - p.t0 for p in pieces[1:-1]] == pytest.approx(h, rel=1e-12)
     _junctions_continuous(pieces, rel=1e-7)

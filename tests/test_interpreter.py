@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from gcode.blocks import ArcMove, Coolant, End, LineMove, Message, Spindle
+from gcode.blocks import Arc, Coolant, End, Line, Message, Spindle
 from gcode.errors import GCodeError
 from gcode.interpreter import Interpreter, Options
 
@@ -15,7 +15,7 @@ def run(text: str, **opt) -> list:
 
 
 def motions(text: str, **opt) -> list:
-    return [b for b in run(text, **opt) if isinstance(b, (LineMove, ArcMove))]
+    return [b for b in run(text, **opt) if isinstance(b, (Line, Arc))]
 
 
 def error(text: str, **opt) -> GCodeError:
@@ -197,7 +197,7 @@ def test_dwell_spindle_coolant_tool_pause_path_overrides_end():
     kinds = [(type(b).__name__, b.src.line) for b in out]
     assert kinds == [("Spindle", 1), ("Dwell", 2), ("Coolant", 3), ("Coolant", 4),
                      ("Coolant", 5), ("ToolChange", 6), ("Pause", 7), ("Pause", 8),
-                     ("PathControl", 9), ("PathControl", 10), ("PathControl", 11),
+                     ("PathMode", 9), ("PathMode", 10), ("PathMode", 11),
                      ("Overrides", 12), ("Overrides", 13), ("Spindle", 14), ("Spindle", 15),
                      ("Spindle", 16), ("End", 17)]
     assert out[0] == Spindle(True, False, 1000, out[0].src)
@@ -227,7 +227,7 @@ def test_block_delete_and_percent_delimiters():
     assert [b.end for b in motions("/G0 X1\nG0 Y1\n", block_delete=False)] == \
         [(1, 0, 0), (1, 1, 0)]
     out = run("%\nG0 X1\n%\nG0 X2\n")
-    assert [b.end for b in out if isinstance(b, LineMove)] == [(1, 0, 0)]
+    assert [b.end for b in out if isinstance(b, Line)] == [(1, 0, 0)]
     assert isinstance(out[-1], End)
 
 
@@ -427,7 +427,7 @@ def test_blocks_stream_lazily():
 
 def test_check_collects_every_error_and_continues():
     interp = Interpreter("G1 X1\nG0 X1 Q2\nG0 X2\nG0 X[1/0]\nG0 X3\n", Options(file="p.ngc"))
-    ends = [b.end for b in interp.check() if isinstance(b, LineMove)]
+    ends = [b.end for b in interp.check() if isinstance(b, Line)]
     assert ends == [(2, 0, 0), (3, 0, 0)]
     assert [str(e) for e in interp.errors] == [
         "p.ngc:1:1: Cannot do g1 with zero feed rate",

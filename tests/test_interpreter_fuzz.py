@@ -28,7 +28,7 @@ def _run(text: str) -> None:
         for i, _ in enumerate(interp.blocks()):
             assert i < 100_000
     except GCodeError as exc:
-        assert exc.message and exc.line >= 0
+        assert exc.message and exc.line >= 1  # every error names its line
     for _ in Interpreter(text, Options(max_loop_iterations=200, max_call_depth=20)).check():
         pass
 

@@ -16,7 +16,6 @@ from tests.test_control_processes import _cmd, _speed, _wait_state
 from tests.test_machine_processes import CFG, _report
 
 pytestmark = pytest.mark.integration
-JOG_BASE = JOG_JOBS
 machine = test_control_processes.machine  # the fixture: `snapcnc up` and an observer
 SPM = np.array([a.steps_per_mm for a in CFG.axes])
 TRAVEL = [(a.travel_min, a.travel_max) for a in CFG.axes]
@@ -27,7 +26,7 @@ def _jog_report(got, up, after: int = 0):
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         for r in got["reports"]:
-            if r.job >= JOG_BASE and r.job > after:
+            if r.job >= JOG_JOBS and r.job > after:
                 return r
         assert up.poll() is None
         time.sleep(0.05)
@@ -83,7 +82,7 @@ def test_continuous_jog_stops_at_rest_exactly_on_the_soft_limit(machine):
     _jog_report(got, up)
     _wait_state(status, "idle")
     _cmd(node, "jog", Jog("continuous", "z", direction=1, speed=50.0))  # 5 mm to the end
-    rep = _jog_report(got, up, JOG_BASE + 1)
+    rep = _jog_report(got, up, JOG_JOBS + 1)
     _clean(rep, [0.0, 0.0, TRAVEL[2][1]])
     # past the travel: an increment stops at its end, a target is refused
     r = _cmd(node, "jog", Jog("increment", "z", distance=3.0))
@@ -185,12 +184,12 @@ def test_a_configuration_sent_at_runtime_restarts_every_process_with_it(machine)
         time.sleep(0.1)
     node.wait_alive(["executor", "hardware_sim"], 10)
     assert _cmd(node, "config")["limits"]["velocity"] == 25.0
-    before = len([r for r in got["reports"] if r.job >= JOG_BASE])
+    before = len([r for r in got["reports"] if r.job >= JOG_JOBS])
     _cmd(node, "jog", Jog("increment", "x", distance=30.0))  # jog_velocity 40, capped at 25
     deadline = time.monotonic() + 30
-    while len([r for r in got["reports"] if r.job >= JOG_BASE]) == before:
+    while len([r for r in got["reports"] if r.job >= JOG_JOBS]) == before:
         assert time.monotonic() < deadline
         time.sleep(0.05)
-    rep = [r for r in got["reports"] if r.job >= JOG_BASE][-1]
+    rep = [r for r in got["reports"] if r.job >= JOG_JOBS][-1]
     assert rep.completed and rep.violations == []
     assert max(rep.max_abs["v"]) == pytest.approx(25.0, rel=1e-9)

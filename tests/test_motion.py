@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from motion.moves import line_limits, plan_line
-from motion.profiles import Limits
+from motion.profiles import DERIVATIVES, Limits
 from motion.steps import StepOverflow, absolute_steps, step_increments
 from motion.trajectory import TimedMove
 from execution.stepper import Stepper
@@ -28,7 +28,7 @@ def test_property_line_holds_path_and_axis_limits(coords, order, feed):
     t = np.concatenate((move.profile.knots, np.linspace(0, move.duration, 2001)))
     d = move.displacement(t)  # (5, 3, N)
     assert np.allclose(move.start + d[0, :, -1], end, rtol=0, atol=1e-9 * (1 + move.length))
-    for r, name in enumerate(("v", "a", "j", "d")[:order], start=1):
+    for r, name in enumerate(DERIVATIVES[:order], start=1):
         path_limit = min(getattr(PATH, name), feed if name == "v" else np.inf)
         assert np.linalg.norm(d[r], axis=0).max() <= path_limit * (1 + 1e-6)
         for i, ax in enumerate(AXES):

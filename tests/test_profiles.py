@@ -9,7 +9,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from motion.profiles import InfeasibleProfile, Limits, plan_profile
+from motion.profiles import DERIVATIVES, InfeasibleProfile, Limits, plan_profile
 from tests.conftest import snapcnc
 
 
@@ -66,7 +66,7 @@ def _check_profile(order: int, dx: float, lim: Limits) -> None:
     for r in range(1, order):  # at rest at both ends (v, a, j below the top order)
         assert abs(start[r]) <= 1e-12 * scale[r]
         assert abs(end[r]) <= 1e-9 * scale[r]
-    for r, name in enumerate(("v", "a", "j", "d")[:order], start=1):
+    for r, name in enumerate(DERIVATIVES[:order], start=1):
         assert np.abs(e[r]).max() <= getattr(lim, name) * (1 + 1e-6), name
     assert np.all(np.diff(e[0][np.argsort(t)]) * math.copysign(1, dx) >= -1e-12 * abs(dx))
 

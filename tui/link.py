@@ -19,7 +19,7 @@ import numpy as np
 from protocol import frames, keys, messages
 from protocol.bus import Node, RequestFailed
 from protocol.config import MachineConfig
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import VALIDATED_LOAD_TIMEOUT_S, Block, Event, JobReport, JobStart, Status
 
 
@@ -138,4 +138,4 @@ class MachineLink:
         except RequestFailed as exc:
             self.deliver(Reply(process, name, error=exc.error.message, code=exc.error.code))
         except Exception as exc:  # the bus went away: say so, keep the UI alive
-            self.deliver(Reply(process, name, error=f"{exc}", code="unreachable"))
+            self.deliver(Reply(process, name, error=f"{exc}", code=ErrorCode.UNREACHABLE))

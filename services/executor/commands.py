@@ -16,7 +16,7 @@ from execution import states
 from execution.states import AUTO, ESTOP, HOLD, IDLE, MANUAL
 from protocol import keys, messages
 from protocol.bus import Node, RequestFailed, StreamSender, no_payload
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import FeedOverride, Reply
 from services.executor.job import Job
 from services.executor.jogging import Jogger
@@ -69,7 +69,7 @@ class OperatorCommands:
         if name == "feed":
             msg = messages.decode(payload, FeedOverride)
             if not 0.0 <= msg.override <= MAX_OVERRIDE:
-                raise ProtocolError("invalid_field", f"feed_override.override must lie in "
+                raise ProtocolError(ErrorCode.INVALID_FIELD, f"feed_override.override must lie in "
                                     f"[0, {MAX_OVERRIDE:g}], got {msg.override!r}",
                                     field="override")
         else:
@@ -88,7 +88,7 @@ class OperatorCommands:
         job = self.ex.job
         if name == "start":
             if job is None or job.finished.is_set() or job.started:
-                raise ProtocolError("refused", "start: no program is loaded and waiting "
+                raise ProtocolError(ErrorCode.REFUSED, "start: no program is loaded and waiting "
                                     "(load one with start: false)", state=self.ex.state)
             job.started = True
             self.ex.set_state(AUTO, f"job {job.start.job} started")
@@ -100,7 +100,8 @@ class OperatorCommands:
             self.ex.set_state(AUTO, "operator resume")
         elif name == "stop":
             if job is None or job.finished.is_set():
-                raise ProtocolError("refused", "stop: no program to stop", state=self.ex.state)
+                raise ProtocolError(ErrorCode.REFUSED,
+                                    "stop: no program to stop", state=self.ex.state)
             job.target, job.urgent = 0.0, True
             job.stopping = "stopped by the operator"
             if not job.started:  # never moved: end it where it stands
@@ -116,7 +117,7 @@ class OperatorCommands:
         try:
             reply = self.ex.node.request("hardware_sim", "estop", timeout=2.0)
         except (RequestFailed, TimeoutError) as exc:
-            raise ProtocolError("refused", f"the machine did not take the e-stop: {exc}",
+            raise ProtocolError(ErrorCode.REFUSED, f"the machine did not take the e-stop: {exc}",
                                 state=self.ex.state) from None
         with self.ex.cv:
             job = self.ex.job
@@ -136,11 +137,11 @@ class OperatorCommands:
             job = self.ex.job
         if job is not None and not job.finished.wait(RESET_WAIT):  # (an e-stop's job ends
             # once the machine has said where it stopped: a moment)
-            raise ProtocolError("refused", "reset: the job is still ending",
+            raise ProtocolError(ErrorCode.REFUSED, "reset: the job is still ending",
                                 state=self.ex.state)
         down = [p for p in keys.PROCESSES if p != "executor" and not self.ex.node.alive(p)]
         if down:
-            raise ProtocolError("refused", f"reset: {', '.join(down)} not running (the "
+            raise ProtocolError(ErrorCode.REFUSED, f"reset: {', '.join(down)} not running (the "
                                 "launcher restarts a lost process: reset again once it "
                                 "is back)", state=self.ex.state)
         reply = self.ex.node.request("hardware_sim", "reset", timeout=2.0)

@@ -25,7 +25,7 @@ from motion.trajectory import TimedMove
 from protocol import keys, messages
 from protocol.bus import JobFailed, Node, RequestFailed, StreamBroken, StreamReceiver, \
     StreamSender
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import Action, JobStart, Status, StreamEnd, TrajectoryPiece
 from services.codec import move_from_message
 from services.executor.commands import OperatorCommands
@@ -104,7 +104,7 @@ class Executor:
         """Start a jog job (``prepare`` gives it its motion before the producer sees it)."""
         with self.cv:
             if self.job is not None and not self.job.finished.is_set():
-                raise ProtocolError("refused", f"jog: job {self.job.start.job} is running",
+                raise ProtocolError(ErrorCode.REFUSED, f"jog: job {self.job.start.job} is running",
                                     state=self.state)
             job = Job(item, self.node, True)
             prepare(job)

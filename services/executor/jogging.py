@@ -1,7 +1,7 @@
 """The executor's ``jog`` command: MANUAL motion on the same path clock, frames and
 limits as a program (the motion math is :mod:`motion.jog`).
 
-A jog from rest is a job of the executor's own (id ``JOG_BASE`` + n, from where the
+A jog from rest is a job of the executor's own (id ``protocol.messages.JOG_JOBS`` + n, from where the
 machine stands) whose trajectory is one line; it ends, and the state returns to IDLE,
 when the motion is at rest with no continuous jog held.  A jog runs with the whole link
 in flight, as a program does (half a second: a busy computer's stalls do not run the
@@ -35,14 +35,13 @@ from motion.trajectory import TimedMove, Trajectory
 from execution import states
 from protocol import messages
 from protocol.config import MachineConfig
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import Jog, JobStart, Reply, StreamEnd
 from services.executor.job import Job
 from services.executor.jogpath import JogPath, Replan
 
 log = logging.getLogger("snapcnc")
 
-JOG_BASE = messages.JOG_JOBS  # the executor's jog job ids start here
 PLAN_GUARD = 0.02  # s: a re-plan starts this far past the machine, beyond the cut's
 # margin and twice the last re-plan's duration of its kind (once more on each retry: a
 # doubling on each made a re-plan under load start seconds ahead, the jog held that long)
@@ -119,7 +118,7 @@ class Jogger:
                 job = ex.job
                 active = job is not None and not job.finished.is_set()
                 if active and not job.jog:
-                    raise ProtocolError("refused", f"jog: program job {job.start.job} is "
+                    raise ProtocolError(ErrorCode.REFUSED, f"jog: program job {job.start.job} is "
                                         "loaded; stop it before jogging", state=ex.state)
                 if not active:
                     begin = self._from_rest(msg, speed)
@@ -155,7 +154,7 @@ class Jogger:
                 with ex.cv:
                     self.flags = flags
                     return Reply(True, self._reply(target, t))
-        raise ProtocolError("refused", "jog: the executor is too busy to re-plan the jog "
+        raise ProtocolError(ErrorCode.REFUSED, "jog: the executor is too busy to re-plan the jog "
                             "(the machine kept passing the re-plan time)", state=ex.state)
 
     # ---- the producer's side ------------------------------------------------------------
@@ -212,19 +211,21 @@ class Jogger:
         vmax = self.lim.path.v
         speed = min(self.default_speed, vmax) if msg.speed is None else msg.speed
         if not (isinstance(speed, (int, float)) and 0 < speed <= vmax):
-            raise ProtocolError("invalid_field", f"jog.speed must lie in (0, {vmax:g}] "
+            raise ProtocolError(ErrorCode.INVALID_FIELD, f"jog.speed must lie in (0, {vmax:g}] "
                                 f"mm/s, got {msg.speed!r}", field="speed")
         if msg.mode in ("continuous", "increment") and msg.axis is None:
-            raise ProtocolError("invalid_field", f"jog.axis is required for a {msg.mode} "
+            raise ProtocolError(ErrorCode.INVALID_FIELD, f"jog.axis is required for a {msg.mode} "
                                 "jog (x, y or z)", field="axis")
         if msg.mode == "continuous" and msg.direction not in (-1, 0, 1):
-            raise ProtocolError("invalid_field", "jog.direction must be +1, -1 or 0 (stop), "
+            raise ProtocolError(ErrorCode.INVALID_FIELD,
+                                "jog.direction must be +1, -1 or 0 (stop), "
                                 f"got {msg.direction!r}", field="direction")
         if msg.mode == "increment" and (msg.distance == 0 or not math.isfinite(msg.distance)):
-            raise ProtocolError("invalid_field", "jog.distance must be a non-zero number of "
+            raise ProtocolError(ErrorCode.INVALID_FIELD,
+                                "jog.distance must be a non-zero number of "
                                 f"mm, got {msg.distance!r}", field="distance")
         if msg.mode == "to" and msg.target is None:
-            raise ProtocolError("invalid_field", "jog.target is required for a jog to a "
+            raise ProtocolError(ErrorCode.INVALID_FIELD, "jog.target is required for a jog to a "
                                 "point", field="target")
         return float(speed)
 
@@ -247,7 +248,7 @@ class Jogger:
         if self.soft is not None:
             _, clipped = clip_to_travel(target, self.soft)
             if clipped:
-                raise ProtocolError("refused", f"jog: target {target.tolist()} is outside "
+                raise ProtocolError(ErrorCode.REFUSED, f"jog: target {target.tolist()} is outside "
                                     f"the travel on {clipped}", state=self.ex.state,
                                     field="target")
         return target, {}
@@ -262,7 +263,7 @@ class Jogger:
             self.flags = {}
             return Reply(True, self._reply(target, 0.0, moved=False))
         self.count += 1
-        start = JobStart(JOG_BASE + self.count, 0, "jog", str(self.lim.order), 1.0,
+        start = JobStart(messages.JOG_JOBS + self.count, 0, "jog", str(self.lim.order), 1.0,
                          here.tolist())
         line = plan_line(here, target, self.lim.order, self.lim.path, self.lim.axes, speed)
 

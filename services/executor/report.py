@@ -7,7 +7,7 @@ from typing import Callable
 import numpy as np
 
 from execution.measure import measure, trace_frames
-from execution.stepper import DERIVS
+from motion.profiles import DERIVATIVES
 from protocol.config import MachineConfig
 from protocol.messages import JobReport
 from services.executor.job import Job
@@ -39,11 +39,11 @@ def job_report(job: Job, summary: dict, cfg: MachineConfig, axis_limits: np.ndar
         final_position=(np.array(final_steps) / spm).tolist(),
         encoder_counts=summary.get("encoder_counts", {}),
         encoder_position=summary.get("encoder_position", {}),
-        max_abs={n: st.max_abs[r].tolist() for r, n in enumerate(DERIVS)},
-        axis_limits={n: axis_limits[r].tolist() for r, n in enumerate(DERIVS)},
+        max_abs={n: st.max_abs[r].tolist() for r, n in enumerate(DERIVATIVES)},
+        axis_limits={n: axis_limits[r].tolist() for r, n in enumerate(DERIVATIVES)},
         violations=violations, underruns=int(summary.get("underruns", 0)),
         clock_slips=int(summary.get("clock_slips", 0)),
-        limited=list(DERIVS[:job.min_order]),
+        limited=list(DERIVATIVES[:job.min_order]),
         machine_state=state, min_fill=summary.get("min_fill"),
         min_margin=summary.get("min_margin"),
         clock_wall=float(summary.get("clock_wall", 0.0)),

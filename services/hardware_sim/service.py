@@ -41,7 +41,7 @@ from hardware_sim.ring import Overrun
 from protocol import frames, keys, messages
 from protocol.bus import Node, StreamBroken, StreamReceiver, no_payload
 from protocol.config import MachineConfig
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import JobStart, Reply, StreamEnd
 
 TICK_S = 0.008  # the loop's pace in real time: the ring is topped up and the clock run
@@ -140,7 +140,7 @@ class Coprocessor:
 
     def receive(self, frame: frames.Frame) -> None:
         if frame.kind != frames.KIND_STEPS:
-            raise ProtocolError("malformed", "the frames stream carries step frames only")
+            raise ProtocolError(ErrorCode.MALFORMED, "the frames stream carries step frames only")
         self.frames += 1
         if (self.machine.state != OK or self.refused or frame.seq <= self.cut_through
                 or frame.job != self.job):
@@ -475,7 +475,7 @@ def start(node: Node) -> Callable[[], None]:
         msg = messages.decode(payload, messages.Cut)
         with cp.lock:
             if cp.job != msg.job:
-                raise ProtocolError("refused", f"cut: job {msg.job} is not the running job")
+                raise ProtocolError(ErrorCode.REFUSED, f"cut: job {msg.job} is not the running job")
             return Reply(True, cp.cut(msg.through_seq, msg.keep))
 
     node.on_command("cut", on_cut)

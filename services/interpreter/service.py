@@ -17,7 +17,7 @@ from typing import Callable
 
 from protocol import messages
 from protocol.bus import Node, RequestFailed, StreamBroken, StreamSender
-from protocol.errors import ProtocolError
+from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import JobStart, LoadProgram, Reply
 from motion.travel import move_outside
 from services.codec import block_to_message
@@ -40,7 +40,7 @@ def _where_the_machine_stands(node: Node) -> list[float]:
     try:
         return list(node.request("executor", "position", timeout=2.0).data["here"])
     except (RequestFailed, TimeoutError) as exc:
-        raise ProtocolError("refused", "load_program.origin null: the executor did not say "
+        raise ProtocolError(ErrorCode.REFUSED, "load_program.origin null: the executor did not say "
                             f"where the machine stands ({exc}); give the origin",
                             field="origin") from None
 
@@ -60,28 +60,28 @@ def _with_text(msg: LoadProgram, dirs: list[Path]) -> LoadProgram:
     if msg.path is None:
         return msg
     if msg.text:
-        raise ProtocolError("invalid_field", "load_program: give text or path, not both",
+        raise ProtocolError(ErrorCode.INVALID_FIELD, "load_program: give text or path, not both",
                             field="path")
     where = Path(msg.path).resolve()
     if not any(where.is_relative_to(d) for d in dirs):
-        raise ProtocolError("refused", f"load_program.path: {msg.path} is outside the "
+        raise ProtocolError(ErrorCode.REFUSED, f"load_program.path: {msg.path} is outside the "
                             "program folders (machine.program_dirs: "
                             f"{', '.join(map(str, dirs))})", field="path")
     try:
         st = where.stat()
     except OSError as exc:
-        raise ProtocolError("invalid_field", f"load_program.path: cannot read "
+        raise ProtocolError(ErrorCode.INVALID_FIELD, f"load_program.path: cannot read "
                             f"{msg.path}: {exc}", field="path") from None
     if not stat.S_ISREG(st.st_mode):
-        raise ProtocolError("refused", f"load_program.path: {msg.path} is not a regular "
+        raise ProtocolError(ErrorCode.REFUSED, f"load_program.path: {msg.path} is not a regular "
                             "file", field="path")
     if st.st_size > MAX_PROGRAM_BYTES:
-        raise ProtocolError("refused", f"load_program.path: {msg.path} has {st.st_size} "
+        raise ProtocolError(ErrorCode.REFUSED, f"load_program.path: {msg.path} has {st.st_size} "
                             f"bytes (at most {MAX_PROGRAM_BYTES})", field="path")
     try:
         text = where.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
-        raise ProtocolError("invalid_field", f"load_program.path: cannot read "
+        raise ProtocolError(ErrorCode.INVALID_FIELD, f"load_program.path: cannot read "
                             f"{msg.path}: {exc}", field="path") from None
     return dataclasses.replace(msg, text=text, name=msg.name or Path(msg.path).name)
 
@@ -93,22 +93,22 @@ def validate(msg: LoadProgram, travel: list[tuple[float, float]] | None) -> None
     for block in interp.check():
         problem = leaves_travel(block, travel) if travel else None
         if problem and not interp.errors:
-            raise ProtocolError("bad_program", f"{block.src.file}:{block.src.line}: "
+            raise ProtocolError(ErrorCode.BAD_PROGRAM, f"{block.src.file}:{block.src.line}: "
                                 f"the move leaves the travel: {problem}",
                                 line=block.src.line)
     if interp.errors:
         e = interp.errors[0]
         more = f" (and {len(interp.errors) - 1} more)" if len(interp.errors) > 1 else ""
-        raise ProtocolError("bad_program", f"{e}{more}", line=e.line, column=e.column)
+        raise ProtocolError(ErrorCode.BAD_PROGRAM, f"{e}{more}", line=e.line, column=e.column)
 
 
 def leaves_travel(block, travel: list[tuple[float, float]]) -> str | None:
     """Why a motion block would leave the travel (None: inside, or not a move)."""
-    if isinstance(block, blocks.ArcMove):
+    if isinstance(block, blocks.Arc):
         return move_outside(block.start, block.end, {"center": block.center, "normal":
                                                      block.normal, "sweep": block.sweep},
                             travel)
-    if isinstance(block, blocks.LineMove):
+    if isinstance(block, blocks.Line):
         return move_outside(block.start, block.end, None, travel)
     return None
 
@@ -123,16 +123,17 @@ def start(node: Node) -> Callable[[], None]:
     def load(payload: bytes) -> Reply:
         msg = messages.decode(payload, LoadProgram)
         if not 0 <= msg.job < messages.JOG_JOBS:
-            raise ProtocolError("invalid_field", "load_program.job must be in [0, 2^31) "
+            raise ProtocolError(ErrorCode.INVALID_FIELD, "load_program.job must be in [0, 2^31) "
                                 "(from 2^31 on: the executor's jogs)", field="job")
         if msg.tolerance is not None and msg.tolerance < 0:
-            raise ProtocolError("invalid_field", "load_program.tolerance must be >= 0 (mm)",
+            raise ProtocolError(ErrorCode.INVALID_FIELD, "load_program.tolerance must be >= 0 (mm)",
                                 field="tolerance")
         if msg.speed < 0:
-            raise ProtocolError("invalid_field", "load_program.speed must be >= 0 "
+            raise ProtocolError(ErrorCode.INVALID_FIELD, "load_program.speed must be >= 0 "
                                 "(0 = as fast as possible)", field="speed")
         if msg.job in used:
-            raise ProtocolError("refused", f"load_program.job {msg.job} was used already on "
+            raise ProtocolError(ErrorCode.REFUSED,
+                                f"load_program.job {msg.job} was used already on "
                                 "this machine: every program needs a new job id (for "
                                 "example the time in milliseconds)", field="job")
         msg = _with_text(msg, dirs)
@@ -143,7 +144,8 @@ def start(node: Node) -> Callable[[], None]:
         try:  # one program streams at a time; the next ones wait their turn
             jobs.put_nowait(msg)
         except queue.Full:
-            raise ProtocolError("refused", f"{QUEUED} programs are already waiting") from None
+            raise ProtocolError(ErrorCode.REFUSED,
+                                f"{QUEUED} programs are already waiting") from None
         used.add(msg.job)
         node.stats["programs"] = node.stats.get("programs", 0) + 1
         node.emit("program", f"{msg.name} accepted as job {msg.job}", job=msg.job,

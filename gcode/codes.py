@@ -1,0 +1,78 @@
+"""Named G-code constants, as LinuxCNC's ``interp_internal.hh`` names them: G codes ×10 as
+integers (``G_61_1`` is 611: a G word's value ×10, rounded), M codes, the modal groups,
+and the numbered parameters the interpreter keeps (``#5220`` is ``P_COORD_SYSTEM``)."""
+from __future__ import annotations
+
+from enum import IntEnum
+
+# G codes ×10
+G_0, G_1, G_2, G_3, G_4 = 0, 10, 20, 30, 40
+G_10 = 100
+G_17, G_18, G_19 = 170, 180, 190
+G_20, G_21 = 200, 210
+G_28, G_28_1, G_30, G_30_1 = 280, 281, 300, 301
+G_40 = 400
+G_43, G_43_1, G_49 = 430, 431, 490
+G_53 = 530
+G_54, G_55, G_56, G_57, G_58, G_59, G_59_1, G_59_2, G_59_3 = (
+    540, 550, 560, 570, 580, 590, 591, 592, 593)
+G_61, G_61_1, G_64 = 610, 611, 640
+G_80 = 800
+G_90, G_91, G_90_1, G_91_1 = 900, 910, 901, 911
+G_92, G_92_1, G_92_2, G_92_3 = 920, 921, 922, 923
+G_93, G_94 = 930, 940
+G_97 = 970
+G_98, G_99 = 980, 990
+
+# M codes
+M_0, M_1, M_2, M_30 = 0, 1, 2, 30
+M_3, M_4, M_5, M_6 = 3, 4, 5, 6
+M_7, M_8, M_9 = 7, 8, 9
+M_48, M_49 = 48, 49
+
+
+class GGroup(IntEnum):
+    """The G codes' modal groups (RS274/NGC 3 §3.4; group 0 is non-modal)."""
+    NON_MODAL = 0
+    MOTION = 1
+    PLANE = 2
+    DISTANCE = 3
+    ARC_DISTANCE = 4
+    FEED_MODE = 5
+    UNITS = 6
+    CUTTER_COMP = 7
+    TOOL_LENGTH = 8
+    RETURN_MODE = 10
+    COORD_SYSTEM = 12
+    PATH_CONTROL = 13
+    SPINDLE_MODE = 14
+
+
+class MGroup(IntEnum):
+    """The M codes' modal groups."""
+    STOPPING = 4
+    TOOL_CHANGE = 6
+    SPINDLE = 7
+    COOLANT = 8
+    OVERRIDES = 9
+
+
+# numbered parameters (LinuxCNC's: an axis's is the base + 0 for X, 1 for Y, 2 for Z)
+P_G28 = 5161  # the G28 position, 5161-5169
+P_G30 = 5181  # the G30 position, 5181-5189
+P_G92_ON = 5210  # 1 while a G92 offset is applied
+P_G92 = 5211  # the G92 offsets, 5211-5219
+P_COORD_SYSTEM = 5220  # the work coordinate system in use: 1 (G54) … 9 (G59.3)
+P_G54 = 5221  # G54's offsets, 5221-5229; each next system 20 further (G59.3 at 5381)
+P_SYSTEM_STRIDE = 20
+PARAMETERS = 5602  # LinuxCNC's RS274NGC_MAX_PARAMETERS: #0 … #5601
+
+
+def system_offset(system: int, axis: int) -> int:
+    """The parameter holding work system ``system``'s (1 = G54 … 9 = G59.3) offset on ``axis``."""
+    return P_G54 + P_SYSTEM_STRIDE * (system - 1) + axis
+
+
+def system_number(code: int) -> int:
+    """The work system a G54…G59.3 code (×10) selects: 1 … 9."""
+    return (code - G_54) // 10 + 1 if code < G_59_1 else code - (G_59_1 - 7)
