@@ -25,12 +25,12 @@ REWIND_PERIODS = 65536  # how far back production can be rewound (8 s at 125 µs
 
 
 class Stepper:
-    def __init__(self, origin: np.ndarray, steps_per_mm: np.ndarray, period: float,
+    def __init__(self, origin: np.ndarray, steps_per_mm: np.ndarray, period_s: float,
                  chunk: int = 4096) -> None:
         self.trajectory = Trajectory(origin)
         self.clock = PathClock()
         self.steps_per_mm = np.asarray(steps_per_mm, dtype=float)
-        self.period = period
+        self.period_s = period_s
         self.chunk = chunk
         self.next_period = 0  # the next entry to produce
         self.last_abs = absolute_steps(np.asarray(origin, float)[:, None],
@@ -53,7 +53,7 @@ class Stepper:
                     offset: int = 0) -> int:
         """How many of the ``count`` entries after the next ``offset`` end at path time
         ≤ ``tau_limit`` (``crossing``: and the first one past it, to reach an end)."""
-        t = (self.next_period + offset + 1 + np.arange(count)) * self.period
+        t = (self.next_period + offset + 1 + np.arange(count)) * self.period_s
         tau = self.clock.at(t)[0]
         n = int(np.searchsorted(tau, tau_limit + 1e-9 * max(1.0, abs(tau_limit)),
                                 side="right"))
@@ -79,7 +79,7 @@ class Stepper:
             k = np.arange(first + lo + 1, first + lo + 1 + n)
             parts.append(self._steps_at(k))
         self.next_period += count
-        self.clock.prune(self.next_period * self.period - REWIND_PERIODS * self.period)
+        self.clock.prune(self.next_period * self.period_s - REWIND_PERIODS * self.period_s)
         return first, (np.concatenate(parts, axis=1) if parts
                        else np.zeros((3, 0), dtype=np.int16))
 
@@ -87,11 +87,11 @@ class Stepper:
         """``count`` periods pass with the axes held (a dwell entry covers them); at rate 1
         the path clock moves on with them."""
         self.next_period += count
-        self.tau = float(self.clock.at(np.array([self.next_period * self.period]))[0, 0])
+        self.tau = float(self.clock.at(np.array([self.next_period * self.period_s]))[0, 0])
 
     def remaining(self) -> int:
         """Entries left to reach the end of the trajectory (at rate 1)."""
-        end = int(math.ceil(self.trajectory.end_time / self.period - 1e-9))
+        end = int(math.ceil(self.trajectory.end_time / self.period_s - 1e-9))
         return max(0, end - self.next_period)
 
     def state_at(self, period: int) -> np.ndarray:
@@ -106,7 +106,7 @@ class Stepper:
         return rows[max(i, 0)]
 
     def _steps_at(self, k: np.ndarray) -> np.ndarray:
-        t = k * self.period
+        t = k * self.period_s
         d = self.clock.at(t)
         state = compose(self.trajectory.evaluate(d[0]), d)  # (5, 3, N)
         np.maximum(self.max_abs, np.abs(state[1:]).max(axis=2), out=self.max_abs)
@@ -130,7 +130,7 @@ class Stepper:
         production continues from there exactly."""
         if period >= self.next_period:
             return
-        t = period * self.period
+        t = period * self.period_s
         self.clock.truncate(t)
         tau = float(self.clock.at(np.array([t]))[0, 0])
         self.trajectory = rebuild(tau)

@@ -30,7 +30,7 @@ AXES = ("x", "y", "z")
 class MachineSpec:
     """What the machine is built of (from the machine TOML)."""
     buffer_entries: int
-    period: float
+    period_s: float  # the control period T_s
     steps_per_mm: tuple[float, float, float]
     travel: tuple[tuple[float, float], ...]  # (min, max) mm per axis
     switch_overtravel: float
@@ -70,7 +70,7 @@ class Machine:
         self.dwell_left = 0  # periods left of the dwell entry at the head
         self.dropped = 0  # entries a stop dropped from the ring this job
         self.stop_period: int | None = None  # the last period with steps, after a stop
-        self.plants = [AxisPlant(s.modes[i], s.period) for i in range(3)]
+        self.plants = [AxisPlant(s.modes[i], s.period_s) for i in range(3)]
         self.carriage = self.origin_mm.copy()
         self.encoders = [QuadratureEncoder(c, self.origin_mm[a], s.decoder_oversample)
                          for a, c in zip(s.encoder_axes, s.counts_per_mm)]

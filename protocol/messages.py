@@ -264,13 +264,13 @@ class Status:
 
 @message("cut")
 class Cut:
-    """Command payload of the machine's ``cut``: drop the job's step frames that have not
-    reached the ring, every frame up to ``through_seq`` still on its way, and the ring's
-    entries beyond its ``keep`` oldest (the executor replaces them all: a hold reaches
-    the machine within ``keep`` entries)."""
+    """Command payload of the machine's ``cut``: keep the ``keep`` oldest entries the
+    machine holds for the job (the ring's, then the link FIFO's), drop the rest and every
+    frame up to ``through_seq`` still on its way (the executor replaces them all: a hold
+    reaches the machine within ``keep`` entries)."""
     job: int
     through_seq: int
-    keep: int = 1 << 30  # ring entries to keep (the rest is dropped too)
+    keep: int = 1 << 30  # entries to keep, ring first (the rest is dropped)
 
 
 @message("feed_override")

@@ -105,7 +105,7 @@ class OperatorCommands:
             job.target, job.urgent = 0.0, True
             job.stopping = "stopped by the operator"
             if not job.started:  # never moved: end it where it stands
-                job.stepper.clock.freeze(job.stepper.next_period * job.period)
+                job.stepper.clock.freeze(job.stepper.next_period * job.period_s)
                 job.started = True
         elif name == "feed":
             self.ex.feed = msg.override
@@ -124,7 +124,7 @@ class OperatorCommands:
             if job is not None and not job.finished.is_set():
                 job.stopping = job.error = job.error or "e-stop"
                 job.target = 0.0  # the machine drops whatever still comes: end at once
-                job.stepper.clock.freeze(job.stepper.next_period * job.period)
+                job.stepper.clock.freeze(job.stepper.next_period * job.period_s)
                 job.started = job.rate_changed = True
             self.ex.set_state(ESTOP, "e-stop")
             self.ex.cv.notify_all()

@@ -237,8 +237,8 @@ class Executor:
             row = job.stepper.state_at(period)
             if job.finished.is_set():  # at rest where the machine's steps ended
                 row = np.concatenate(([period, job.stepper.tau], self.here, np.zeros(12)))
-            out.update(period=int(period), t=period * job.period, path_time=float(row[1]),
-                       rate=float(job.stepper.clock.at(np.array([period * job.period]))[1, 0]),
+            out.update(period=int(period), t=period * job.period_s, path_time=float(row[1]),
+                       rate=float(job.stepper.clock.at(np.array([period * job.period_s]))[1, 0]),
                        **{n: row[2 + 3 * i:5 + 3 * i].tolist() for i, n in
                           enumerate(("position", "velocity", "acceleration", "jerk", "snap"))})
         return out

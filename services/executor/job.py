@@ -30,10 +30,10 @@ class Job:
                  ) -> None:
         cfg = node.cfg
         self.start = start
-        self.period = cfg.control_period
+        self.period_s = cfg.control_period
         self.frame_entries = cfg.frame_entries(start.speed)
         self.stepper = Stepper(np.asarray(start.origin, float),
-                               np.array([a.steps_per_mm for a in cfg.axes]), self.period)
+                               np.array([a.steps_per_mm for a in cfg.axes]), self.period_s)
         self.pending = np.zeros(0, dtype=frames.ENTRY)
         self.pending_first = 0  # the period the first pending entry runs in
         self.frame_ends: list[int] = [0]  # period after each stream item (item 0: start)
@@ -45,7 +45,7 @@ class Job:
         self.cap: tuple[float, float] | None = None  # (valid until t, rate cap)
         self.urgent = False  # the operator's hold or stop: cut what is in flight
         self.cut_next = False  # the operator's resume or feed change: cut, once
-        self.starved = False  # holding because the trajectory is late (Executor.starved)
+        self.starved = False  # holding because the trajectory is late (Retimer.starved)
         self.encoders = EncoderLog(start.job)
         self.t0s: list[float] = []
         self.lines: list[int] = []
@@ -62,7 +62,10 @@ class Job:
             self.rate_changed = True
         self.stopping: str | None = None  # why the job ends once the clock stands still
         self.finished = threading.Event()
-        self.failed_fit: tuple | None = None
+        self.failed_fit: tuple | None = None  # what a ramp failed to fit for, and when
+        self.retry_at = 0.0  # to try again (production time; Retimer.apply_rate)
+        self.slowing_since: tuple[float, float] | None = None  # (target, t): the first try
+        # of a slow-down ramp not started yet (Retimer.patient_ladder)
         self.lost: str | None = None  # a process on the motion path that went away
         self.jog = False  # the executor's own jog (services.executor.jogging)
         self.path: JogPath | None = None  # a jog's trajectory as re-planned (to rewind)

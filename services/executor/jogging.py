@@ -168,12 +168,12 @@ class Jogger:
         st = job.stepper
         period = None
         try:
-            if st.next_period * st.period > r.t - st.period:
+            if st.next_period * st.period_s > r.t - st.period_s:
                 period = self.cuts.cut_frames(job, job.path.trajectory_from)
                 if period is not None:
-                    t = period * st.period
-                    job.swaps = job.path.after(t, math.inf if t > r.t - st.period else r.t)
-                if period is None or period * st.period > r.t - st.period:
+                    t = period * st.period_s
+                    job.swaps = job.path.after(t, math.inf if t > r.t - st.period_s else r.t)
+                if period is None or period * st.period_s > r.t - st.period_s:
                     log.info("executor: jog re-plan at t=%.3f s came late (the ring ends at "
                              "%s): planned again from later", r.t, period)
                     return  # the machine had passed r.t: planned again from later
@@ -199,7 +199,7 @@ class Jogger:
     @staticmethod
     def swap(job: Job) -> None:
         """Swap in the re-plans whose time production has reached (cv held): it produces
-        up to the first one's time (``Executor.produce_step``), never past it."""
+        up to the first one's time (``Producer.produce_step``), never past it."""
         st = job.stepper
         while job.swaps and st.count_until(job.swaps[0][0], 1) == 0:
             t0, here, pieces = job.swaps.pop(0)
@@ -285,7 +285,7 @@ class Jogger:
         now = job.path.trajectory_from(t_m)
         ahead = self._target(msg, now.position_at(t_m),
                              now.position_at(max(t_m, now.end_time)))[0]
-        guard = self.cuts.cut_keep(job.start.speed) * job.period + PLAN_GUARD \
+        guard = self.cuts.cut_keep(job.start.speed) * job.period_s + PLAN_GUARD \
             + (2 + attempt) * self.plan_s[_kind(ahead)]
         t = max(t_m + guard, job.path.last_time)
         traj = job.path.trajectory_from(t)

@@ -90,7 +90,7 @@ class Producer:
                 # stopping and no ramp fits the path known: run the known moves out (each
                 # ends at rest by itself), never past them
                 limit, ended = st.trajectory.end_time, True
-            held = st.clock.steady(st.next_period * st.period) == 0.0
+            held = st.clock.steady(st.next_period * st.period_s) == 0.0
             done = (job.stopping is not None and held) or \
                 (ended and st.tau >= st.trajectory.end_time)
             job.closing = done
@@ -117,7 +117,7 @@ class Producer:
         if b.kind == "dwell":
             st.trajectory.hold_until(item.t + b.seconds)
             n = st.periods_until(item.t + b.seconds, limit=job.frame_entries * 64)
-            if n and st.clock.steady(st.next_period * st.period) == 1.0:
+            if n and st.clock.steady(st.next_period * st.period_s) == 1.0:
                 job.pending = np.concatenate((job.pending, frames.command_entry(
                     frames.CMD_DWELL, periods=n)))
                 st.skip(n)

@@ -47,7 +47,7 @@ def job_report(job: Job, summary: dict, cfg: MachineConfig, axis_limits: np.ndar
         machine_state=state, min_fill=summary.get("min_fill"),
         min_margin=summary.get("min_margin"),
         clock_wall=float(summary.get("clock_wall", 0.0)),
-        machine_time=int(summary.get("program_periods", 0)) * job.period,
+        machine_time=int(summary.get("program_periods", 0)) * job.period_s,
         io=summary.get("io", []),
         illegal_transitions=int(summary.get("illegal_transitions", 0)),
         contour=contour, error=job.error, path_time=st.tau)

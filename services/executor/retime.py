@@ -7,6 +7,7 @@ Called by the producer only (the one sender: nothing is sent while a cut rewinds
 the executor's ``cv`` held; the jogs' re-plans cut through the same calls."""
 from __future__ import annotations
 
+import time
 from typing import Callable
 
 import numpy as np
@@ -26,7 +27,13 @@ STALL_MEMORY_S = 10.0  # s of this process's stalls a cut's margin remembers
 CUT_MARGIN = 0.048  # s of wall time a cut leaves in the machine's ring: the time the
 # executor has to fit the ramp and send the first new frame (32 ms ran dry after a 39 ms
 # stall on an idle 2-core VM, 24 ms before that)
-RETRY_FRAMES = 4  # frames between two tries of a ramp that did not fit
+RETRY_FRAMES = 4  # frames between two tries of a ramp that did not fit, at least
+RETRY_COST = 4.0  # ... and at least this many times the failed try's own time
+LONG_RAMP_S = 1.0  # a slow-down ramp longer than this is taken only once a quarter of
+# its length has gone by in tries: where only a long one fits (the path uses a limit
+# fully there: the end of an acceleration), a short one fits a little later (a hold at
+# the end of a move's acceleration took a 4.2 s ramp and the program ended before the
+# machine stood still; 16 ms later a 0.45 s one fitted)
 
 
 class Retimer:
@@ -37,13 +44,12 @@ class Retimer:
         self.node, self.cfg, self.tx = node, node.cfg, tx
         self.axis_limits, self.path_limits = axis_limits, path_limits
 
-
     def apply_rate(self, job: Job) -> None:
         """Start a ramp to the rate asked for once the last one has run, fitted to the
         limits on the path known ahead (retried every frame until one fits)."""
         st = job.stepper
         clock = st.clock
-        now = st.next_period * st.period
+        now = st.next_period * st.period_s
         if clock.ramping_until() > now + 1e-12:
             return
         target = 0.0 if self.starved(job) else job.target
@@ -52,30 +58,75 @@ class Retimer:
         if target == clock.rate_after():
             return
         # a fit fails where the motion itself uses a limit fully (a ramp adds to it):
-        # retried once more path is known, or further along the path (every
-        # RETRY_FRAMES frames: a fit costs a frame's worth of evaluations and more)
-        attempt = (target, job.known_until(), job.end is not None,
-                   st.next_period // (job.frame_entries * RETRY_FRAMES))
-        if job.failed_fit == attempt:
+        # retried once more path is known, or further along the path: every
+        # RETRY_FRAMES frames, or four times the failed try's cost later (where nothing
+        # fits, a try over the whole ladder cost 40 ms: tried every 64 ms, the producer
+        # fell behind and the machine ran dry)
+        what = (target, job.known_until(), job.end is not None)
+        if job.failed_fit == what and now < job.retry_at:
             return
+        began = time.perf_counter()
         known = job.known_until() + (1e9 if job.end is not None else 0)
-        T = self.fit(job, now, target, known, RAMP_LADDER)  # first here: a cut leaves
-        # the machine only its margin to wait; the operator's hold, stop, resume and
-        # override change are worth it (the link holds half a second), a stop for a lost
-        # process (the bus may be struggling) starts after the frames in flight
-        if T is not None and ((target == 0.0 and job.urgent) or job.cut_next) \
-                and self.cut(job):
-            now = st.next_period * st.period  # the ramp starts where the ring ends now
-            T = self.fit(job, now, target, known, tuple(r for r in RAMP_LADDER if r >= T))
-        job.failed_fit = attempt if T is None else None
-        if T is not None:
+        ladder = self.patient_ladder(job, now, target, clock.rate_after())
+        start, T = now, None
+        # the operator's hold, stop, resume and override change cut through the frames in
+        # flight (the link holds half a second); a stop for a lost process (the bus may
+        # be struggling) and a starved hold start after them
+        if ((target == 0.0 and job.urgent) or job.cut_next) and self.may_cut(job):
+            cut, start, T = self.cut_and_fit(job, target, known, ladder)
+            if cut:
+                job.urgent = job.cut_next = False  # one cut a change: the rest without
+        if T is None:
+            start = st.next_period * st.period_s
+            T = self.fit(job, start, target, known, ladder)
+        job.failed_fit = what if T is None else None
+        if T is None:
+            cost = time.perf_counter() - began
+            job.retry_at = st.next_period * st.period_s + max(
+                RETRY_FRAMES * job.frame_entries * st.period_s,
+                RETRY_COST * cost * max(job.start.speed, 1.0))
+        else:
             job.cut_next = False
-            clock.change(now, target, T)
+            job.slowing_since = None
+            clock.change(start, target, T)
             job.rate_changed = True
             self.node.emit("rate", f"feed rate {clock.rate_after() * 100:.0f} % in "
-                           f"{T * 1000:.0f} ms from t={now:.3f} s", job=job.start.job,
-                           data={"rate": target, "ramp": T, "t": now,
+                           f"{T * 1000:.0f} ms from t={start:.3f} s", job=job.start.job,
+                           data={"rate": target, "ramp": T, "t": start,
                                  "cut": job.last_cut})
+
+    def cut_and_fit(self, job: Job, target: float, known: float,
+                    ladder: tuple[float, ...]) -> tuple[bool, float, float | None]:
+        """A cut and the ramp after it: (cut made, the ramp's start, its duration or
+        None).  The ramp is fitted first where the cut will leave production (about
+        the machine's time plus the cut's margin: no hurry, the frames in flight are
+        still there); no cut where none fits there.  After the cut, a few rungs from
+        where the ring really ends (the machine waits on the margin meanwhile: a re-fit
+        over the whole ladder cost tens of ms); else from where it fitted, which
+        production reaches again."""
+        st = job.stepper
+        ahead = self.machine_time(job) + self.cut_keep(job.start.speed) * st.period_s
+        T = self.fit(job, ahead, target, known, ladder, rewound=True)
+        if T is None or self.cut_frames(job, job.program_from) is None:
+            return False, 0.0, None
+        now = st.next_period * st.period_s
+        sooner = self.fit(job, now, target, known, tuple(r for r in ladder if T <= r <= 2 * T))
+        if sooner is not None:
+            return True, now, sooner
+        return (True, ahead, T) if ahead >= now else (True, now, None)
+
+    @staticmethod
+    def patient_ladder(job: Job, now: float, target: float, rate: float
+                       ) -> tuple[float, ...]:
+        """The ramp durations a change to ``target`` may take now: any to speed up (the
+        machine moves on meanwhile); to slow down, none longer than ``LONG_RAMP_S`` or
+        four times the tries so far (``job.slowing_since``: the first try's time)."""
+        if target >= rate:
+            return RAMP_LADDER
+        if job.slowing_since is None or job.slowing_since[0] != target:
+            job.slowing_since = (target, now)
+        longest = max(LONG_RAMP_S, 4 * (now - job.slowing_since[1]))
+        return tuple(r for r in RAMP_LADDER if r <= longest)
 
     def starved(self, job: Job) -> bool:
         """The trajectory is late (a stage before the executor fell behind, or hangs):
@@ -97,33 +148,37 @@ class Retimer:
                 f"the trajectory is late ({job.horizon - st.tau:.2f} s of path ahead): "
                 "holding on the path until it catches up" if job.starved else
                 "the trajectory caught up: going on"), job=job.start.job,
-                data={"t": st.next_period * st.period, "path_time": st.tau})
+                data={"t": st.next_period * st.period_s, "path_time": st.tau})
         return job.starved
 
     def fit(self, job: Job, now: float, target: float, known: float,
-            ladder: tuple[float, ...]) -> float | None:
+            ladder: tuple[float, ...], rewound: bool = False) -> float | None:
+        """The shortest ramp on ``ladder`` from ``now`` that keeps the limits (None: none);
+        ``rewound``: ``now`` may lie before production (the program's trajectory from
+        there)."""
         st = job.stepper
         tau0 = float(st.clock.at(np.array([now]))[0, 0])
-        return fit_ramp(job.lookahead().evaluate, now, tau0, st.clock.rate_after(), target,
-                        st.period, self.axis_limits, self.path_limits, job.min_order,
+        path = job.program_from(tau0) if rewound else job.lookahead()
+        return fit_ramp(path.evaluate, now, tau0, st.clock.rate_after(), target,
+                        st.period_s, self.axis_limits, self.path_limits, job.min_order,
                         known_until=known, ladder=ladder)
 
     # ---- cuts ---------------------------------------------------------------------
-    def cut(self, job: Job) -> bool:
-        """A program's cut for the operator's hold, stop, resume or override (called by
-        the producer, the only sender, so nothing is being sent meanwhile)."""
+    def may_cut(self, job: Job) -> bool:
+        """Whether a program's cut for the operator's hold, stop, resume or override may
+        be made now (by the producer, the only sender: nothing is sent meanwhile)."""
         st = job.stepper
         if self.tx.sent <= 1 or job.start.speed <= 0 or job.jog:
             return False  # nothing sent yet; at full speed the link is the pace; a jog
             # cuts for its re-plans only (Jogger.apply)
-        reach = self.tx.window * job.frame_entries * st.period  # how far back a cut goes
-        if st.clock.ramping_until() > st.next_period * st.period - reach:
+        reach = self.tx.window * job.frame_entries * st.period_s  # how far back a cut goes
+        if st.clock.ramping_until() > st.next_period * st.period_s - reach:
             return False  # it could land inside the last ramp: start after it instead
-        if self.cut_margin() * job.start.speed > self.cut_room():
-            return False  # too busy a computer for what the ring can keep: the change
-            # starts after the frames in flight (late, never a machine run dry: a resume
-            # cut to 56 ms underran at the next stall under 4 busy processes on 2 cores)
-        return self.cut_frames(job, job.program_from) is not None
+        if self.cut_margin() > self.cut_room(job.start.speed):
+            return False  # too busy a computer for a cut to gain much: the change starts
+            # after the frames in flight (late, never a machine run dry: a resume cut to
+            # 56 ms underran at the next stall under 4 busy processes on 2 cores)
+        return True
 
     def cut_frames(self, job: Job, rebuild: Callable[[float], Trajectory]) -> int | None:
         """Have the machine drop the frames that have not reached its ring and rewind
@@ -157,26 +212,30 @@ class Retimer:
         """Where the machine is, at most (machine time): the end of the frame it runs,
         the oldest not credited yet (cv held)."""
         ends = job.frame_ends
-        return ends[min(self.tx.consumed, len(ends) - 1)] * job.period
+        return ends[min(self.tx.consumed, len(ends) - 1)] * job.period_s
 
     def cut_keep(self, speed: float) -> int:
-        """Ring entries a cut leaves: ``CUT_MARGIN``, or on a busy computer twice the
-        longest stall this process had in the last ``STALL_MEMORY_S``, so the first frame
-        after the cut arrives in time (a hold that starts later, never one that runs the
-        machine dry); at most 7/8 of the ring (a cut drops the link FIFO whole)."""
-        return min(int(self.cut_margin() * speed / self.cfg.control_period),
-                   int(self.cut_room() / self.cfg.control_period))
+        """Entries a cut leaves the machine (its ring's, then its link FIFO's): the wall
+        time of :meth:`cut_margin`, so the first frame after the cut arrives in time (a
+        hold that starts later, never one that runs the machine dry), at most
+        :meth:`cut_room`."""
+        seconds = min(self.cut_margin(), self.cut_room(speed))
+        return int(seconds * max(speed, 1e-9) / self.cfg.control_period)
 
     def cut_margin(self) -> float:
-        """The wall time a cut should leave in the ring: ``CUT_MARGIN`` or twice the
-        recent longest stall."""
+        """The wall time a cut should leave: ``CUT_MARGIN`` or twice the longest stall
+        this process had in the last ``STALL_MEMORY_S`` (20-50 ms every few seconds on an
+        idle 2-core VM, 50-117 ms under load)."""
         probe = self.node.probe
         stall = probe.longest_since(STALL_MEMORY_S) / 1e3 if probe else 0.0
         return max(CUT_MARGIN, 2 * stall)
 
-    def cut_room(self) -> float:
-        """The most a cut can leave: 7/8 of the ring (it drops the link FIFO whole)."""
-        return self.cfg.section("machine")["buffer_entries"] * 7 // 8 * self.cfg.control_period
+    def cut_room(self, speed: float) -> float:
+        """The most a cut leaves, in wall time: half the frames in flight (a cut that
+        keeps more gains little over none)."""
+        cfg = self.cfg
+        entries = cfg.frame_window(speed) * cfg.frame_entries(speed)
+        return entries * cfg.control_period / max(speed, 1e-9) / 2
 
     # ---- the override above 100 % ------------------------------------------------
     def rate_cap(self, job: Job) -> float:
@@ -185,10 +244,10 @@ class Retimer:
         ``CAP_EVERY`` s of production (the window is 2 s ahead: a phase entering it is
         still ≥ 1 s of machine time away at 200 %)."""
         st = job.stepper
-        if job.cap is not None and st.next_period * st.period < job.cap[0]:
+        if job.cap is not None and st.next_period * st.period_s < job.cap[0]:
             return job.cap[1]
         cap = self._rate_cap(job)
-        job.cap = (st.next_period * st.period + CAP_EVERY, cap)
+        job.cap = (st.next_period * st.period_s + CAP_EVERY, cap)
         return cap
 
     def _rate_cap(self, job: Job) -> float:
@@ -197,7 +256,7 @@ class Retimer:
         until = tau + LOOKAHEAD
         if job.end is None and job.horizon < until:
             return 1.0
-        grid = tau + st.period * np.arange(1, int(LOOKAHEAD / st.period) + 1)
+        grid = tau + st.period_s * np.arange(1, int(LOOKAHEAD / st.period_s) + 1)
         d = np.zeros((5, grid.size))
         d[0], d[1] = grid, 1.0
         state = compose(job.lookahead().evaluate(grid), d)

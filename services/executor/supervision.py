@@ -91,7 +91,7 @@ class Supervision:
                     job.error = job.stopping = reason
                     job.target = 0.0
                 if "hardware_sim" in lost:  # nothing to stop on: end now
-                    job.stepper.clock.freeze(job.stepper.next_period * job.period)
+                    job.stepper.clock.freeze(job.stepper.next_period * job.period_s)
                 self.ex.set_state(FAULT, reason)
                 self.ex.cv.notify_all()
 
@@ -106,7 +106,7 @@ class Supervision:
             if job is not None and not job.finished.is_set():
                 job.stopping = job.error = job.error or text
                 job.target = 0.0
-                job.stepper.clock.freeze(job.stepper.next_period * job.period)
+                job.stepper.clock.freeze(job.stepper.next_period * job.period_s)
                 job.started = job.rate_changed = True
             self.ex.set_state(state, text)
             self.ex.cv.notify_all()
@@ -117,7 +117,7 @@ class Supervision:
         ahead = job.known_until() - st.tau  # s of path the producer could still evaluate
         stall = self.node.probe.longest_since(2.0) if self.node.probe else 0.0
         waiting = self.ex.rx.waiting() if self.ex.rx is not None else 0
-        if ahead > job.frame_entries * job.period:
+        if ahead > job.frame_entries * job.period_s:
             where = (f"the executor fell behind: it had {ahead:.2f} s of trajectory ready "
                      f"and {self.ex.tx.sent - self.ex.tx.consumed} frames in flight"
                      + (f"; it did not run for {stall:.0f} ms just before" if stall else ""))

@@ -28,6 +28,7 @@ measures contour error from them); the end of each job is acknowledged with a su
 from __future__ import annotations
 
 import collections
+import dataclasses
 import threading
 import time
 from typing import Callable
@@ -62,7 +63,7 @@ def machine_spec(cfg: MachineConfig) -> MachineSpec:
     enc = cfg.section("encoders")
     enc_axes = tuple(AXES.index(a) for a in cfg.encoder_axes)
     return MachineSpec(
-        buffer_entries=cfg.section("machine")["buffer_entries"], period=period,
+        buffer_entries=cfg.section("machine")["buffer_entries"], period_s=period,
         steps_per_mm=tuple(a.steps_per_mm for a in cfg.axes),
         travel=tuple((a.travel_min, a.travel_max) for a in cfg.axes),
         switch_overtravel=cfg.section("plant")["switch_overtravel"],
@@ -84,15 +85,15 @@ class Coprocessor:
     def __init__(self, node: Node) -> None:
         self.node = node
         cfg = node.cfg
-        self.period = cfg.control_period
+        self.period_s = cfg.control_period
         self.machine = Machine(machine_spec(cfg))
         self.velocity = np.array([a.velocity for a in cfg.axes])
         self.acceleration = np.array([a.acceleration for a in cfg.axes])
-        self.settle = int(round(cfg.section("plant")["settle_time"] / self.period))
+        self.settle = int(round(cfg.section("plant")["settle_time"] / self.period_s))
         self.rx = StreamReceiver(node, "frames", cfg.frame_window(1.0), _decode)
         self.rx.credit_every = 1  # each frame once run: a jog keeps only a few in flight
         self.enc_pub = node.declare_publisher(keys.encoders(node.machine))
-        self.publish_every = max(1, round(0.032 / self.period))
+        self.publish_every = max(1, round(0.032 / self.period_s))
         self.lock = threading.RLock()
         self.writing: collections.deque = collections.deque()  # [frame, entries written]
         self.running: collections.deque = collections.deque()  # [frame, entries not yet run]
@@ -149,7 +150,7 @@ class Coprocessor:
             return
         self.last_frame = time.monotonic()
         bad = frame_violation(frame.data, self.machine.spm, self.velocity, self.acceleration,
-                              self.period)
+                              self.period_s)
         if bad is not None:  # refused before any of it runs
             self.dropped += len(frame.data)
             self.rx.done(frame)
@@ -166,7 +167,7 @@ class Coprocessor:
         if self.speed <= 0:
             return 2**62 if self.machine.ring.ready else 0
         elapsed = (time.monotonic() - self.t0) * self.speed
-        return max(0, int(elapsed / self.period) - self.machine.period)
+        return max(0, int(elapsed / self.period_s) - self.machine.period)
 
     def min_margin(self) -> int | None:
         """The fewest entries held ahead of the clock while the executor could still send
@@ -242,7 +243,7 @@ class Coprocessor:
                 and self.speed > 0):
             if self.rx.q.qsize():  # the entries are here: this simulator fell behind
                 self.slips += 1
-                self.t0 += (n - ran.ticks) * self.period / self.speed
+                self.t0 += (n - ran.ticks) * self.period_s / self.speed
             else:
                 since = (time.monotonic() - self.last_frame) * 1e3
                 self.stop(FAULT, f"underrun: no entry ready at period {m.period + 1} (ring "
@@ -260,7 +261,7 @@ class Coprocessor:
         quiet = self.rx.idle_for()
         if quiet < LINK_QUIET_S:
             return None
-        held = (m.ring_end_period() - m.period + self.unwritten()) * self.period / self.speed
+        held = (m.ring_end_period() - m.period + self.unwritten()) * self.period_s / self.speed
         if held < LOW_HELD_S:
             return (f"the executor was lost (no frame for {quiet * 1e3:.0f} ms, "
                     f"{held * 1e3:.0f} ms of motion left)")
@@ -287,7 +288,7 @@ class Coprocessor:
         self.alone = frames.motion_entries((steps if at_rest else ramp_to_rest(steps)).T)
         self.alone_reason = reason
         self.node.emit("stopping", f"{reason}: the machine stops on the path by itself "
-                       f"over {len(self.alone) * self.period * 1e3:.0f} ms", job=self.job,
+                       f"over {len(self.alone) * self.period_s * 1e3:.0f} ms", job=self.job,
                        data={"period": m.period, "entries": len(self.alone)})
 
     def account(self, ran: Ran) -> None:
@@ -363,17 +364,29 @@ class Coprocessor:
                 "clock_period": clock if self.started and self.speed > 0 else m.period}
 
     def cut(self, through_seq: int, keep: int) -> dict:
-        """Drop what the executor replaces: the link FIFO's entries, every frame up to
-        ``through_seq`` still to arrive, and the ring's entries beyond its ``keep`` oldest
-        (the margin the executor needs to send the new ones).  Returns the period the
-        next entry written will run in."""
-        for frame, done in self.writing:
-            unwritten = len(frame.data) - done
-            self.dropped += unwritten
-            for run in self.running:
-                if run[0] is frame:
-                    run[1] -= unwritten
-        cut = self.machine.ring.truncate(keep)  # the newest: the last frames' entries
+        """Drop what the executor replaces: every entry beyond the ``keep`` oldest the
+        machine holds (the ring's, then the link FIFO's: the margin the executor needs to
+        send the new ones), and every frame up to ``through_seq`` still to arrive.
+        Returns the period the next entry written will run in."""
+        ring = self.machine.ring
+        link_keep = max(0, keep - ring.ready)  # the link FIFO's oldest kept beyond the ring
+        link_periods = 0
+        for item in self.writing:
+            frame, done = item
+            kept = min(len(frame.data) - done, link_keep)
+            link_keep -= kept
+            link_periods += int(frames.ticks(frame.data[done:done + kept]).sum())
+            drop = len(frame.data) - done - kept
+            if drop:
+                self.dropped += drop
+                item[0] = dataclasses.replace(frame, data=frame.data[:done + kept])
+                for run in self.running:
+                    if run[0] is frame:
+                        run[0] = item[0]
+                        run[1] -= drop
+        self.writing = collections.deque(w for w in self.writing if w[1] < len(w[0].data))
+        cut = ring.truncate(keep)  # the newest: the last frames' entries (none is in the
+        # link FIFO then: it keeps entries only once the ring's are all kept)
         self.dropped += cut
         for run in reversed(self.running):
             take = min(cut, run[1])
@@ -388,10 +401,10 @@ class Coprocessor:
             else:
                 self.rx.done(run[0])
         self.running = kept
-        self.writing.clear()
         self.cut_through = max(self.cut_through, through_seq)
-        return {"period": self.machine.ring_end_period(), "machine_period":
-                self.machine.period, "ring_ready": self.machine.ring.ready}
+        return {"period": self.machine.ring_end_period() + link_periods, "machine_period":
+                self.machine.period, "ring_ready": ring.ready,
+                "link_kept": sum(len(f.data) - d for f, d in self.writing)}
 
     # ---- encoders and the end of a job ------------------------------------------------
     def flush_encoders(self, force: bool) -> None:
