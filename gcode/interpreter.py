@@ -316,10 +316,37 @@ class Interpreter:
 
     # ---- actions in RS-274/NGC order -------------------------------------------------------------
     def actions(self, w: "Words", src: Source) -> Iterator[Block]:
+        """The line's effects in RS-274/NGC's order of execution."""
         k = INCH if self.inch else 1.0
         g = w.groups
         if GGroup.FEED_MODE in g:
             self.inverse_time = g[GGroup.FEED_MODE][0] == G_93
+        yield from self._feed_speed_tool(w, src)
+        yield from self._switches(w, src)
+        g0 = g.get(GGroup.NON_MODAL, (None, 0))
+        if g0[0] == G_4:
+            p = w.take("p")
+            if p is None:
+                raise GCodeError(GCodeCode.WORD, "Dwell time missing with G4", column=g0[1])
+            if p[0] < 0:
+                raise GCodeError(GCodeCode.WORD, "Negative dwell time", column=p[1])
+            if p[0] > MAX_DWELL_S:
+                raise GCodeError(GCodeCode.WORD, f"Dwell of {p[0]:g} s is longer than "
+                                 f"{MAX_DWELL_S:g} s (one day)", column=p[1])
+            yield Dwell(p[0], src)
+        k = yield from self._modes(w, src, k)
+        yield from self._motion_or_axes_code(w, src, k, g0)
+        w.leftovers()
+        if MGroup.STOPPING in w.mgroups:
+            m = w.mgroups[MGroup.STOPPING][0]
+            if m in (M_2, M_30):
+                self.ended = True
+                yield End(src)
+            else:
+                yield Pause(m == M_1, src)
+
+    def _feed_speed_tool(self, w: "Words", src: Source) -> Iterator[Block]:
+        """F, S (a running spindle takes the new speed) and T."""
         if "f" in w.values:
             f, col = w.values["f"]
             if f < 0:
@@ -341,6 +368,9 @@ class Interpreter:
                 raise GCodeError(GCodeCode.WORD, "Negative tool id used" if t < 0 else
                                  "Tool id must be an integer", column=col)
             self.tool_selected = int(t)
+
+    def _switches(self, w: "Words", src: Source) -> Iterator[Block]:
+        """M6, the spindle (M3/M4/M5), coolant (M7/M8/M9) and overrides (M48/M49)."""
         if MGroup.TOOL_CHANGE in w.mgroups:
             self.tool = self.tool_selected
             yield ToolChange(self.tool, src)
@@ -358,17 +388,11 @@ class Interpreter:
             yield Coolant(self.flood, self.mist, src)
         if MGroup.OVERRIDES in w.mgroups:
             yield Overrides(w.mgroups[MGroup.OVERRIDES][0] == M_48, src)
-        g0 = g.get(GGroup.NON_MODAL, (None, 0))
-        if g0[0] == G_4:
-            p = w.take("p")
-            if p is None:
-                raise GCodeError(GCodeCode.WORD, "Dwell time missing with G4", column=g0[1])
-            if p[0] < 0:
-                raise GCodeError(GCodeCode.WORD, "Negative dwell time", column=p[1])
-            if p[0] > MAX_DWELL_S:
-                raise GCodeError(GCodeCode.WORD, f"Dwell of {p[0]:g} s is longer than "
-                                 f"{MAX_DWELL_S:g} s (one day)", column=p[1])
-            yield Dwell(p[0], src)
+
+    def _modes(self, w: "Words", src: Source, k: float) -> Iterator[Block]:
+        """The plane, units, tool length offset, work system, path control and distance
+        modes; returns the unit factor in effect after them."""
+        g = w.groups
         if GGroup.PLANE in g:
             self.plane = g[GGroup.PLANE][0] // 10
         if GGroup.UNITS in g:
@@ -405,6 +429,12 @@ class Interpreter:
             self.absolute = g[GGroup.DISTANCE][0] == G_90
         if GGroup.ARC_DISTANCE in g:
             self.arc_absolute = g[GGroup.ARC_DISTANCE][0] == G_90_1
+        return k
+
+    def _motion_or_axes_code(self, w: "Words", src: Source, k: float, g0: tuple
+                             ) -> Iterator[Block]:
+        """G10/G28/G30/G92 with their axis words, or the motion mode's move."""
+        g = w.groups
         if g0[0] in (G_10, G_28, G_28_1, G_30, G_30_1, G_92, G_92_1, G_92_2, G_92_3):
             if GGroup.MOTION in g and w.has_axes():
                 raise GCodeError(GCodeCode.MODAL,
@@ -425,14 +455,6 @@ class Interpreter:
             raise GCodeError(GCodeCode.MODAL,
                              "Cannot use axis values without a g code that uses them",
                              column=w.first_axis_column())
-        w.leftovers()
-        if MGroup.STOPPING in w.mgroups:
-            m = w.mgroups[MGroup.STOPPING][0]
-            if m in (M_2, M_30):
-                self.ended = True
-                yield End(src)
-            else:
-                yield Pause(m == M_1, src)
 
     # ---- coordinates --------------------------------------------------------------------------
     def offset(self, axis: int) -> float:

@@ -8,10 +8,12 @@ Path control, as the program and the run set it: the machine's ``tolerance`` and
 ``blend`` mode, overridden by the run, then G64 [P] [Q] (blend; P the tolerance in mm,
 Q the naive-CAM merge) and G61 (exact path: stop where the path turns) / G61.1 (exact
 stop: stop after every move) in the program.  A corner blends when both of its moves were
-programmed in blend mode with a tolerance > 0, within the smaller of their tolerances.  Moves that may be blended are planned with half the top derivative's limit
-(snap for 15 segments, jerk for 7, acceleration for trapezoids), path and axes: that
-derivative is piecewise constant, so two overlapping moves could otherwise add up to
-2·sin(θ/2) of it; halved, any two sum within the limit, and the search bounds the rest.
+programmed in blend mode with a tolerance > 0, within the smaller of their tolerances.
+Under the superposition blend, moves that may be blended are planned with half the top
+derivative's limit (snap for 15 segments, jerk for 7, acceleration for trapezoids), path
+and axes: that derivative is piecewise constant, so two overlapping moves could otherwise
+add up to 2·sin(θ/2) of it; halved, any two sum within the limit, and the search bounds
+the rest.
 """
 from __future__ import annotations
 

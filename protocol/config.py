@@ -202,6 +202,14 @@ def _merge(base: dict, user: dict, where: str, src: str) -> dict:
 
 
 def _validate(d: dict, src: str) -> None:
+    """Every section of a machine tree checked (numbers converted in place); the first
+    problem raised as a ConfigError naming the file and the key."""
+    for check in (_validate_machine, _validate_axes, _validate_plant, _validate_encoders,
+                  _validate_bus):
+        check(d, src)
+
+
+def _validate_machine(d: dict, src: str) -> None:
     m = d["machine"]
     if not isinstance(m["name"], str) or not m["name"].replace("_", "").replace("-", "") \
             .isalnum():
@@ -231,6 +239,9 @@ def _validate(d: dict, src: str) -> None:
         problem = profile_error(m[key]) if m[key] or key == "profile" else None
         if problem:
             raise ConfigError(f"{src}: machine.{key}: {problem}")
+
+
+def _validate_axes(d: dict, src: str) -> None:
     for k in d["limits"]:
         d["limits"][k] = _number(f"{src}: limits.{k}", d["limits"][k])
     for name, ax in d["axes"].items():
@@ -242,6 +253,9 @@ def _validate(d: dict, src: str) -> None:
                                 positive=not k.startswith("travel"))
         if ax["travel_min"] >= ax["travel_max"]:
             raise ConfigError(f"{src}: axes.{name}.travel_min must be below travel_max")
+
+
+def _validate_plant(d: dict, src: str) -> None:
     plant = d["plant"]
     plant["switch_overtravel"] = _number(f"{src}: plant.switch_overtravel",
                                          plant["switch_overtravel"], positive=False)
@@ -257,6 +271,9 @@ def _validate(d: dict, src: str) -> None:
         if plant[name]["mode2_frequency"] < 0:
             raise ConfigError(f"{src}: plant.{name}.mode2_frequency must be >= 0 (0: no "
                               f"second mode), got {plant[name]['mode2_frequency']!r}")
+
+
+def _validate_encoders(d: dict, src: str) -> None:
     enc = d["encoders"]
     if not isinstance(enc["axes"], list) or not set(enc["axes"]) <= set(AXIS_NAMES) \
             or len(set(enc["axes"])) != len(enc["axes"]):
@@ -265,10 +282,13 @@ def _validate(d: dict, src: str) -> None:
     _number(f"{src}: encoders.lines", enc["lines"], integer=True)
     enc["rate"] = _number(f"{src}: encoders.rate", enc["rate"])
     enc["decoder_rate"] = _number(f"{src}: encoders.decoder_rate", enc["decoder_rate"])
-    ticks = 1.0 / m["control_period"]
+    ticks = 1.0 / d["machine"]["control_period"]
     if enc["decoder_rate"] < ticks * (1 - 1e-9):
         raise ConfigError(f"{src}: encoders.decoder_rate must be at least the control rate "
                           f"{ticks:g} Hz, got {enc['decoder_rate']!r}")
+
+
+def _validate_bus(d: dict, src: str) -> None:
     bus = d["bus"]
     if not isinstance(bus["endpoint"], str) or "/" not in bus["endpoint"]:
         raise ConfigError(f"{src}: bus.endpoint must look like 'tcp/127.0.0.1:7447', "

@@ -1,1 +1,3 @@
-"""One package per process on the motion path; each is a thin adapter from the bus to a pure core."""
+"""One package per process (interpreter, planner, blender, executor, recorder,
+hardware_sim): each adapts the bus to its core (``gcode``, ``planning``, ``execution``,
+``hardware_sim``); ``codec`` translates between the cores' types and the messages."""

@@ -58,7 +58,15 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="snapcnc", description="Snap-limited CNC motion "
                                 "controller: G-code to steps through processes on zenoh.")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in (_add_run, _add_up, _add_tui, _add_router, recordings.add_parsers,
+                operate.add_parser, _add_service, _add_profile, _add_check, _add_plan,
+                _add_spectrum, _add_schema):
+        add(sub)
+    return p
 
+
+def _add_run(sub) -> None:
+    """``snapcnc run``: a program through every process, its summary."""
     run = sub.add_parser("run", help="run a program on the simulated machine, print a summary",
                          description="Start every process, run PROGRAM through them on the "
                          "simulated machine, print the summary, stop them.")
@@ -73,6 +81,9 @@ def _parser() -> argparse.ArgumentParser:
                      "or a free loopback port)")
     recordings.add_record_option(run)
 
+
+def _add_up(sub) -> None:
+    """``snapcnc up``: every process, until Ctrl-C."""
     up = sub.add_parser("up", help="start every process and stay up until Ctrl-C",
                         description="Start every process on the machine's endpoint and stay "
                         "up until Ctrl-C, so scripts (and the UI) can drive the machine.")
@@ -83,6 +94,11 @@ def _parser() -> argparse.ArgumentParser:
                     help="start only these processes (the others run on another host, "
                     "joined through a router: bus.mode = \"client\"); one of "
                     + ", ".join(keys.PROCESSES))
+    recordings.add_record_option(up)
+
+
+def _add_tui(sub) -> None:
+    """``snapcnc tui``: the terminal UI."""
     tui = sub.add_parser("tui", help="operate the machine from a terminal UI",
                          description="The terminal UI (Textual). With no --connect it starts "
                          "the machine's processes here (as `snapcnc up` does) and connects "
@@ -98,6 +114,10 @@ def _parser() -> argparse.ArgumentParser:
     tui.add_argument("--program", metavar="FILE", help="open this G-code file")
     tui.add_argument("--replay", metavar="FILE.mcap", help="show a recording through "
                      "`snapcnc replay` as a live machine")
+
+
+def _add_router(sub) -> None:
+    """``snapcnc router``: a zenoh router for several hosts."""
     rt = sub.add_parser("router", help="a zenoh router joining processes on several hosts",
                         description="Run a zenoh router (a Python process in router mode) "
                         "until Ctrl-C; hosts whose machine file says bus.mode = \"client\" "
@@ -106,10 +126,10 @@ def _parser() -> argparse.ArgumentParser:
     rt.add_argument("--listen", action="append", required=True, metavar="ENDPOINT",
                     help="an endpoint to listen on, e.g. tcp/10.0.0.1:7447 (repeatable)")
     rt.add_argument("--machine", metavar="FILE", help="machine TOML (its [bus] access)")
-    recordings.add_record_option(up)
-    recordings.add_parsers(sub)
-    operate.add_parser(sub)
 
+
+def _add_service(sub) -> None:
+    """``snapcnc service NAME``: one process in the foreground."""
     svc = sub.add_parser("service", help="run one process in the foreground",
                          description="Run one process (as `python -m services.NAME`).",
                          add_help=False)
@@ -120,6 +140,9 @@ def _parser() -> argparse.ArgumentParser:
                      "see `snapcnc service NAME --help`")
     svc.add_argument("-h", "--help", action="store_true", dest="svc_help")
 
+
+def _add_profile(sub) -> None:
+    """``snapcnc profile``: a 1-D profile or a point-to-point law."""
     prof = sub.add_parser("profile", help="a 1-D rest-to-rest profile",
                           description="Plan a 1-D rest-to-rest profile and print its periods "
                           "and duration; with --samples, N evenly spaced exact samples.")
@@ -143,6 +166,9 @@ def _parser() -> argparse.ArgumentParser:
     prof.add_argument("--samples", type=int, metavar="N", help="N samples over the duration")
     prof.add_argument("--json", action="store_true", help="print JSON")
 
+
+def _add_check(sub) -> None:
+    """``snapcnc check``: programs interpreted, not run."""
     chk = sub.add_parser("check", help="interpret programs without running them",
                          description="Interpret each PROGRAM: a one-line summary when it is "
                          "valid (blocks, path length, bounding box, a lower bound of its "
@@ -154,6 +180,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="also plan each program to give its cycle time (as long as plan)")
     chk.add_argument("--json", action="store_true", help="print JSON")
 
+
+def _add_plan(sub) -> None:
+    """``snapcnc plan``: a program planned offline."""
     pl = sub.add_parser("plan", help="interpret and plan a program offline",
                         description="Interpret and plan PROGRAM without processes: a table "
                         "per block and the totals; --out writes exactly evaluated samples.")
@@ -169,6 +198,9 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--verify", action="store_true",
                     help="also sample the limits on the exact motion at 8 kHz")
 
+
+def _add_spectrum(sub) -> None:
+    """``snapcnc spectrum``: the acceleration spectrum."""
     sp = sub.add_parser("spectrum", help="acceleration spectrum and its threshold frequency",
                         description="Single-sided amplitude spectrum 2·|FFT|/N of each "
                         "axis's acceleration (of PROGRAM, or of a 1-D profile given by "
@@ -190,12 +222,14 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", metavar="FILE", help="the spectra as CSV")
     sp.add_argument("--json", action="store_true")
 
+
+def _add_schema(sub) -> None:
+    """``snapcnc schema`` and ``snapcnc version``."""
     sch = sub.add_parser("schema", help="print the JSON Schema of every protocol message",
                          description="Print the JSON Schema (draft 2020-12) of every "
                          "protocol message, or of one type, as JSON.")
     sch.add_argument("type", nargs="?", metavar="TYPE", help="one message type")
     sub.add_parser("version", help="print the version", description="Print the version.")
-    return p
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -1,8 +1,8 @@
 """The executor's ``jog`` command: MANUAL motion on the same path clock, frames and
 limits as a program (the motion math is :mod:`motion.jog`).
 
-A jog from rest is a job of the executor's own (id ``protocol.messages.JOG_JOBS`` + n, from where the
-machine stands) whose trajectory is one line; it ends, and the state returns to IDLE,
+A jog from rest is a job of the executor's own (id ``protocol.messages.JOG_JOBS`` + n,
+from where the machine stands) whose trajectory is one line; it ends, and the state returns to IDLE,
 when the motion is at rest with no continuous jog held.  A jog runs with the whole link
 in flight, as a program does (half a second: a busy computer's stalls do not run the
 machine dry; with two frames beyond the ring, 96 ms, about half the jogs of

@@ -1,1 +1,2 @@
-"""Planner process: canonical blocks in, one exact motion profile per motion block out."""
+"""Planner process: canonical blocks in, one exact motion profile per motion block out
+(core: ``planning.planner``)."""

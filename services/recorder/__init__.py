@@ -1,2 +1,2 @@
-"""Recorder process: every message on the bus to an MCAP file; and reading, recovering,
-replaying and reporting recordings."""
+"""Recorder process: every message on the bus to an MCAP file (the format:
+``protocol.recording``; reading, recovering, replaying and reporting: ``snapcnc``)."""
