@@ -7,6 +7,7 @@ Called by the producer only (the one sender: nothing is sent while a cut rewinds
 the executor's ``cv`` held; the jogs' re-plans cut through the same calls."""
 from __future__ import annotations
 
+import bisect
 import time
 from typing import Callable
 
@@ -79,6 +80,10 @@ class Retimer:
         if T is None:
             start = st.next_period * st.period_s
             T = self.fit(job, start, target, known, ladder)
+            if target == 0.0:
+                rest = self.next_rest(job, start, start + (LONG_RAMP_S if T is None else T))
+                if rest is not None:
+                    start, T = rest, 0.0
         job.failed_fit = what if T is None else None
         if T is None:
             cost = time.perf_counter() - began
@@ -107,13 +112,44 @@ class Retimer:
         st = job.stepper
         ahead = self.machine_time(job) + self.cut_keep(job.start.speed) * st.period_s
         T = self.fit(job, ahead, target, known, ladder, rewound=True)
+        rest = None if target != 0.0 else \
+            self.next_rest(job, ahead, ahead + (LONG_RAMP_S if T is None else T))
+        if rest is not None:
+            ahead, T = rest, 0.0
         if T is None or self.cut_frames(job, job.program_from) is None:
             return False, 0.0, None
         now = st.next_period * st.period_s
-        sooner = self.fit(job, now, target, known, tuple(r for r in ladder if T <= r <= 2 * T))
-        if sooner is not None:
-            return True, now, sooner
+        if T > 0:
+            sooner = self.fit(job, now, target, known,
+                              tuple(r for r in ladder if T <= r <= 2 * T))
+            if sooner is not None:
+                return True, now, sooner
         return (True, ahead, T) if ahead >= now else (True, now, None)
+
+    def next_rest(self, job: Job, t0: float, t1: float) -> float | None:
+        """The first instant in [``t0``, ``t1``] (machine time) where the path itself is at
+        rest (a move's end where the next starts from rest: v and every derivative below
+        the profile's top one zero), at the steady rate from ``t0``; None if there is
+        none.  A hold there stops the clock at once: the motion is the path's own stop
+        (a hold in the deceleration into a reversal waited for a ramp after it, 1.3-1.7 s
+        to stand still)."""
+        st = job.stepper
+        rate = st.clock.steady(t0)
+        if not rate:
+            return None
+        tau0 = float(st.clock.at(np.array([t0]))[0, 0])
+        tau1 = tau0 + (t1 - t0) * rate
+        lo = max(0, bisect.bisect_left(job.t0s, tau0) - 64)  # (moves overlap by few)
+        hi = bisect.bisect_right(job.t0s, tau1)
+        ends = sorted({p.t1 for p in job.pieces[lo:hi] if tau0 <= p.t1 <= tau1})
+        if not ends:
+            return None
+        d = job.program_from(tau0).evaluate(np.array(ends))[1:job.min_order]
+        tol = 1e-9 * np.maximum(self.path_limits[:job.min_order - 1], 1.0)[:, None, None]
+        still = np.all(np.abs(d) <= tol, axis=(0, 1))
+        if not still.any():
+            return None
+        return t0 + (ends[int(np.argmax(still))] - tau0) / rate
 
     @staticmethod
     def patient_ladder(job: Job, now: float, target: float, rate: float
