@@ -18,11 +18,11 @@ SLACK = 1.02  # 2 % on the limits: the executor holds them exactly; a forged fra
 
 
 def frame_violation(entries: np.ndarray, spm: np.ndarray, velocity: np.ndarray,
-                    acceleration: np.ndarray, period: float) -> str | None:
+                    acceleration: np.ndarray, period_s: float) -> str | None:
     """Why these entries must not run (None: they may); axes x, y, z."""
     motion = entries["cmd"] == frames.CMD_MOTION
     steps = entries["steps"][:, :3].astype(np.int64) * motion[:, None]
-    per_period = np.ceil(velocity * SLACK * period * spm) + 1
+    per_period = np.ceil(velocity * SLACK * period_s * spm) + 1
     worst = np.abs(steps).max(axis=0) if len(steps) else np.zeros(3)
     for i, name in enumerate("xyz"):
         if worst[i] > per_period[i]:
@@ -32,7 +32,7 @@ def frame_violation(entries: np.ndarray, spm: np.ndarray, velocity: np.ndarray,
     if n == 0:
         return None
     sums = steps[:n * WINDOW].reshape(n, WINDOW, 3).sum(axis=1)
-    span = WINDOW * period
+    span = WINDOW * period_s
     v_max = velocity * SLACK * span * spm + 2
     a_max = acceleration * SLACK * span ** 2 * spm + 4
     for i, name in enumerate("xyz"):

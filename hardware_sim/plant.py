@@ -23,9 +23,9 @@ except ImportError:  # pragma: no cover - a scipy that moved it: the public call
     _kernel = None
 
 
-def mode_sections(modes: list[tuple[float, float]], period: float) -> np.ndarray:
+def mode_sections(modes: list[tuple[float, float]], period_s: float) -> np.ndarray:
     """Second-order sections (scipy ``sos``) of the modes in series, the whole chain
-    discretised with one first-order hold at ``period`` (discretising each mode apart
+    discretised with one first-order hold at ``period_s`` (discretising each mode apart
     would not be exact: the signal between two modes is not piecewise linear)."""
     poles, gain = [], 1.0
     for freq, damping in modes:
@@ -33,7 +33,7 @@ def mode_sections(modes: list[tuple[float, float]], period: float) -> np.ndarray
         poles += list(np.roots([1.0, 2 * damping * w, w * w]))
         gain *= w * w
     a, b, c, d = signal.zpk2ss([], poles, gain)
-    ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), period, method="foh")
+    ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), period_s, method="foh")
     z, p, k = signal.ss2zpk(ad, bd, cd, dd)
     sos = signal.zpk2sos(z, p, k)
     dc = np.prod(sos[:, :3].sum(axis=1) / sos[:, 3:].sum(axis=1))
@@ -44,8 +44,8 @@ def mode_sections(modes: list[tuple[float, float]], period: float) -> np.ndarray
 class AxisPlant:
     """One axis: commanded positions at the period ends in, carriage positions out."""
 
-    def __init__(self, modes: list[tuple[float, float]], period: float) -> None:
-        self.sos = np.ascontiguousarray(mode_sections(modes, period))
+    def __init__(self, modes: list[tuple[float, float]], period_s: float) -> None:
+        self.sos = np.ascontiguousarray(mode_sections(modes, period_s))
         self.state = np.zeros((1, len(self.sos), 2))  # at rest at the origin
         self.last = 0.0  # carriage at the end of the last period (relative to the origin)
 

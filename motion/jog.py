@@ -91,7 +91,7 @@ class JogLimits:
     order: int | str
     path: Limits
     axes: list[Limits]
-    period: float
+    period_s: float  # the control period
     travel: list[tuple[float, float]] | None = None  # soft limits: the sum stays inside
 
     @property
@@ -116,7 +116,7 @@ def stop_along(pieces: list[TimedMove], here: np.ndarray, t: float, lim: JogLimi
     motion runs out as planned: each line ends at rest by itself)."""
     if not any(p.t1 > t for p in pieces):
         return None
-    T = fit_ramp(lambda tau: evaluate_pieces(pieces, tau), t, t, 1.0, 0.0, lim.period,
+    T = fit_ramp(lambda tau: evaluate_pieces(pieces, tau), t, t, 1.0, 0.0, lim.period_s,
                  lim.axis_array, lim.path_array, lim.checked_order)
     if T is None:
         return None
@@ -149,8 +149,8 @@ def _flows(plan: list[TimedMove], t: float, speed: float, lim: JogLimits) -> boo
     speed never falls below ``FLOW`` of the lower of the speed at ``t`` and the new
     line's (a reversal cannot flow; a turn through a corner of the travel may not)."""
     line = plan[-1]
-    until = line.t1 - _rise_time(line.move, lim.period)
-    grid = np.arange(t, until, 8 * lim.period)
+    until = line.t1 - _rise_time(line.move, lim.period_s)
+    grid = np.arange(t, until, 8 * lim.period_s)
     if grid.size < 2:
         return False
     v = np.linalg.norm(evaluate_pieces(plan, grid, 2)[1], axis=0)
@@ -180,7 +180,7 @@ def _earliest_start(before: list[TimedMove], here: np.ndarray, line, t: float,
         return t
 
     def fits(t_b: float) -> bool:
-        grid = t_b + lim.period * np.arange(int(math.ceil((end - t_b) / lim.period)) + 1)
+        grid = t_b + lim.period_s * np.arange(int(math.ceil((end - t_b) / lim.period_s)) + 1)
         state = evaluate_pieces(before + [TimedMove(t_b, line)], grid)
         if excess(state, lim.axis_array, lim.path_array, lim.checked_order) > 1 + 1e-6:
             return False
@@ -194,7 +194,7 @@ def _earliest_start(before: list[TimedMove], here: np.ndarray, line, t: float,
     # a grid, and the times at which the line's acceleration ends as a piece before it
     # ends (feasibility is not monotone: a line taking over a deceleration of the same
     # shape fits exactly there and barely anywhere near it)
-    rise = _rise_time(line, lim.period)
+    rise = _rise_time(line, lim.period_s)
     grid = sorted({t + (end - t) * k / OVERLAP_STEPS for k in range(OVERLAP_STEPS + 1)}
                   | {p.t1 - rise for p in before if t < p.t1 - rise < end})
     k = next((k for k, t_b in enumerate(grid) if t_b >= end or fits(t_b)))
@@ -207,13 +207,13 @@ def _earliest_start(before: list[TimedMove], here: np.ndarray, line, t: float,
     return hi
 
 
-def _rise_time(line, period: float) -> float:
+def _rise_time(line, period_s: float) -> float:
     """When ``line`` first reaches its top speed (the end of its acceleration): exact
     from the phases of a limit-based profile, sampled for the other families."""
     prof = line.profile
     if isinstance(prof, Profile) and len(prof.durations) % 2 == 1:
         return float(prof.knots[len(prof.durations) // 2])
-    u = period * np.arange(int(math.ceil(line.duration / period)) + 1)
+    u = period_s * np.arange(int(math.ceil(line.duration / period_s)) + 1)
     v = np.linalg.norm(line.displacement(u, 2)[1], axis=0)
     return float(u[int(np.argmax(v >= v.max() * (1 - 1e-9)))])
 

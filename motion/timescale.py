@@ -157,7 +157,7 @@ def excess(state: np.ndarray, axis_limits: np.ndarray, path_limits: np.ndarray,
 
 
 def fit_ramp(evaluate: Callable[[np.ndarray], np.ndarray], t0: float, tau0: float,
-             r0: float, r1: float, period: float, axis_limits: np.ndarray,
+             r0: float, r1: float, period_s: float, axis_limits: np.ndarray,
              path_limits: np.ndarray, order: int, known_until: float = math.inf,
              ladder: tuple[float, ...] = RAMP_LADDER, slack: float = 1e-6
              ) -> float | None:
@@ -169,10 +169,10 @@ def fit_ramp(evaluate: Callable[[np.ndarray], np.ndarray], t0: float, tau0: floa
         seg = Segment(t0, tau0, r0, r1, T)
         if seg.tau_end() > known_until:
             return None
-        n = max(2, int(math.ceil(T / period)) + 1)
+        n = max(2, int(math.ceil(T / period_s)) + 1)
         # every COARSE-th period first: a rung that fails there fails (a subset of the
         # periods); only one that passes is checked at every period
-        if all(_within(seg, evaluate, t0 + period * np.arange(0, n, step), axis_limits,
+        if all(_within(seg, evaluate, t0 + period_s * np.arange(0, n, step), axis_limits,
                        path_limits, order, slack) for step in (COARSE, 1)):
             return T
     return None

@@ -113,12 +113,12 @@ def test_a_jog_rewound_into_its_replans_produces_what_it_produced():
     (the JogPath's versions, swapped in at their times) re-makes the same step counts,
     and the motion after the re-plan's time is the new plan's."""
     from services.executor.jogging import Jogger
-    from services.executor.jogpath import JogPath
+    from services.executor.jogpath import JogPath, JogState
     from execution.stepper import Stepper
 
     class Job:  # the fields Jogger.swap uses
         def __init__(self, stepper):
-            self.stepper, self.swaps = stepper, []
+            self.stepper, self.jog = stepper, JogState(path)
 
     line = plan_line(np.zeros(3), np.array([60.0, 0.0, 0.0]), LIM.order, LIM.path,
                      LIM.axes, 50.0)
@@ -134,16 +134,17 @@ def test_a_jog_rewound_into_its_replans_produces_what_it_produced():
         st = Stepper(np.zeros(3), np.array([160.0] * 3), PERIOD, chunk=1000)
         st.add(first)
         job = Job(st)
-        job.swaps = path.after(0.0, math.inf)
+        job.jog.swaps = path.after(0.0, math.inf)
         out = []
         while st.next_period < total:
             Jogger.swap(job)
-            limit = job.swaps[0][0] if job.swaps else math.inf
-            n = min(st.count_until(limit, 700) if job.swaps else 700, total - st.next_period)
+            limit = job.jog.swaps[0][0] if job.jog.swaps else math.inf
+            n = min(st.count_until(limit, 700) if job.jog.swaps else 700,
+                    total - st.next_period)
             out.append(st.produce(n)[1])
             if rewind_to is not None and st.next_period > rewind_to + 2000:
                 st.rewind(rewind_to, path.trajectory_from)
-                job.swaps = path.after(rewind_to * PERIOD, math.inf)
+                job.jog.swaps = path.after(rewind_to * PERIOD, math.inf)
                 del out[:]
                 out.append(np.zeros((3, 0), dtype=np.int16))
                 rewind_to = None

@@ -93,16 +93,16 @@ class OperatorCommands:
             job.started = True
             self.ex.set_state(AUTO, f"job {job.start.job} started")
         elif name == "hold":
-            job.target, job.urgent = 0.0, True
+            job.rate.target, job.rate.urgent = 0.0, True
             self.ex.set_state(HOLD, "operator hold")
         elif name == "resume":
-            job.target, job.cut_next = self.ex.feed, True
+            job.rate.target, job.rate.cut_next = self.ex.feed, True
             self.ex.set_state(AUTO, "operator resume")
         elif name == "stop":
             if job is None or job.finished.is_set():
                 raise ProtocolError(ErrorCode.REFUSED,
                                     "stop: no program to stop", state=self.ex.state)
-            job.target, job.urgent = 0.0, True
+            job.rate.target, job.rate.urgent = 0.0, True
             job.stopping = "stopped by the operator"
             if not job.started:  # never moved: end it where it stands
                 job.stepper.clock.freeze(job.stepper.next_period * job.period_s)
@@ -110,7 +110,7 @@ class OperatorCommands:
         elif name == "feed":
             self.ex.feed = msg.override
             if job is not None and self.ex.state == AUTO:
-                job.target, job.cut_next = self.ex.feed, True
+                job.rate.target, job.rate.cut_next = self.ex.feed, True
 
     def estop(self, payload: bytes) -> Reply:
         no_payload("estop", payload)
@@ -123,7 +123,7 @@ class OperatorCommands:
             job = self.ex.job
             if job is not None and not job.finished.is_set():
                 job.stopping = job.error = job.error or "e-stop"
-                job.target = 0.0  # the machine drops whatever still comes: end at once
+                job.rate.target = 0.0  # the machine drops whatever still comes: end at once
                 job.stepper.clock.freeze(job.stepper.next_period * job.period_s)
                 job.started = job.rate_changed = True
             self.ex.set_state(ESTOP, "e-stop")

@@ -171,7 +171,7 @@ class Executor:
             with self.cv:
                 job.error = job.error or str(exc)
                 job.stopping = job.error
-                job.target = 0.0
+                job.rate.target = 0.0
                 self.cv.notify_all()
 
     # ---- the machine's account and the job's end -------------------------------------
@@ -209,8 +209,8 @@ class Executor:
             if job.jog:
                 self.jogger.flags = {}
             job.finished.set()
-            if job.replan is not None:  # (not applied: the jog ended first)
-                job.replan.done.set()
+            if job.jog and job.jog.replan is not None:  # (not applied: the jog ended first)
+                job.jog.replan.done.set()
             self.jogger.refilled(job)
             state = summary.get("state", "ok") if summary else "ok"
             if state == "estop":

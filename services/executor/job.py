@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import bisect
 import threading
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -16,11 +17,27 @@ from protocol import frames
 from protocol.bus import JobFailed, Node
 from protocol.messages import Action, JobStart, StreamEnd
 from services.executor.encoders import EncoderLog
-from services.executor.jogpath import JogPath, Replan
+from services.executor.jogpath import JogState
 
 
 class Stopped(JobFailed):
     """The operator stopped the job: the rest of its stream is dropped."""
+
+
+@dataclass
+class RateRequest:
+    """What is asked of a job's path clock (by the operator, or by a trajectory that comes
+    late), and how fitting its ramp goes (:class:`services.executor.retime.Retimer`)."""
+    target: float = 1.0  # the rate the operator asked for (hold: 0)
+    urgent: bool = False  # the operator's hold or stop: cut what is in flight
+    cut_next: bool = False  # the operator's resume or feed change: cut, once
+    starved: bool = False  # holding because the trajectory is late (Retimer.starved)
+    cap: tuple[float, float] | None = None  # (valid until t, the rate cap above 100 %)
+    failed_fit: tuple | None = None  # what a ramp failed to fit for (until ``retry_at``)
+    retry_at: float = 0.0  # when to try again (production time)
+    slowing_since: tuple[float, float] | None = None  # (target, t): the first try of a
+    # slow-down ramp not started yet (Retimer.patient_ladder)
+    last_cut: dict | None = None  # the machine's answer to the last cut
 
 
 class Job:
@@ -38,14 +55,9 @@ class Job:
         self.pending_first = 0  # the period the first pending entry runs in
         self.frame_ends: list[int] = [0]  # period after each stream item (item 0: start)
         self.pieces: list[TimedMove] = []  # the program's moves as streamed (a jog's
-        # are in ``path``)
+        # are in ``jog.path``)
         self.actions: list[Action] = []  # non-motion blocks waiting for their path time
         self.done_actions: list[tuple[int, Action]] = []  # (period, action) performed
-        self.last_cut: dict | None = None  # the machine's answer to the last cut
-        self.cap: tuple[float, float] | None = None  # (valid until t, rate cap)
-        self.urgent = False  # the operator's hold or stop: cut what is in flight
-        self.cut_next = False  # the operator's resume or feed change: cut, once
-        self.starved = False  # holding because the trajectory is late (Retimer.starved)
         self.encoders = EncoderLog(start.job)
         self.t0s: list[float] = []
         self.lines: list[int] = []
@@ -55,24 +67,15 @@ class Job:
         self.horizon = 0.0  # path time up to which the trajectory is final
         self.end: StreamEnd | None = None
         self.started = autostart
+        self.rate = RateRequest(feed)
         self.rate_changed = False  # the path clock left τ = t
-        self.target = feed  # the rate the operator asked for (hold: 0)
         if feed != 1.0:  # the override set before the job: its clock starts at that rate
             self.stepper.clock = PathClock(min(feed, 1.0))
             self.rate_changed = True
         self.stopping: str | None = None  # why the job ends once the clock stands still
         self.finished = threading.Event()
-        self.failed_fit: tuple | None = None  # what a ramp failed to fit for, and when
-        self.retry_at = 0.0  # to try again (production time; Retimer.apply_rate)
-        self.slowing_since: tuple[float, float] | None = None  # (target, t): the first try
-        # of a slow-down ramp not started yet (Retimer.patient_ladder)
         self.lost: str | None = None  # a process on the motion path that went away
-        self.jog = False  # the executor's own jog (services.executor.jogging)
-        self.path: JogPath | None = None  # a jog's trajectory as re-planned (to rewind)
-        self.replan: Replan | None = None  # a jog's re-plan for the producer to apply
-        self.swaps: list[tuple] = []  # a jog's re-plans to swap in at their times
-        self.refill: tuple | None = None  # (a jog's re-plan, the period sent up to which
-        # it is answered)
+        self.jog: JogState | None = None  # a jog of the executor's own (jogging.py)
         self.closing = False  # the producer reached the end: the job is finishing
         self.linked = False  # the machine took the job's start (the link's handshake
         # ended, or failed): the producer waits for it (a stop before it ended the stream

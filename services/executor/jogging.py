@@ -38,7 +38,7 @@ from protocol.config import MachineConfig
 from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import Jog, JobStart, Reply, StreamEnd
 from services.executor.job import Job
-from services.executor.jogpath import JogPath, Replan
+from services.executor.jogpath import JogPath, JogState, Replan
 
 log = logging.getLogger("snapcnc")
 
@@ -143,12 +143,12 @@ class Jogger:
             with ex.cv:
                 if job.finished.is_set() or job.closing:
                     continue
-                job.replan = replan
+                job.jog.replan = replan
                 ex.cv.notify_all()
             if not replan.done.wait(APPLY_WAIT_S):
                 with ex.cv:
-                    if job.replan is replan:
-                        job.replan = None
+                    if job.jog.replan is replan:
+                        job.jog.replan = None
                 break
             if replan.applied:
                 with ex.cv:
@@ -164,21 +164,21 @@ class Jogger:
         machine's ring and link back to a period before it, production rewound there
         (the re-plans since swapped in again at their times).  Until its time the motion
         is as it was: a re-plan evaluated before its time put a jump into one period."""
-        r, job.replan = job.replan, None
-        st = job.stepper
+        jog, st = job.jog, job.stepper
+        r, jog.replan = jog.replan, None
         period = None
         try:
             if st.next_period * st.period_s > r.t - st.period_s:
-                period = self.cuts.cut_frames(job, job.path.trajectory_from)
+                period = self.cuts.cut_frames(job, jog.path.trajectory_from)
                 if period is not None:
                     t = period * st.period_s
-                    job.swaps = job.path.after(t, math.inf if t > r.t - st.period_s else r.t)
+                    jog.swaps = jog.path.after(t, math.inf if t > r.t - st.period_s else r.t)
                 if period is None or period * st.period_s > r.t - st.period_s:
                     log.info("executor: jog re-plan at t=%.3f s came late (the ring ends at "
                              "%s): planned again from later", r.t, period)
                     return  # the machine had passed r.t: planned again from later
-            job.swaps = [v for v in job.swaps if v[0] < r.t] + [(r.t, r.here, r.pieces)]
-            job.path.add(r.t, r.here, r.pieces)
+            jog.swaps = [v for v in jog.swaps if v[0] < r.t] + [(r.t, r.here, r.pieces)]
+            jog.path.add(r.t, r.here, r.pieces)
             r.applied = True
         finally:
             if period is None:
@@ -186,23 +186,24 @@ class Jogger:
             else:  # answered once the ring's worth is sent again: the next re-plan's
                 # planning (the interpreter lock) must not slow this refill (a 69 ms
                 # stall ran the 48 ms left by the cut dry)
-                job.refill = (r, period + self.ex.cfg.section("machine")["buffer_entries"])
+                jog.refill = (r, period + self.ex.cfg.section("machine")["buffer_entries"])
 
     @staticmethod
     def refilled(job: Job) -> None:
         """Answer the re-plan whose cut is refilled (cv held; also when the job ends)."""
-        if job.refill is not None and (job.pending_first >= job.refill[1]
-                                       or job.finished.is_set()):
-            job.refill[0].done.set()
-            job.refill = None
+        jog = job.jog
+        if jog and jog.refill is not None and (job.pending_first >= jog.refill[1]
+                                               or job.finished.is_set()):
+            jog.refill[0].done.set()
+            jog.refill = None
 
     @staticmethod
     def swap(job: Job) -> None:
         """Swap in the re-plans whose time production has reached (cv held): it produces
         up to the first one's time (``Producer.produce_step``), never past it."""
         st = job.stepper
-        while job.swaps and st.count_until(job.swaps[0][0], 1) == 0:
-            t0, here, pieces = job.swaps.pop(0)
+        while job.jog.swaps and st.count_until(job.jog.swaps[0][0], 1) == 0:
+            t0, here, pieces = job.jog.swaps.pop(0)
             st.trajectory.replace(t0, here, pieces)
 
     # ---- where a jog goes -----------------------------------------------------------
@@ -268,11 +269,10 @@ class Jogger:
         line = plan_line(here, target, self.lim.order, self.lim.path, self.lim.axes, speed)
 
         def prepare(job: Job) -> None:
-            job.jog = True
             job.end = StreamEnd(start.job, 0, 0)
             first = TimedMove(0.0, line)
             job.stepper.add(first)
-            job.path = JogPath(here, first)
+            job.jog = JogState(JogPath(here, first))
 
         return start, prepare, target, flags
 
@@ -282,13 +282,13 @@ class Jogger:
         flags."""
         # (where it goes decides the time to plan it; from the motion now, close enough)
         t_m = self.cuts.machine_time(job)
-        now = job.path.trajectory_from(t_m)
+        now = job.jog.path.trajectory_from(t_m)
         ahead = self._target(msg, now.position_at(t_m),
                              now.position_at(max(t_m, now.end_time)))[0]
         guard = self.cuts.cut_keep(job.start.speed) * job.period_s + PLAN_GUARD \
             + (2 + attempt) * self.plan_s[_kind(ahead)]
-        t = max(t_m + guard, job.path.last_time)
-        traj = job.path.trajectory_from(t)
+        t = max(t_m + guard, job.jog.path.last_time)
+        traj = job.jog.path.trajectory_from(t)
         here = traj.position_at(t)
         going = traj.position_at(max(t, traj.end_time))
         target, flags = self._target(msg, here, going)

@@ -50,3 +50,14 @@ class Replan:
     pieces: list[TimedMove]
     applied: bool = False  # False once done: the machine had passed ``t`` (or the jog ended)
     done: threading.Event = field(default_factory=threading.Event)
+
+
+@dataclass
+class JogState:
+    """What a jog job keeps beyond a program's: its trajectory as re-planned, the re-plan
+    on its way to the producer, those to swap in at their times, and the one answered
+    once its cut is refilled (the re-plan, the period sent up to which)."""
+    path: JogPath
+    replan: Replan | None = None
+    swaps: list[tuple] = field(default_factory=list)
+    refill: tuple | None = None

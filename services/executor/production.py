@@ -71,9 +71,9 @@ class Producer:
         with self.cv:
             st = job.stepper
             self.jogger.refilled(job)
-            if job.replan is not None:
+            if job.jog and job.jog.replan is not None:
                 self.jogger.apply(job)
-            if job.swaps:
+            if job.jog and job.jog.swaps:
                 self.jogger.swap(job)
             self.retimer.apply_rate(job)
             if len(job.pending) >= job.frame_entries and job.stopping is None:
@@ -84,8 +84,8 @@ class Producer:
                 return
             limit = job.actions[0].t if job.actions else job.known_until()
             ended = job.end is not None and not job.actions
-            if job.swaps:  # a jog's re-plan: up to its time, then it is swapped in
-                limit, ended = job.swaps[0][0], False
+            if job.jog and job.jog.swaps:  # a jog's re-plan: up to its time, then it is
+                limit, ended = job.jog.swaps[0][0], False  # swapped in
             if job.stopping is not None and not job.actions:
                 # stopping and no ramp fits the path known: run the known moves out (each
                 # ends at rest by itself), never past them

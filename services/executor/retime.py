@@ -53,7 +53,7 @@ class Retimer:
         now = st.next_period * st.period_s
         if clock.ramping_until() > now + 1e-12:
             return
-        target = 0.0 if self.starved(job) else job.target
+        target = 0.0 if self.starved(job) else job.rate.target
         if target > 1.0:
             target = min(target, self.rate_cap(job))
         if target == clock.rate_after():
@@ -64,7 +64,7 @@ class Retimer:
         # fits, a try over the whole ladder cost 40 ms: tried every 64 ms, the producer
         # fell behind and the machine ran dry)
         what = (target, job.known_until(), job.end is not None)
-        if job.failed_fit == what and now < job.retry_at:
+        if job.rate.failed_fit == what and now < job.rate.retry_at:
             return
         began = time.perf_counter()
         known = job.known_until() + (1e9 if job.end is not None else 0)
@@ -73,10 +73,10 @@ class Retimer:
         # the operator's hold, stop, resume and override change cut through the frames in
         # flight (the link holds half a second); a stop for a lost process (the bus may
         # be struggling) and a starved hold start after them
-        if ((target == 0.0 and job.urgent) or job.cut_next) and self.may_cut(job):
+        if ((target == 0.0 and job.rate.urgent) or job.rate.cut_next) and self.may_cut(job):
             cut, start, T = self.cut_and_fit(job, target, known, ladder)
             if cut:
-                job.urgent = job.cut_next = False  # one cut a change: the rest without
+                job.rate.urgent = job.rate.cut_next = False  # one cut a change: the rest without
         if T is None:
             start = st.next_period * st.period_s
             T = self.fit(job, start, target, known, ladder)
@@ -84,21 +84,21 @@ class Retimer:
                 rest = self.next_rest(job, start, start + (LONG_RAMP_S if T is None else T))
                 if rest is not None:
                     start, T = rest, 0.0
-        job.failed_fit = what if T is None else None
+        job.rate.failed_fit = what if T is None else None
         if T is None:
             cost = time.perf_counter() - began
-            job.retry_at = st.next_period * st.period_s + max(
+            job.rate.retry_at = st.next_period * st.period_s + max(
                 RETRY_FRAMES * job.frame_entries * st.period_s,
                 RETRY_COST * cost * max(job.start.speed, 1.0))
         else:
-            job.cut_next = False
-            job.slowing_since = None
+            job.rate.cut_next = False
+            job.rate.slowing_since = None
             clock.change(start, target, T)
             job.rate_changed = True
             self.node.emit("rate", f"feed rate {clock.rate_after() * 100:.0f} % in "
                            f"{T * 1000:.0f} ms from t={start:.3f} s", job=job.start.job,
                            data={"rate": target, "ramp": T, "t": start,
-                                 "cut": job.last_cut})
+                                 "cut": job.rate.last_cut})
 
     def cut_and_fit(self, job: Job, target: float, known: float,
                     ladder: tuple[float, ...]) -> tuple[bool, float, float | None]:
@@ -156,12 +156,12 @@ class Retimer:
                        ) -> tuple[float, ...]:
         """The ramp durations a change to ``target`` may take now: any to speed up (the
         machine moves on meanwhile); to slow down, none longer than ``LONG_RAMP_S`` or
-        four times the tries so far (``job.slowing_since``: the first try's time)."""
+        four times the tries so far (``job.rate.slowing_since``: the first try's time)."""
         if target >= rate:
             return RAMP_LADDER
-        if job.slowing_since is None or job.slowing_since[0] != target:
-            job.slowing_since = (target, now)
-        longest = max(LONG_RAMP_S, 4 * (now - job.slowing_since[1]))
+        if job.rate.slowing_since is None or job.rate.slowing_since[0] != target:
+            job.rate.slowing_since = (target, now)
+        longest = max(LONG_RAMP_S, 4 * (now - job.rate.slowing_since[1]))
         return tuple(r for r in RAMP_LADDER if r <= longest)
 
     def starved(self, job: Job) -> bool:
@@ -174,18 +174,18 @@ class Retimer:
         running = job.start.speed > 0 and self.tx.consumed > 1  # the machine's clock runs
         # (before, and as fast as possible, a late trajectory cannot run it dry)
         if job.end is not None or job.stopping is not None or not running:
-            was, job.starved = job.starved, False
+            was, job.rate.starved = job.rate.starved, False
         else:
             ahead = job.horizon - st.tau
-            was = job.starved
-            job.starved = ahead < (STARVE_RESUME if was else STARVE_AHEAD)
-        if job.starved != was:
-            self.node.emit("starved" if job.starved else "fed", (
+            was = job.rate.starved
+            job.rate.starved = ahead < (STARVE_RESUME if was else STARVE_AHEAD)
+        if job.rate.starved != was:
+            self.node.emit("starved" if job.rate.starved else "fed", (
                 f"the trajectory is late ({job.horizon - st.tau:.2f} s of path ahead): "
-                "holding on the path until it catches up" if job.starved else
+                "holding on the path until it catches up" if job.rate.starved else
                 "the trajectory caught up: going on"), job=job.start.job,
                 data={"t": st.next_period * st.period_s, "path_time": st.tau})
-        return job.starved
+        return job.rate.starved
 
     def fit(self, job: Job, now: float, target: float, known: float,
             ladder: tuple[float, ...], rewound: bool = False) -> float | None:
@@ -232,7 +232,7 @@ class Retimer:
                              level="warning")
             return None
         period = int(reply.data["period"])
-        job.last_cut = dict(reply.data, producing=st.next_period)
+        job.rate.last_cut = dict(reply.data, producing=st.next_period)
         if period >= st.next_period - len(job.pending):
             return None  # nothing the machine has not got yet
         st.rewind(period, rebuild)
@@ -280,10 +280,10 @@ class Retimer:
         ``CAP_EVERY`` s of production (the window is 2 s ahead: a phase entering it is
         still ≥ 1 s of machine time away at 200 %)."""
         st = job.stepper
-        if job.cap is not None and st.next_period * st.period_s < job.cap[0]:
-            return job.cap[1]
+        if job.rate.cap is not None and st.next_period * st.period_s < job.rate.cap[0]:
+            return job.rate.cap[1]
         cap = self._rate_cap(job)
-        job.cap = (st.next_period * st.period_s + CAP_EVERY, cap)
+        job.rate.cap = (st.next_period * st.period_s + CAP_EVERY, cap)
         return cap
 
     def _rate_cap(self, job: Job) -> float:

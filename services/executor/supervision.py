@@ -89,7 +89,7 @@ class Supervision:
                 job.lost = reason
                 if job.stopping is None:
                     job.error = job.stopping = reason
-                    job.target = 0.0
+                    job.rate.target = 0.0
                 if "hardware_sim" in lost:  # nothing to stop on: end now
                     job.stepper.clock.freeze(job.stepper.next_period * job.period_s)
                 self.ex.set_state(FAULT, reason)
@@ -105,7 +105,7 @@ class Supervision:
                 text = f"{text}; {self.why_underrun(job)}"
             if job is not None and not job.finished.is_set():
                 job.stopping = job.error = job.error or text
-                job.target = 0.0
+                job.rate.target = 0.0
                 job.stepper.clock.freeze(job.stepper.next_period * job.period_s)
                 job.started = job.rate_changed = True
             self.ex.set_state(state, text)
