@@ -13,9 +13,8 @@ import numpy as np
 
 from benchmarks.common import report
 from motion.moves import plan_line
-from motion.profiles import Limits
+from motion.profiles import Limits, top_share
 from protocol.config import parse_machine
-from motion.profiles import top_share
 from planning.blend_superposition import blend
 from planning.stream import plan_program
 
