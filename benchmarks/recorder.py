@@ -41,7 +41,7 @@ def bench(program: Path, runs: int) -> dict:
             s = _run(program, path)
             recorded.append(s["wall_time"])
             _, records = read(path)
-            span = (records[-1].log_time - records[0].log_time) / 1e9
+            span = (records[-1].wall_time - records[0].wall_time) / 1e9  # (wall)
             payload = sum(len(r.payload) for r in records)
             stats.append({"messages": len(records), "payload_bytes": payload,
                           "file_bytes": path.stat().st_size, "span_s": span,

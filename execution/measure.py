@@ -33,6 +33,17 @@ def measure(cfg: MachineConfig, pieces: list[TimedMove], origin: np.ndarray,
     return contour_errors(path_t, path, times, reference, quantized, measured, corner_pts)
 
 
+def no_contour(error: str | None, rate_changed: bool) -> str | None:
+    """Why a job has no contour measurement (None: it has one): ``measure`` compares
+    with X(t), not X(τ(t)), so a job whose path clock was re-timed (a hold, a feed
+    override, a stop) has none."""
+    if not rate_changed:
+        return None
+    why = (f"the job ended early ({error})" if error else
+           "a hold or a feed override re-timed the path")
+    return f"{why}: no contour measurement"
+
+
 def trace_frames(job: int, samples: np.ndarray, errors: ContourErrors,
                  per_frame: int = 100_000) -> list[bytes]:
     """The time-aligned measurement as trace frames (for recordings and plots)."""

@@ -73,6 +73,14 @@ def system_offset(system: int, axis: int) -> int:
     return P_G54 + P_SYSTEM_STRIDE * (system - 1) + axis
 
 
+SYSTEM_NAMES = ("G54", "G55", "G56", "G57", "G58", "G59", "G59.1", "G59.2", "G59.3")
+
+
+def system_name(system: int) -> str:
+    """The G code of work system ``system`` (1 … 9)."""
+    return SYSTEM_NAMES[system - 1]
+
+
 def system_number(code: int) -> int:
     """The work system a G54…G59.3 code (×10) selects: 1 … 9."""
     return (code - G_54) // 10 + 1 if code < G_59_1 else code - (G_59_1 - 7)

@@ -29,7 +29,7 @@ from gcode.codes import (GGroup, G_0, G_1, G_10, G_17, G_18, G_19, G_2, G_20, G_
                          G_92, G_92_1, G_92_2, G_92_3, G_93, G_94, G_97, G_98, G_99,
                          MGroup, M_0, M_1, M_2, M_3, M_30, M_4, M_48, M_49, M_5, M_6,
                          M_7, M_8, M_9, PARAMETERS, P_COORD_SYSTEM, P_G28, P_G30, P_G92,
-                         P_G92_ON, system_number, system_offset)
+                         P_G92_ON, system_name, system_number, system_offset)
 from gcode.errors import GCodeCode, GCodeError, unsupported
 from gcode.lexer import LineItems, Word, oword_of, read_line
 
@@ -462,6 +462,13 @@ class Interpreter:
         cs = int(self.params[P_COORD_SYSTEM])
         off = self.params[system_offset(cs, axis)] + self.params[P_G92 + axis]
         return off + (self.tool_offset if axis == 2 else 0.0)
+
+    def work_offset(self) -> tuple[str, list[float]]:
+        """The coordinate system in effect (``G54`` … ``G59.3``) and the program zero it
+        and G92 make, in machine mm (the tool length offset not included)."""
+        cs = int(self.params[P_COORD_SYSTEM])
+        return system_name(cs), [self.params[system_offset(cs, i)] + self.params[P_G92 + i]
+                                 for i in range(3)]
 
     def target(self, w: "Words", k: float, g53: bool = False) -> list[float]:
         out = list(self.pos)

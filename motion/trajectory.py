@@ -7,8 +7,9 @@ time, independent of the sample rate.
 """
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, Sequence
 
 import numpy as np
 
@@ -32,6 +33,18 @@ class TimedMove:
     @property
     def t1(self) -> float:
         return self.t0 + self.move.duration
+
+
+def line_at(pieces: Sequence[TimedMove], t0s: Sequence[float], t: float) -> int:
+    """The program line at path time ``t``: the last piece started by then (of a
+    look-ahead part, its pulse's line); 0 before the first."""
+    i = bisect.bisect_right(t0s, t) - 1
+    if i < 0:
+        return 0
+    move = pieces[i].move
+    if hasattr(move, "line_at"):  # a look-ahead part: many lines, one per pulse
+        return move.line_at(t - t0s[i])
+    return pieces[i].line
 
 
 class Trajectory:

@@ -316,7 +316,13 @@ class LogsRequest:
 
 @message("job_report")
 class JobReport:
-    """The executor's account of a finished (or failed) job."""
+    """The executor's account of a finished (or failed) job.
+
+    ``outcome``: ``completed`` (every move ran, no limit exceeded), ``stopped`` (by the
+    operator), ``faulted`` (the machine stopped in ESTOP or FAULT, or a process on the
+    motion path was lost), ``failed`` (a G-code error, a limit exceeded, …: ``error``).
+    ``cycle_time`` is the path time of the program (a completed job's cycle); of a job
+    that ended early, the path time it got to (``path_time``)."""
     job: int
     completed: bool
     name: str
@@ -343,7 +349,9 @@ class JobReport:
     illegal_transitions: int = 0  # quadrature transitions the decoders could not count
     contour: dict[str, Any] = field(default_factory=dict)  # motion.contour summary (mm)
     error: Optional[str] = None
-    path_time: Optional[float] = None  # s of the trajectory run (less than cycle_time if stopped)
+    path_time: Optional[float] = None  # s of the trajectory run
+    outcome: Literal["completed", "stopped", "faulted", "failed", ""] = ""  # see below
+    line: int = 0  # the program line the machine was on at the end (where it stopped)
 
 
 @message("event")

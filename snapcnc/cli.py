@@ -12,7 +12,7 @@ from pathlib import Path
 from protocol import keys
 from protocol.bus import ENDPOINT_ENV, RequestFailed, free_endpoint, software_version
 from protocol.config import ConfigError, load_machine
-from snapcnc import offline, operate, recordings
+from snapcnc import live, offline, operate, recordings
 from snapcnc.arguments import speed_factor
 from snapcnc.supervisor import LOG_DIR
 
@@ -59,7 +59,7 @@ def _parser() -> argparse.ArgumentParser:
                                 "controller: G-code to steps through processes on zenoh.")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in (_add_run, _add_up, _add_tui, _add_router, recordings.add_parsers,
-                operate.add_parser, _add_service, _add_profile, _add_check, _add_plan,
+                operate.add_parser, live.add_parser, _add_service, _add_profile, _add_check, _add_plan,
                 _add_spectrum, _add_schema):
         add(sub)
     return p
@@ -389,7 +389,8 @@ def main(argv: list[str] | None = None) -> int:
                     "check": offline.cmd_check, "profile": offline.cmd_profile,
                     "plan": offline.cmd_plan, "spectrum": offline.cmd_spectrum,
                     "recover": recordings.cmd_recover, "replay": recordings.cmd_replay,
-                    "report": recordings.cmd_report, "ctl": operate.cmd_ctl, "router": cmd_router, "tui": cmd_tui}
+                    "report": recordings.cmd_report, "ctl": operate.cmd_ctl, "router": cmd_router, "tui": cmd_tui,
+                    "foxglove": live.cmd_foxglove}
         return commands[args.command](args)
     except ConfigError as exc:
         print(f"snapcnc {args.command}: {exc}", file=sys.stderr)

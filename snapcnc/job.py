@@ -117,10 +117,14 @@ def summary(outcome: Outcome, program: str, speed: float) -> dict:
     return {
         "program": program,
         "completed": r.completed and not r.violations,
+        "outcome": r.outcome or ("completed" if r.completed and not r.violations
+                                 else "failed"),
         "job": r.job,
         "profile": r.profile,
         "speed": "max" if speed == 0 else speed,
         "cycle_time": r.cycle_time,
+        "path_time": r.path_time,
+        "line": r.line,
         "wall_time": outcome.wall_time,
         "planning_time": outcome.planning_time,
         "frames_sent": r.frames_sent,
@@ -152,12 +156,21 @@ def summary(outcome: Outcome, program: str, speed: float) -> dict:
     }
 
 
+def ended(outcome: str, line: int, path_time: float) -> str:
+    """How a job that did not complete ended, in the live summary and the report."""
+    return f"{outcome} at line {line} after {path_time:.4f} s of its path"
+
+
 def print_summary(s: dict, out: TextIO = sys.stdout) -> None:
-    state = "completed" if s["completed"] else "FAILED"
+    state = "completed" if s["completed"] else s["outcome"].upper()
     out.write(f"{Path(s['program']).name}: {state}  (profile {s['profile']}, "
               f"speed {s['speed']})\n")
-    out.write(f"  cycle time {s['cycle_time']:.4f} s planned, wall time "
-              f"{s['wall_time']:.3f} s, planning {s['planning_time'] * 1e3:.1f} ms\n")
+    if s["completed"]:
+        out.write(f"  cycle time {s['cycle_time']:.4f} s planned, wall time "
+                  f"{s['wall_time']:.3f} s, planning {s['planning_time'] * 1e3:.1f} ms\n")
+    else:
+        out.write(f"  {ended(s['outcome'], s['line'], s['cycle_time'])}, wall time "
+                  f"{s['wall_time']:.3f} s\n")
     out.write(f"  frames sent {s['frames_sent']}, received {s['frames_received']}, "
               f"buffer underruns {s['underruns']}, minimum buffer fill "
               f"{s['min_buffer_fill'] if s['min_buffer_fill'] is not None else '-'}, "

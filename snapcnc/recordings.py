@@ -105,6 +105,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         return 2
     rep = report_of(args.file, cfg, meta, jobs)
     print(json.dumps(rep, indent=1) if args.json else "\n".join(print_report(rep)))
+    status = 0 if all(j["completed"] for j in rep["jobs"]) else 1  # a job that did not
+    # complete is not a clean run, whatever the numbers
     if args.plot:  # the numbers above never need matplotlib; the picture does
         from snapcnc.plot import plot
         if not jobs:
@@ -115,4 +117,4 @@ def cmd_report(args: argparse.Namespace) -> int:
         except RuntimeError as exc:
             print(f"snapcnc report: {exc}", file=sys.stderr)
             return 1
-    return 0
+    return status

@@ -2,8 +2,9 @@
 live machine.
 
 Every recorded message goes out on its own key (its machine chunk renamed with
-``machine``), reliably and in the recorded order, at ``speed`` × the recorded pace (0: as
-fast as possible).  The replay listens on its endpoint as ``snapcnc up`` does, waits up
+``machine``), reliably and in the recorded order, at ``speed`` × the recorded pace — the
+wall time the recorder received each at, so a ``--speed max`` run replays as fast as it
+ran (0: as fast as possible).  The replay listens on its endpoint as ``snapcnc up`` does, waits up
 to ``wait`` seconds for a subscriber to the machine's keys, and ends with an event of kind
 ``replay_end`` on ``replay/events``; having no acknowledgement to wait for, it lingers
 ``linger`` seconds before closing so the last messages are out of its queues.
@@ -31,11 +32,11 @@ def replay(path: str | Path, endpoint: str, speed: float = 1.0, machine: str | N
         while not probe.matching_status.matching and time.monotonic() < deadline:
             time.sleep(0.02)
         pubs: dict[str, object] = {}
-        t0_rec = records[0].log_time if records else 0
+        t0_rec = _received(records[0]) if records else 0
         t0 = time.monotonic()
         for r in records:
             if speed > 0:
-                delay = t0 + (r.log_time - t0_rec) / 1e9 / speed - time.monotonic()
+                delay = t0 + (_received(r) - t0_rec) / 1e9 / speed - time.monotonic()
                 if delay > 0:  # (one clock reading: two could make it negative)
                     time.sleep(delay)
             key = keys.with_machine(r.key, name)
@@ -47,4 +48,10 @@ def replay(path: str | Path, endpoint: str, speed: float = 1.0, machine: str | N
                                       data={"messages": len(records), "file": str(path)})))
         time.sleep(linger)
     return {"messages": len(records), "machine": name,
-            "seconds": (records[-1].log_time - t0_rec) / 1e9 if records else 0.0}
+            "seconds": (_received(records[-1]) - t0_rec) / 1e9 if records else 0.0}
+
+
+def _received(r) -> int:
+    """When the recorder received it (ns): the pace the bus had (the log time is machine
+    time; a recording of the earlier layout has only its log time, the wall time)."""
+    return r.wall_time or r.log_time

@@ -152,7 +152,8 @@ def test_stop_ends_the_job_at_rest_and_drops_the_rest(machine):
     assert 40 < x < 100 and rep.final_steps[1:] == [0, 0]
     for axis, count in rep.encoder_counts.items():
         assert abs(count - rep.final_steps["xyz".index(axis)]) <= 1
-    assert rep.path_time < rep.cycle_time
+    assert rep.cycle_time == rep.path_time < 4.3  # where it ended, not the program's 4.4 s
+    assert rep.outcome == "stopped" and rep.line == 2
     _wait_state(status, "idle")
     # the next program runs from where the machine is
     node.request("interpreter", "load", LoadProgram(4, "back.ngc", "G0 X0\n", speed=0.0,

@@ -68,7 +68,8 @@ def test_an_upstream_process_lost_stops_on_the_path_and_latches_fault(endpoint, 
     assert rep.machine_state == "ok" and rep.violations == []
     x = rep.final_steps[0] / 160
     assert 0 < x <= 100 and rep.final_steps[1:] == [0, 0]  # on the path, not at its end
-    assert rep.path_time < rep.cycle_time
+    assert rep.cycle_time == rep.path_time  # where it ended, not the program's end
+    assert rep.outcome == "faulted" and rep.line >= 2  # (a hang is seen later)
     for axis, count in rep.encoder_counts.items():
         assert abs(count - rep.final_steps["xyz".index(axis)]) <= 1
     assert machine["steps"] == rep.final_steps  # the machine agrees, and stands there

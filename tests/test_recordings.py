@@ -2,6 +2,7 @@
 replay to a live subscriber, and the report's round trip against the live summary."""
 from __future__ import annotations
 
+import base64
 import json
 import signal
 import subprocess
@@ -10,6 +11,7 @@ import threading
 import time
 
 import jsonschema
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 
@@ -17,8 +19,9 @@ from protocol import frames, keys, messages
 from protocol.bus import Node
 from protocol.config import parse_machine
 from protocol.messages import Event
-from protocol.recording import item_dtype, read
+from protocol.recording import messages_of, read
 from tests.conftest import EXAMPLES, ROOT, processes_using, snapcnc
+from tests.foxglove_schemas import decode, published_schemas
 
 pytestmark = pytest.mark.integration
 CFG = parse_machine()
@@ -55,35 +58,176 @@ def test_report_of_a_recording_equals_the_live_summary(recorded):
         for a, v in axes.items():
             assert job["max_abs"][d][a] == pytest.approx(v, rel=1e-12, abs=1e-12)
     assert job["path_length"] == pytest.approx(568.9, rel=1e-3)
-    assert all(f is None or 1 < f < 100 for f in job["spectrum_threshold_hz"].values())
+    assert all(1 < f < 100 for f in job["spectrum_threshold_hz"].values())  # every axis moved
     assert rep["programs"] == {str(live["job"]): str(EXAMPLES / "pocket.ngc")}
 
 
-def test_every_channel_has_a_schema_and_every_message_matches_it(recorded):
+def test_every_topic_has_one_schema_and_every_message_decodes_as_foxglove_reads_it(
+        recorded):
+    """JSON messages validate against the JSON Schema they were written with; Foxglove's
+    own (protobuf) decode with their FileDescriptorSet and match Foxglove's published
+    definitions; frames carry their exact bytes beside the decoded items."""
     path, _ = recorded
+    published = published_schemas()
     seen: dict[str, int] = {}
+    topics: dict[str, str] = {}
     with open(path, "rb") as f:
         reader = make_reader(f)
         for schema, channel, message in reader.iter_messages():
             assert schema is not None, channel.topic
-            doc = json.loads(schema.data)
-            kind = channel.metadata["type"]
+            assert topics.setdefault(channel.topic, schema.name) == schema.name
+            kind = channel.metadata.get("type", schema.name)
             seen[kind] = seen.get(kind, 0) + 1
             if schema.encoding == "jsonschema":
+                doc = json.loads(schema.data)
                 assert doc["type"] == "object" and channel.message_encoding == "json"
-                jsonschema.validate(json.loads(message.data), doc)
-            else:  # the documented binary layout: header and item dtypes
-                assert schema.encoding == "snapcnc-numpy"
-                assert channel.message_encoding == "snapcnc-frame"
-                fr = frames.decode(message.data, doc["channels"])
-                assert fr.data.dtype == item_dtype(doc)
+                obj = json.loads(message.data)
+                jsonschema.validate(obj, doc)
+                if kind.startswith("frame."):  # the bytes as sent, and the items shown
+                    fr = frames.decode(base64.b64decode(obj["payload"]), 2)
+                    assert obj["count"] == len(fr.data) and obj["seq"] == fr.seq
+                    if kind == "frame.encoders":
+                        assert obj["counts"]["x"] == fr.data["counts"][:, 0].tolist()
+                        assert obj["period"] == fr.data["period"].tolist()
+            else:
+                assert schema.encoding == "protobuf" == channel.message_encoding
+                jsonschema.validate(decode(schema.name, schema.data, message.data),
+                                    published[schema.name])
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
     for kind in ("job_start", "block", "move", "piece", "credit", "end", "job_report",
-                 "frame.steps", "frame.encoders", "frame.trace", "event"):
+                 "frame.steps", "frame.encoders", "frame.trace", "event",
+                 "foxglove.SceneUpdate", "foxglove.FrameTransform", "foxglove.PosesInFrame",
+                 "foxglove.Log", "snapcnc.measured"):
         assert seen.get(kind, 0) > 0, kind
     assert json.loads(meta["machine_config"]["data"]) == CFG.data
     assert meta["snapcnc"]["protocol"] == "v1"
     assert any(k.startswith("program/") and "G0" in v["text"] for k, v in meta.items())
+
+
+def _messages(path, topic):
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(topics=[topic]):
+            yield message, schema
+
+
+def _foxglove(path, topic):
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(topics=[topic]):
+            yield message, decode(schema.name, schema.data, message.data)
+
+
+def _to_polyline(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Each point's distance to the nearest of the segments a[i]→b[i]."""
+    ab = b - a
+    u = np.clip(np.einsum("pij,ij->pi", points[:, None, :] - a[None], ab)
+                / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18), 0, 1)
+    near = a[None] + u[..., None] * ab[None]
+    return np.linalg.norm(points[:, None, :] - near, axis=2).min(axis=1)
+
+
+def test_the_3d_scene_shows_the_program_the_machine_and_the_tool(recorded):
+    """Foxglove's 3D panel: the programmed path (every block's end on it), the executed
+    path (on the programmed one within the tolerance and the contour error), the travel
+    and the tool, the work and tool frames; the log has the job's events."""
+    path, live = recorded
+    meta, records = read(path)
+    blocks = [m for _, m in messages_of(records, "block") if m.kind in ("feed", "rapid", "arc")]
+    program, executed, ids = [], [], set()
+    for _, scene in _foxglove(path, "/scene"):
+        for e in scene["entities"]:
+            ids.add(e["id"].split("/")[0])
+            pts = [np.array([[p["x"], p["y"], p["z"]] for p in ln["points"]])
+                   for ln in e["lines"]]
+            if e["id"].startswith("program/"):
+                assert e["frame_id"] == "machine"
+                program += pts
+            elif e["id"].startswith("executed/"):
+                executed += pts
+    assert {"travel", "tool", "program", "executed"} <= ids
+    drawn = np.vstack(program)
+    for b in blocks:
+        assert np.linalg.norm(drawn - np.array(b.end), axis=1).min() < 1e-9, b.line
+    segs = [(p[:-1], p[1:]) for p in program if len(p) > 1]
+    a, b = np.vstack([s[0] for s in segs]), np.vstack([s[1] for s in segs])
+    ran = np.vstack(executed)
+    assert len(ran) > 1000
+    far = _to_polyline(ran, a, b).max()  # the blend's tolerance, the lag of the encoders
+    assert far < 0.1 + live["contour"]["tracking"]["max"]
+    # each batch's piece of path and its measured point at the batch's own log time
+    batches = {json.loads(m.data)["seq"]: m.log_time for m, _ in
+               _messages(path, "/sim/hardware_sim/encoders/frame_encoders")}
+    shown = {int(e["id"].rsplit("/", 1)[1]): e["timestamp"] for _, s in
+             _foxglove(path, "/scene") for e in s["entities"] if e["id"].startswith("executed/")}
+    assert set(shown) == set(batches)
+    assert all(t["sec"] * 10**9 + t["nsec"] == batches[seq] for seq, t in shown.items())
+    measured = [m.log_time for m, _ in _messages(path, "/measured")]
+    assert sorted(measured) == sorted(batches.values())
+    children = {}
+    for _, tf in _foxglove(path, "/tf"):
+        assert tf["parent_frame_id"] == "machine"
+        children[tf["child_frame_id"]] = tf["translation"]
+    assert set(children) == {"work", "tool"}
+    end = live["final_position"]["from_steps_mm"]
+    assert [children["tool"][k] for k in "xyz"] == pytest.approx([end[k] for k in "xyz"],
+                                                                  abs=1e-3)
+    logs = [m["message"] for _, m in _foxglove(path, "/log")]
+    assert any("accepted as job" in m for m in logs)
+    assert any(m.startswith("work_offset: G54") for m in logs)
+
+
+def test_log_time_is_machine_time_and_publish_time_the_wall(recorded):
+    """At --speed max the machine ran faster than the wall: the encoder batches' log
+    times follow their periods exactly (T_s each), the publish times are compressed."""
+    path, live = recorded
+    period_ns = round(CFG.control_period * 1e9)
+    rows = []
+    with open(path, "rb") as f:
+        for _, ch, m in make_reader(f).iter_messages(log_time_order=False):
+            if ch.metadata.get("type") == "frame.encoders":
+                rows.append((m.log_time, m.publish_time, json.loads(m.data)["period"][-1]))
+    log, wall, period = (np.array(c, dtype=np.int64) for c in zip(*rows))
+    assert np.all(np.diff(log) == np.diff(period) * period_ns)
+    machine_s = (log[-1] - log[0]) / 1e9
+    assert machine_s == pytest.approx((period[-1] - period[0]) * CFG.control_period)
+    assert (wall[-1] - wall[0]) / 1e9 < 0.6 * machine_s  # (the run was --speed max)
+
+
+def test_the_picture_has_the_parts_a_machinist_reads(recorded, tmp_path):
+    """The sheet: the toolpath coloured by contour error with its histogram, the
+    programmed feed against the actual speed along the path, and each derivative of
+    each axis as a share of its limit; `report --plot` writes it."""
+    from matplotlib.collections import LineCollection
+    from snapcnc.plot import figure
+    from snapcnc.report import analyse
+    path, live = recorded
+    cfg, _, (a,) = analyse(path)
+    fig = figure(cfg, a)
+    by_title = {ax.get_title(): ax for ax in fig.axes}
+    tp = by_title["toolpath (mm), coloured by contour error"]
+    (colored,) = [c for c in tp.collections if isinstance(c, LineCollection)]
+    samples = live["contour"]["samples"]
+    assert len(colored.get_array()) == samples - 1
+    assert colored.get_array().max() == pytest.approx(live["contour"]["contour"]["max"] * 1e3)
+    assert any(ax.get_ylabel() == "contour error, µm" for ax in fig.axes)  # the colour bar
+    hist = by_title[f"contour error: {samples} samples"]
+    assert sum(p.get_height() for p in hist.patches) == samples
+    feed = by_title["programmed feed against actual speed along the path"]
+    programmed, actual = feed.get_lines()
+    assert set(np.round(programmed.get_ydata(), 6)) == {50.0, 10.0, 40.0}  # G0, F600, F2400
+    assert programmed.get_xdata()[-1] == pytest.approx(568.9, rel=1e-3)
+    assert 39.9 < actual.get_ydata().max() <= 50 + 1e-9
+    for d, name in (("v", "|v|"), ("a", "|a|"), ("j", "|jerk|"), ("d", "|snap|")):
+        p = by_title[f"{name} per axis / its limit"]
+        *axes, limit = p.get_lines()
+        assert len(axes) == 3 and list(limit.get_ydata()) == [1.0, 1.0]
+        for i, line in enumerate(axes):
+            top = live["max_abs"][d]["xyz"[i]] / live["limits"][d]["xyz"[i]]
+            assert line.get_ydata().max() <= top * (1 + 1e-9)
+            assert line.get_ydata().max() >= 0.5 * top  # (sampled at 1 kHz)
+    out = tmp_path / "sheet.png"
+    res = snapcnc("report", str(path), "--plot", str(out))
+    assert res.returncode == 0, res.stderr
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def _recorder(endpoint, out):
@@ -249,3 +393,13 @@ def test_run_record_exits_non_zero_when_the_recording_cannot_be_written(endpoint
     assert res.returncode == 1
     assert "recorder" in res.stderr and "No space left on device" in res.stderr
     assert processes_using(endpoint) == []
+
+
+def test_the_foxglove_picture_is_drawn_from_a_recording(tmp_path):
+    """examples/scripts/foxglove_scene.py: the docs' picture, from the Foxglove channels."""
+    out = tmp_path / "scene.png"
+    res = subprocess.run([sys.executable, "examples/scripts/foxglove_scene.py",
+                          str(ROOT / "recordings" / "pocket.mcap"), str(out)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert out.read_bytes()[:4] == b"\x89PNG" and "path pieces" in res.stdout

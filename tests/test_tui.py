@@ -112,7 +112,7 @@ def test_stop_estop_reset_and_a_refusal_with_its_reason(up, endpoint):
             await pilot.press("r")
             await until(pilot, app, "#dro", "STATE AUTO")
             await pilot.press("t")
-            await until(pilot, app, "#log", "FAILED")
+            await until(pilot, app, "#log", "STOPPED")  # the operator's stop, not a failure
             assert "stopped by the operator" in text(app, "#log")
             await until(pilot, app, "#dro", "STATE IDLE")
             await pilot.press("r")

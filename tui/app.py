@@ -212,7 +212,8 @@ class SnapApp(App):
                 tp.add_block(item.block)
         elif isinstance(item, JobReport):
             where = " ".join(f"{a}={v:.4f}" for a, v in zip("xyz", item.final_position))
-            self.say(f"job {item.job} {'completed' if item.completed else 'FAILED'}: "
+            ended = item.outcome or ("completed" if item.completed else "failed")
+            self.say(f"job {item.job} {ended if item.completed else ended.upper()}: "
                      f"{where}" + (f" ({item.error})" if item.error else ""))
             if item.job >= JOG_JOBS:
                 self.panel(JogPanel).held = {}

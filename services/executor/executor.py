@@ -80,6 +80,9 @@ class Executor:
                     "executor: %s", text)
             self.node.emit("state", text, job=job,
                            data={"from": old, "to": state, "reason": reason})
+            # and a status sample at once (cv held): a viewer, and a recording that stops
+            # right after the job, see the new state without waiting for the 50 Hz grid
+            self.status_pub.put(messages.encode(self.status()))
 
     # ---- receiver side --------------------------------------------------------------
     def begin(self, item: JobStart) -> None:

@@ -12,7 +12,7 @@ import numpy as np
 
 from execution.stepper import Stepper
 from motion.timescale import PathClock
-from motion.trajectory import TimedMove, Trajectory
+from motion.trajectory import TimedMove, Trajectory, line_at
 from protocol import frames
 from protocol.bus import JobFailed, Node
 from protocol.messages import Action, JobStart, StreamEnd
@@ -38,6 +38,8 @@ class RateRequest:
     slowing_since: tuple[float, float] | None = None  # (target, t): the first try of a
     # slow-down ramp not started yet (Retimer.patient_ladder)
     last_cut: dict | None = None  # the machine's answer to the last cut
+    rewound_to: float | None = None  # machine time production was rewound to since the
+    # last ramp (a cut): the clock forgot its segments after it (said in the rate event)
 
 
 class Job:
@@ -83,12 +85,9 @@ class Job:
 
     def line_at(self, t: float) -> int:
         i = bisect.bisect_right(self.t0s, t) - 1
-        if i < 0:
-            return 0
-        move = self.pieces[i].move if i < len(self.pieces) else None
-        if hasattr(move, "line_at"):  # a look-ahead part: many lines, one per pulse
-            return move.line_at(t - self.t0s[i])
-        return self.lines[i]
+        if 0 <= i < len(self.pieces):
+            return line_at(self.pieces, self.t0s, t)
+        return self.lines[i] if i >= 0 else 0
 
     def lookahead(self) -> Trajectory:
         """A copy of the trajectory to evaluate ahead of production (it retires moves)."""

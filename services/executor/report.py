@@ -6,7 +6,7 @@ from typing import Callable
 
 import numpy as np
 
-from execution.measure import measure, trace_frames
+from execution.measure import measure, no_contour, trace_frames
 from motion.profiles import DERIVATIVES
 from protocol.config import MachineConfig
 from protocol.messages import JobReport
@@ -30,10 +30,12 @@ def job_report(job: Job, summary: dict, cfg: MachineConfig, axis_limits: np.ndar
     if summary and state != "ok" and job.error is None:
         job.error = f"machine {state.upper()}: {summary.get('reason', '')}"
     contour = measured(cfg, job, summary, publish_trace)
+    completed = job.error is None
     final_steps = [int(o) + s for o, s in zip(st.origin_steps, summed)]
     return JobReport(
-        job=job.start.job, completed=job.error is None, name=job.start.name,
-        profile=job.start.profile, cycle_time=st.trajectory.end_time,
+        job=job.start.job, completed=completed, name=job.start.name,
+        profile=job.start.profile,
+        cycle_time=st.trajectory.end_time if completed else st.tau,
         frames_sent=job.frames, frames_received=int(summary.get("frames", 0)),
         final_steps=final_steps,
         final_position=(np.array(final_steps) / spm).tolist(),
@@ -50,7 +52,19 @@ def job_report(job: Job, summary: dict, cfg: MachineConfig, axis_limits: np.ndar
         machine_time=int(summary.get("program_periods", 0)) * job.period_s,
         io=summary.get("io", []),
         illegal_transitions=int(summary.get("illegal_transitions", 0)),
-        contour=contour, error=job.error, path_time=st.tau)
+        contour=contour, error=job.error, path_time=st.tau,
+        outcome=outcome(job, state, violations), line=job.line_at(st.tau))
+
+
+def outcome(job: Job, machine_state: str, violations: list[str]) -> str:
+    """How the job ended (``JobReport.outcome``)."""
+    if job.error is None:
+        return "failed" if violations else "completed"
+    if job.stopping == "stopped by the operator" and machine_state == "ok":
+        return "stopped"
+    if machine_state != "ok" or job.lost:
+        return "faulted"
+    return "failed"
 
 
 def measured(cfg: MachineConfig, job: Job, summary: dict,
@@ -65,10 +79,9 @@ def measured(cfg: MachineConfig, job: Job, summary: dict,
         samples = samples[samples["period"] <= summary["stop_period"]]
         if not len(samples):
             return {}
-    if job.rate_changed:  # (measure() compares with X(t), not X(τ(t)))
-        why = (f"the job ended early ({job.error})" if job.error else
-               "a hold or a feed override re-timed the path")
-        return {"error": f"{why}: no contour measurement"}
+    why = no_contour(job.error, job.rate_changed)
+    if why:
+        return {"error": why}
     errors = measure(cfg, job.pieces, np.asarray(job.start.origin, float), samples)
     for payload in trace_frames(job.start.job, samples, errors):
         publish_trace(payload)

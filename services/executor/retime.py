@@ -93,12 +93,14 @@ class Retimer:
         else:
             job.rate.cut_next = False
             job.rate.slowing_since = None
-            clock.change(start, target, T)
+            seg = clock.change(start, target, T)
             job.rate_changed = True
             self.node.emit("rate", f"feed rate {clock.rate_after() * 100:.0f} % in "
                            f"{T * 1000:.0f} ms from t={start:.3f} s", job=job.start.job,
                            data={"rate": target, "ramp": T, "t": start,
-                                 "cut": job.rate.last_cut})
+                                 "cut": job.rate.last_cut, "rewound_to": job.rate.rewound_to,
+                                 "segment": [seg.t0, seg.tau0, seg.r0, seg.r1, seg.T]})
+            job.rate.rewound_to = None  # (the event is how a recording rebuilds the clock)
 
     def cut_and_fit(self, job: Job, target: float, known: float,
                     ladder: tuple[float, ...]) -> tuple[bool, float, float | None]:
@@ -236,6 +238,7 @@ class Retimer:
         if period >= st.next_period - len(job.pending):
             return None  # nothing the machine has not got yet
         st.rewind(period, rebuild)
+        job.rate.rewound_to = period * st.period_s
         job.pending = np.zeros(0, dtype=frames.ENTRY)
         job.pending_first = period
         job.frame_ends = [min(f, period) for f in job.frame_ends]

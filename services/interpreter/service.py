@@ -113,6 +113,17 @@ def leaves_travel(block, travel: list[tuple[float, float]]) -> str | None:
     return None
 
 
+def say_work_offset(node: Node, interp: Interpreter, job: int, line: int, said):
+    """A ``work_offset`` event where the program's zero changes (and at its first block):
+    the work frame of the Foxglove view and the UI's work coordinates."""
+    now = interp.work_offset()
+    if now != said:
+        system, offset = now
+        node.emit("work_offset", f"{system} zero at machine {offset}", job=job,
+                  line=line, data={"system": system, "offset": offset})
+    return now
+
+
 def start(node: Node) -> Callable[[], None]:
     sender = StreamSender(node, "blocks", WINDOW)
     jobs: queue.Queue = queue.Queue(maxsize=QUEUED)
@@ -165,8 +176,10 @@ def start(node: Node) -> Callable[[], None]:
                               else msg.rapid_profile, msg.start))
         error = None
         try:
-            for block in Interpreter(msg.text, _options(msg)).blocks():
+            interp, said = Interpreter(msg.text, _options(msg)), None
+            for block in interp.blocks():
                 sender.send_message(block_to_message(block, msg.job))
+                said = say_work_offset(node, interp, msg.job, block.src.line, said)
         except GCodeError as exc:
             error = str(exc)
             node.report(error, job=msg.job, line=exc.line,

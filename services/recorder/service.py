@@ -1,5 +1,6 @@
 """Recorder adapter: subscribes to everything of its machine (keys.everything) and
-writes MCAP.
+writes MCAP (``protocol.recording``: the bus on its own topics and the Foxglove view,
+in machine time).
 
 The zenoh callback only queues (key, payload, receive time); a writer thread writes and
 flushes the chunk in progress every ``FLUSH_S``, so a recorder killed without warning
@@ -39,8 +40,7 @@ def metadata(node: Node) -> dict[str, dict[str, str]]:
 
 
 def start(node: Node) -> Callable[[], None]:
-    writer = RecordingWriter(node.options.out, metadata(node),
-                             channels=len(node.cfg.encoder_axes))
+    writer = RecordingWriter(node.options.out, metadata(node), node.cfg)
     inbox: queue.SimpleQueue = queue.SimpleQueue()
     skip = tuple("/" + t.strip("/") for t in node.options.exclude)
 
