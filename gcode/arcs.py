@@ -22,6 +22,13 @@ def abs_tolerance(inches: bool) -> float:
     return 2 * (0.001 if inches else 0.01) * math.sqrt(2)
 
 
+def radius_tolerance(inches: bool) -> float:
+    """How far an R-format arc's radius may fall short of half its chord (program
+    units): LinuxCNC's TOLERANCE_INCH / TOLERANCE_MM; within it the centre is the
+    chord's midpoint (a semicircle)."""
+    return 0.00005 if inches else 0.00127
+
+
 def check_radius(start: tuple[float, float], center: tuple[float, float],
                  end: tuple[float, float], plane: int, inches: bool) -> None:
     """Raise LinuxCNC's error when the radii to start and end differ too much (program units)."""

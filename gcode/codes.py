@@ -68,6 +68,9 @@ P_SYSTEM_STRIDE = 20
 PARAMETERS = 5602  # LinuxCNC's RS274NGC_MAX_PARAMETERS: #0 … #5601
 
 
+P_POSITION = 5420  # the current position, 5420-5428: program coordinates and units
+# (read-only); the other position parameters are in machine units (mm), as LinuxCNC
+# keeps them in its machine's
 def system_offset(system: int, axis: int) -> int:
     """The parameter holding work system ``system``'s (1 = G54 … 9 = G59.3) offset on ``axis``."""
     return P_G54 + P_SYSTEM_STRIDE * (system - 1) + axis

@@ -29,7 +29,8 @@ from gcode.codes import (GGroup, G_0, G_1, G_10, G_17, G_18, G_19, G_2, G_20, G_
                          G_92, G_92_1, G_92_2, G_92_3, G_93, G_94, G_97, G_98, G_99,
                          MGroup, M_0, M_1, M_2, M_3, M_30, M_4, M_48, M_49, M_5, M_6,
                          M_7, M_8, M_9, PARAMETERS, P_COORD_SYSTEM, P_G28, P_G30, P_G92,
-                         P_G92_ON, system_name, system_number, system_offset)
+                         P_G92_ON, P_POSITION, system_name, system_number,
+                         system_offset)
 from gcode.errors import GCodeCode, GCodeError, unsupported
 from gcode.lexer import LineItems, Word, oword_of, read_line
 
@@ -128,7 +129,9 @@ class Interpreter:
         self.arc_absolute = False
         self.plane = 17  # G17 (XY), G18 (XZ), G19 (YZ): the code
         self.inverse_time = False
-        self.feed = 0.0  # program units/min (G94) or 1/min (G93)
+        self.feed = 0.0  # mm/min (G94: F in the units in effect when it was read, as
+        # LinuxCNC converts it when it is sent; a later G20/G21 does not change it) or
+        # 1/min (G93)
         self.motion: Optional[int] = None
         self.params[P_COORD_SYSTEM] = 1.0  # G54
         self.tool_offset = 0.0  # mm on Z
@@ -149,7 +152,11 @@ class Interpreter:
     # ---- parameters (the lexer's view) ---------------------------------------------------
     def get(self, key: int | str) -> float:
         if isinstance(key, int):
-            return self.params[key]
+            if P_POSITION <= key < P_POSITION + 9:  # where the program is, in its own terms
+                axis = key - P_POSITION
+                return (self.pos[axis] - self.offset(axis)) / self.unit() if axis < 3 else 0.0
+            return self.params[key]  # (the position parameters in machine units, mm:
+            # LinuxCNC keeps them in its machine's units, whatever G20/G21 says)
         table = self.globals if key.startswith("_") else self.locals
         if key not in table:
             raise GCodeError(GCodeCode.PARAMETER, f"Named parameter #<{key}> not defined")
@@ -160,11 +167,18 @@ class Interpreter:
 
     def set(self, key: int | str, value: float) -> None:
         if isinstance(key, int):
+            if P_POSITION <= key < P_POSITION + 9:
+                raise GCodeError(GCodeCode.PARAMETER, f"Parameter #{key} (the current "
+                                 "position) is read-only")
             self.params[key] = value
         elif key.startswith("_"):
             self.globals[key] = value
         else:
             self.locals[key] = value
+
+    def unit(self) -> float:
+        """mm per program unit now (G20: 25.4, G21: 1)."""
+        return INCH if self.inch else 1.0
 
     # ---- driving ----------------------------------------------------------------------------
     def next_line(self) -> tuple[int, str] | None:
@@ -321,7 +335,7 @@ class Interpreter:
         g = w.groups
         if GGroup.FEED_MODE in g:
             self.inverse_time = g[GGroup.FEED_MODE][0] == G_93
-        yield from self._feed_speed_tool(w, src)
+        yield from self._feed_speed_tool(w, src, k)  # (F before G20/G21: the old units)
         yield from self._switches(w, src)
         g0 = g.get(GGroup.NON_MODAL, (None, 0))
         if g0[0] == G_4:
@@ -345,8 +359,9 @@ class Interpreter:
             else:
                 yield Pause(m == M_1, src)
 
-    def _feed_speed_tool(self, w: "Words", src: Source) -> Iterator[Block]:
-        """F, S (a running spindle takes the new speed) and T."""
+    def _feed_speed_tool(self, w: "Words", src: Source, k: float) -> Iterator[Block]:
+        """F (in the units ``k`` in effect before the line's G20/G21), S (a running
+        spindle takes the new speed) and T."""
         if "f" in w.values:
             f, col = w.values["f"]
             if f < 0:
@@ -354,7 +369,7 @@ class Interpreter:
             if 0 < f < MIN_FEED:  # (a move at such a feed would take years)
                 raise GCodeError(GCodeCode.FEED, f"F{f:g} is below the slowest feed the machine "
                                  f"runs (F{MIN_FEED:g})", column=col)
-            self.feed = f
+            self.feed = f if self.inverse_time else f * k
         if "s" in w.values:
             s, col = w.values["s"]
             if s < 0:
@@ -496,7 +511,7 @@ class Interpreter:
                 return
             start, end = tuple(self.pos), self.target(w, k, w.g53)
             length = math.dist(start, end)
-            feed = None if self.motion == 0 else self.feed_rate(length, f_on_line, col, k)
+            feed = None if self.motion == 0 else self.feed_rate(length, f_on_line, col)
             self.pos = end
             if length > 0:
                 yield Line("rapid" if self.motion == 0 else "feed", start, tuple(end),
@@ -504,7 +519,7 @@ class Interpreter:
             return
         yield from self.arc(w, src, k, col, f_on_line)
 
-    def feed_rate(self, length: float, f_on_line: bool, col: int, k: float) -> float:
+    def feed_rate(self, length: float, f_on_line: bool, col: int) -> float:
         gname = "g1" if self.motion == 1 else f"g{self.motion}"
         if self.inverse_time:
             if not f_on_line:
@@ -516,7 +531,7 @@ class Interpreter:
             return length * self.feed / 60.0 if length > 0 else math.inf
         if self.feed <= 0:
             raise GCodeError(GCodeCode.FEED, f"Cannot do {gname} with zero feed rate", column=col)
-        return self.feed * k / 60.0
+        return self.feed / 60.0
 
     def arc(self, w: "Words", src: Source, k: float, col: int, f_on_line: bool
             ) -> Iterator[Block]:
@@ -552,7 +567,7 @@ class Interpreter:
                 raise GCodeError(GCodeCode.ARC, "Zero-radius arc", column=r[1])
             try:
                 c2 = arcs.center_from_radius(s2, e2, r[0] * k, cw,
-                                             arcs.abs_tolerance(self.inch) * k)
+                                             arcs.radius_tolerance(self.inch) * k)
             except GCodeError as exc:
                 raise exc.located("", 0, r[1])
         else:
@@ -571,7 +586,7 @@ class Interpreter:
         sweep = arcs.sweep_angle(s2, c2, e2, cw, turns)
         radius = math.hypot(s2[0] - c2[0], s2[1] - c2[1])
         length = math.hypot(radius * sweep, end[n] - start[n])
-        feed = self.feed_rate(length, f_on_line, col, k)
+        feed = self.feed_rate(length, f_on_line, col)
         center = [0.0, 0.0, 0.0]
         center[a], center[b], center[n] = c2[0], c2[1], start[n]
         normal = [0.0, 0.0, 0.0]

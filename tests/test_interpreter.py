@@ -47,10 +47,58 @@ def test_case_whitespace_and_line_numbers_are_insignificant():
 
 
 def test_inches_convert_positions_and_feed():
-    m = motions("G20 G1 X1 Y-0.5 F10\nG21 X10\n")
+    m = motions("G20\nG1 X1 Y-0.5 F10\nG21 X10\n")
     assert m[0].end == approx((25.4, -12.7, 0))
-    assert m[0].feed == approx(10 * 25.4 / 60)
-    assert m[1].end == approx((10, -12.7, 0)) and m[1].feed == approx(10 / 60)  # F stays 10
+    assert m[0].feed == approx(10 * 25.4 / 60)  # F10 read in inches: 254 mm/min
+    assert m[1].end == approx((10, -12.7, 0))
+    assert m[1].feed == approx(10 * 25.4 / 60)  # and it stays 254 mm/min under G21
+
+
+def test_f_is_read_before_the_unit_change_on_its_line_and_kept_as_a_speed():
+    """LinuxCNC executes F before G20/G21 and sends it converted: ``G20 F60`` on one line
+    is 60 mm/min, and a later unit change does not turn a feed into another speed."""
+    assert motions("G21\nG20 G1 X1 F60\n")[0].feed == approx(1.0)  # 60 mm/min
+    assert motions("G20\nF60\nG1 X1\n")[0].feed == approx(25.4)  # 60 in/min
+    m = motions("G21 F100\nG20\nG1 X1\nG21\nG1 X0\n")
+    assert [x.feed for x in m] == approx([100 / 60, 100 / 60])
+    assert motions("G20 G93\nG1 X1 F2\n")[0].feed == approx(25.4 * 2 / 60)  # 1/min
+
+
+def _params(text: str) -> Interpreter:
+    it = Interpreter(text)
+    list(it.blocks())
+    return it
+
+
+def test_position_parameters_are_in_machine_units_whatever_g20_says():
+    """#5161-5169, #5181-5189, #5211-5219, #5221-5389 hold machine units (mm here), as
+    LinuxCNC keeps them in its machine's units: its rs274 run alone (whose machine units
+    are inches) stores G10 L2 P2 X25.4 under G21 as 1.0 and reads 1.0 under G21 and G20
+    alike, and a direct ``#5261 = 25.4`` stays 25.4 under G20 (tests/test_rs274.py)."""
+    it = _params("G21 G10 L2 P1 X25.4 Y-12.7 Z0\n#5224 = 90\nG20\nM2\n")
+    assert [it.get(5221), it.get(5222), it.get(5224)] == approx([25.4, -12.7, 90.0])
+    it = _params("G20\nG10 L2 P2 X1\n#5261 = 2\nG21\nM2\n")
+    assert [it.get(5241), it.get(5261)] == approx([25.4, 2.0])
+    it = _params("G21 G0 X10\nG92 X0\nG20\nM2\n")
+    assert it.get(5211) == approx(10.0)
+
+
+def test_the_current_position_parameters_read_the_program_position():
+    it = _params("G21 G10 L2 P1 X5\nG54 G0 X10 Y2 Z-1\nM2\n")
+    assert [it.get(5420 + i) for i in range(4)] == approx([10.0, 2.0, -1.0, 0.0])
+    it = _params("G21 G0 X25.4 Y50.8\nG20\nM2\n")
+    assert [it.get(5420), it.get(5421)] == approx([1.0, 2.0])
+    e = error("G0 X1\n#5420 = 3\n")
+    assert "read-only" in str(e)
+
+
+def test_a_semicircle_by_r_has_linuxcncs_rounding():
+    """Half the chord longer than R by up to 0.00127 mm (0.00005 in): the centre is the
+    chord's midpoint; by more: LinuxCNC's error."""
+    arc = [b for b in run("G17 G21 G2 X10 Y0 R4.9995 F100\n") if isinstance(b, Arc)][0]
+    assert arc.center == approx((5.0, 0.0, 0.0))
+    assert "Arc radius too small" in str(error("G17 G21 G2 X10 Y0 R4.998 F100\n"))
+    assert "Arc radius too small" in str(error("G17 G20 G2 X1 Y0 R0.4999 F10\n"))
 
 
 def test_incremental_distance_mode():
