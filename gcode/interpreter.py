@@ -7,7 +7,7 @@ bounded.  Every word this interpreter does not support is an error naming the fe
 nothing is skipped or guessed.
 
 Choices where LinuxCNC leaves them to the machine (documented in docs/manual.md, "Programs"):
-the program starts in G17 G21 G90 G91.1 G94 G54 G40 G49 G64 G80 (motion mode cancelled),
+the program starts in G17 G21 G90 G91.1 G94 G54 G40 G49 G64 G80 G99 (motion mode cancelled),
 at ``origin``, with block delete on; a file may end without M2/M30 or ``%``; zero-length
 moves produce no block; tool lengths come from ``tool_lengths`` (0 for unknown tools);
 system parameters (offsets, G28/G30 homes) are kept in millimetres.
@@ -28,6 +28,7 @@ from gcode.codes import (GGroup, G_0, G_1, G_10, G_17, G_18, G_19, G_2, G_20, G_
                          G_59_3, G_61, G_61_1, G_64, G_80, G_90, G_90_1, G_91, G_91_1,
                          G_92, G_92_1, G_92_2, G_92_3, G_93, G_94, G_97, G_98, G_99,
                          MGroup, M_0, M_1, M_2, M_3, M_30, M_4, M_48, M_49, M_5, M_6,
+                         G_73, G_81, G_82, G_83, G_85, G_89,
                          M_7, M_8, M_9, PARAMETERS, P_COORD_SYSTEM, P_G28, P_G30, P_G92,
                          P_G92_ON, P_POSITION, system_name, system_number,
                          system_offset)
@@ -41,11 +42,27 @@ MIN_FEED = 1e-3  # mm/min (or inch/min): a slower F is an error, not a move of y
 MAX_DWELL_S = 86400.0  # G4 P: one day
 MAX_TURNS = 1000  # G2/G3 P: turns of one helix (its chords are bounded by it)
 
+CYCLES = {73, 81, 82, 83, 85, 89}  # the canned cycles (motion modes ÷ 10)
+G83_RAPID_DELTA_IN = 0.010  # inch: how far above the last peck G73/G83 come back down
+
+
+@dataclass
+class CycleWords:
+    """A canned cycle's modal sequence: its G code, the sticky R, depth, P and Q as
+    given (program units), and the level (normal axis) it began at (G98 returns there)."""
+    code: Optional[int] = None
+    r: Optional[float] = None
+    z: Optional[float] = None
+    p: Optional[float] = None
+    q: Optional[float] = None
+    initial: Optional[float] = None
+
+
 # G codes ×10 by modal group (gcode.codes names them)
 G_GROUPS = {
     GGroup.NON_MODAL: {G_4, G_10, G_28, G_28_1, G_30, G_30_1, G_53, G_92, G_92_1, G_92_2,
                        G_92_3},
-    GGroup.MOTION: {G_0, G_1, G_2, G_3, G_80},
+    GGroup.MOTION: {G_0, G_1, G_2, G_3, G_80, G_73, G_81, G_82, G_83, G_85, G_89},
     GGroup.PLANE: {G_17, G_18, G_19},
     GGroup.DISTANCE: {G_90, G_91},
     GGroup.ARC_DISTANCE: {G_90_1, G_91_1},
@@ -61,8 +78,8 @@ G_GROUPS = {
 G_GROUP_OF = {g: grp for grp, codes in G_GROUPS.items() for g in codes}
 UNSUPPORTED_G = {
     **{g: "cutter radius compensation (G41/G42)" for g in (410, 411, 420, 421)},
-    **{g: "canned cycles (G73, G81-G89)" for g in (730, 740, 810, 820, 830, 840, 850, 860,
-                                                   870, 880, 890)},
+    **{g: "tapping, boring and back-boring cycles (G74, G84, G86, G87, G88)"
+       for g in (740, 840, 860, 870, 880)},
     **{g: "NURBS and splines (G5, G5.1, G5.2, G5.3, G6.2)" for g in (50, 51, 52, 53, 62)},
     **{g: "threading (G33, G33.1, G76)" for g in (330, 331, 760)},
     **{g: "probing (G38.x)" for g in (382, 383, 384, 385)},
@@ -133,6 +150,10 @@ class Interpreter:
         # LinuxCNC converts it when it is sent; a later G20/G21 does not change it) or
         # 1/min (G93)
         self.motion: Optional[int] = None
+        self.retract_to_r = True  # G99 (True, LinuxCNC's start) or G98: where a canned
+        # cycle retracts
+        self.cycle = CycleWords()  # a canned cycle's sticky words and initial level
+        self.path_mode: PathMode | None = None  # the last G61/G61.1/G64 (a cycle restores it)
         self.params[P_COORD_SYSTEM] = 1.0  # G54
         self.tool_offset = 0.0  # mm on Z
         self.tool_selected = 0
@@ -439,7 +460,10 @@ class Interpreter:
                 raise GCodeError(GCodeCode.WORD, "P word with no g code that uses it", column=p[1])
             if q is not None and code != G_64:
                 raise GCodeError(GCodeCode.WORD, "Q word with no g code that uses it", column=q[1])
-            yield PathMode(PATH_MODES[code], tol, src, merge)
+            self.path_mode = PathMode(PATH_MODES[code], tol, src, merge)
+            yield self.path_mode
+        if GGroup.RETURN_MODE in g:
+            self.retract_to_r = g[GGroup.RETURN_MODE][0] == G_99
         if GGroup.DISTANCE in g:
             self.absolute = g[GGroup.DISTANCE][0] == G_90
         if GGroup.ARC_DISTANCE in g:
@@ -460,6 +484,8 @@ class Interpreter:
             if GGroup.MOTION in g:
                 code = g[GGroup.MOTION][0]
                 self.motion = None if code == G_80 else code // 10
+                if self.motion not in CYCLES:  # the cycle's modal sequence is over
+                    self.cycle = CycleWords()
             if self.motion is not None and (w.has_axes() or GGroup.MOTION in g):
                 yield from self.motion_block(w, src, k, g.get(GGroup.MOTION, (0, 1))[1])
             elif w.has_axes():
@@ -517,7 +543,124 @@ class Interpreter:
                 yield Line("rapid" if self.motion == 0 else "feed", start, tuple(end),
                                feed, src)
             return
+        if self.motion in CYCLES:
+            yield from self.canned_cycle(w, src, k, col)
+            return
         yield from self.arc(w, src, k, col, f_on_line)
+
+    # ---- canned cycles (LinuxCNC's interp_cycles.cc) --------------------------------------
+    def canned_cycle(self, w: "Words", src: Source, k: float, col: int) -> Iterator[Block]:
+        """G73, G81, G82, G83, G85, G89 in the active plane: L repeats (G91: each one
+        moved by the plane's words), retract to R (G99) or to the level the cycle began
+        at (G98), R/Z/P/Q sticky while the cycle mode lasts; the moves run exact-path
+        (G61) and the path mode in effect comes back after them."""
+        code = self.motion
+        first = self.cycle.code != code
+        a, b, c = arcs.PLANES[self.plane]
+        depth, plane_name = AXES[c], {17: "xy", 18: "xz", 19: "yz"}[self.plane]
+        if self.inverse_time:
+            raise GCodeError(GCodeCode.FEED, "Cannot use inverse time feed with canned cycles",
+                             column=col)
+        if self.feed <= 0:
+            raise GCodeError(GCodeCode.FEED, "Cannot feed with zero feed rate", column=col)
+        r = w.take("r")
+        if r is None and first:
+            raise GCodeError(GCodeCode.WORD, "R clearance plane unspecified in cycle",
+                             column=col)
+        r_value = r[0] if r is not None else self.cycle.r
+        z = w.take(AXES[c])
+        if z is None and first:
+            raise GCodeError(GCodeCode.WORD, f"{depth.upper()} value unspecified in "
+                             f"{plane_name} plane canned cycle", column=col)
+        z_value = z[0] if z is not None else self.cycle.z
+        repeats = w.take("l")
+        count = 1 if repeats is None else repeats[0]
+        if count != int(count) or count < 0:
+            raise GCodeError(GCodeCode.WORD, "L word must be a positive integer", column=col)
+        if count == 0:
+            raise GCodeError(GCodeCode.WORD, "Cannot do zero repeats of cycle", column=col)
+        p = w.take("p")
+        dwell = p[0] if p is not None else None if first else self.cycle.p
+        if code in (82, 89) and dwell is None:
+            raise GCodeError(GCodeCode.WORD, f"Dwell time p word missing with g{code}",
+                             column=col)
+        q = w.take("q")
+        peck = q[0] if q is not None else None if first else self.cycle.q
+        if code in (73, 83) and (peck is None or peck <= 0):
+            raise GCodeError(GCodeCode.WORD, f"Q word missing with g{code}", column=col)
+        here = [(self.pos[i] - self.offset(i)) / k for i in range(3)]  # program coordinates
+        if self.cycle.initial is None:  # the level the cycle began at (G98 returns there)
+            self.cycle.initial = here[c]
+        old, current = self.cycle.initial, here[c]
+        pa, pb = w.take(AXES[a]), w.take(AXES[b])
+        if self.absolute:
+            step_a = step_b = 0.0
+            top, bottom = r_value, z_value
+            at_a = pa[0] if pa is not None else here[a]
+            at_b = pb[0] if pb is not None else here[b]
+        else:
+            step_a = pa[0] if pa is not None else 0.0
+            step_b = pb[0] if pb is not None else 0.0
+            top = r_value + old
+            bottom = top + z_value
+            at_a, at_b = here[a], here[b]
+        if top < bottom:
+            raise GCodeError(GCodeCode.WORD, f"R less than {depth} in cycle in {plane_name} "
+                             "plane", column=col)
+        self.cycle = CycleWords(code, r_value, z_value, dwell, peck, self.cycle.initial)
+        restore = self.path_mode
+        yield PathMode("exact_path", None, src)
+        if old < top:  # below R: straight up to it first
+            yield from self._cycle_move("rapid", (here[a], here[b], top), k, src)
+            old = current = top
+        clear = top if self.retract_to_r else old
+        delta = G83_RAPID_DELTA_IN * (1.0 if self.inch else INCH)  # program units
+        for n in range(int(count)):
+            at_a, at_b = at_a + step_a, at_b + step_b
+            # (LinuxCNC's CYCLE_MACRO: the first hole from where the tool is, if above
+            # R; every other one from the clear level)
+            level = current if n == 0 and current > top else clear
+            yield from self._cycle_move("rapid", (at_a, at_b, level), k, src)
+            if level > top:
+                yield from self._cycle_move("rapid", (at_a, at_b, top), k, src)
+            yield from self._cycle_body(code, (at_a, at_b), top, bottom, clear, dwell, peck,
+                                        delta, k, src)
+        yield restore if restore is not None else PathMode("blend", None, src)
+
+    def _cycle_body(self, code: int, at: tuple[float, float], top: float, bottom: float,
+                    clear: float, dwell: float | None, peck: float | None, delta: float,
+                    k: float, src: Source) -> Iterator[Block]:
+        """One hole: what G73/G81/G82/G83/G85/G89 do between R and the bottom."""
+        def to(kind: str, level: float) -> Iterator[Block]:
+            return self._cycle_move(kind, (at[0], at[1], level), k, src)
+        if code in (73, 83):  # pecks of Q: G83 back out to R each time, G73 by delta
+            depth = top - peck
+            while depth > bottom:
+                yield from to("feed", depth)
+                if code == 83:
+                    yield from to("rapid", top)
+                yield from to("rapid", depth + delta)
+                depth -= peck
+        yield from to("feed", bottom)
+        if code in (82, 89):
+            yield Dwell(dwell, src)
+        if code == 85:  # out at the feed to R, G89 to the clear level
+            yield from to("feed", top)
+        yield from to("feed" if code == 89 else "rapid", clear)
+
+    def _cycle_move(self, kind: str, plane_point: tuple[float, float, float], k: float,
+                    src: Source) -> Iterator[Block]:
+        """A rapid or feed to a point given as (first, second, normal) of the plane in
+        program coordinates and units."""
+        a, b, c = arcs.PLANES[self.plane]
+        end = [0.0, 0.0, 0.0]
+        for axis, v in zip((a, b, c), plane_point):
+            end[axis] = v * k + self.offset(axis)
+        start = tuple(self.pos)
+        self.pos = end
+        if math.dist(start, end) > 0:
+            yield Line(kind, start, tuple(end), None if kind == "rapid" else self.feed / 60.0,
+                       src)
 
     def feed_rate(self, length: float, f_on_line: bool, col: int) -> float:
         gname = "g1" if self.motion == 1 else f"g{self.motion}"

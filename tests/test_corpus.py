@@ -25,7 +25,7 @@ RADIUS_CHECKED = {"trajectory-planner/diagnostic/bad_spirals_1.ngc",
                   "trajectory-planner/diagnostic/spiral_aggressive.ngc"}
 # interp-bad programs that use a feature snapcnc rejects before LinuxCNC's own check
 EXPECTED_FEATURE = {
-    "Cannot put an a in canned cycle": "canned cycles",
+    "Cannot put an a in canned cycle": "rotary and extra axes",
     "The move just after exiting cutter compensation mode must be straight, not an arc":
         "cutter radius compensation",
     "Straight feed in concave corner cannot be reached by the tool without gouging":

@@ -445,7 +445,8 @@ def test_g80_cancels_motion_and_may_share_a_line_with_g0():
 
 
 @pytest.mark.parametrize("line, feature", [
-    ("G41 D1", "cutter radius compensation"), ("G81 X0 Y0 Z-1 R1", "canned cycles"),
+    ("G41 D1", "cutter radius compensation"),
+    ("G84 X0 Y0 Z-1 R1", "tapping, boring and back-boring cycles"),
     ("G5.1 X1 I1 J1", "NURBS and splines"), ("G33 Z-1 K1", "threading"),
     ("G38.2 Z-1 F10", "probing"), ("G71 Q1", "lathe cycles"), ("G7", "lathe diameter mode"),
     ("G0 A10", "rotary and extra axes"), ("M19", "spindle orientation"),

@@ -121,3 +121,80 @@ def test_a_semicircle_by_r_is_accepted_and_refused_as_linuxcnc_does(tmp_path, un
     if mine_ok:
         k = INCH if units == "G20" else 1.0
         assert arc.center[0] == pytest.approx(half * k, abs=1e-9)  # the chord's midpoint
+
+
+def moves(calls) -> list[tuple]:
+    """(kind, x, y, z) of each motion that goes somewhere, and ("dwell", s)."""
+    out, here = [], (0.0, 0.0, 0.0)
+    for name, args in calls:
+        if name in ("STRAIGHT_TRAVERSE", "STRAIGHT_FEED"):
+            p = tuple(float(v) for v in args.split(",")[:3])
+            if p != here:
+                out.append(("rapid" if name == "STRAIGHT_TRAVERSE" else "feed", *p))
+            here = p
+        elif name == "DWELL":
+            out.append(("dwell", float(args)))
+    return out
+
+
+def our_moves(text: str, k: float = 1.0) -> list[tuple]:
+    from gcode.blocks import Dwell
+    out = []
+    for b in ours(text):
+        if isinstance(b, Line):
+            out.append((b.kind, *(v / k for v in b.end)))
+        elif isinstance(b, Dwell):
+            out.append(("dwell", b.seconds))
+    return out
+
+
+CYCLE_PROGRAMS = {
+    "g81": "G21 G0 Z5\nG1 F100\nG81 X1 Y1 Z-2 R1\nX3\nY4 Z-3\nG80\nG0 X0 Y0\nM2\n",
+    "g81-g99": "G21 G0 Z10\nG99 G81 X1 Y1 Z-2 R2 F200\nX5\nG98 X8\nG80\nM2\n",
+    "g81-below-r": "G21 G0 Z-1\nG81 X2 Y2 Z-4 R3 F100\nG80\nM2\n",
+    "g82": "G21 G0 Z5\nG82 X1 Y2 Z-1.5 R0.5 P0.75 F150\nX2\nG80\nM2\n",
+    "g83": "G21 G0 Z5\nG83 X2 Y0 Z-3.3 R1 Q1 F120\nG80\nM2\n",
+    "g73": "G21 G0 Z3\nG73 X-1 Y1 Z-2.5 R0.5 Q0.7 F90\nX-2\nG80\nM2\n",
+    "g85-g89": "G21 G0 Z4\nG85 X1 Y1 Z-2 R1 F60\nG98 G89 X2 Z-1 R0.5 P0.5\nX3\nG80\nM2\n",
+    "g89-needs-r-again": "G21 G0 Z4\nG85 X1 Y1 Z-2 R1 F60\nG89 X2 P0.5\nM2\n",
+    "g91-repeats": "G21 G0 Z5\nG91 G98 G83 X2 Y0.5 Z-3 R-4 Q1 L3 F120\nG90 G80\nM2\n",
+    "g18": "G21 G18 G0 Y5\nG81 X1 Z1 Y-2 R1 F100\nG80\nM2\n",
+    "g19": "G21 G19 G0 X5\nG81 Y1 Z2 X-2 R1 F100\nG80\nM2\n",
+    "inch": "G20 G0 Z0.5\nG83 X1 Y1 Z-0.2 R0.1 Q0.05 F10\nG80\nM2\n",
+    "g98-after-g99": "G21 G0 Z4\nG99 G81 X1 Y1 Z-2 R1 F60\nG98 G82 X2 Z-2 R1 P1\nX3\nG80\nM2\n",
+    "g82-then-g89-sticky-p": "G21 G0 Z4\nG82 X1 Y1 Z-2 R1 P1 F60\nG89 X2\nM2\n",
+    "r-raised": "G21 G0 Z4\nG99 G81 X1 Y1 Z-2 R1 F60\nX2 R2\nX3 R0.5 L2 G91\nG90 G80\nM2\n",
+}
+
+
+@pytest.mark.parametrize("name", sorted(CYCLE_PROGRAMS))
+def test_canned_cycles_move_as_linuxcncs(tmp_path, name):
+    text = CYCLE_PROGRAMS[name]
+    calls, out = rs274(tmp_path, text)
+    if "R clearance plane unspecified in cycle" in out:  # (a new cycle code needs R)
+        with pytest.raises(GCodeError, match="R clearance plane unspecified in cycle"):
+            ours(text)
+        return
+    theirs = moves(calls)
+    mine = our_moves(text, INCH if name == "inch" else 1.0)
+    assert len(mine) == len(theirs), (mine, out)
+    for m, t in zip(mine, theirs):
+        assert m[0] == t[0] and m[1:] == pytest.approx(t[1:], abs=6e-5), (m, t)
+
+
+@pytest.mark.parametrize("text,message", [
+    ("G21 G0 Z5\nG81 X1 Y1 Z-2 F100\n", "R clearance plane unspecified in cycle"),
+    ("G21 G0 Z5\nG81 X1 Y1 R1 F100\n", "Z value unspecified in xy plane canned cycle"),
+    ("G21 G0 Z5\nG81 X1 Z2 R1 F100\n", "R less than z in cycle in xy plane"),
+    ("G21 G18 G0 Y5\nG81 X1 Y2 R1 F100\n", "R less than y in cycle in xz plane"),
+    ("G21 G0 Z5\nG83 X1 Z-2 R1 F100\n", "Q word missing with g83"),
+    ("G21 G0 Z5\nG73 X1 Z-2 R1 Q-1 F100\n", "Q word missing with g73"),
+    ("G21 G0 Z5\nG82 X1 Z-2 R1 F100\n", "Dwell time p word missing with g82"),
+    ("G21 G0 Z5\nG81 X1 Z-2 R1 L0 F100\n", "Cannot do zero repeats of cycle"),
+    ("G21 G0 Z5\nG81 X1 Z-2 R1\n", "Cannot feed with zero feed rate"),
+])
+def test_canned_cycle_errors_are_linuxcncs(tmp_path, text, message):
+    _, out = rs274(tmp_path, text + "M2\n")
+    with pytest.raises(GCodeError) as exc:
+        ours(text)
+    assert message in out and message in str(exc.value), out
