@@ -17,6 +17,7 @@ class GCodeCode(StrEnum):
     FLOW = "flow"  # O-word control flow
     UNSUPPORTED = "unsupported"  # a feature refused by name
     LIMIT = "limit"  # loop and recursion guards
+    ABORT = "abort"  # the program's own (ABORT,…): it ends there, with its text
 
 
 class GCodeError(ValueError):

@@ -257,6 +257,13 @@ class Interpreter:
                     self.errors.append(exc)
                     return
                 raise exc
+            if self.percent:  # opened by % and never closed (nor ended by M2/M30)
+                exc = GCodeError(GCodeCode.SYNTAX, "File ended with no percent sign",
+                                 last.line, 1, self.opt.file, fatal=True)
+                if collect:
+                    self.errors.append(exc)
+                    return
+                raise exc
             yield End(last)
 
     # ---- one line -----------------------------------------------------------------------
@@ -284,6 +291,8 @@ class Interpreter:
         if items.words or items.settings:
             self._seen_code = True
         for kind, text in items.comments:
+            if kind == "abort":  # LinuxCNC's (ABORT,…): the program ends with its text
+                raise GCodeError(GCodeCode.ABORT, text or "aborted by the program")
             yield ProfileChoice(text, src) if kind == "profile" else Message(text, kind, src)
         words = self.group(items.words)
         for key, value in items.settings:
@@ -329,13 +338,9 @@ class Interpreter:
                 grp = M_GROUP_OF.get(code)
                 if grp is None:
                     raise GCodeError(GCodeCode.WORD, "Unknown m code used", column=word.column)
-                coolant = MGroup.COOLANT
-                if grp in w.mgroups and not (grp == coolant and
-                                             {code, w.mgroups[coolant][0]} == {M_7, M_8}):
+                if grp in w.mgroups:  # (M7 M8 too: LinuxCNC refuses them on one line)
                     raise GCodeError(GCodeCode.MODAL, "Two M codes used from same modal group",
                                      column=word.column)
-                if grp == coolant and coolant in w.mgroups:
-                    w.mist_and_flood = True
                 w.mgroups[grp] = (code, word.column)
             elif letter in EXTRA_AXES:
                 raise unsupported("rotary and extra axes (A, B, C, U, V, W)", word.column)
@@ -419,8 +424,8 @@ class Interpreter:
             if m == M_9:
                 self.flood = self.mist = False
             else:
-                self.mist = self.mist or m == M_7 or w.mist_and_flood
-                self.flood = self.flood or m == M_8 or w.mist_and_flood
+                self.mist = self.mist or m == M_7
+                self.flood = self.flood or m == M_8
             yield Coolant(self.flood, self.mist, src)
         if MGroup.OVERRIDES in w.mgroups:
             yield Overrides(w.mgroups[MGroup.OVERRIDES][0] == M_48, src)
@@ -1021,7 +1026,6 @@ class Words:
         self.mgroups: dict[int, tuple[int, int]] = {}
         self.values: dict[str, tuple[float, int]] = {}
         self.g53 = False
-        self.mist_and_flood = False
 
     def take(self, letter: str) -> tuple[float, int] | None:
         return self.values.pop(letter, None)

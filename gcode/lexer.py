@@ -209,9 +209,9 @@ class _Reader:
         body = self.text[start:close].strip()
         head, _, rest = body.partition(",")
         kind = head.strip().lower()
-        if _ and kind in ("msg", "debug", "print", "profile"):
+        if _ and kind in ("msg", "debug", "print", "profile", "abort"):
             text = rest.strip()
-            if kind in ("debug", "print"):
+            if kind in ("debug", "print", "abort"):
                 text = self.substitute(text)
             if kind == "profile" and profile_error(text.lower()):
                 raise GCodeError(GCodeCode.WORD, f"Unknown profile '{text}' ({PROFILE_HELP})",
@@ -219,15 +219,25 @@ class _Reader:
             items.comments.append((kind, text.lower() if kind == "profile" else text))
 
     def substitute(self, text: str) -> str:
-        """#n and #<name> in DEBUG and PRINT comments become their values."""
+        """#n and #<name> in DEBUG, PRINT and ABORT comments become their values, with
+        six decimals — or as a ``%d``, ``%f`` (4 decimals) or ``%.Nf`` just before a
+        parameter says, for it and the ones after it (LinuxCNC's formats)."""
+        fmt = ".6f"
+
         def value(m: re.Match) -> str:
-            key = m.group(1) or int(m.group(2))
+            nonlocal fmt
+            if m.group(1) is not None:  # a format: from here on
+                spec = m.group(1)
+                fmt = "d" if spec == "d" else ".4f" if spec == "f" else f".{spec[1:-1]}f"
+                return ""
+            key = m.group(2) or int(m.group(3))
             if isinstance(key, str):
                 key = key[1:-1].replace(" ", "").lower()
                 if not self.p.exists(key):
                     return "######"
-            return f"{self.p.get(key):.6f}"
-        return re.sub(r"#(<[^>]*>)|#(\d+)", value, text)
+            v = self.p.get(key)
+            return f"{round(v):d}" if fmt == "d" else f"{v:{fmt}}"
+        return re.sub(r"%(d|f|\.\d{1,2}f)(?=#)|#(<[^>]*>)|#(\d+)", value, text)
 
     def oword(self) -> OWord:
         at = self.i
@@ -343,8 +353,12 @@ class _Reader:
             name = self.named()
             found = self.p.exists(name)
         else:
-            self.parameter_key()
-            found = True
+            at = self.i
+            index = self.real_value()  # (a number out of range exists nowhere: 0)
+            if abs(index - round(index)) > EQUAL_TOLERANCE:
+                raise self.error(GCodeCode.PARAMETER, "Parameter number must be an integer",
+                                 at)
+            found = 1 <= round(index) <= MAX_PARAMETER
         self.expect("]", "Expected ] reading bracketed parameter")
         return 1.0 if found else 0.0
 

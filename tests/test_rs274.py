@@ -198,3 +198,30 @@ def test_canned_cycle_errors_are_linuxcncs(tmp_path, text, message):
     with pytest.raises(GCodeError) as exc:
         ours(text)
     assert message in out and message in str(exc.value), out
+
+
+@pytest.mark.parametrize("text", [
+    "#1=2\n(debug,%d#1 #1 %.3f#1 #1 %f#1)\n(print,%d#1)\nM2\n",
+    "#1=-2.6\n#<x>=1234.56789\n(debug,%d#1 %.1f#<x> #<x>)\nM2\n",
+    "#1=EXISTS[#99999]\n#2=EXISTS[#5]\n#<_mine>=1\n#3=EXISTS[#<_mine>]\n(debug,#1 #2 #3)\nM2\n",
+])
+def test_debug_formats_and_exists_are_linuxcncs(tmp_path, text):
+    calls, out = rs274(tmp_path, text)
+    theirs = _messages(calls) + [line for line in out.splitlines() if line.strip() == "2"]
+    mine = [b.text for b in ours(text) if isinstance(b, Message)]
+    assert mine[0] == theirs[0], out
+    if "print" in text:
+        assert mine[1] == "2" and "2" in theirs[1:]
+
+
+@pytest.mark.parametrize("text,message", [
+    ("#1=5\n(ABORT,stop here #1)\nG0 X1\nM2\n", "stop here"),
+    ("M7 M8\nM2\n", "Two m codes used from same modal group"),
+    ("%\nG0 X1\n", "File ended with no percent sign"),
+])
+def test_programs_linuxcnc_refuses_are_refused(tmp_path, text, message):
+    calls, out = rs274(tmp_path, text)
+    assert message.lower() in out.lower()
+    with pytest.raises(GCodeError) as exc:
+        ours(text)
+    assert message.lower() in str(exc.value).lower()
