@@ -357,7 +357,7 @@ class Interpreter:
     # ---- actions in RS-274/NGC order -------------------------------------------------------------
     def actions(self, w: "Words", src: Source) -> Iterator[Block]:
         """The line's effects in RS-274/NGC's order of execution."""
-        k = INCH if self.inch else 1.0
+        k = self.unit()
         g = w.groups
         if GGroup.FEED_MODE in g:
             self.inverse_time = g[GGroup.FEED_MODE][0] == G_93
@@ -438,7 +438,7 @@ class Interpreter:
             self.plane = g[GGroup.PLANE][0] // 10
         if GGroup.UNITS in g:
             self.inch = g[GGroup.UNITS][0] == G_20
-            k = INCH if self.inch else 1.0
+            k = self.unit()
         if GGroup.TOOL_LENGTH in g:
             code, col = g[GGroup.TOOL_LENGTH]
             if code == G_49:

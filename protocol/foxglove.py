@@ -14,7 +14,8 @@ executor's status at 50 Hz).  Topics:
   never change once sent;
 - ``/tf`` ``foxglove.FrameTransform``: machine → work, machine → tool;
 - ``/tool/trail`` ``foxglove.PosesInFrame``: the tool's last 2 s;
-- ``/log`` ``foxglove.Log``: every event (errors and faults as errors);
+- ``/log`` ``foxglove.Log``: every event (errors, lost processes and a latched ESTOP or
+  FAULT as errors; warnings and a starved trajectory as warnings);
 - ``/measured`` (JSON): the measured position at each encoder batch's last sample.
 
 Every message's timestamp is the log time it is written with (machine time).
@@ -44,9 +45,7 @@ FEED_COLOR, RAPID_COLOR = (0.2, 0.5, 1.0, 1.0), (0.6, 0.6, 0.6, 0.8)
 EXECUTED_COLOR, TOOL_COLOR, TRAVEL_COLOR = (1.0, 0.55, 0.0, 1.0), (0.8, 0.8, 0.85, 0.9), \
     (0.5, 0.5, 0.5, 0.08)
 TOOL_DIAMETER, TOOL_LENGTH = 6.0, 30.0  # mm: only the picture of the tool
-LEVELS = {"error": fg.LogLevel.Error, "fault": fg.LogLevel.Error, "estop": fg.LogLevel.Error,
-          "warning": fg.LogLevel.Warning, "starved": fg.LogLevel.Warning,
-          "lost": fg.LogLevel.Error}
+ERRORS, WARNINGS = {"error", "process_lost"}, {"warning", "starved", "abandoned"}  # event kinds
 MEASURED_SCHEMA = {
     "title": "snapcnc.measured", "type": "object",
     "description": "The measured position at the last sample of an encoder batch: the "
@@ -323,7 +322,10 @@ class FoxgloveView:
         if ev.kind == "work_offset" and isinstance(ev.data.get("offset"), list):
             self.work = np.asarray(ev.data["offset"], float)
             out.append(self._transform(log_ns, WORK, self.work))
-        level = LEVELS.get(ev.kind, fg.LogLevel.Info)
+        # (the executor's state events say ``to``, the machine's latches ``state``)
+        latched = ev.data.get("to", ev.data.get("state")) in ("estop", "fault")
+        level = fg.LogLevel.Error if ev.kind in ERRORS or latched else \
+            fg.LogLevel.Warning if ev.kind in WARNINGS else fg.LogLevel.Info
         text = f"{ev.kind}: {ev.message}" + (f" (job {ev.job})" if ev.job is not None else "")
         out.append((LOG, fg.Log(timestamp=_stamp(log_ns), level=level, message=text,
                                 name=ev.process, file=str(ev.data.get("file", "")),

@@ -65,10 +65,9 @@ def test_report_of_a_recording_equals_the_live_summary(recorded):
 def test_every_topic_has_one_schema_and_every_message_decodes_as_foxglove_reads_it(
         recorded):
     """JSON messages validate against the JSON Schema they were written with; Foxglove's
-    own (protobuf) decode with their FileDescriptorSet and match Foxglove's published
-    definitions; frames carry their exact bytes beside the decoded items."""
+    own (protobuf) decode with their FileDescriptorSet; frames carry their exact bytes
+    beside the decoded items."""
     path, _ = recorded
-    published = published_schemas()
     seen: dict[str, int] = {}
     topics: dict[str, str] = {}
     with open(path, "rb") as f:
@@ -89,10 +88,10 @@ def test_every_topic_has_one_schema_and_every_message_decodes_as_foxglove_reads_
                     if kind == "frame.encoders":
                         assert obj["counts"]["x"] == fr.data["counts"][:, 0].tolist()
                         assert obj["period"] == fr.data["period"].tolist()
-            else:
+            else:  # decoded with nothing but the FileDescriptorSet the channel carries
                 assert schema.encoding == "protobuf" == channel.message_encoding
-                jsonschema.validate(decode(schema.name, schema.data, message.data),
-                                    published[schema.name])
+                assert schema.name.startswith("foxglove.")
+                decode(schema.name, schema.data, message.data)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
     for kind in ("job_start", "block", "move", "piece", "credit", "end", "job_report",
                  "frame.steps", "frame.encoders", "frame.trace", "event",
@@ -108,6 +107,22 @@ def _messages(path, topic):
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages(topics=[topic]):
             yield message, schema
+
+
+def test_the_foxglove_messages_match_foxgloves_published_definitions(recorded):
+    """Every protobuf message, decoded, against the JSON Schema of its type in the npm
+    package ``@foxglove/schemas`` (needs node and npm: skipped without them)."""
+    path, _ = recorded
+    published = published_schemas()
+    checked: dict[str, int] = {}
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            if schema.encoding == "protobuf":
+                jsonschema.validate(decode(schema.name, schema.data, message.data),
+                                    published[schema.name])
+                checked[schema.name] = checked.get(schema.name, 0) + 1
+    assert set(checked) == {"foxglove.SceneUpdate", "foxglove.FrameTransform",
+                            "foxglove.PosesInFrame", "foxglove.Log"}
 
 
 def _foxglove(path, topic):

@@ -146,3 +146,19 @@ def test_the_committed_layout_is_what_its_script_writes_and_names_recorded_topic
     with open(ROOT / "recordings" / "pocket.mcap", "rb") as f:
         recorded = {c.topic for c in make_reader(f).get_summary().channels.values()}
     assert topics and topics <= recorded, topics - recorded
+
+
+def test_log_levels_follow_what_the_event_says():
+    from protocol.foxglove import FoxgloveView, LOG
+    from tests.foxglove_schemas import decode
+    import foxglove.messages as fg
+    schema = fg.Log.get_schema()
+    view = FoxgloveView(CFG)
+    cases = [(Event("executor", "state", "AUTO -> FAULT", data={"to": "fault"}), 4),
+             (Event("hardware_sim", "underrun", "machine FAULT", data={"state": "fault"}), 4),
+             (Event("planner", "error", "bad"), 4), (Event("executor", "starved", "late"), 3),
+             (Event("interpreter", "program", "accepted"), 2)]
+    for ev, level in cases:
+        (log,) = [decode(schema.name, schema.data, d) for t, d, _ in view.feed("event", ev, S)
+                  if t == LOG]
+        assert log["level"] == level, ev
