@@ -136,6 +136,12 @@ def cmd_foxglove(args: argparse.Namespace) -> int:
     stop_on_signals(stop)
     operator = is_operator(cfg)
     with Node("foxglove", as_client(cfg), endpoint) as node:
+        if operator:  # its commands are offered once the executor is seen on the bus
+            try:  # (a first query from a session just opened may find no route yet)
+                node.wait_alive(["executor"], 10.0)
+            except TimeoutError:
+                print("snapcnc foxglove: no executor on the bus yet: its commands will "
+                      "answer once it is up", file=sys.stderr, flush=True)
         context = foxglove.Context()
         view = LiveView(node, context)
         server = foxglove.start_server(
