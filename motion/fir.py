@@ -310,3 +310,75 @@ def difference_peaks(durations: np.ndarray, velocities: np.ndarray, kernel: Kern
             val += sg * _velocity_at(tau, velocities, t - off)
         out.append((t, val * sub.scale))
     return out
+
+
+# ---- curves: the averaging the filter would add, taken out beforehand -------------------
+
+def cross_shortfall(kernel: Kernel, start: np.ndarray, durations: np.ndarray,
+                    velocities: np.ndarray) -> np.ndarray:
+    """(m + 1, 3): at each knot τ_k, how far the filtered train falls short of the
+    train's own point across the path — P(τ_k) − (K_c * P)(τ_k), K_c the kernel
+    centred (the filtered path at τ_k + μ), less its component along the path there.
+    On a curve run at speed v it is the averaging's pull towards the centre,
+    ≈ v²σ²κ/2 (σ² the kernel's variance); along the path it is only the lag."""
+    durations = np.asarray(durations, dtype=float)
+    velocities = np.asarray(velocities, dtype=float).reshape(-1, 3)
+    knots = pulse_knots(durations)
+    points = start + np.concatenate((np.zeros((1, 3)),
+                                     np.cumsum(velocities * durations[:, None], axis=0)))
+    move = FilteredMove(start, kernel, durations, velocities, np.zeros(durations.size),
+                        Limits(math.inf, math.inf))
+    state = move.displacement(knots + kernel.delay, 2)
+    short = points - (state[0].T + start)
+    # along the filtered motion's own direction, which turns smoothly: the train's
+    # would turn at every vertex, and its lag's share across would jump there
+    speed = np.linalg.norm(state[1], axis=0)
+    tangent = np.divide(state[1].T, speed[:, None], out=np.zeros_like(points),
+                        where=speed[:, None] > 1e-9)
+    return short - tangent * np.einsum("ij,ij->i", short, tangent)[:, None]
+
+
+def precompensated(kernel: Kernel, start: np.ndarray, durations: np.ndarray,
+                   velocities: np.ndarray, zero: np.ndarray, fixed: int,
+                   fixed_points: np.ndarray, ramp: float, keep: np.ndarray | float = 0.0
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Velocities of the train (same durations) whose filtered path falls on the given
+    train's path where it curves, and the offset applied at each knot: each knot moved
+    out by its :func:`cross_shortfall` (the averaging then brings the motion back onto
+    the curve, up to a residue of the second order, σ²/2 times the offset's own second
+    derivative), weighted by w = min(1, time to the nearest ``zero`` knot / ``ramp``)
+    — zero where the train rests, at a corner and at its ends, where no offset may be
+    (a rest keeps its place, a corner's rounding is the corner rule's).  A shortfall
+    up to ``keep`` (mm, per knot) is left, only its excess taken out: the filter may cut
+    a curve by that much, a shorter path than the programmed one.  The first
+    ``fixed`` + 1 knots keep ``fixed_points`` (motion already handed out); the offset
+    there, a0, fades out over ``ramp`` (until the next zero knot) into the new one."""
+    durations = np.asarray(durations, dtype=float)
+    velocities = np.asarray(velocities, dtype=float).reshape(-1, 3)
+    knots = pulse_knots(durations)
+    points = start + np.concatenate((np.zeros((1, 3)),
+                                     np.cumsum(velocities * durations[:, None], axis=0)))
+    short = cross_shortfall(kernel, start, durations, velocities)
+    size = np.linalg.norm(short, axis=1)
+    short *= np.clip(1.0 - np.divide(keep, size, out=np.full(size.size, np.inf),
+                                     where=size > 0), 0.0, 1.0)[:, None]
+    at = knots[zero]
+    i = np.searchsorted(at, knots)
+    before = np.where(i > 0, knots - at[np.maximum(i - 1, 0)], np.inf)
+    after = np.where(i < at.size, at[np.minimum(i, at.size - 1)] - knots, np.inf)
+    w = np.clip(np.minimum(before, after) / ramp, 0.0, 1.0) if ramp > 0 else \
+        (~zero).astype(float)
+    applied = w[:, None] * short
+    f = fixed
+    if f > 0 or np.any(fixed_points[-1] != points[f]):
+        a0 = fixed_points[-1] - points[f]
+        fade = np.clip(1.0 - (knots - knots[f]) / ramp, 0.0, 1.0) if ramp > 0 else \
+            np.zeros(knots.size)
+        later = np.flatnonzero(zero[f + 1:])
+        if later.size:
+            fade[f + 1 + later[0]:] = 0.0
+        fade[:f] = 0.0
+        applied += (a0 - applied[f])[None, :] * fade[:, None]
+    moved = points + applied
+    moved[:f + 1] = fixed_points
+    return np.diff(moved, axis=0) / durations[:, None], applied

@@ -46,7 +46,8 @@ from typing import Optional
 import numpy as np
 
 from motion.arcs import HelixGeometry
-from motion.fir import FilteredMove, Kernel, difference_peaks, kernel_for, pulse_knots
+from motion.fir import (FilteredMove, Kernel, difference_peaks, kernel_for, precompensated,
+                        pulse_knots)
 from motion.profiles import Limits
 
 STEP_ROOM = 1.1  # the kernel takes a step this much above the stretch's top speed
@@ -61,14 +62,21 @@ CURVE_SHARE = 0.8
 CURVE_MARGIN = 0.97  # of the curvature rule's speed (the rule is for a steady arc)
 LAG = 3.0  # kernels of path time kept open behind the newest piece
 REPAIRS = 16  # slow-down rounds before a violation becomes a stop
+PLAIN_AFTER = 2  # rounds after which a limit still exceeded drops the curve offset there
 REPAIR_POWER = 0.7  # a repair slows what the kernel saw by excess ** -REPAIR_POWER,
 REPAIR_LEAST = 0.005  # and by at least this share
 SLACK = 1.0 - 1e-9  # limits are held to within rounding
 SHARP = math.radians(60.0)  # beyond this turn a corner's zone is a whole kernel wide
 MIN_TURN = 1e-9  # rad: straighter than this is collinear
 NEIGHBOURS = 3  # pieces kept before the context's first (its geometry)
-WINDOW_PROBES = 9
-DEVIATION_CHUNK = 4096  # samples whose candidate segments are measured at once  # instants across the kernel's window whose pieces are searched
+DEVIATION_CHUNK = 4096  # samples whose candidate segments are measured at once
+CANDIDATES = 64  # runs of pieces searched around a filtered point, at most
+AVERAGING_LEFT = 0.25  # of the kernel's averaging of a curve left once the train is moved
+# out by it (:func:`motion.fir.precompensated`): the curve rules take ε / this (the exact
+# checks hold the rest)
+KEEP_SHARE = 0.25  # of the tolerance the averaging may still cut a curve by (a shorter path)
+OFFSET_RAMP = 0.25  # of the kernel's length over which a curve's offset sets in and fades
+START_LEFT = 0.05  # the same of a start or a stop on a curve, one step from rest
 STEP_SHARES = (1.0, 0.5)  # of the top speed a kernel may be sized for (below a half,
 # measured slower on the benchmark programs: more steps, and slower corners)
 
@@ -129,6 +137,9 @@ class Committed:
     velocities: np.ndarray
     pieces: np.ndarray  # index into LookAhead.pieces of each pulse
     tau0: float  # path time of the first kept pulse
+    raw_start: np.ndarray  # the same on the programmed path (before the curve offsets)
+    raw: np.ndarray  # the velocities before the curve offsets
+    zero: np.ndarray  # knots (pulses + 1) where no offset may be: rests and corners
 
 
 def _cut(cuts: list, ends: np.ndarray, a: float, b: float, cap: float) -> None:
@@ -157,9 +168,6 @@ def _cut_pulses(length: float, speed: float, cuts: list) -> tuple[list, list]:
         durations.append((s1 - s0) / vs)
         speeds.append(vs)
     return durations, speeds
-
-
-_NEIGHBOUR_RUNS = np.array([-1, 0, 1])[:, None, None]  # a probed run and those beside it
 
 
 def _peak(values: np.ndarray) -> float:
@@ -229,8 +237,11 @@ class LookAhead:
         self.scale: dict[int, float] = {}  # slow-downs found by repair, by piece index
         self.corner_scale: dict[int, float] = {}  # the same, of corner speeds (by vertex)
         self.stops: set[int] = set()  # vertices after piece i that must stop
+        self.plain: set[int] = set()  # pieces run without the curve offset (repairs)
         self.tau = clock  # path time where the open pieces start
         self.position = np.asarray(origin, dtype=float).copy()
+        self.offset = np.zeros(3)  # position − its programmed point (a curve's offset)
+        self._comp: tuple = ()  # the last plan's raw start, raw velocities, zero knots, offsets
         self.context: Optional[Committed] = None
         self.provisional_from = 0  # repairs from this piece on were for a hypothetical stop
         self.since_plan = 0.0  # path time added since the last plan (estimate)
@@ -395,6 +406,7 @@ class LookAhead:
         n = hi - lo
         caps = np.full(n, math.inf)
         self._kappa = np.zeros(n)  # the larger curvature at each piece's ends
+        self._corner = np.zeros(max(n - 1, 0), dtype=bool)  # vertices no offset crosses
         self._curve_cuts: list[list[tuple[float, float, float]]] = [[] for _ in range(n)]
         if n < 2:
             return caps
@@ -412,9 +424,19 @@ class LookAhead:
         w = int(min(BASELINE_PIECES, max(1, round(span / max(float(np.median(lengths)),
                                                                 1e-12)))))
         m = np.arange(1, n)
-        a_ = pts[np.maximum(m - w, 0)]
+        # a baseline ends at a sharp corner (a rest, or the corner rule's): the curve
+        # beyond it is another one
+        sharp = np.flatnonzero(turn > SHARP) + 1  # their points
+        left, right = np.maximum(m - w, 0), np.minimum(m + w, n)
+        if sharp.size:
+            i = np.searchsorted(sharp, m, side="left")
+            left = np.maximum(left, np.where(i > 0, sharp[np.maximum(i - 1, 0)], 0))
+            i = np.searchsorted(sharp, m, side="right")
+            right = np.minimum(right, np.where(i < sharp.size,
+                                               sharp[np.minimum(i, sharp.size - 1)], n))
+        a_ = pts[left]
         c_ = pts[m]
-        b_ = pts[np.minimum(m + w, n)]
+        b_ = pts[right]
         u1, u2 = c_ - a_, b_ - c_
         l1, l2 = np.linalg.norm(u1, axis=1), np.linalg.norm(u2, axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -422,22 +444,34 @@ class LookAhead:
         kappa = np.where((l1 > 0) & (l2 > 0),
                          np.arccos(np.clip(cosw, -1.0, 1.0)) / (0.5 * (l1 + l2)), turn / ell)
         kappa = np.nan_to_num(kappa, nan=0.0)
+        kappa = np.where(turn > SHARP, 0.0, kappa)  # a corner's, not a curve's
         self._kappa[:-1] = kappa
         self._kappa[1:] = np.maximum(self._kappa[1:], kappa)
         e = np.minimum(eps[:-1], eps[1:])
         lim = self.bounding
         tops = (lim.a, lim.j, lim.d)[:len(k.boxes)]
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            vcap = np.where(kappa > 0, CURVE_MARGIN * np.sqrt(2.0 * e / (var * kappa)),
-                            math.inf)
+            vcap = np.where(kappa > 0, CURVE_MARGIN * np.sqrt(
+                2.0 * e / (AVERAGING_LEFT * var * kappa)), math.inf)
             # the steady curve's own a, j, d (κv², κ²v³, κ³v⁴) take at most CURVE_SHARE
             # of each limit, leaving the rest for speed changes and the chords' steps
             for r, q in enumerate(tops, start=1):
                 vcap = np.minimum(vcap, np.where(kappa > 0, (CURVE_SHARE * q / kappa ** r)
                                                  ** (1.0 / (r + 1)), math.inf))
+            # where the curvature changes (arcs of other radii or the other way round
+            # meeting), the normal acceleration κv² changes by Δκ·v² within the first
+            # box's window: jerk Δκv²/T1, snap Δκv²/(T1T2) — the same share of each
+            change = self._curvature_change(u1, u2, l1, l2, w)
+            prod = 1.0
+            for r in range(1, len(tops)):
+                prod *= k.boxes[r - 1]
+                vcap = np.minimum(vcap, np.where(change > 0, np.sqrt(
+                    CURVE_SHARE * tops[r] * prod / change), math.inf))
         dense = ell < 0.25 * np.minimum(vcap, self.top_speed) * k.length
         # a curve is made of small turns: a sharper one is a corner (the corner rule)
-        vcap = np.where(dense & (turn > MIN_TURN) & (turn <= SHARP), vcap, math.inf)
+        curve = dense & (turn > MIN_TURN) & (turn <= SHARP)
+        self._corner = (turn > MIN_TURN) & ~curve
+        vcap = np.where(curve, vcap, math.inf)
         if not np.isfinite(vcap).any():
             return caps
         # vertex m sits at arc ends[m + 1]; each piece takes the lowest cap within
@@ -469,6 +503,20 @@ class LookAhead:
                 self._curve_cuts[int(q[k])].append((float(s0[k]), float(s1[k]),
                                                     float(vcap[m[k]])))
         return caps
+
+    @staticmethod
+    def _curvature_change(u1: np.ndarray, u2: np.ndarray, l1: np.ndarray, l2: np.ndarray,
+                          w: int) -> np.ndarray:
+        """|Δκ| (1/mm) at each vertex: the curvature vectors (the turn of the baselines
+        either side over their mean length) ``w`` vertices after and before it, apart."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            vec = (u2 / l2[:, None] - u1 / l1[:, None]) / (0.5 * (l1 + l2))[:, None]
+        vec = np.nan_to_num(vec, nan=0.0, posinf=0.0, neginf=0.0)
+        n = vec.shape[0]
+        if n == 0:
+            return np.zeros(0)
+        m = np.arange(n)
+        return np.linalg.norm(vec[np.minimum(m + w, n - 1)] - vec[np.maximum(m - w, 0)], axis=1)
 
     def _rate_limited(self, speed: np.ndarray, lengths: np.ndarray, first: np.ndarray,
                       rest_after: np.ndarray, from_rest: bool) -> np.ndarray:
@@ -522,7 +570,8 @@ class LookAhead:
         eps = np.array([self.piece(i).eps for i in range(lo, hi)])
         with np.errstate(divide="ignore", invalid="ignore"):
             one_step = np.where(np.isfinite(curve) & (self._kappa > 0),
-                                np.sqrt(2.0 * eps / (self._kappa * moment)), math.inf)
+                                np.sqrt(2.0 * eps / (START_LEFT * self._kappa * moment)),
+                                math.inf)
         # where it does not, the piece next to the rest starts the ramp of speed changes
         # (v ≤ c·min(1, d/T1) with d = L/v its own time, so v ≤ min(c, √(c·L/T1))),
         # scaled by the repairs so that they always slow it
@@ -556,7 +605,12 @@ class LookAhead:
             z = vc * width
             _cut(cuts, ends, ends[j + 1] - z, ends[j + 1] + z, vc)
         if self.stairs:
+            before = [len(c) for c in cuts]
             self._stair_cuts(cuts, ends, np.flatnonzero(rests > 0))
+            # repairs slow a staircase's levels too (a stop on a tight curve adds the
+            # curve's turning to its steps)
+            for q in np.flatnonzero(scale < 1.0):
+                cuts[q][before[q]:] = [(a, b, cap * scale[q]) for a, b, cap in cuts[q][before[q]:]]
         # pieces run whole at their speed, as arrays; those cut (zones, curves, stairs)
         # or followed by a rest, one by one
         units = np.array([self.piece(i).unit for i in range(lo, hi)]).reshape(-1, 3)
@@ -605,14 +659,69 @@ class LookAhead:
 
     def _assemble(self, lo: int, hi: int):
         """Context pulses + the window's: (start, tau0, durations, velocities, pieces,
-        index of the first window pulse)."""
-        d, v, idx = self._pulses(lo, hi)
+        index of the first window pulse).  The window's pulses are moved out where the
+        path curves, so that the filter's averaging brings them back onto it
+        (:func:`motion.fir.precompensated`), and stretched in time where that would take
+        them past the path's or an axis's velocity."""
+        d, raw, idx = self._pulses(lo, hi)
+        zero = self._zero_knots(raw, idx, lo)
         c = self.context
         if c is None:
-            return self.position, self.tau, d, v, idx, 0
-        return (c.start, c.tau0, np.concatenate((c.durations, d)),
-                np.concatenate((c.velocities, v)), np.concatenate((c.pieces, idx)),
-                c.durations.size)
+            start, tau0, f = self.position, self.tau, 0
+            raw_start = self.position - self.offset
+            fixed = self.position[None, :]
+        else:
+            start, tau0, f = c.start, c.tau0, c.durations.size
+            raw_start = c.raw_start
+            fixed = c.start + np.concatenate((np.zeros((1, 3)), np.cumsum(
+                c.velocities * c.durations[:, None], axis=0)))
+            zero[0] |= bool(c.zero[-1])
+            zero = np.concatenate((c.zero[:-1], zero))
+            d = np.concatenate((c.durations, d))
+            raw = np.concatenate((c.raw, raw))
+            idx = np.concatenate((c.pieces, idx))
+        if not d.size:
+            self._comp = (raw_start, raw, zero, np.zeros((1, 3)))
+            return start, tau0, d, raw, idx, f
+        eps = np.array([self.piece(int(i)).eps for i in np.clip(idx, self.first,
+                                                                  self._end - 1)])
+        keep = KEEP_SHARE * np.minimum(np.r_[eps[:1], eps], np.r_[eps, eps[-1:]])
+        v, applied = precompensated(self.kernel, raw_start, d, raw, zero, f, fixed,
+                                    OFFSET_RAMP * self.kernel.length, keep)
+        ratio = np.linalg.norm(v[f:], axis=1) / self.path.v
+        for x, ax in enumerate(self.axes):
+            if ax.v > 0:
+                ratio = np.maximum(ratio, np.abs(v[f:, x]) / ax.v)
+        over = np.flatnonzero(ratio > SLACK) + f
+        if over.size:
+            r = ratio[over - f] / SLACK
+            d, v, raw = d.copy(), v.copy(), raw.copy()
+            d[over] *= r
+            v[over] /= r[:, None]
+            raw[over] /= r[:, None]
+        self._comp = (raw_start, raw, zero, applied)
+        return start, tau0, d, v, idx, f
+
+    def _zero_knots(self, v: np.ndarray, idx: np.ndarray, lo: int) -> np.ndarray:
+        """Knots (pulses + 1) of the window's train where it may take no curve offset:
+        its ends, either side of a rest or of a piece repairs left ``plain``, and the
+        corners (vertices the curve rules do not take for a curve's, or slowed by a
+        corner's zone)."""
+        zero = np.zeros(v.shape[0] + 1, dtype=bool)
+        zero[0] = zero[-1] = True
+        rest = ~np.any(v != 0.0, axis=1)
+        if self.plain:
+            rest |= np.isin(idx, list(self.plain))
+        zero[:-1] |= rest
+        zero[1:] |= rest
+        if v.shape[0] > 1:
+            vertex = idx[:-1] - lo  # the knot between pulses m and m + 1
+            corner = self._corner.copy()
+            zoned = np.array(self._zoned, dtype=np.int64) - lo
+            corner[zoned[(zoned >= 0) & (zoned < corner.size)]] = True
+            turn = (idx[1:] != idx[:-1]) & (vertex >= 0) & (vertex < corner.size)
+            zero[1:-1][turn] |= corner[vertex[turn]]
+        return zero
 
     def _violations(self, start, tau0, d, v, idx, first_new: int):
         """(path time relative to tau0, excess ratio > 1) wherever a limit or the
@@ -620,6 +729,7 @@ class LookAhead:
         knots = pulse_knots(d)
         t_from = knots[first_new]
         bad = self._limit_excess(d, v, t_from)
+        self._limit_times = {t for t, _ in bad}
         dev, t_dev, eps_at = self._deviation(start, d, v, idx, t_from)
         allowed = eps_at * SLACK + 1e-12
         over = dev > allowed
@@ -642,33 +752,45 @@ class LookAhead:
             return np.zeros(t.size), t, np.full(t.size, np.inf)
         pos = move.displacement(t, 1)[0].T + start
         eps_at = np.full(t.size, np.inf)
-        # the filtered point is an average of the path over the kernel's window: look
-        # for the nearest programmed point around the pieces the window spans, pieces in
-        # line taken as one (an upper bound of the true distance: never too lenient):
-        # the runs seen at WINDOW_PROBES instants across the window and their
-        # neighbours, each distinct one measured once
-        runs = np.empty((WINDOW_PROBES, t.size), dtype=np.int64)
-        for n, frac in enumerate(np.linspace(0.0, 1.0, WINDOW_PROBES)):
-            j = np.clip(np.searchsorted(knots, t - frac * k.length, side="right") - 1, 0,
-                        d.size - 1)
-            pid = np.clip(idx[j], self.first, self._end - 1) - self.first
-            runs[n] = run_of[pid]
-            if abs(frac - 0.5) < 0.5 / WINDOW_PROBES:
-                for off in (-1, 0, 1):
-                    eps_at = np.minimum(eps_at, eps[np.clip(pid + off, 0, eps.size - 1)])
+        # the nearest programmed point, pieces in line taken as one run (searching only
+        # some runs gives an upper bound of the true distance: never too lenient); the
+        # filtered point lies across the path from the train's point at the *filtered
+        # arc length* (the train's own arc length through the same boxes, on a grid of
+        # ``step``), so the runs within a margin of that arc length are searched — the
+        # ones a window's average can be near, also where it stops from speed over many
+        # short pieces
+        speed = np.linalg.norm(v, axis=1)
+        arc = np.concatenate(([0.0], np.cumsum(speed * d)))
+        grid = np.arange(t[0] - k.length - step, t[-1] + step, step)
+        s_f = np.interp(grid, knots, arc)
+        for box in k.boxes:
+            area = np.concatenate(([0.0], np.cumsum(0.5 * (s_f[1:] + s_f[:-1]) * step)))
+            s_f = (area - np.interp(grid - box, grid, area, left=0.0)) / box
+        s_f = np.interp(t, grid, s_f)
+        margin = 2.0 * float(eps.max()) + step * float(speed.max()) if eps.size else 0.0
+        pulse = np.clip(np.searchsorted(arc, s_f, side="right") - 1, 0, d.size - 1)
+        pid = np.clip(idx[pulse], self.first, self._end - 1) - self.first
+        for off in (-1, 0, 1):
+            eps_at = np.minimum(eps_at, eps[np.clip(pid + off, 0, eps.size - 1)])
+        run = lambda x: run_of[np.clip(idx[np.clip(np.searchsorted(arc, x, side="right") - 1,
+                                                     0, d.size - 1)], self.first,
+                                        self._end - 1) - self.first]
+        last = run_a.shape[0] - 1
+        r_lo = np.maximum(run(s_f - margin) - 1, 0)
+        r_hi = np.minimum(run(s_f + margin) + 1, last)
+        mid = run(s_f)
+        r_lo = np.maximum(r_lo, mid - CANDIDATES // 2)
+        r_hi = np.minimum(r_hi, mid + CANDIDATES // 2)
+        count = r_hi - r_lo + 1
         best = np.zeros(t.size)
         for lo in range(0, t.size, DEVIATION_CHUNK):  # (bounded memory)
             hi = min(lo + DEVIATION_CHUNK, t.size)
-            cand = np.clip((runs[None, :, lo:hi] + _NEIGHBOUR_RUNS).reshape(-1, hi - lo), 0,
-                           run_a.shape[0] - 1).T  # (samples, candidates)
-            cand.sort(axis=1)
-            fresh = np.ones(cand.shape, dtype=bool)
-            fresh[:, 1:] = cand[:, 1:] != cand[:, :-1]
-            sample, col = np.nonzero(fresh)  # sample-major: a sample's candidates together
-            q = cand[sample, col]
+            c = count[lo:hi]
+            sample = np.repeat(np.arange(hi - lo), c)
+            first = np.cumsum(c) - c
+            q = r_lo[lo:hi][sample] + np.arange(int(c.sum())) - np.repeat(first, c)
             dist = _segment_distance(pos[lo + sample], run_a[q], run_b[q])
-            starts = np.flatnonzero(np.r_[True, sample[1:] != sample[:-1]])
-            best[lo:hi] = np.minimum.reduceat(dist, starts)
+            best[lo:hi] = np.minimum.reduceat(dist, first)
         return best, t, eps_at
 
     def _geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -719,6 +841,10 @@ class LookAhead:
             for i in seen:
                 if i >= lo:
                     factor[i] = min(factor.get(i, 1.0), f)
+            # a limit the slow-downs do not bring back: the offset's own velocity
+            # changes, where a curve's speed steps (a staircase on a tight curve)
+            if rounds >= PLAIN_AFTER and t in self._limit_times:
+                self.plain.update(i for i in seen if i >= lo)
         if not factor:  # only committed pulses are involved: stop right after them
             self.stops.add(lo - 1)
         for i, f in factor.items():
@@ -764,11 +890,18 @@ class LookAhead:
         hold = self.kernel.length * ZONE_MARGIN
         for i in range(lo, hi):
             p = self.piece(i)
-            ds, vs = stair(p.length, p.speed, self.stair_step, hold)
+            length, unit = p.length, p.unit
+            if i == lo and np.any(self.offset):  # back from a curve's offset
+                gap = p.end - self.position
+                length = float(np.linalg.norm(gap))
+                unit = gap / length if length > 0 else np.zeros(3)
+            ds, vs = stair(length, p.speed, self.stair_step, hold)
             dur += ds + [hold]
-            vel += [p.unit * v for v in vs] + [np.zeros(3)]
+            vel += [unit * v for v in vs] + [np.zeros(3)]
             idx += [i] * (len(ds) + 1)
         d, v_ = np.array(dur[:-1]), np.array(vel[:-1]).reshape(-1, 3)
+        self._comp = (self.position, v_, np.ones(d.size + 1, dtype=bool),
+                      np.zeros((d.size + 1, 3)))
         return (self.position, self.tau, d, v_, np.array(idx[:-1], dtype=np.int64), 0,
                 (np.zeros(0), np.zeros(0)), True)
 
@@ -811,24 +944,26 @@ class LookAhead:
         start, tau0, d, v, idx, first_new, (t_dev, devs), whole = plan
         knots = pulse_knots(d)
         new_idx = idx[first_new:]
-        n = new_idx.size if final else self._commit_count(d, v, idx, first_new, whole)
+        applied = self._comp[3]
+        n = new_idx.size if final else self._commit_count(start, d, v, idx, first_new, whole)
         # repairs within two kernels of the plan's end answered its hypothetical stop
         tail = int(np.searchsorted(knots, knots[-1] - self.lag + self.kernel.length)) - 1
         self.provisional_from = hi if final else \
             int(idx[min(max(tail, first_new), idx.size - 1)])
         if n <= 0:
             if whole and not final:
-                self.remainder = (d[first_new:], v[first_new:], new_idx, _peak(devs))
+                self.remainder = (d[first_new:], v[first_new:], new_idx, _peak(devs),
+                                  applied[-1])
             return out
         committed_until = knots[first_new + n] + self.kernel.length
         seen = devs[t_dev <= committed_until]
         dev = float(seen.max()) if seen.size else 0.0
         self.max_deviation = max(self.max_deviation, dev)
         self.remainder = (d[first_new + n:], v[first_new + n:], new_idx[n:],
-                          _peak(devs[t_dev > knots[first_new + n]])) \
+                          _peak(devs[t_dev > knots[first_new + n]]), applied[-1]) \
             if whole and not final and n < new_idx.size else None
         out += self._commit(d[first_new:first_new + n], v[first_new:first_new + n],
-                            new_idx[:n], dev)
+                            new_idx[:n], dev, applied[first_new + n])
         self._keep_context(start, tau0, d, v, idx, first_new + n)
         self._forget()
         return out
@@ -836,21 +971,22 @@ class LookAhead:
     def _commit_remainder(self) -> list[tuple[float, FilteredMove]]:
         """Commit the rest of the last plan checked whole: it ends at rest after the
         pieces it knew, from where the stretch starts afresh."""
-        d, v, idx, dev = self.remainder
+        d, v, idx, dev, offset = self.remainder
         self.remainder = None
         self.max_deviation = max(self.max_deviation, dev)
-        out = self._commit(d, v, idx, dev)
+        out = self._commit(d, v, idx, dev, offset)
         # the stretch starts afresh a kernel later (with or without a context kept)
         self.context = None
         self.tau += self.kernel.length
         self._forget()
         return out
 
-    def _commit_count(self, d, v, idx, first_new: int, whole: bool) -> int:
+    def _commit_count(self, start, d, v, idx, first_new: int, whole: bool) -> int:
         """How many of the window's pulses become final: whole pieces ending more than
         ``LAG`` kernels before the window's end, where the plan holds to its end
         (``whole``: the rest of it is the fallback if the next plan cannot fit) or a stop
-        right after them would keep every limit (then that stop is)."""
+        right after them would keep every limit and the tolerance (then that stop is:
+        it rests where the curve's offset put the train)."""
         knots = pulse_knots(d)
         horizon = knots[-1] - self.lag
         new_idx = idx[first_new:]
@@ -860,8 +996,12 @@ class LookAhead:
             return int(ends[-1]) + 1
         for e in ends[::-1][:8]:
             n = int(e) + 1
-            tail = knots[first_new + n] - 1.5 * self.kernel.length
-            if not self._limit_excess(d[:first_new + n], v[:first_new + n], tail):
+            m = first_new + n
+            tail = knots[m] - 1.5 * self.kernel.length
+            if self._limit_excess(d[:m], v[:m], tail):
+                continue
+            dev, _, eps_at = self._deviation(start, d[:m], v[:m], idx[:m], tail)
+            if np.all(dev <= eps_at * SLACK + 1e-12):
                 return n
         return 0
 
@@ -879,8 +1019,10 @@ class LookAhead:
             out.extend(zip(t[over].tolist(), ratio[over].tolist()))
         return out
 
-    def _commit(self, d, v, idx, dev: float) -> list[tuple[float, FilteredMove]]:
-        """Hand out pulses as a part starting at the current path time."""
+    def _commit(self, d, v, idx, dev: float, offset: np.ndarray
+                ) -> list[tuple[float, FilteredMove]]:
+        """Hand out pulses as a part starting at the current path time (``offset``: the
+        curve's offset where they end)."""
         if not d.size:
             return []
         moving = np.linalg.norm(v, axis=1)
@@ -890,6 +1032,7 @@ class LookAhead:
         part = FilteredMove(self.position, self.kernel, d, v, lines, self.path, dev)
         t0 = self.tau
         self.position = part.end
+        self.offset = np.array(offset, dtype=float)
         self.tau = t0 + part.span
         self.open_from = int(idx[-1]) + 1
         return [(t0, part)]
@@ -900,6 +1043,7 @@ class LookAhead:
         self.scale = {i: s for i, s in self.scale.items() if i < cut}
         self.corner_scale = {i: s for i, s in self.corner_scale.items() if i < cut}
         self.stops = {i for i in self.stops if i < cut}
+        self.plain = {i for i in self.plain if i < cut}
         self.provisional_from = self._end
 
     def _keep_context(self, start, tau0, d, v, idx, upto: int) -> None:
@@ -909,8 +1053,12 @@ class LookAhead:
                                         side="right")) - 1
         keep_from = max(keep_from, 0)
         pos = start + np.sum(v[:keep_from] * d[:keep_from, None], axis=0)
+        raw_start, raw, zero, _ = self._comp
+        raw_pos = raw_start + np.sum(raw[:keep_from] * d[:keep_from, None], axis=0)
         self.context = Committed(pos, d[keep_from:upto].copy(), v[keep_from:upto].copy(),
-                                 idx[keep_from:upto].copy(), tau0 + knots[keep_from])
+                                 idx[keep_from:upto].copy(), tau0 + knots[keep_from],
+                                 raw_pos, raw[keep_from:upto].copy(),
+                                 zero[keep_from:upto + 1].copy())
 
     def _forget(self) -> None:
         """Drop pieces neither open nor seen by the context (bounded memory)."""
@@ -924,3 +1072,4 @@ class LookAhead:
             self.scale = {i: s for i, s in self.scale.items() if i >= keep}
             self.corner_scale = {i: s for i, s in self.corner_scale.items() if i >= keep - 1}
             self.stops = {i for i in self.stops if i >= keep - 1}
+            self.plain = {i for i in self.plain if i >= keep}

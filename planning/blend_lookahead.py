@@ -20,7 +20,7 @@ import numpy as np
 
 from motion.arcs import plan_arc
 from motion.fir import kernel_for
-from motion.lookahead import MIN_TURN, STEP_ROOM, LookAhead, Piece, Unplanned
+from motion.lookahead import AVERAGING_LEFT, MIN_TURN, STEP_ROOM, LookAhead, Piece, Unplanned
 from motion.moves import line_limits
 from motion.profiles import InfeasibleProfile, Limits
 from motion.moves import plan_line
@@ -265,7 +265,8 @@ class LookAheadBlender:
     def _exact_if_sooner(self, move: Unplanned, order: int, tolerance: float):
         """The arc planned exactly, if it runs sooner so on its own (rest to rest, a stop on each
         side) than as chords in the stretch, whose kernel averages the arc and so caps
-        the speed at √(2ε/(σ²κ)) — a small arc under a long kernel crawls."""
+        the speed at √(2ε/(σ²κ)) (the chords moved out by the averaging: by what is
+        left of it, ``AVERAGING_LEFT``) — a small arc under a long kernel crawls."""
         g = move.arc
         stretch = self.stretch
         kernel = stretch.kernel if stretch is not None and stretch.sized else \
@@ -273,7 +274,8 @@ class LookAheadBlender:
         var = sum(t * t for t in kernel.boxes) / 12.0
         kappa = g.sweep / g.length if g.length > 0 else 0.0
         eps = max(tolerance - min(CHORD_SHARE * tolerance, CHORD_ERROR), 0.0)
-        v = min(move.speed, math.sqrt(2.0 * eps / (var * kappa)) if kappa > 0 else math.inf)
+        v = min(move.speed, math.sqrt(2.0 * eps / (AVERAGING_LEFT * var * kappa))
+                if kappa > 0 else math.inf)
         chords = g.length / v if v > 0 else math.inf
         try:
             exact = plan_arc(move.start, g.center, g.normal, g.sweep, move.end, order,

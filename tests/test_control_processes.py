@@ -341,6 +341,29 @@ def test_hold_inside_a_stretch_of_short_moves_stops_on_the_path(machine):
     assert rep.final_steps == [3200, 0, 0]  # (20, 0, 0) at 160 steps/mm
 
 
+def test_a_late_trajectory_holds_on_the_path_and_goes_on_within_the_limits(machine):
+    """The blender stopped (SIGSTOP, well inside the lease) while the machine runs the
+    720 chords: the trajectory comes late, the executor holds on the path where what is
+    final allows — not at the end of the last part known, which the next part overlaps
+    (a hold there stopped the clock while the motion went on: a jump the machine
+    refused) — and goes on when the blender does; the job completes with every limit."""
+    node, got, status, up = machine
+    pid = node.request("blender", "info", timeout=5).pid
+    node.request("interpreter", "load", LoadProgram(6, "chords.ngc", CHORDS, "snap", 1.0))
+    _wait_state(status, "auto")
+    _wait_job_clock(status, 0.2)
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        time.sleep(1.5)
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    rep = _report(got, 6, up)
+    kinds = [e.kind for e in got["events"] if e.job == 6]
+    assert "starved" in kinds and "fed" in kinds
+    assert rep.completed and rep.violations == [] and rep.machine_state == "ok", rep
+    assert rep.final_steps == [3200, 0, 0]
+
+
 def test_a_stop_while_the_machine_has_not_taken_the_start_still_ends_the_job(machine):
     """The executor takes a program (so `stop` is allowed) before the machine has taken
     its start: a stop in that window ends the job once it has, not a stream end the

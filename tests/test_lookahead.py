@@ -203,19 +203,22 @@ def _circle_720() -> str:
     return "\n".join(lines) + "\nM2\n"
 
 
-def test_a_staircase_kernel_holds_every_limit_and_runs_a_curve_sooner(monkeypatch):
-    """The 720-chord circle under snap: the kernel of half the top speed's step averages
-    the circle less, so it runs nearer its feed than one step's kernel would let it, its
-    starts and stops are staircases, and every limit and the tolerance hold on the
-    executed motion."""
+def test_a_staircase_kernel_holds_every_limit_and_the_sooner_kernel_is_chosen(monkeypatch):
+    """The 720-chord circle under snap, made to take the kernel of half the top speed's
+    step: its starts and stops are staircases, and every limit and the tolerance hold on
+    the executed motion; left to choose, the planner takes the sooner kernel (with the
+    curve's offset the one step's, which averages the circle too much without it)."""
     text = _circle_720()
+    chosen = plan_program(text, CFG, "snap")
+    monkeypatch.setattr(lookahead, "STEP_SHARES", (0.5,))
     plan = plan_program(text, CFG, "snap")
     one_step = kernel_for(4, 1.1 * 50.0, PATH).length
     kernels = {m.move.kernel.length for m in plan.moves if hasattr(m.move, "kernel")}
-    assert kernels and max(kernels) < 0.9 * one_step  # a staircase's kernel was chosen
-    _check(text, 0.1, "snap")
+    assert kernels and max(kernels) < 0.9 * one_step  # a staircase's kernel
+    stairs = _check(text, 0.1, "snap")["cycle"]
+    assert chosen.cycle_time <= stairs
     monkeypatch.setattr(lookahead, "STEP_SHARES", (1.0,))
-    assert plan.cycle_time < plan_program(text, CFG, "snap").cycle_time
+    assert chosen.cycle_time <= plan_program(text, CFG, "snap").cycle_time * (1 + 1e-9)
 
 
 def test_a_short_program_with_exact_arcs_is_compared_whole_with_superposition():

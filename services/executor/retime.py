@@ -143,6 +143,9 @@ class Retimer:
         tau1 = tau0 + (t1 - t0) * rate
         lo = max(0, bisect.bisect_left(job.t0s, tau0) - 64)  # (moves overlap by few)
         hi = bisect.bisect_right(job.t0s, tau1)
+        # only where the motion is final: a part that ends past the committed horizon
+        # is at rest there only until the next part, which overlaps it, arrives
+        tau1 = min(tau1, job.known_until())
         ends = sorted({p.t1 for p in job.pieces[lo:hi] if tau0 <= p.t1 <= tau1})
         if not ends:
             return None
