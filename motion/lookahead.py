@@ -66,6 +66,7 @@ PLAIN_AFTER = 2  # rounds after which a limit still exceeded drops the curve off
 REPAIR_POWER = 0.7  # a repair slows what the kernel saw by excess ** -REPAIR_POWER,
 REPAIR_LEAST = 0.005  # and by at least this share
 SLACK = 1.0 - 1e-9  # limits are held to within rounding
+STOP_SHARE = 0.5  # beyond SHARP a corner slower than this share of its legs' speed stops
 SHARP = math.radians(60.0)  # beyond this turn a corner's zone is a whole kernel wide
 MIN_TURN = 1e-9  # rad: straighter than this is collinear
 NEIGHBOURS = 3  # pieces kept before the context's first (its geometry)
@@ -389,7 +390,7 @@ class LookAhead:
         scale = np.array([self.corner_scale.get(i, 1.0) for i in range(first, last)])
         cap = cap * scale
         width = np.where(theta > SHARP, k.length, 0.5 * k.length) * ZONE_MARGIN
-        stop = (e <= 0) | ((theta > SHARP) & (cap < 0.5 * np.minimum(speed[:-1], speed[1:])))
+        stop = (e <= 0) | ((theta > SHARP) & (cap < STOP_SHARE * np.minimum(speed[:-1], speed[1:])))
         stops = np.array([i in self.stops for i in range(first, last)])
         cap = np.where(stop | stops, 0.0, cap)
         width = np.where(stop | stops, 0.0, width)
@@ -589,6 +590,8 @@ class LookAhead:
         speed = self._rate_limited(speed, lengths, first, rest_after,
                                    self.context is None)
         cuts = self._curve_cuts  # parts of long pieces near a curve, at its speed
+        for q in np.flatnonzero(scale < 1.0):  # which the repairs slow too
+            cuts[q] = [(a, b, cap * scale[q]) for a, b, cap in cuts[q]]
         rests = np.zeros(n)  # a rest after piece lo + j: a stop at that vertex
         self._zoned: list[int] = []  # vertices slowed by a zone (after piece i)
         for i in range(first_vertex, hi - 1):
@@ -610,7 +613,8 @@ class LookAhead:
             # repairs slow a staircase's levels too (a stop on a tight curve adds the
             # curve's turning to its steps)
             for q in np.flatnonzero(scale < 1.0):
-                cuts[q][before[q]:] = [(a, b, cap * scale[q]) for a, b, cap in cuts[q][before[q]:]]
+                cuts[q][before[q]:] = [(a, b, cap * scale[q])
+                                       for a, b, cap in cuts[q][before[q]:]]
         # pieces run whole at their speed, as arrays; those cut (zones, curves, stairs)
         # or followed by a rest, one by one
         units = np.array([self.piece(i).unit for i in range(lo, hi)]).reshape(-1, 3)
@@ -813,46 +817,63 @@ class LookAhead:
 
     def _repair(self, bad: list[tuple[float, float]], tau_knots: np.ndarray,
                 idx: np.ndarray, lo: int, rounds: int) -> None:
-        """Slow the pieces the kernel saw around each violation, by its excess (after
-        ``REPAIRS`` rounds, make their vertices stops)."""
+        """Slow the pieces the kernel saw around each violation, by its excess — each
+        piece, and each corner zone, by the largest slow-down any violation asks of it
+        this round (after ``REPAIRS`` rounds, make their vertices stops)."""
         k = self.kernel
-        factor: dict[int, float] = {}
-        zoned = set(self._zoned)
-        for t, ratio in bad:
-            a = int(np.searchsorted(tau_knots, t - k.length, side="right")) - 1
-            b = int(np.searchsorted(tau_knots, t, side="right"))
-            f = min(1.0 - REPAIR_LEAST, max(0.5, ratio ** -REPAIR_POWER))
-            a, b = max(a, 0), min(max(b, 1), idx.size)
-            # a rest that ended before t isolates what came before it; rests themselves
-            # are no one's speed
-            rests = [q for q in range(a, b) if self._resting[q] and tau_knots[q + 1] <= t]
-            if rests:
-                a = rests[-1] + 1
-            seen = [int(idx[q]) for q in range(a, b) if not self._resting[q]] or \
-                idx[a:b].tolist()
-            # a corner zone that fails is slowed once; after that it stops (slowing a
-            # zone stretches it in time, which a stop bounds)
-            corners = [i for i in set(seen) | {min(seen) - 1} if i in zoned and i >= lo - 1]
-            for i in corners:
+        n = idx.size
+        t = np.array([b_[0] for b_ in bad])
+        f = np.clip(np.array([b_[1] for b_ in bad]) ** -REPAIR_POWER, 0.5, 1.0 - REPAIR_LEAST)
+        a = np.maximum(np.searchsorted(tau_knots, t - k.length, side="right") - 1, 0)
+        b = np.minimum(np.maximum(np.searchsorted(tau_knots, t, side="right"), 1), n)
+        # a rest that ended before t isolates what came before it; rests themselves are
+        # no one's speed
+        resting = self._resting
+        last_rest = np.maximum.accumulate(np.where(resting, np.arange(n), -1))
+        ended = np.minimum(np.searchsorted(tau_knots, t, side="right") - 2, b - 1)
+        r = np.where(ended >= 0, last_rest[np.clip(ended, 0, n - 1)], -1)
+        a = np.minimum(np.where(r >= a, r + 1, a), b - 1)
+        count = b - a
+        v = np.repeat(np.arange(t.size), count)  # (violation, pulse) pairs
+        q = a[v] + np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+        moving = ~resting[q]
+        any_moving = np.zeros(t.size, dtype=bool)
+        any_moving[v[moving]] = True
+        keep = moving | ~any_moving[v]
+        v, piece = v[keep], idx[q[keep]].astype(np.int64)
+        # a corner zone that fails is slowed once; after that it stops (slowing a zone
+        # stretches it in time, which a stop bounds)
+        zoned = np.array(sorted(set(self._zoned)), dtype=np.int64)
+        if zoned.size:
+            first_seen = np.full(t.size, np.iinfo(np.int64).max)
+            np.minimum.at(first_seen, v, piece)
+            cand_v = np.concatenate((v, np.arange(t.size)))
+            cand = np.concatenate((piece, first_seen - 1))
+            hit = np.isin(cand, zoned) & (cand >= lo - 1)
+            for i in np.unique(cand[hit]).tolist():
                 if rounds >= REPAIRS // 2:
                     self.stops.add(i)
                 else:  # the zone keeps its time: only its speed drops
-                    self.corner_scale[i] = self.corner_scale.get(i, 1.0) * f
-            for i in seen:
-                if i >= lo:
-                    factor[i] = min(factor.get(i, 1.0), f)
-            # a limit the slow-downs do not bring back: the offset's own velocity
-            # changes, where a curve's speed steps (a staircase on a tight curve)
-            if rounds >= PLAIN_AFTER and t in self._limit_times:
-                self.plain.update(i for i in seen if i >= lo)
-        if not factor:  # only committed pulses are involved: stop right after them
+                    self.corner_scale[i] = self.corner_scale.get(i, 1.0) * float(
+                        f[cand_v[hit][cand[hit] == i]].min())
+        mine = piece >= lo
+        if not mine.any():  # only committed pulses are involved: stop right after them
             self.stops.add(lo - 1)
-        for i, f in factor.items():
+            return
+        # a limit the slow-downs do not bring back: the offset's own velocity changes,
+        # where a curve's speed steps (a staircase on a tight curve)
+        if rounds >= PLAIN_AFTER:
+            limit = np.isin(t, np.array(sorted(self._limit_times)))
+            self.plain.update(np.unique(piece[mine & limit[v]]).tolist())
+        pieces = np.unique(piece[mine])
+        least = np.full(pieces.size, 1.0)
+        np.minimum.at(least, np.searchsorted(pieces, piece[mine]), f[v[mine]])
+        for i, f_i in zip(pieces.tolist(), least.tolist()):
             if rounds >= REPAIRS:
                 self.stops.add(i)
                 self.stops.add(i - 1)
             else:
-                self.scale[i] = self.scale.get(i, 1.0) * f
+                self.scale[i] = self.scale.get(i, 1.0) * f_i
 
     def _plan(self, lo: int, hi: int, until: Optional[float]):
         """Plan pieces lo … hi−1 after the context (stopping after hi−1), repairing until
