@@ -70,7 +70,8 @@ STOP_SHARE = 0.5  # beyond SHARP a corner slower than this share of its legs' sp
 SHARP = math.radians(60.0)  # beyond this turn a corner's zone is a whole kernel wide
 MIN_TURN = 1e-9  # rad: straighter than this is collinear
 NEIGHBOURS = 3  # pieces kept before the context's first (its geometry)
-DEVIATION_CHUNK = 4096  # samples whose candidate segments are measured at once
+DEVIATION_CHUNK = 1024  # samples whose candidate segments are measured at once (each up
+# to CANDIDATES: a few MB)
 CANDIDATES = 64  # runs of pieces searched around a filtered point, at most
 AVERAGING_LEFT = 0.25  # of the kernel's averaging of a curve left once the train is moved
 # out by it (:func:`motion.fir.precompensated`): the curve rules take ε / this (the exact
@@ -696,9 +697,9 @@ class LookAhead:
         for x, ax in enumerate(self.axes):
             if ax.v > 0:
                 ratio = np.maximum(ratio, np.abs(v[f:, x]) / ax.v)
-        over = np.flatnonzero(ratio > SLACK) + f
+        over = np.flatnonzero(ratio > 1.0) + f
         if over.size:
-            r = ratio[over - f] / SLACK
+            r = ratio[over - f]
             d, v, raw = d.copy(), v.copy(), raw.copy()
             d[over] *= r
             v[over] /= r[:, None]
