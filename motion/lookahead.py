@@ -65,6 +65,8 @@ REPAIRS = 16  # slow-down rounds before a violation becomes a stop
 PLAIN_AFTER = 2  # rounds after which a limit still exceeded drops the curve offset there
 REPAIR_POWER = 0.7  # a repair slows what the kernel saw by excess ** -REPAIR_POWER,
 REPAIR_LEAST = 0.005  # and by at least this share
+LEAST_SCALE = 1.0 / 16.0  # a piece the repairs would slow further stops either side instead
+# (a crawl takes longer than the stops, and a window of it is long to check)
 SLACK = 1.0 - 1e-9  # limits are held to within rounding
 STOP_SHARE = 0.5  # beyond SHARP a corner slower than this share of its legs' speed stops
 SHARP = math.radians(60.0)  # beyond this turn a corner's zone is a whole kernel wide
@@ -870,11 +872,12 @@ class LookAhead:
         least = np.full(pieces.size, 1.0)
         np.minimum.at(least, np.searchsorted(pieces, piece[mine]), f[v[mine]])
         for i, f_i in zip(pieces.tolist(), least.tolist()):
-            if rounds >= REPAIRS:
+            scale = self.scale.get(i, 1.0) * f_i
+            if rounds >= REPAIRS or scale < LEAST_SCALE:
                 self.stops.add(i)
                 self.stops.add(i - 1)
             else:
-                self.scale[i] = self.scale.get(i, 1.0) * f_i
+                self.scale[i] = scale
 
     def _plan(self, lo: int, hi: int, until: Optional[float]):
         """Plan pieces lo … hi−1 after the context (stopping after hi−1), repairing until
