@@ -13,7 +13,7 @@ G_20, G_21 = 200, 210
 G_28, G_28_1, G_30, G_30_1 = 280, 281, 300, 301
 G_40 = 400
 G_43, G_43_1, G_49 = 430, 431, 490
-G_53 = 530
+G_52, G_53 = 520, 530  # local offset (LinuxCNC: the G92 offset set directly), machine coordinates
 G_54, G_55, G_56, G_57, G_58, G_59, G_59_1, G_59_2, G_59_3 = (
     540, 550, 560, 570, 580, 590, 591, 592, 593)
 G_61, G_61_1, G_64 = 610, 611, 640
@@ -84,6 +84,11 @@ SYSTEM_NAMES = ("G54", "G55", "G56", "G57", "G58", "G59", "G59.1", "G59.2", "G59
 def system_name(system: int) -> str:
     """The G code of work system ``system`` (1 … 9)."""
     return SYSTEM_NAMES[system - 1]
+
+
+def system_code(system: int) -> int:
+    """The G code (×10) of work system ``system`` (1 … 9): G54 540 … G59.3 593."""
+    return G_54 + 10 * (system - 1) if system <= 6 else G_59_1 + (system - 7)
 
 
 def system_number(code: int) -> int:

@@ -17,20 +17,20 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field
-from typing import Iterator, Optional
+from typing import Callable, Iterator, Optional
 
 from gcode import arcs
 from gcode.blocks import (Arc, Block, Coolant, Dwell, End, Line, Message, Overrides, PathMode,
                           Pause, ProfileChoice, Source, Spindle, ToolChange)
 from gcode.codes import (GGroup, G_0, G_1, G_10, G_17, G_18, G_19, G_2, G_20, G_21,
                          G_28, G_28_1, G_3, G_30, G_30_1, G_4, G_40, G_43, G_43_1, G_49,
-                         G_53, G_54, G_55, G_56, G_57, G_58, G_59, G_59_1, G_59_2,
+                         G_52, G_53, G_54, G_55, G_56, G_57, G_58, G_59, G_59_1, G_59_2,
                          G_59_3, G_61, G_61_1, G_64, G_80, G_90, G_90_1, G_91, G_91_1,
                          G_92, G_92_1, G_92_2, G_92_3, G_93, G_94, G_97, G_98, G_99,
                          MGroup, M_0, M_1, M_2, M_3, M_30, M_4, M_48, M_49, M_5, M_6,
                          G_73, G_81, G_82, G_83, G_85, G_89,
                          M_7, M_8, M_9, PARAMETERS, P_COORD_SYSTEM, P_G28, P_G30, P_G92,
-                         P_G92_ON, P_POSITION, system_name, system_number,
+                         P_G92_ON, P_POSITION, system_code, system_name, system_number,
                          system_offset)
 from gcode.errors import GCodeCode, GCodeError, unsupported
 from gcode.lexer import LineItems, Word, oword_of, read_line
@@ -43,6 +43,37 @@ MAX_DWELL_S = 86400.0  # G4 P: one day
 MAX_TURNS = 1000  # G2/G3 P: turns of one helix (its chords are bounded by it)
 
 CYCLES = {73, 81, 82, 83, 85, 89}  # the canned cycles (motion modes ÷ 10)
+VERSION = (2.9, 0.0)  # #<_vmajor>, #<_vminor>: the LinuxCNC whose language this reads
+# LinuxCNC 2.9's predefined named parameters, read-only, from the interpreter's state
+# (codes ×10 as LinuxCNC gives them: G17 → 170; flags 1 or 0; positions in program units)
+PREDEFINED: dict[str, Callable[["Interpreter"], float]] = {
+    "_vmajor": lambda i: VERSION[0], "_vminor": lambda i: VERSION[1],
+    "_line": lambda i: i.line_start[1],
+    "_motion_mode": lambda i: 800 if i.motion is None else 10 * i.motion,
+    "_plane": lambda i: 10 * i.plane, "_ccomp": lambda i: 400,  # G40 (no compensation)
+    "_metric": lambda i: not i.inch, "_imperial": lambda i: i.inch,
+    "_absolute": lambda i: i.absolute, "_incremental": lambda i: not i.absolute,
+    "_inverse_time": lambda i: i.inverse_time, "_units_per_minute": lambda i: not i.inverse_time,
+    "_units_per_rev": lambda i: 0,
+    "_coord_system": lambda i: system_code(int(i.params[P_COORD_SYSTEM])),
+    "_tool_offset": lambda i: i.tool_offset != 0.0,  # (a G43 of length 0: 0, as LinuxCNC)
+    "_retract_r_plane": lambda i: i.retract_to_r, "_retract_old_z": lambda i: not i.retract_to_r,
+    "_spindle_rpm_mode": lambda i: 1, "_spindle_css_mode": lambda i: 0,
+    "_ijk_absolute_mode": lambda i: i.arc_absolute,
+    "_lathe_diameter_mode": lambda i: 0, "_lathe_radius_mode": lambda i: 1,
+    "_spindle_on": lambda i: i.spindle is not None, "_spindle_cw": lambda i: i.spindle is False,
+    "_mist": lambda i: i.mist, "_flood": lambda i: i.flood,
+    "_speed_override": lambda i: 1, "_feed_override": lambda i: 1,
+    "_adaptive_feed": lambda i: 0, "_feed_hold": lambda i: 1,
+    "_feed": lambda i: i.f_word, "_rpm": lambda i: i.rpm,
+    "_current_tool": lambda i: i.tool, "_selected_tool": lambda i: i.tool_selected,
+    "_call_level": lambda i: sum(1 for f in i.stack if f.kind == "call"),
+    "_remap_level": lambda i: 0, "_task": lambda i: 0,
+    **{f"_{a}": (lambda n: lambda i: i.get(P_POSITION + n))(n) for n, a in enumerate("xyzabcuvw")},
+    **{f"_abs_{a}": (lambda n: lambda i: i.pos[n] / i.unit() if n < 3 else 0.0)(n)
+       for n, a in enumerate("xyzabc")},  # (2.9 has no _abs_u, _abs_v, _abs_w)
+}
+READ_ONLY = set(PREDEFINED) | {"_value", "_value_returned"}  # (set by o-word return)
 G83_RAPID_DELTA_IN = 0.010  # inch: how far above the last peck G73/G83 come back down
 
 
@@ -60,8 +91,8 @@ class CycleWords:
 
 # G codes ×10 by modal group (gcode.codes names them)
 G_GROUPS = {
-    GGroup.NON_MODAL: {G_4, G_10, G_28, G_28_1, G_30, G_30_1, G_53, G_92, G_92_1, G_92_2,
-                       G_92_3},
+    GGroup.NON_MODAL: {G_4, G_10, G_28, G_28_1, G_30, G_30_1, G_52, G_53, G_92, G_92_1,
+                       G_92_2, G_92_3},
     GGroup.MOTION: {G_0, G_1, G_2, G_3, G_80, G_73, G_81, G_82, G_83, G_85, G_89},
     GGroup.PLANE: {G_17, G_18, G_19},
     GGroup.DISTANCE: {G_90, G_91},
@@ -87,7 +118,7 @@ UNSUPPORTED_G = {
     70: "lathe diameter mode (G7)", 80: "lathe radius mode (G8)",
     171: "UVW planes (G17.1-G19.1)", 181: "UVW planes (G17.1-G19.1)",
     191: "UVW planes (G17.1-G19.1)", 432: "tool length offset G43.2",
-    520: "local coordinate offsets (G52)", 950: "feed per revolution (G95)",
+    950: "feed per revolution (G95)",
     960: "constant surface speed (G96)",
 }
 M_GROUPS = {MGroup.STOPPING: {M_0, M_1, M_2, M_30}, MGroup.TOOL_CHANGE: {M_6},
@@ -138,7 +169,7 @@ class Interpreter:
         self.text = text
         self.opt = options or Options()
         self.params = [0.0] * PARAMETERS
-        self.globals: dict[str, float] = {}
+        self.globals: dict[str, float] = {"_value": 0.0, "_value_returned": 0.0}
         self.locals: dict[str, float] = {}
         self.pos = list(self.opt.origin)
         self.inch = False
@@ -156,6 +187,7 @@ class Interpreter:
         self.path_mode: PathMode | None = None  # the last G61/G61.1/G64 (a cycle restores it)
         self.params[P_COORD_SYSTEM] = 1.0  # G54
         self.tool_offset = 0.0  # mm on Z
+        self.f_word = 0.0  # the last F as written (#<_feed>)
         self.tool_selected = 0
         self.tool = 0
         self.rpm = 0.0
@@ -178,13 +210,15 @@ class Interpreter:
                 return (self.pos[axis] - self.offset(axis)) / self.unit() if axis < 3 else 0.0
             return self.params[key]  # (the position parameters in machine units, mm:
             # LinuxCNC keeps them in its machine's units, whatever G20/G21 says)
+        if key in PREDEFINED:
+            return float(PREDEFINED[key](self))
         table = self.globals if key.startswith("_") else self.locals
         if key not in table:
             raise GCodeError(GCodeCode.PARAMETER, f"Named parameter #<{key}> not defined")
         return table[key]
 
     def exists(self, key: str) -> bool:
-        return key in (self.globals if key.startswith("_") else self.locals)
+        return key in PREDEFINED or key in (self.globals if key.startswith("_") else self.locals)
 
     def set(self, key: int | str, value: float) -> None:
         if isinstance(key, int):
@@ -192,6 +226,9 @@ class Interpreter:
                 raise GCodeError(GCodeCode.PARAMETER, f"Parameter #{key} (the current "
                                  "position) is read-only")
             self.params[key] = value
+        elif key in READ_ONLY:
+            raise GCodeError(GCodeCode.PARAMETER, f"Cannot assign to read-only parameter "
+                             f"#<{key}>")
         elif key.startswith("_"):
             self.globals[key] = value
         else:
@@ -396,6 +433,7 @@ class Interpreter:
                 raise GCodeError(GCodeCode.FEED, f"F{f:g} is below the slowest feed the machine "
                                  f"runs (F{MIN_FEED:g})", column=col)
             self.feed = f if self.inverse_time else f * k
+            self.f_word = f
         if "s" in w.values:
             s, col = w.values["s"]
             if s < 0:
@@ -479,7 +517,7 @@ class Interpreter:
                              ) -> Iterator[Block]:
         """G10/G28/G30/G92 with their axis words, or the motion mode's move."""
         g = w.groups
-        if g0[0] in (G_10, G_28, G_28_1, G_30, G_30_1, G_92, G_92_1, G_92_2, G_92_3):
+        if g0[0] in (G_10, G_28, G_28_1, G_30, G_30_1, G_52, G_92, G_92_1, G_92_2, G_92_3):
             if GGroup.MOTION in g and w.has_axes():
                 raise GCodeError(GCodeCode.MODAL,
                                  "Cannot use two G codes that both use axis values",
@@ -506,14 +544,19 @@ class Interpreter:
     def offset(self, axis: int) -> float:
         """Program zero of ``axis`` in machine mm: work offset + G92 + tool length (Z)."""
         cs = int(self.params[P_COORD_SYSTEM])
-        off = self.params[system_offset(cs, axis)] + self.params[P_G92 + axis]
+        off = self.params[system_offset(cs, axis)] + self.g92(axis)
         return off + (self.tool_offset if axis == 2 else 0.0)
+
+    def g92(self, axis: int) -> float:
+        """The G92 (or G52) offset of ``axis`` in effect, mm: the parameters #5211… while
+        #5210 says so (G92.2 turns it off and keeps them, G92.3 turns it back on)."""
+        return self.params[P_G92 + axis] if self.params[P_G92_ON] else 0.0
 
     def work_offset(self) -> tuple[str, list[float]]:
         """The coordinate system in effect (``G54`` … ``G59.3``) and the program zero it
         and G92 make, in machine mm (the tool length offset not included)."""
         cs = int(self.params[P_COORD_SYSTEM])
-        return system_name(cs), [self.params[system_offset(cs, i)] + self.params[P_G92 + i]
+        return system_name(cs), [self.params[system_offset(cs, i)] + self.g92(i)
                                  for i in range(3)]
 
     def target(self, w: "Words", k: float, g53: bool = False) -> list[float]:
@@ -769,13 +812,22 @@ class Interpreter:
             base = P_G28 if code == G_28_1 else P_G30
             for i in range(3):
                 self.params[base + i] = self.pos[i]
-        elif code == G_92:
+        elif code in (G_92, G_52):
+            # the axes named get their offset (G92: the current point becomes the value;
+            # G52: the value is the offset), the others keep the one in effect
             if not w.has_axes():
-                raise GCodeError(GCodeCode.WORD, "All axes missing with G92", column=col)
+                raise GCodeError(GCodeCode.WORD, "All axes missing with G52 or G92",
+                                 column=col)
             cs = int(self.params[P_COORD_SYSTEM])
+            current = [self.g92(i) for i in range(9)]
+            self.params[P_G92:P_G92 + 9] = current
             for i, a in enumerate(AXES):
                 v = w.take(a)
-                if v is not None:
+                if v is None:
+                    continue
+                if code == G_52:
+                    self.params[P_G92 + i] = v[0] * k
+                else:
                     work = self.params[system_offset(cs, i)]
                     tool = self.tool_offset if i == 2 else 0.0
                     self.params[P_G92 + i] = self.pos[i] - work - tool - v[0] * k
@@ -784,14 +836,10 @@ class Interpreter:
             for i in range(9):
                 self.params[P_G92 + i] = 0.0
             self.params[P_G92_ON] = 0.0
-        elif code == G_92_2:
-            self._saved_g92 = self.params[P_G92:P_G92 + 9]
-            for i in range(9):
-                self.params[P_G92 + i] = 0.0
-        else:  # G92.3
-            saved = getattr(self, "_saved_g92", None)
-            if saved is not None:
-                self.params[P_G92:P_G92 + 9] = saved
+        elif code == G_92_2:  # off, the parameters kept (LinuxCNC)
+            self.params[P_G92_ON] = 0.0
+        else:  # G92.3: back on, from the parameters
+            self.params[P_G92_ON] = 1.0
         return
 
     def g10(self, w: "Words", k: float, col: int) -> None:
@@ -818,7 +866,7 @@ class Interpreter:
                 self.params[idx] = v[0] * k
             else:
                 tool = self.tool_offset if i == 2 else 0.0
-                self.params[idx] = self.pos[i] - self.params[P_G92 + i] - tool - v[0] * k
+                self.params[idx] = self.pos[i] - self.g92(i) - tool - v[0] * k
 
     # ---- O-words ----------------------------------------------------------------------------
     def control(self, items: LineItems, src: Source) -> None:

@@ -25,7 +25,8 @@ MAX_WORD = 1e9  # |value| of a word (mm, mm/min, rpm, s, turns): beyond is an er
 _NUMBER = re.compile(r"\d*\.?\d*")
 _SIMPLE = re.compile(r"[ \t]*(?:[a-np-z][ \t]*[-+]?(?:\d+\.?\d*|\.\d+)[ \t]*)*")
 _SIMPLE_WORD = re.compile(r"([a-np-z])[ \t]*([-+]?(?:\d+\.?\d*|\.\d+))")
-_OWORD = re.compile(r"[ \t]*(?:/[ \t]*)?(?:n[ \t]*\d+[ \t]*)?o[ \t]*(<[^>]*>|\d+)[ \t]*([a-z]*)")
+_OWORD = re.compile(r"[ \t]*(?:/[ \t]*)?(?:n[ \t]*\d+[ \t]*)?o[ \t]*(<[^>]*>|\d+)[ \t]*([a-z \t]*)")
+INTEGER_TOLERANCE = 0.0001  # LinuxCNC's read_integer_value: this near an integer is one
 # in LinuxCNC's order: a keyword is recognised by prefix ("callsub" is "call")
 KEYWORDS = ("sub", "endsub", "call", "do", "while", "repeat", "if", "elseif", "else", "endif",
             "break", "continue", "endwhile", "endrepeat", "return")
@@ -73,7 +74,7 @@ def oword_of(line: str) -> tuple[str, str] | None:
     m = _OWORD.match(line.lower())
     if not m:
         return None
-    keyword = keyword_of(m.group(2))
+    keyword = keyword_of(m.group(2).replace(" ", "").replace("\t", ""))  # ("end sub")
     return (m.group(1).replace(" ", "").replace("\t", ""), keyword) if keyword else None
 
 
@@ -245,6 +246,11 @@ class _Reader:
         self.ws()
         if self.peek() == "<":
             label = "<" + self.named() + ">"
+        elif self.peek() in "[#":  # o[#2*10], o#<n>: the number from a value
+            value = self.real_value()
+            if abs(value - round(value)) > INTEGER_TOLERANCE:
+                raise self.error(GCodeCode.SYNTAX, "Non integer value for integer", at)
+            label = str(int(round(value)))
         else:
             label = str(int(self.number()))
         self.ws()
@@ -256,7 +262,10 @@ class _Reader:
             raise self.error(GCodeCode.SYNTAX, "Unknown command in O line")
         self.i = j
         args: list[float] = []
-        while self.peek() == "[":
+        while self.peek() in ("[", "("):
+            if self.peek() == "(":  # a comment between the arguments is one
+                self.comment(LineItems())
+                continue
             args.append(self.expression())
         if keyword in ("if", "elseif", "while", "repeat") and len(args) != 1:
             raise self.error(GCodeCode.SYNTAX, f"Left bracket missing after '{keyword}'")

@@ -482,3 +482,20 @@ def test_check_collects_every_error_and_continues():
         "p.ngc:1:1: Cannot do g1 with zero feed rate",
         "p.ngc:2:7: Q word with no g code that uses it",
         "p.ngc:4:7: Attempt to divide by zero"]
+
+
+def test_predefined_named_parameters_read_the_state_and_are_read_only():
+    """LinuxCNC 2.9's #<_...> names (the values rs274 gives for the same program:
+    tests/test_rs274.py): modal codes ×10, flags, the position in program units."""
+    text = ("G21 G55 G18 G91 G1 X5 Z2 F300\nG20 S800 M3\n"
+            "(debug,#<_coord_system> #<_plane> #<_incremental> #<_motion_mode> #<_feed>)\n"
+            "(debug,#<_imperial> #<_spindle_on> #<_spindle_cw> #<_rpm> #<_line> #<_vmajor>)\n"
+            "M2\n")
+    got = [b.text for b in Interpreter(text).blocks() if isinstance(b, Message)]
+    assert got == ["550.000000 180.000000 1.000000 10.000000 300.000000",
+                   "1.000000 1.000000 1.000000 800.000000 4.000000 2.900000"]
+    with pytest.raises(GCodeError, match=r"Cannot assign to read-only parameter #<_x>"):
+        list(Interpreter("#<_x>=1\nM2\n").blocks())
+    mine = [b.text for b in Interpreter("#<_mine>=2\n(debug,#<_mine>)\nM2\n").blocks()
+            if isinstance(b, Message)]
+    assert mine == ["2.000000"]  # a global of the program's own is still its own

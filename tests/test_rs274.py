@@ -101,6 +101,27 @@ def test_the_position_parameters_agree_in_machine_units(tmp_path):
     assert t[4] == m[4] == 7.0
 
 
+@pytest.mark.parametrize("text", [
+    "G21 G0 X1\nG52 X10 Y5\n(debug,#5420 #5421)\nG0 X0 Y0\nG52 X0 Y0\n(debug,#5420 #5421)\n"
+    "G0 X0\n(debug,#5420 #5421)\nM2\n",
+    "G21 G0 X1 Y1\nG92 X3 Y3\nG52 X10\n(debug,#5420 #5421)\nG0 X0\n(debug,#5420 #5421)\nM2\n",
+    "G21 G91 G52 X10\nG52 X5\nG90 G0 X1\n(debug,#5420)\nG52 Y0\n(debug,#5420)\nM2\n",
+    "G21 G0 X4\nG92 X1\nG92.2\n(debug,#5420 #5210)\nG0 X5\nG92.3\n(debug,#5420 #5210)\n"
+    "G92 Y2\n(debug,#5420 #5421)\nG92.1\n(debug,#5420 #5210)\nM2\n",
+])
+def test_local_and_g92_offsets_are_linuxcncs(tmp_path, text):
+    """G52 sets the G92 offset of the axes it names to its values (LinuxCNC 2.9), G92.2
+    turns the offset off keeping #5211…, G92.3 back on: the current position the
+    program sees after each (#5420…, program units) and #5210, as rs274 prints them."""
+    calls, out = rs274(tmp_path, text)
+    theirs = _messages(calls)
+    mine = [b.text for b in ours(text) if isinstance(b, Message)]
+    assert theirs and len(mine) == len(theirs), out
+    for a, b in zip(mine, theirs):
+        assert [float(v) for v in a.split()] == pytest.approx(
+            [float(v) for v in b.split()], abs=2e-6), out
+
+
 @pytest.mark.parametrize("units,half,short", [
     ("G21", 5.0, 0.0005), ("G21", 5.0, 0.0012), ("G21", 5.0, 0.0014), ("G21", 5.0, 0.002),
     ("G21", 5.0, 0.02), ("G20", 0.5, 0.00002), ("G20", 0.5, 0.00004),
@@ -214,10 +235,63 @@ def test_debug_formats_and_exists_are_linuxcncs(tmp_path, text):
         assert mine[1] == "2" and "2" in theirs[1:]
 
 
+@pytest.mark.parametrize("text", [
+    "o100 sub\n(debug,in)\no100 end sub\no100 call\nM2\n",  # blanks inside a keyword
+    "#2=10\no100 sub\n(debug,in #2)\no100 endsub\no[#2*10] call\nM2\n",  # O from a value
+    "#<n>=100\no100 sub\n(debug,in)\no100 endsub\no#<n> call\no [100] call\nM2\n",
+    "o100 sub\n(debug,#1 #2)\no100 endsub\no100 call [1] (one) [2]\nM2\n",  # a comment
+    "o100 sub\n(debug,#1)\no100 e n d s u b\no 100 c a l l [3]\nM2\n",
+])
+def test_o_words_read_as_linuxcnc_reads_them(tmp_path, text):
+    calls, out = rs274(tmp_path, text)
+    theirs = _messages(calls)
+    assert theirs, out
+    assert [b.text for b in ours(text) if isinstance(b, Message)] == theirs
+
+
+PREDEFINED_PROGRAMS = [
+    "G21 G55 G91 G1 X5 Y2 F300\nG2 X1 Y1 R1\n(debug,#<_x> #<_y> #<_metric> #<_imperial> "
+    "#<_vmajor> #<_vminor> #<_line> #<_feed> #<_motion_mode> #<_plane> #<_coord_system> "
+    "#<_absolute> #<_incremental>)\nM2\n",
+    "(debug,#<_motion_mode> #<_feed> #<_line> #<_plane> #<_coord_system> #<_ccomp> "
+    "#<_retract_r_plane> #<_retract_old_z> #<_spindle_rpm_mode> #<_spindle_css_mode>)\n"
+    "(debug,#<_ijk_absolute_mode> #<_lathe_diameter_mode> #<_lathe_radius_mode> "
+    "#<_spindle_cw> #<_speed_override> #<_feed_override> #<_adaptive_feed>)\n"
+    "(debug,#<_feed_hold> #<_value> #<_value_returned> #<_remap_level> #<_units_per_rev> "
+    "#<_task> #<_call_level>)\nM2\n",  # (LinuxCNC refuses a line over 256 characters)
+    "G20 F60\nG21\n(debug,#<_feed>)\nG1 X1\nS500 M4 M8\n(debug,#<_feed> #<_spindle_on> "
+    "#<_spindle_cw> #<_rpm> #<_flood> #<_mist>)\nG18 G59.3 G98 G93 G1 X2 F2\n"
+    "(debug,#<_plane> #<_coord_system> #<_inverse_time> #<_units_per_minute> "
+    "#<_retract_old_z> #<_retract_r_plane> #<_motion_mode>)\nG80 G94 G90.1 G43\n"
+    "(debug,#<_motion_mode> #<_ijk_absolute_mode> #<_tool_offset>)\nG49 M3\n"
+    "(debug,#<_tool_offset> #<_spindle_cw>)\nM2\n",
+    "G21 G43.1 Z2\n(debug,#<_tool_offset>)\nG43.1 Z0\n(debug,#<_tool_offset>)\nM2\n",
+    "G20 G10 L2 P1 X1\nG0 X2 Y1\n(debug,#<_x> #<_abs_x> #<_y> #<_abs_y> #<_a> #<_abs_c> #<_abs_w>)\nM2\n",
+    "o1 sub\n(debug,#<_call_level>)\no2 call\no1 endsub\no2 sub\n(debug,#<_call_level>)\n"
+    "o2 endsub\no1 call\n(debug,#<_call_level> #<_line>)\nM2\n",
+    "#<_mine>=3\n(debug,#<_mine> EXISTS[#<_x>] EXISTS[#<_nothing>])\n"
+    "#1=EXISTS[#<_vmajor>]\n(debug,#1)\nM2\n",
+]
+
+
+@pytest.mark.parametrize("text", PREDEFINED_PROGRAMS)
+def test_predefined_named_parameters_are_linuxcncs(tmp_path, text):
+    calls, out = rs274(tmp_path, text)
+    theirs = _messages(calls)
+    assert theirs and "rror" not in out, out
+    assert [b.text for b in ours(text) if isinstance(b, Message)] == theirs
+
+
 @pytest.mark.parametrize("text,message", [
+    ("#<_x>=1\nM2\n", "Cannot assign to read-only parameter #<_x>"),
+    ("#<_value>=1\nM2\n", "Cannot assign to read-only parameter #<_value>"),
+    ("G21 G52 X1 G0 Y1\nM2\n", "Cannot use two g codes that both use axis values"),
+    ("G21 G52\nM2\n", "All axes missing with g52 or g92"),
     ("#1=5\n(ABORT,stop here #1)\nG0 X1\nM2\n", "stop here"),
     ("M7 M8\nM2\n", "Two m codes used from same modal group"),
     ("%\nG0 X1\n", "File ended with no percent sign"),
+    ("o104 sub\n(debug,104)\no104 endsub\no[10.46*10] call\nM2\n",
+     "Non integer value for integer"),
 ])
 def test_programs_linuxcnc_refuses_are_refused(tmp_path, text, message):
     calls, out = rs274(tmp_path, text)
