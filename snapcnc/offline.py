@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+from collections import Counter
 import json
 import math
 import sys
@@ -168,14 +169,16 @@ def cmd_check(args: argparse.Namespace) -> int:
             bound.add(block)
             progress.show(interp.line_start[1], interp.read_fraction)
         progress.clear()
-        errors = [str(e) for e in interp.errors]
+        counts = Counter(str(e) for e in interp.errors)  # (in the order first met)
+        errors = list(counts)
         if errors:
             status = 1
-            for e in errors:
-                print(e, file=sys.stderr)
+            for e, n in counts.items():  # a loop's error once, with how often it came
+                print(e if n == 1 else f"{e} ({n} times)", file=sys.stderr)
         planned = _planned_time(text, name, cfg, args) if args.time and not errors else None
         bbox = summary.bbox
         results.append({"program": name, "valid": not errors, "errors": errors,
+                        "error_counts": [counts[e] for e in errors],
                         "blocks": summary.blocks, "moves": summary.moves,
                         "arcs": summary.arcs, "length": summary.length,
                         "dwell": summary.dwell, "bbox": bbox,

@@ -108,3 +108,16 @@ def test_check_reports_every_error_and_fails(tmp_path):
     assert res.returncode == 1
     assert res.stderr.splitlines() == [f"{bad}:1:1: Cannot do g1 with zero feed rate",
                                        f"{bad}:2:7: Q word with no g code that uses it"]
+
+
+def test_check_reports_an_error_repeated_in_a_loop_once_with_its_count(tmp_path):
+    bad = tmp_path / "loop.ngc"
+    bad.write_text("G21 F100\n#1=0\no1 while [#1 LT 800]\nG1 X[#1/100] P3\n#1=[#1+1]\n"
+                   "o1 endwhile\nG0 X1 Q2\nM2\n")
+    res = snapcnc("check", str(bad))
+    assert res.returncode == 1
+    assert res.stderr.splitlines() == [
+        f"{bad}:4:14: P word with no g code that uses it (800 times)",
+        f"{bad}:7:7: Q word with no g code that uses it"]
+    (out,) = json.loads(snapcnc("check", str(bad), "--json").stdout)
+    assert out["error_counts"] == [800, 1] and len(out["errors"]) == 2
