@@ -160,6 +160,7 @@ class Frame:
     taken: bool = False  # if: a branch has run
     numbered: Optional[list[float]] = None  # call: the caller's #1-#30
     named: Optional[dict[str, float]] = None  # call: the caller's local names
+    seen: Optional[str] = None  # loop: its state at a pass (Interpreter._never_ends)
 
 
 class Interpreter:
@@ -1008,7 +1009,31 @@ class Interpreter:
             raise GCodeError(GCodeCode.LIMIT, f"Loop o{loop.label} stopped after "
                              f"{self.opt.max_loop_iterations} iterations", column=col,
                              fatal=True)
+        if loop.kind in ("while", "do"):
+            self._never_ends(loop, col)
         self._count_pass(f"loop o{loop.label}", col)
+
+    def _never_ends(self, loop: Frame, col: int) -> None:
+        """A loop whose pass changed nothing — no parameter, position or mode — comes
+        back to the same state with its condition still true: the interpreter being
+        deterministic, it would never end (``o1 while [1]``). Compared between passes
+        2^k and 2^k + 1, so a loop that stalls later is found within twice its passes."""
+        n = loop.iterations
+        if (n - 1) & (n - 2) == 0 and loop.seen is not None:  # the pass after a kept one
+            if loop.seen == self._state():
+                raise GCodeError(GCodeCode.LIMIT, f"Loop o{loop.label} never ends: a pass "
+                                 "changes nothing (no parameter, position or mode) and its "
+                                 "condition stays true", column=col, fatal=True)
+        if n & (n - 1) == 0:  # a power of two: keep this pass's state
+            loop.seen = self._state()
+
+    def _state(self) -> str:
+        """All the interpreter's state but the text, the counts and the errors found."""
+        skip = ("text", "opt", "passes", "errors", "stack", "line_start")
+        state = [(k, v) for k, v in sorted(vars(self).items()) if k not in skip]
+        frames = [(f.kind, f.label, f.resume, f.count, f.taken, f.numbered, f.named)
+                  for f in self.stack]
+        return repr((state, frames))
 
     def _count_pass(self, what: str, col: int) -> None:
         self.passes += 1

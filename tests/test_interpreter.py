@@ -388,8 +388,8 @@ def test_loops_give_the_same_blocks_as_the_unrolled_program():
 
 
 def test_loop_and_recursion_guards_stop_a_runaway_program():
-    e = error("o1 while [1]\nG0 X1\no1 endwhile\n", max_loop_iterations=1000)
-    assert e.code == "limit" and "1000 iterations" in e.message
+    e = error("o1 while [1]\n#1=[#1+1]\no1 endwhile\n", max_loop_iterations=1000)
+    assert e.code == "limit" and "1000 iterations" in e.message  # (a pass changes #1)
     e = error("o1 sub\no1 call\no1 endsub\no1 call\n", max_call_depth=50)
     assert e.code == "limit" and "deeper than 50" in e.message
     # each within its own bound, they multiply: counted over the whole program
@@ -499,3 +499,25 @@ def test_predefined_named_parameters_read_the_state_and_are_read_only():
     mine = [b.text for b in Interpreter("#<_mine>=2\n(debug,#<_mine>)\nM2\n").blocks()
             if isinstance(b, Message)]
     assert mine == ["2.000000"]  # a global of the program's own is still its own
+
+
+@pytest.mark.parametrize("text", [
+    "o1 while [1]\no1 endwhile\nM2\n",
+    "G21 F100\no1 while [1]\nG1 X1\nG1 X0\n(a pass moves, and comes back)\no1 endwhile\nM2\n",
+    "#1=0\no1 do\no2 if [#1 LT 5]\n#1=[#1+1]\no2 endif\no1 while [#1 GT 0]\nM2\n",  # stalls
+])
+def test_a_loop_that_changes_nothing_is_refused_at_once(text):
+    """The interpreter is deterministic: a pass that leaves every parameter, the
+    position and the modes as they were, with the condition still true, repeats for
+    ever — refused after a few passes, not after a million (22 CPU-seconds)."""
+    interp = Interpreter(text)
+    with pytest.raises(GCodeError, match="never ends") as exc:
+        list(interp.blocks())
+    assert max(f.iterations for f in interp.stack if f.kind in ("while", "do")) <= 9
+    assert "changes nothing" in str(exc.value)
+
+
+def test_a_loop_that_changes_something_each_pass_runs_to_its_end():
+    text = "G21 F100\n#1=0\no1 while [#1 LT 3000]\nG1 X[#1 MOD 7]\n#1=[#1+1]\no1 endwhile\nM2\n"
+    moves = [b for b in Interpreter(text).blocks() if isinstance(b, Line)]
+    assert len(moves) == 2999  # (X0 at the first pass is where it stands: no move)
