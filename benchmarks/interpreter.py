@@ -91,6 +91,48 @@ def first_block_latency(lines: int = 100_000) -> dict:
     return {"lines": lines, "first_block_ms": latency * 1e3}
 
 
+RUNAWAY = {  # loops that never end: how soon each is refused
+    "o1 while [1], empty": "o1 while [1]\no1 endwhile\nM2\n",
+    "o1 while [1], back and forth": "G21 F600\no1 while [1]\nG1 X1\nG1 X0\no1 endwhile\nM2\n",
+    "o1 while [1], #1 counting": "o1 while [1]\n#1=[#1+1]\no1 endwhile\nM2\n",
+}
+
+
+def runaway_loops(rs274_timeout: float = 5.0) -> list[dict]:
+    """CPU time to the refusal of each loop in ``RUNAWAY`` (one that changes nothing: at
+    once; one that counts: at the 1,000,000-pass bound), and what LinuxCNC's ``rs274``
+    does with it within ``rs274_timeout`` s where it is installed (it has no bound)."""
+    import shutil
+    import tempfile
+    rs274 = shutil.which("rs274")
+    out = []
+    for name, text in RUNAWAY.items():
+        t0 = time.process_time()
+        try:
+            for _ in Interpreter(text).blocks():
+                pass
+            result = "ended"
+        except Exception as exc:  # the refusal is the result
+            result = str(exc).split(": ", 1)[-1]
+        row = {"loop": name, "cpu_s": time.process_time() - t0, "result": result}
+        if rs274:
+            with tempfile.TemporaryDirectory() as tmp:
+                prog, var, tbl = (Path(tmp) / n for n in ("p.ngc", "p.var", "t.tbl"))
+                prog.write_text(text)
+                var.write_text("")
+                tbl.write_text("T1 P1 Z0 D0 ;\n")
+                t1 = time.perf_counter()
+                try:
+                    subprocess.run([rs274, "-g", "-b", "-v", str(var), "-t", str(tbl),
+                                    str(prog)], capture_output=True, timeout=rs274_timeout,
+                                   cwd=tmp, env={"HOME": tmp, "PATH": "/usr/bin:/bin"})
+                    row["rs274"] = f"ended in {time.perf_counter() - t1:.2f} s"
+                except subprocess.TimeoutExpired:
+                    row["rs274"] = f"still running after {rs274_timeout:g} s (stopped)"
+        out.append(row)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--corpus", type=Path, default=ROOT.parent / "shared/corpus/linuxcnc")
@@ -101,7 +143,8 @@ def main() -> None:
            "arcspiral": lines_per_second(args.corpus / "nc_files/arcspiral.ngc"),
            "stellabee1": lines_per_second(perf / "stellabee1.ngc", repeat=1),
            "memory": peak_memory(perf / "stellabee1.ngc"),
-           "first_block": first_block_latency()}
+           "first_block": first_block_latency(),
+           "runaway": runaway_loops()}
     report(res, args.json, render)
 
 
@@ -115,6 +158,9 @@ def render(res: dict) -> list[str]:
                f"{mem['peak_bytes_half_file'] / 1e3:.0f} kB)")
     out.append(f"first block of a {res['first_block']['lines']:,}-line program on the bus: "
                f"{res['first_block']['first_block_ms']:.1f} ms after the load request")
+    for r in res["runaway"]:
+        out.append(f"{r['loop']}: refused in {r['cpu_s']:.3f} CPU s ({r['result']})"
+                   + (f"; rs274: {r['rs274']}" if "rs274" in r else ""))
     return out
 
 
