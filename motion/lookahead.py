@@ -593,10 +593,9 @@ class LookAhead:
         speed = self._rate_limited(speed, lengths, first, rest_after,
                                    self.context is None)
         cuts = self._curve_cuts  # parts of long pieces near a curve, at its speed
-        for q in np.flatnonzero(scale < 1.0):  # which the repairs slow too
-            cuts[q] = [(a, b, cap * scale[q]) for a, b, cap in cuts[q]]
         rests = np.zeros(n)  # a rest after piece lo + j: a stop at that vertex
         self._zoned: list[int] = []  # vertices slowed by a zone (after piece i)
+        zones = []  # (from, to, speed): corner zones (their repairs are corner_scale's)
         for i in range(first_vertex, hi - 1):
             vc, width = caps[i]
             j = i - lo  # −1: the junction with the committed pulses
@@ -609,15 +608,15 @@ class LookAhead:
                 continue
             self._zoned.append(i)
             z = vc * width
-            _cut(cuts, ends, ends[j + 1] - z, ends[j + 1] + z, vc)
+            zones.append((ends[j + 1] - z, ends[j + 1] + z, vc))
         if self.stairs:
-            before = [len(c) for c in cuts]
             self._stair_cuts(cuts, ends, np.flatnonzero(rests > 0))
-            # repairs slow a staircase's levels too (a stop on a tight curve adds the
-            # curve's turning to its steps)
-            for q in np.flatnonzero(scale < 1.0):
-                cuts[q][before[q]:] = [(a, b, cap * scale[q])
-                                       for a, b, cap in cuts[q][before[q]:]]
+        # the repairs slow a piece's curve and staircase caps with it (a stop on a tight
+        # curve adds the curve's turning to a staircase's steps)
+        for q in np.flatnonzero(scale < 1.0):
+            cuts[q] = [(a, b, cap * scale[q]) for a, b, cap in cuts[q]]
+        for a, b, vc in zones:
+            _cut(cuts, ends, a, b, vc)
         # pieces run whole at their speed, as arrays; those cut (zones, curves, stairs)
         # or followed by a rest, one by one
         units = np.array([self.piece(i).unit for i in range(lo, hi)]).reshape(-1, 3)

@@ -58,6 +58,11 @@ def ours(text: str) -> list:
     return list(Interpreter(text).blocks())
 
 
+def our_messages(text: str) -> list[str]:
+    """What snapcnc's DEBUG/PRINT/MSG comments say, in order."""
+    return [b.text for b in ours(text) if isinstance(b, Message)]
+
+
 @pytest.mark.parametrize("text", [
     "G21\nG20 G1 X1 F60\nG1 X2\nG21\nG1 X0\nF100\nG20\nG1 X1\nM2\n",
     "G20\nF60\nG1 X1\nG21\nG1 X0 F300\nG20 G1 X2\nG2 X3 Y0 R0.5\nM2\n",
@@ -81,7 +86,7 @@ def test_the_current_position_parameters_are_linuxcncs(tmp_path):
             "(debug,#5420)\nM2\n")
     calls, out = rs274(tmp_path, text)
     theirs = _messages(calls)
-    mine = [b.text for b in ours(text) if isinstance(b, Message)]
+    mine = our_messages(text)
     assert len(theirs) == 4, out
     for a, b in zip(mine, theirs):
         assert [float(v) for v in a.split()] == pytest.approx(
@@ -95,7 +100,7 @@ def test_the_position_parameters_agree_in_machine_units(tmp_path):
             "G28.1\n#5281 = 7\nG20\n(debug,#5241 #5242 #5261 #5161 #5281)\nM2\n")
     calls, out = rs274(tmp_path, text)
     (theirs,) = _messages(calls)
-    (mine,) = [b.text for b in ours(text) if isinstance(b, Message)]
+    (mine,) = our_messages(text)
     t, m = [float(v) for v in theirs.split()], [float(v) for v in mine.split()]
     assert [v * INCH for v in t[:4]] == pytest.approx(m[:4], abs=1e-4), out
     assert t[4] == m[4] == 7.0
@@ -115,7 +120,7 @@ def test_local_and_g92_offsets_are_linuxcncs(tmp_path, text):
     program sees after each (#5420…, program units) and #5210, as rs274 prints them."""
     calls, out = rs274(tmp_path, text)
     theirs = _messages(calls)
-    mine = [b.text for b in ours(text) if isinstance(b, Message)]
+    mine = our_messages(text)
     assert theirs and len(mine) == len(theirs), out
     for a, b in zip(mine, theirs):
         assert [float(v) for v in a.split()] == pytest.approx(
@@ -229,7 +234,7 @@ def test_canned_cycle_errors_are_linuxcncs(tmp_path, text, message):
 def test_debug_formats_and_exists_are_linuxcncs(tmp_path, text):
     calls, out = rs274(tmp_path, text)
     theirs = _messages(calls) + [line for line in out.splitlines() if line.strip() == "2"]
-    mine = [b.text for b in ours(text) if isinstance(b, Message)]
+    mine = our_messages(text)
     assert mine[0] == theirs[0], out
     if "print" in text:
         assert mine[1] == "2" and "2" in theirs[1:]
@@ -246,7 +251,7 @@ def test_o_words_read_as_linuxcnc_reads_them(tmp_path, text):
     calls, out = rs274(tmp_path, text)
     theirs = _messages(calls)
     assert theirs, out
-    assert [b.text for b in ours(text) if isinstance(b, Message)] == theirs
+    assert our_messages(text) == theirs
 
 
 PREDEFINED_PROGRAMS = [
@@ -279,7 +284,7 @@ def test_predefined_named_parameters_are_linuxcncs(tmp_path, text):
     calls, out = rs274(tmp_path, text)
     theirs = _messages(calls)
     assert theirs and "rror" not in out, out
-    assert [b.text for b in ours(text) if isinstance(b, Message)] == theirs
+    assert our_messages(text) == theirs
 
 
 @pytest.mark.parametrize("text,message", [
