@@ -1,7 +1,8 @@
 """The machine kept fed on a busy host: each load level runs a program in real time with
 busy processes beside it and reports the lowest margin (entries the machine held ahead of
 its clock, ring and link FIFO; and the ring alone), the longest scheduling stall of every
-process during the job, underruns and clock slips.  With ``--queries N`` a client asks the
+process during the job, underruns and clock slips, the holds for a late trajectory
+(``starved``: a stop in the middle of the cut) and how long the start waited for it.  With ``--queries N`` a client asks the
 executor ``motion`` N times a second throughout (a UI or script polling hard), and the
 round trips are reported.
 
@@ -78,8 +79,12 @@ def run_level(cfg, program: Path, per_core: float, machine: str | None,
             priority[name] = info.stats.get("priority", "")
     r = out.report
     period_ms = cfg.control_period * 1e3
+    kinds = [e.kind for e in out.events]
+    waited = [e.data.get("waited", 0.0) for e in out.events if e.kind == "under_way"]
     return {"busy_per_core": per_core, "busy_processes": n, "completed": r.completed,
             "error": r.error, "cycle_time": r.cycle_time, "underruns": r.underruns,
+            "starved_holds": kinds.count("starved"),
+            "start_wait_ms": waited[0] * 1e3 if waited else None,
             "clock_slips": r.clock_slips,
             "min_margin_ms": None if r.min_margin is None else r.min_margin * period_ms,
             "min_ring_ms": None if r.min_fill is None else r.min_fill * period_ms,
@@ -108,13 +113,15 @@ def render(res: dict) -> list[str]:
     names = list(MODULES)
     lines = [f"program {res['program']} in real time; margin = entries ahead of the "
              "machine clock (ring + link FIFO), ms",
-             "| busy/core | completed | underruns | slips | min margin ms | min ring ms | "
+             "| busy/core | completed | underruns | slips | starved holds | start wait ms | "
+             "min margin ms | min ring ms | "
              + " | ".join(f"stall {n} ms" for n in names) + " |",
-             "| " + " | ".join(["---"] * (6 + len(names))) + " |"]
+             "| " + " | ".join(["---"] * (8 + len(names))) + " |"]
     for lv in res["levels"]:
         f = lambda v: "-" if v is None else f"{v:.0f}"  # noqa: E731
         lines.append(f"| {lv['busy_per_core']:g} | {'yes' if lv['completed'] else 'no'} | "
-                     f"{lv['underruns']} | {lv['clock_slips']} | {f(lv['min_margin_ms'])} | "
+                     f"{lv['underruns']} | {lv['clock_slips']} | {lv['starved_holds']} | "
+                     f"{f(lv['start_wait_ms'])} | {f(lv['min_margin_ms'])} | "
                      f"{f(lv['min_ring_ms'])} | "
                      + " | ".join(f"{lv['longest_stall_ms'][n]:.0f}" for n in names) + " |")
     lines.append("CPU seconds per second of motion: " + "; ".join(

@@ -311,6 +311,9 @@ def test_fuzzing_every_command_with_malformed_payloads_kills_nothing(machine):
 CHORDS = "G21 G90 G17\nG0 X20 Y0\nF3000\n" + "\n".join(
     f"G1 X{20 * np.cos(2 * np.pi * i / 720):.4f} Y{20 * np.sin(2 * np.pi * i / 720):.4f}"
     for i in range(1, 721)) + "\nM30\n"
+FINE_CHORDS = "G21 G90 G17\nG0 X20 Y0\nF3000\n" + "\n".join(  # 0.05 mm: 1,000 a second
+    f"G1 X{20 * np.cos(2 * np.pi * i / 2513):.4f} Y{20 * np.sin(2 * np.pi * i / 2513):.4f}"
+    for i in range(1, 2514)) + "\nM30\n"
 
 
 def test_hold_inside_a_stretch_of_short_moves_stops_on_the_path(machine):
@@ -321,6 +324,8 @@ def test_hold_inside_a_stretch_of_short_moves_stops_on_the_path(machine):
     node.request("interpreter", "load", LoadProgram(5, "chords.ngc", CHORDS, "snap", 1.0))
     _wait_state(status, "auto")
     _wait_job_clock(status, 2.0)  # well inside the circle (about 4.4 s in all)
+    # the motion started once the trajectory outran the link (Retimer.may_start)
+    assert any(e.kind == "under_way" and e.job == 5 for e in got["events"])
     assert _cmd(node, "hold")["state"] == "hold"
     t_cmd = time.monotonic()
     while True:  # held: at rest with the job's clock stopped (the program has rests too)
@@ -342,14 +347,16 @@ def test_hold_inside_a_stretch_of_short_moves_stops_on_the_path(machine):
 
 
 def test_a_late_trajectory_holds_on_the_path_and_goes_on_within_the_limits(machine):
-    """The blender stopped (SIGSTOP, well inside the lease) while the machine runs the
-    720 chords: the trajectory comes late, the executor holds on the path where what is
+    """The blender stopped (SIGSTOP, well inside the lease) while the machine runs a
+    circle of 0.05 mm chords (1,000 a second: the blender is not far ahead, as it is of
+    the 720 chords, which it plans whole in half a second): the trajectory comes late, the executor holds on the path where what is
     final allows — not at the end of the last part known, which the next part overlaps
     (a hold there stopped the clock while the motion went on: a jump the machine
     refused) — and goes on when the blender does; the job completes with every limit."""
     node, got, status, up = machine
     pid = node.request("blender", "info", timeout=5).pid
-    node.request("interpreter", "load", LoadProgram(6, "chords.ngc", CHORDS, "snap", 1.0))
+    node.request("interpreter", "load", LoadProgram(6, "chords.ngc", FINE_CHORDS, "snap",
+                                                    1.0))
     _wait_state(status, "auto")
     _wait_job_clock(status, 0.2)
     os.kill(pid, signal.SIGSTOP)

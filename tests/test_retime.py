@@ -43,3 +43,43 @@ def test_a_hold_is_not_placed_where_only_the_parts_known_so_far_rest():
     retimer.path_limits = np.array(CFG.path_limits)
     rest = retimer.next_rest(job, job.horizon - 0.2, end + 0.5)
     assert rest is None or rest <= job.horizon
+
+
+def test_a_programs_motion_starts_once_the_trajectory_outruns_the_link():
+    """The circle's first part ends 0.93 s in: started then, production fills the link
+    (0.58 s) and the job held on the path at once for a late trajectory, a stop in the
+    middle of the cut.  The start waits until the trajectory known reaches a second past
+    what the link holds — or the stream ends, or a non-motion block waits, or
+    ``START_WAIT_S`` have passed."""
+    plan = plan_program(CHORDS, CFG, "snap")
+    parts = [m for m in plan.moves if hasattr(m.move, "kernel")]
+    events: list = []
+    retimer = Retimer.__new__(Retimer)
+    retimer.tx = SimpleNamespace(window=CFG.frame_window(1.0))
+    retimer.node = SimpleNamespace(emit=lambda kind, text, **kw: events.append((kind, kw)))
+    job = Job(JobStart(1, 0, "chords", "snap", 1.0, [0.0, 0.0, 0.0]),
+              SimpleNamespace(cfg=CFG), True)
+    in_flight = retimer.tx.window * job.frame_entries * CFG.control_period
+    need = in_flight + 1.0
+    assert 0.3 < in_flight < 1.0 and need < 2.0
+    for n, piece in enumerate(parts):
+        job.stepper.add(piece)
+        job.horizon = piece.t0 + piece.move.span  # (as committed: the part's end)
+        ready = retimer.may_start(job)
+        assert ready == (job.horizon >= need), (job.horizon, need)
+        if ready:
+            break
+    assert n >= 1 and job.under_way and events[-1][0] == "under_way"  # (it waited)
+    assert events[-1][1]["data"]["known"] >= need
+    assert retimer.may_start(job)  # once under way, it stays so
+    late = Job(JobStart(2, 0, "chords", "snap", 1.0, [0.0, 0.0, 0.0]),
+               SimpleNamespace(cfg=CFG), True)
+    late.stepper.add(parts[0])
+    late.horizon = 0.5
+    assert not retimer.may_start(late)
+    late.waiting_since -= 2.0  # the wait is bounded: the starved hold guards after it
+    assert retimer.may_start(late)
+    ended = Job(JobStart(3, 0, "x", "snap", 1.0, [0.0, 0.0, 0.0]), SimpleNamespace(cfg=CFG),
+                True)
+    ended.end = object()
+    assert retimer.may_start(ended)

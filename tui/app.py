@@ -227,7 +227,7 @@ class SnapApp(App):
             self.losses[name] = self.losses.get(name, 0) + 1
         if e.kind in ("state", "error", "warning", "message", "estop", "hard_limit",
                       "underrun", "fault", "program", "configured", "replay_end", "pause",
-                      "process_lost", "process_restarted", "starved", "fed", "stopping",
+                      "process_lost", "process_restarted", "starved", "fed", "under_way", "stopping",
                       "link_lost"):
             line = f" line {e.line}" if e.line else ""
             color = "red" if e.kind in ("error", "estop", "hard_limit", "underrun",

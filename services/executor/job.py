@@ -79,6 +79,9 @@ class Job:
         self.lost: str | None = None  # a process on the motion path that went away
         self.jog: JogState | None = None  # a jog of the executor's own (jogging.py)
         self.closing = False  # the producer reached the end: the job is finishing
+        self.waiting_since: float | None = None  # wall time the start began to wait for
+        # the trajectory; ``under_way``: the motion has started (Retimer.may_start)
+        self.under_way = False
         self.linked = False  # the machine took the job's start (the link's handshake
         # ended, or failed): the producer waits for it (a stop before it ended the stream
         # with an item the machine took for the start repeated, and waited forever)

@@ -45,8 +45,9 @@ class Producer:
         while not self.node.stopping.is_set():
             with self.cv:
                 job = self.ex.job
-                if job is None or job.finished.is_set() or not (job.started and job.linked):
-                    self.cv.wait(0.05)
+                if job is None or job.finished.is_set() or not (job.started and job.linked) \
+                        or not self.retimer.may_start(job):
+                    self.cv.wait(0.02 if job is not None and job.waiting_since else 0.05)
                     continue
             try:
                 self.produce_step(job)

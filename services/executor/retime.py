@@ -24,6 +24,7 @@ LOOKAHEAD = 2.0  # s of path time the receiver may get ahead of production
 CAP_EVERY = 0.064  # s: how often the override cap above 100 % is recomputed
 STARVE_AHEAD = 0.5  # s of path known ahead of production below which a job holds
 STARVE_RESUME = 1.0  # ... and above which it goes on
+START_WAIT_S = 2.0  # s of wall time a job's start waits at most for its trajectory
 STALL_MEMORY_S = 10.0  # s of this process's stalls a cut's margin remembers
 CUT_MARGIN = 0.048  # s of wall time a cut leaves in the machine's ring: the time the
 # executor has to fit the ramp and send the first new frame (32 ms ran dry after a 39 ms
@@ -168,6 +169,32 @@ class Retimer:
             job.rate.slowing_since = (target, now)
         longest = max(LONG_RAMP_S, 4 * (now - job.rate.slowing_since[1]))
         return tuple(r for r in RAMP_LADDER if r <= longest)
+
+    def may_start(self, job: Job) -> bool:
+        """Whether a program's motion may start: once the trajectory known reaches
+        ``STARVE_RESUME`` s past what the link holds (at most ``LOOKAHEAD``, where the
+        receiver waits; production fills the link at once:
+        started sooner, the job would hold on the path at once for a late trajectory, a
+        stop in the middle of the cut — every run of a 720-chord circle did, 0.5 s in),
+        or the stream has ended, a non-motion block waits (the motion up to it is final
+        and ends at rest), the job is stopping, or ``START_WAIT_S`` s have passed (then
+        the starved hold guards).  Real time only: as fast as possible cannot run dry."""
+        st = job.stepper
+        if job.under_way or job.jog or job.start.speed <= 0:
+            return True
+        now = time.monotonic()
+        if job.waiting_since is None:
+            job.waiting_since = now
+        in_flight = self.tx.window * job.frame_entries * st.period_s
+        job.under_way = (job.end is not None or bool(job.actions) or job.stopping is not None
+                         or job.horizon - st.tau >= min(in_flight + STARVE_RESUME, LOOKAHEAD)
+                         or now - job.waiting_since >= START_WAIT_S)
+        if job.under_way:
+            self.node.emit("under_way", f"motion starts with {job.known_until():.2f} s of "
+                           f"path known, {now - job.waiting_since:.2f} s after the start",
+                           job=job.start.job, data={"known": job.known_until(),
+                                                    "waited": now - job.waiting_since})
+        return job.under_way
 
     def starved(self, job: Job) -> bool:
         """The trajectory is late (a stage before the executor fell behind, or hangs):
