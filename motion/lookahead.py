@@ -39,6 +39,7 @@ Naming: positions in mm, speeds mm/s, ``tau`` path time in s (before the kernel'
 """
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Optional
@@ -81,6 +82,8 @@ AVERAGING_LEFT = 0.25  # of the kernel's averaging of a curve left once the trai
 KEEP_SHARE = 0.25  # of the tolerance the averaging may still cut a curve by (a shorter path)
 OFFSET_RAMP = 0.25  # of the kernel's length over which a curve's offset sets in and fades
 START_LEFT = 0.05  # the same of a start or a stop on a curve, one step from rest
+SIZES = 3  # speeds the kernel's size is estimated for: the pieces' fastest caps ...
+SIZE_FLOOR = 0.5  # ... down to this share of the top one
 STEP_SHARES = (1.0, 0.5)  # of the top speed a kernel may be sized for (below a half,
 # measured slower on the benchmark programs: more steps, and slower corners)
 
@@ -331,8 +334,17 @@ class LookAhead:
         room = 1.0 + 1e-6 if bool(np.all(cos >= math.cos(MIN_TURN))) else STEP_ROOM
         # the trapezoid's one box accelerates no faster in a staircase (a = Δv/T either
         # way), and its corners are slower under a shorter box: one step there
-        for share in STEP_SHARES if self.order > 2 else (1.0,):
-            self._size(top, share, room)
+        # the trapezoid's box sized for the top speed, or for a slower one the pieces run
+        # at (a short rapid before a stretch of feeds: a box for the rapid slows every
+        # corner of the feeds, one for the feed slows the rapid a little; the butterfly
+        # 27.562 → 27.420 s).  Not under jerk and snap: there a kernel for the feed made
+        # the butterfly's first window's repairs fail to converge (a 1 % excess left
+        # after 16 rounds), and its stops ran 167 s instead of 41
+        sizes = sorted({float(c) for c in caps if c >= SIZE_FLOOR * top}, reverse=True) \
+            if self.order == 2 else [top]
+        for share, size in itertools.product(STEP_SHARES if self.order > 2 else (1.0,),
+                                             sizes[:SIZES]):
+            self._size(size, share, room)
             curve = self._curve_caps(self.first, self._end, lengths, ends)
             reach = np.minimum(caps, curve)
             # a start and a stop of a stretch known whole (else the pieces are a sample
@@ -340,10 +352,10 @@ class LookAhead:
             # corner that stops, and the time of each slow corner's zone
             vcap, width = self._vertex_caps(self.first, self._end - 1)
             stops = (1.0 if whole else 0.0) + int(np.count_nonzero(vcap <= 0.0))
-            slow = np.isfinite(vcap) & (vcap > 0.0) & (vcap < top)
-            zones = float(np.sum(2.0 * width[slow] * (1.0 - vcap[slow] / top)))
-            speeds = top * np.geomspace(1.0 / 256.0, 1.0, 49) if whole and share == 1.0 \
-                else [top]
+            slow = np.isfinite(vcap) & (vcap > 0.0) & (vcap < size)
+            zones = float(np.sum(2.0 * width[slow] * (1.0 - vcap[slow] / size)))
+            speeds = size * np.geomspace(1.0 / 256.0, 1.0, 49) \
+                if whole and share == 1.0 and size == top else [size]
             for v in speeds:
                 k = kernel_for(self.order, room * share * v, self.bounding)
                 steps = math.ceil(v / (CORNER_ROOM * self._step_cap(k)) - 1e-9)

@@ -105,7 +105,8 @@ class LookAheadBlender:
             return out + [placed]
         out = []
         if self.stretch is not None and (self.stretch.order != order or
-                                         self._turns_from_rest(move, tolerance)):
+                                         self._turns_from_rest(move, tolerance) or
+                                         self._outruns_kernel(move)):
             out += self.flush()
         if self.stretch is None:
             self.stretch = LookAhead(order, self.path, self.axes, move.start, self.clock)
@@ -154,6 +155,28 @@ class LookAheadBlender:
         d = np.asarray(move.end, float) - np.asarray(move.start, float)
         norm = math.sqrt(float(d @ d))
         return norm > 0 and float(d @ last.unit) / norm < math.cos(MIN_TURN)
+
+    def _outruns_kernel(self, move: Unplanned) -> bool:
+        """A move much faster than the stretch's kernel was sized for (a rapid after a
+        slow finishing feed: the kernel, sized for the feed, would cap it there — 200 mm
+        of G0 at 10 mm/s) starts a stretch of its own, from rest, when the time it gains
+        there exceeds a stop's (about a kernel of each stretch)."""
+        la = self.stretch
+        if not la.sized or move.speed <= la.top_speed:
+            return False
+        speed = move.speed
+        if move.arc is None:
+            d = np.asarray(move.end, float) - np.asarray(move.start, float)
+            norm = math.sqrt(float(d @ d))
+            if norm <= 0:
+                return False
+            speed = min(speed, line_limits(d / norm, self.path, self.axes).v)
+        if speed <= la.top_speed:
+            return False
+        gain = move.length * (1.0 / la.top_speed - 1.0 / speed)
+        stop = la.kernel.length + kernel_for(la.order, STEP_ROOM * speed,
+                                             la.bounding).length
+        return gain > stop
 
     def flush(self) -> list[Placed]:
         """An exact stop: the stretch comes to rest; the clock moves to its end."""

@@ -258,3 +258,36 @@ def test_blending_is_never_slower_than_exact_stop(prog, profile):
     look = plan_program(text, CFG, profile).cycle_time
     exact = plan_program(text, CFG, profile, blend="none").cycle_time
     assert look <= exact * (1 + 1e-9), f"look-ahead {look:.4f} s, exact stop {exact:.4f} s"
+
+
+@pytest.mark.parametrize("profile", ["trapezoid", "jerk", "snap"])
+def test_a_rapid_after_a_long_stretch_of_slow_feeds_runs_at_the_rapid_speed(profile):
+    """200 zigzag feeds at F600 (more than a short group: the stretch streams), then a
+    200 mm G0: the kernel, sized for the feeds' 10 mm/s, capped the rapid there (30.5 s
+    against 15.9 s of exact stops, trapezoid).  The rapid starts a stretch of its own."""
+    lines = ["G21 G90 G64 P0.1", "F600"] + [
+        f"G1 X{0.5 * i:.3f} Y{0.05 * (i % 2):.3f}" for i in range(1, 201)]
+    text = "\n".join(lines + ["G0 X300 Y0", "G1 X300 Y5", "M2"]) + "\n"
+    plan = plan_program(text, CFG, profile)
+    exact = plan_program(text, CFG, profile, blend="none").cycle_time
+    assert plan.cycle_time < exact, (plan.cycle_time, exact)
+    t, state = _executed(plan)
+    speed = np.linalg.norm(state[1], axis=0)
+    rapid = state[0][0] > 110.0  # well inside the G0
+    assert speed[rapid].max() > 0.99 * CFG.path_limits[0]  # 50 mm/s, not the feed's 10
+    assert not _limits_held(state, ORDERS[profile])
+
+
+def test_the_trapezoids_box_is_sized_for_the_feed_where_a_short_rapid_leads():
+    """The butterfly: a 3.6 mm G0 at 50 mm/s, then arcs at F2400.  A box sized for the
+    rapid (1.1 · 50 / 1500 s) slows every sharp corner of the feeds; one for the feed
+    (1.1 · 40 / 1500 s) slows the rapid a little, and the estimate finds it sooner."""
+    from tests.conftest import ROOT
+    lines = (ROOT / "examples" / "butterfly.ngc").read_text().splitlines()
+    text = "\n".join(lines[:40] + ["G0 X0 Y0", "M30"]) + "\n"  # (36 arcs of it)
+    plan = plan_program(text, CFG, "trapezoid")
+    boxes = {m.move.kernel.boxes for m in plan.moves if isinstance(m.move, FilteredMove)}
+    assert len(boxes) == 1
+    assert boxes.pop() == (pytest.approx(lookahead.STEP_ROOM * 40.0 / 1500.0),)
+    _, state = _executed(plan)
+    assert not _limits_held(state, 2)
