@@ -15,7 +15,10 @@ import pytest
 from protocol.config import parse_machine
 from tests.conftest import EXAMPLES, ROOT, pid_of, processes_using
 from tests.test_processes import _start
+from textual.widgets import Button
+
 from tui.app import SnapApp
+from tui.dialogs import ConfirmQuit
 
 pytestmark = pytest.mark.integration
 SIZE = (160, 48)
@@ -205,3 +208,76 @@ def test_a_recording_given_at_start_replays_and_a_bad_one_says_why(tmp_path):
             await until(pilot, app, "#log", needle)
     asyncio.run(scenario(ROOT / "recordings" / "pocket.mcap", "completed"))
     asyncio.run(scenario(bad, "replay failed: snapcnc replay:"))
+
+
+def test_enter_never_starts_and_quitting_a_running_job_asks_then_stops_it(up, endpoint):
+    """#19 item 5: Enter does not start (no button takes focus); q while a job runs asks
+    first — Esc stays, the job goes on — and s brings the machine to a controlled stop
+    on the path, the UI quitting once it is at rest."""
+    async def scenario():
+        app = SnapApp(parse_machine(), endpoint, program=str(EXAMPLES / "zigzag.ngc"))
+        async with connected(app) as pilot:
+            await pilot.press("enter", "enter")
+            await pilot.pause(1.0)
+            assert "STATE IDLE" in text(app, "#dro") and not isinstance(app.focused, Button)
+            await pilot.press("r")
+            await until(pilot, app, "#dro", "STATE AUTO")
+            await pilot.press("q")
+            await pilot.pause(0.3)
+            assert isinstance(app.screen, ConfirmQuit) and app.is_running
+            assert "running job" in str(app.screen.query_one("#ask").content)
+            await pilot.press("l")  # a UI that started nothing may leave it; this one asks
+            await pilot.press("escape")  # ... to stay
+            await pilot.pause(0.3)
+            assert not isinstance(app.screen, ConfirmQuit) and app.is_running
+            assert "STATE AUTO" in text(app, "#dro")
+            await pilot.press("q", "s")
+            await until(pilot, app, "#log", "quitting: stopping the machine first")
+            deadline = time.monotonic() + 30
+            while app.is_running:
+                assert time.monotonic() < deadline, text(app, "#dro")
+                await pilot.pause(0.05)
+        s = app.link.status  # what the UI saw last: the machine at rest, the job stopped
+        assert s.state == "idle" and not any(s.velocity), s
+        assert s.t < s.duration, s  # stopped on its way, not run to its end
+    run(scenario)
+
+
+def test_the_file_picker_goes_anywhere_shows_programs_only_and_takes_a_typed_path(
+        endpoint, tmp_path):
+    """#19 item 5: Backspace goes up a folder; only folders and .ngc/.nc/.tap/.mcap show
+    (no .git, no other files); a typed path opens a file or moves to a folder, and a
+    wrong one says so."""
+    (tmp_path / "sub").mkdir()
+    (tmp_path / ".git").mkdir()
+    for name in ("a.ngc", "b.txt", ".hidden.ngc", "sub/c.tap", "sub/d.NC", "sub/e.py"):
+        (tmp_path / name).write_text("G0 X1\nM2\n")
+
+    async def shown(pilot, tree, want):
+        deadline = time.monotonic() + 10
+        while sorted(str(n.label) for n in tree.root.children) != want:
+            assert time.monotonic() < deadline, [str(n.label) for n in tree.root.children]
+            await pilot.pause(0.05)
+
+    async def scenario():
+        app = SnapApp(parse_machine(), endpoint, root=str(tmp_path / "sub"))
+        async with app.run_test(size=SIZE) as pilot:
+            await pilot.press("o")
+            await pilot.pause(0.3)
+            tree = app.screen.query_one("#tree")
+            await shown(pilot, tree, ["c.tap", "d.NC"])
+            await pilot.press("backspace")  # up: the parent folder
+            await shown(pilot, tree, ["a.ngc", "sub"])
+            where = app.screen.query_one("#where")
+            where.focus()
+            where.value = str(tmp_path / "nowhere.ngc")
+            await pilot.press("enter")
+            await pilot.pause(0.2)
+            assert "no such file or folder" in str(app.screen.query_one("#why").content)
+            where.value = "sub"  # relative to the folder shown
+            await pilot.press("enter")
+            await shown(pilot, tree, ["c.tap", "d.NC"])
+            where.value = str(tmp_path / "a.ngc")
+            await pilot.press("enter")
+            await until(pilot, app, "#source", "a.ngc: line 0 of 2")
+    run(scenario)

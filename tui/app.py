@@ -21,12 +21,13 @@ from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
 from textual.css.query import NoMatches
 from textual.message import Message
-from textual.screen import ModalScreen, Screen
-from textual.widgets import Button, DirectoryTree, Footer, Header, RichLog, Static
+from textual.screen import Screen
+from textual.widgets import Button, Footer, Header, RichLog
 
 from protocol.config import MachineConfig
 from protocol.messages import (JOG_JOBS, Event, FeedOverride, JobReport, Jog, LoadProgram,
                                new_job_id)
+from tui.dialogs import BUSY_STATES, ConfirmQuit, OpenProgram
 from tui.link import MachineLink, Path, Reply
 from tui.panels import JOG_STEPS, Dro, Health, JogPanel, SourceView
 from tui.toolpath import Toolpath
@@ -43,25 +44,6 @@ class Bus(Message):
     def __init__(self, item: Any) -> None:
         super().__init__()
         self.item = item
-
-
-class OpenProgram(ModalScreen[str | None]):
-    """A file picker for G-code."""
-
-    BINDINGS = [Binding("escape", "dismiss(None)", "cancel")]
-
-    def __init__(self, root: str) -> None:
-        super().__init__()
-        self.root = root
-
-    def compose(self) -> ComposeResult:
-        with Vertical(id="picker"):
-            yield Static("Open a program (Enter on a file, Esc to cancel)")
-            yield DirectoryTree(self.root, id="tree")
-
-    @on(DirectoryTree.FileSelected)
-    def chosen(self, event: DirectoryTree.FileSelected) -> None:
-        self.dismiss(str(event.path))
 
 
 class SnapApp(App):
@@ -106,6 +88,7 @@ class SnapApp(App):
         self.connected = False
         self.losses: dict[str, int] = {}  # times each process was lost (the launcher's word)
         self.replayer = None  # `snapcnc replay` of a recording opened here
+        self.quitting = False  # the operator quit while the machine ran: stopping first
 
     # ---- layout -----------------------------------------------------------------------
     def compose(self) -> ComposeResult:
@@ -118,8 +101,10 @@ class SnapApp(App):
                     for name, label in [("start", "Start r"), ("hold", "Hold ␣"),
                                         ("resume", "Resume ␣"), ("stop", "Stop t"),
                                         ("estop", "E-STOP e"), ("reset", "Reset R")]:
-                        yield Button(label, id=f"b-{name}",
-                                     variant="error" if name == "estop" else "default")
+                        button = Button(label, id=f"b-{name}",
+                                        variant="error" if name == "estop" else "default")
+                        button.can_focus = False  # Enter must never start (a key, or a click)
+                        yield button
             with Vertical(id="right"):
                 yield Dro(id="dro")
                 yield JogPanel(id="jog")
@@ -179,6 +164,9 @@ class SnapApp(App):
             self.say(f"[b red]replay failed: {err or self.replayer.returncode}[/]")
             self.replayer = None
         s = link.status
+        if self.quitting and (not connected or s is None or s.state not in BUSY_STATES):
+            self.exit()  # at rest (or no machine to wait for)
+            return
         self.panel(Dro).show(s, connected)
         self.panel(Health).show(self.endpoint, alive, self.source, self.losses)
         if s is not None:
@@ -199,6 +187,9 @@ class SnapApp(App):
     def _from_bus(self, item: Any) -> None:
         if isinstance(item, Reply):
             if item.error is not None:
+                if item.name == "stop" and self.quitting:
+                    self.quitting = False  # not stopped: the operator decides again
+                    self.say("[b red]not quitting: the machine did not stop[/]")
                 self.say(f"[b red]{item.name} refused:[/] {item.error}")
                 self.notify(f"{item.name}: {item.error}", severity="error")
             elif item.name in ("jog",) and item.data:
@@ -334,6 +325,27 @@ class SnapApp(App):
         jp = self.panel(JogPanel)
         jp.step_index = min(len(JOG_STEPS) - 1, max(0, jp.step_index + d))
         jp.show()
+
+    async def action_quit(self) -> None:
+        """Quit — asking first while a job or a jog is on: the machine is brought to a
+        controlled stop on the path and the UI quits once it is at rest (a UI that started
+        the machine stops its processes as it quits: never while they move), or, for a UI
+        that did not start it, left running."""
+        s = self.link.status if self.link is not None else None
+        if not self.connected or s is None or s.state not in BUSY_STATES:
+            self.exit()
+            return
+        what = {"auto": f"running job {s.job}", "hold": f"holding job {s.job}",
+                "manual": "jogging"}[s.state]
+        self.push_screen(ConfirmQuit(what, may_leave=self.source == "remote"), self._quit_as)
+
+    def _quit_as(self, how: str | None) -> None:
+        if how == "leave":
+            self.exit()
+        elif how == "stop":
+            self.quitting = True
+            self.say("[b]quitting: stopping the machine first[/]")
+            self.link.send("executor", "stop")
 
     def action_zero_work(self) -> None:
         s = self.link.status
