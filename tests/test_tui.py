@@ -131,19 +131,39 @@ def test_stop_estop_reset_and_a_refusal_with_its_reason(up, endpoint):
     run(scenario)
 
 
-def test_jog_continuous_toggle_and_increments(up, endpoint):
+def test_a_continuous_jog_follows_the_key_and_increments_step(up, endpoint):
+    """#19 item 4: a terminal reports presses and auto-repeats, not releases: a press
+    steps once (the panel's increment), the first repeat (after the terminal's repeat
+    delay) starts a continuous jog, and it stops by itself once the repeats stop —
+    never by a second press's parity."""
     async def scenario():
         app = SnapApp(parse_machine(), endpoint)
         async with connected(app) as pilot:
-            await pilot.press("right")  # X+ held (a terminal cannot report the release)
-            await until(pilot, app, "#jog", "held: X+")
-            await until(pilot, app, "#dro", "STATE MANUAL")
-            await pilot.pause(0.5)
-            await pilot.press("right")  # again: released
-            await until(pilot, app, "#jog", "held: none")
-            await until(pilot, app, "#dro", "STATE IDLE")
+            # (keys posted as the terminal sends them: Pilot.press waits for the screen,
+            # up to 2 s, longer than a repeat delay)
+            down = time.monotonic()
+            app.simulate_key("right")  # X+ down: a step of 1 mm at once ...
+            await pilot.pause(max(0.0, down + 0.4 - time.monotonic()))  # ... the
+            # terminal's repeat delay ...
+            until_t = time.monotonic() + 1.0
+            while time.monotonic() < until_t:  # ... and its repeats, 25 a second
+                app.simulate_key("right")
+                await pilot.pause(0.04)
+            assert "held: X+" in text(app, "#jog") and "STATE MANUAL" in text(app, "#dro")
+            await until(pilot, app, "#jog", "held: none", timeout=5)  # the key is up
+            await until(pilot, app, "#dro", "STATE IDLE", timeout=5)
             x = mach(app)[0]
-            assert x > 1.0 and mach(app)[1:] == [0.0, 0.0]
+            assert x > 10.0 and mach(app)[1:] == [0.0, 0.0], x
+            assert 0.35 < app.keyjog.delay < 0.7  # learnt (0.4 s and what the UI took)
+            app.simulate_key("left")  # a tap: one step back, 1 mm
+            deadline = time.monotonic() + 20
+            while mach(app) != [round(x - 1.0, 4), 0.0, 0.0] or \
+                    "STATE IDLE" not in text(app, "#dro"):
+                assert time.monotonic() < deadline, (x, text(app, "#dro"))
+                await pilot.pause(0.05)
+            await pilot.pause(1.0)  # and nothing more
+            assert mach(app) == [round(x - 1.0, 4), 0.0, 0.0]
+            x = mach(app)[0]
             await pilot.press("i", "up", "up")  # increments of 1 mm on Y
             assert "increment 1 mm" in text(app, "#jog")
             deadline = time.monotonic() + 20

@@ -28,11 +28,13 @@ from protocol.config import MachineConfig
 from protocol.messages import (JOG_JOBS, Event, FeedOverride, JobReport, Jog, LoadProgram,
                                new_job_id)
 from tui.dialogs import BUSY_STATES, ConfirmQuit, OpenProgram
+from tui.keyjog import RUN, STEP, KeyJog
 from tui.link import MachineLink, Path, Reply
 from tui.panels import JOG_STEPS, Dro, Health, JogPanel, SourceView
 from tui.toolpath import Toolpath
 
 REFRESH_HZ = 25.0
+KEY_WATCH_S = 0.02  # how often a continuous jog's key is checked for being up
 MOTION = ("start", "hold", "resume", "stop", "feed", "jog")  # disabled without a machine
 JOG_KEYS = {"right": ("x", 1), "left": ("x", -1), "up": ("y", 1), "down": ("y", -1),
             "pageup": ("z", 1), "pagedown": ("z", -1)}
@@ -89,6 +91,7 @@ class SnapApp(App):
         self.losses: dict[str, int] = {}  # times each process was lost (the launcher's word)
         self.replayer = None  # `snapcnc replay` of a recording opened here
         self.quitting = False  # the operator quit while the machine ran: stopping first
+        self.keyjog = KeyJog()  # the continuous jogs' keys, held or up
 
     # ---- layout -----------------------------------------------------------------------
     def compose(self) -> ComposeResult:
@@ -126,6 +129,7 @@ class SnapApp(App):
     def on_ready(self) -> None:
         """The screen is up: sample the telemetry from now on."""
         self.set_interval(1.0 / REFRESH_HZ, self.tick)
+        self.set_interval(KEY_WATCH_S, self.watch_keys)
 
     def on_unmount(self) -> None:
         if self.link is not None:
@@ -294,9 +298,11 @@ class SnapApp(App):
         self.command("resume" if s is not None and s.state == "hold" else "hold")
 
     def action_stop(self) -> None:
+        self.keyjog.forget()
         self.command("stop")
 
     def action_estop(self) -> None:
+        self.keyjog.forget()
         self.link.send("executor", "estop")  # always: even with the link in doubt
 
     def action_reset(self) -> None:
@@ -313,12 +319,23 @@ class SnapApp(App):
         if jp.incremental:
             self.command("jog", Jog("increment", axis, distance=d * jp.step))
             return
-        same = jp.held.get(axis) == d  # a terminal cannot report a key release: toggle
-        self.command("jog", Jog("continuous", axis, 0 if same else d))
+        what = self.keyjog.press(axis, d, time.monotonic())
+        if what == STEP:  # a tap: one step, at once
+            self.command("jog", Jog("increment", axis, distance=d * jp.step))
+        elif what == RUN:  # held (its first repeat), or a reversal
+            self.command("jog", Jog("continuous", axis, d))
+
+    def watch_keys(self) -> None:
+        """Stop the continuous jogs whose key is up (its repeats stopped)."""
+        for axis in self.keyjog.released(time.monotonic()):
+            self.command("jog", Jog("continuous", axis, 0))
 
     def action_jog_mode(self) -> None:
         jp = self.panel(JogPanel)
         jp.incremental = not jp.incremental
+        for axis in list(self.keyjog.held):
+            self.command("jog", Jog("continuous", axis, 0))
+        self.keyjog.forget()
         jp.show()
 
     def action_jog_step(self, d: int) -> None:

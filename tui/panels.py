@@ -102,7 +102,8 @@ class Health(Static):
 
 
 class JogPanel(Static):
-    """The jog mode (continuous toggles or increments), the step and what is held."""
+    """The jog mode (continuous while a key is held, or increments), the step and what
+    is held."""
 
     def __init__(self, **kw) -> None:
         super().__init__(**kw)
@@ -115,7 +116,7 @@ class JogPanel(Static):
         return JOG_STEPS[self.step_index]
 
     def show(self) -> None:
-        mode = f"increment {self.step:g} mm" if self.incremental else "continuous (toggle)"
+        mode = f"increment {self.step:g} mm" if self.incremental else f"continuous (hold; a tap steps {self.step:g} mm)"
         held = ", ".join(f"{a.upper()}{'+' if d > 0 else '-'}" for a, d in self.held.items())
         self.update(f"JOG {mode}   held: {held or 'none'}\n"
                     "←/→ X  ↑/↓ Y  PgUp/PgDn Z   i mode   [ ] step")
