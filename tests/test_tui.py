@@ -102,6 +102,7 @@ def test_open_start_hold_resume_to_the_end(up, endpoint, tmp_path):
             await until(pilot, app, "#dro", "STATE IDLE")
             assert mach(app) == [0.0, 0.0, 0.0]
             assert ">    4  G0 X0 Y0" in text(app, "#source")  # the last move's line
+            await until(pilot, app, "#source", "line.ngc: line 4 of 5 (100 %)  completed")
     run(scenario)
 
 
@@ -300,4 +301,55 @@ def test_the_file_picker_goes_anywhere_shows_programs_only_and_takes_a_typed_pat
             where.value = str(tmp_path / "a.ngc")
             await pilot.press("enter")
             await until(pilot, app, "#source", "a.ngc: line 0 of 2")
+    run(scenario)
+
+
+def test_a_long_programs_time_left_is_a_bound_until_planned_and_states_stand_out(
+        up, endpoint, tmp_path):
+    """#19 item 6: 100 mm at F120 is 50 s, while the executor knows 2 s of it ahead: the
+    time left is the load's bound (every move at its top speed), said as such, not the
+    2 s planned ahead; the state is a coloured word in the DRO and in the header; a stop
+    by the operator reads "stopped", and the line share stays where it stopped."""
+    prog = tmp_path / "slow.ngc"
+    prog.write_text("G21 G90\nG1 X100 F120\nM30\n")
+
+    async def scenario():
+        app = SnapApp(parse_machine(), endpoint, program=str(prog))
+        async with connected(app) as pilot:
+            await pilot.press("r")
+            await until(pilot, app, "#dro", "STATE AUTO")
+            shown = await until(pilot, app, "#source", "(still planning)")
+            least = float(shown.split("remaining at least ")[1].split(" s")[0])
+            assert 40.0 < least <= 50.0, shown
+            assert "so far" in text(app, "#dro") and app.sub_title == "AUTO"
+            dro = app.query_one("#dro").content
+            badge = [str(sp.style) for sp in dro.spans
+                     if dro.plain[sp.start:sp.end] == " AUTO "]
+            assert badge == ["bold black on green"], dro.spans
+            await pilot.press("t")
+            await until(pilot, app, "#dro", "STATE IDLE")
+            shown = await until(pilot, app, "#source", "stopped")
+            assert "100 %" not in shown and "FAILED" not in shown
+            assert app.sub_title == "IDLE"
+    run(scenario)
+
+
+def test_a_programs_error_shows_at_open_with_its_line_marked(up, endpoint, tmp_path):
+    """#19 item 5: the machine's interpreter checks a program as it is opened: its error
+    (LinuxCNC's words, its line) above the source and the line marked — not only at
+    start; a good program says what it will take at least."""
+    bad = tmp_path / "bad.ngc"
+    bad.write_text("G21 G90\nG1 X10 F600\nG1 X20 Y5 G2\nG1 Y10\nM2\n")
+    good = tmp_path / "good.ngc"
+    good.write_text("G21 G90\nG1 X10 F600\nM2\n")  # 10 mm at 10 mm/s: at least 1 s
+
+    async def scenario():
+        app = SnapApp(parse_machine(), endpoint, program=str(bad))
+        async with connected(app) as pilot:
+            shown = await until(pilot, app, "#source", "ERROR")
+            assert "bad.ngc:3" in shown and "!    3  G1 X20 Y5 G2" in shown, shown
+            assert "bad.ngc:3" in text(app, "#log")
+            app.load_file(str(good))
+            shown = await until(pilot, app, "#source", "checked: at least 1.0 s")
+            assert "ERROR" not in shown and "!" not in shown
     run(scenario)

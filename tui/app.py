@@ -25,6 +25,7 @@ from textual.screen import Screen
 from textual.widgets import Button, Footer, Header, RichLog
 
 from protocol.config import MachineConfig
+from protocol.errors import ErrorCode
 from protocol.messages import (JOG_JOBS, Event, FeedOverride, JobReport, Jog, LoadProgram,
                                new_job_id)
 from tui.dialogs import BUSY_STATES, ConfirmQuit, OpenProgram
@@ -163,6 +164,8 @@ class SnapApp(App):
                      "[b red]machine LOST: motion commands disabled[/]")
             for name in ("start", "hold", "resume", "stop"):
                 self.panel(f"#b-{name}", Button).disabled = not connected
+            if connected and self.panel(SourceView).checked == "checking ...":
+                self.check_program()
         if self.replayer is not None and self.replayer.poll() not in (None, 0):
             err = self.replayer.stderr.read().decode(errors="replace").strip()
             self.say(f"[b red]replay failed: {err or self.replayer.returncode}[/]")
@@ -171,6 +174,9 @@ class SnapApp(App):
         if self.quitting and (not connected or s is None or s.state not in BUSY_STATES):
             self.exit()  # at rest (or no machine to wait for)
             return
+        word = "DISCONNECTED" if not connected else s.state.upper() if s is not None else ""
+        if self.sub_title != word:  # the state in the header too: seen at any size
+            self.sub_title = word
         self.panel(Dro).show(s, connected)
         self.panel(Health).show(self.endpoint, alive, self.source, self.losses)
         if s is not None:
@@ -190,12 +196,16 @@ class SnapApp(App):
 
     def _from_bus(self, item: Any) -> None:
         if isinstance(item, Reply):
-            if item.error is not None:
+            if item.name == "check":
+                self.checked(item)
+            elif item.error is not None:
                 if item.name == "stop" and self.quitting:
                     self.quitting = False  # not stopped: the operator decides again
                     self.say("[b red]not quitting: the machine did not stop[/]")
                 self.say(f"[b red]{item.name} refused:[/] {item.error}")
                 self.notify(f"{item.name}: {item.error}", severity="error")
+            elif item.name == "load" and item.data and item.data.get("job") == self.job:
+                self.panel(SourceView).bound = item.data.get("time_bound")
             elif item.name in ("jog",) and item.data:
                 self.panel(JogPanel).held = dict(item.data["held"])
                 self.panel(JogPanel).show()
@@ -208,6 +218,8 @@ class SnapApp(App):
         elif isinstance(item, JobReport):
             where = " ".join(f"{a}={v:.4f}" for a, v in zip("xyz", item.final_position))
             ended = item.outcome or ("completed" if item.completed else "failed")
+            if item.job == self.job:
+                self.panel(SourceView).outcome = ended
             self.say(f"job {item.job} {ended if item.completed else ended.upper()}: "
                      f"{where}" + (f" ({item.error})" if item.error else ""))
             if item.job >= JOG_JOBS:
@@ -256,6 +268,29 @@ class SnapApp(App):
         self.program, self.job = (path, text), None
         self.panel(SourceView).set_program(FilePath(path).name, text)
         self.say(f"opened {path} ({len(text.splitlines())} lines): r starts it")
+        self.check_program()
+
+    def check_program(self) -> None:
+        """Have the machine's interpreter check the program opened, at once rather than
+        at start (once the machine is there)."""
+        if self.program is not None and self.connected:
+            path, text = self.program
+            self.link.send("interpreter", "check", LoadProgram(
+                0, FilePath(path).name, text, origin=None, validate=True))
+
+    def checked(self, item: Reply) -> None:
+        """The interpreter's check of the program opened: its error marked at its line,
+        or its bound on the cycle time."""
+        view = self.panel(SourceView)
+        if item.error is None:
+            bound = (item.data or {}).get("time_bound") or 0.0
+            view.checked_as(None, f"checked: at least {bound:.1f} s; r starts it")
+        elif item.code == ErrorCode.BAD_PROGRAM:
+            view.checked_as((item.line or 0, item.error))
+            self.say(f"[b red]{self.program[0] if self.program else 'program'}: "
+                     f"{item.error}[/]")
+        else:  # no answer (no machine yet): it is checked again at start
+            view.checked_as(None, "")
 
     def open_replay(self, path: str) -> None:
         """Show a recording as a live machine: ``snapcnc replay`` republishes it on an
@@ -290,6 +325,7 @@ class SnapApp(App):
             return
         path, text = self.program
         self.job = new_job_id(time.time())
+        self.panel(SourceView).started()
         self.link.send("interpreter", "load", LoadProgram(
             self.job, FilePath(path).name, text, origin=None, validate=True))
 

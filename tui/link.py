@@ -31,6 +31,7 @@ class Reply:
     data: dict | None = None
     error: str | None = None
     code: str | None = None
+    line: int | None = None  # the program line a refusal names (a bad program)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,6 +137,7 @@ class MachineLink:
             data = self.node.request(process, name, msg, timeout=timeout).data
             self.deliver(Reply(process, name, data=data))
         except RequestFailed as exc:
-            self.deliver(Reply(process, name, error=exc.error.message, code=exc.error.code))
+            self.deliver(Reply(process, name, error=exc.error.message, code=exc.error.code,
+                               line=exc.error.line))
         except Exception as exc:  # the bus went away: say so, keep the UI alive
             self.deliver(Reply(process, name, error=f"{exc}", code=ErrorCode.UNREACHABLE))

@@ -11,6 +11,13 @@ from textual.widgets import Static
 from protocol.messages import Status
 
 AXES = ("x", "y", "z")
+# each state a word and a colour of its own, readable at any size (the DRO's first row
+# and the header): the ones that stop the machine in red, a held or jogging machine in
+# colours no running machine shows
+STATE_STYLES = {"idle": "bold", "auto": "bold black on green",
+                "hold": "bold black on yellow", "manual": "bold black on cyan",
+                "homing": "bold black on magenta", "estop": "bold white on red",
+                "fault": "bold white on red"}
 JOG_STEPS = (0.01, 0.1, 1.0, 10.0)  # mm, incremental jog
 
 
@@ -24,29 +31,61 @@ class SourceView(Static):
         self.name_ = ""
         self.lines: list[str] = []
         self.current = 0
+        self.bound: float | None = None  # s: the cycle time is at least this (the load's)
+        self.outcome: str | None = None  # how the job ended (its report), once it has
+        self.problem: tuple[int, str] | None = None  # (line, message): the program's error
+        self.checked = ""  # what the check at open said of a good program
 
     def set_program(self, name: str, text: str) -> None:
         self.name_, self.lines, self.current = name, text.splitlines(), 0
+        self.problem, self.checked = None, "checking ..."
+        self.started()
         self.show(0)
+
+    def checked_as(self, problem: tuple[int, str] | None, note: str = "") -> None:
+        """The machine's check of the program at open: its error, marked at its line (and
+        shown around it), or what it said of a good one."""
+        self.problem, self.checked = problem, note
+        self.show(problem[0] if problem and problem[0] else self.current)
+
+    def started(self) -> None:
+        """A new run of the program: nothing known of its time or its end yet."""
+        self.bound = self.outcome = None
 
     def show(self, line: int, elapsed: float | None = None, ahead: float | None = None,
              final: bool = False) -> None:
         """``ahead``: path time left of what the executor knows; the remaining time once
-        ``final`` (the whole program is known), else only how far it is planned."""
+        ``final`` (the whole program is known), else at least the larger of that and what
+        the load's bound leaves — said as a bound.  Once the job has ended, its outcome."""
         self.current = line
         if not self.lines:
             return
         out = Text()
-        share = f" ({100 * line / len(self.lines):.0f} %)" if line else ""
-        timing = "" if elapsed is None else f"  elapsed {elapsed:.1f} s, " + (
-            f"remaining {ahead:.1f} s" if final else f"planned {ahead:.1f} s ahead")
+        done = self.outcome == "completed"
+        share = " (100 %)" if done else f" ({100 * line / len(self.lines):.0f} %)" if line \
+            else ""
+        if self.outcome is not None:
+            timing = f"  {self.outcome}" + ("" if elapsed is None else f" at {elapsed:.1f} s")
+        elif elapsed is None:
+            timing = ""
+        elif final:
+            timing = f"  elapsed {elapsed:.1f} s, remaining {ahead:.1f} s"
+        else:
+            least = max(ahead, (self.bound or 0.0) - elapsed)
+            timing = f"  elapsed {elapsed:.1f} s, remaining at least {least:.1f} s (still " \
+                "planning)"
+        if elapsed is None and not timing and self.checked and self.problem is None:
+            timing = f"  {self.checked}"
         out.append(f"{self.name_}: line {line} of {len(self.lines)}{share}{timing}\n",
                    "bold")
+        bad = self.problem[0] if self.problem else None
+        if self.problem is not None:
+            out.append(f"ERROR {self.problem[1]}\n", "bold white on red")
         lo = max(0, min(line - 1 - self.WINDOW // 2, len(self.lines) - self.WINDOW))
         for i in range(lo, min(len(self.lines), lo + self.WINDOW)):
-            mark = i + 1 == line
-            out.append(f"{'>' if mark else ' '}{i + 1:5d}  {self.lines[i]}\n",
-                       "reverse bold" if mark else "")
+            mark, wrong = i + 1 == line, i + 1 == bad
+            out.append(f"{'!' if wrong else '>' if mark else ' '}{i + 1:5d}  {self.lines[i]}\n",
+                       "bold white on red" if wrong else "reverse bold" if mark else "")
         self.update(out)
 
 
@@ -73,17 +112,21 @@ class Dro(Static):
             return
         pos = np.asarray(s.position, float)
         speed = math.sqrt(sum(v * v for v in s.velocity))
-        lines = [f"STATE {s.state.upper():<7} line {s.line:<5} feed {s.feed * 100:3.0f} %"
-                 f"  rate {s.rate * 100:5.1f} %  buffer {s.frames_in_flight}",
-                 f"{'':<6}" + "".join(f"{a.upper():>12}" for a in AXES),
+        out = Text("STATE")
+        out.append(f" {s.state.upper()} ", STATE_STYLES.get(s.state, "bold reverse"))
+        out.append(f" line {s.line:<5} feed {s.feed * 100:3.0f} %"
+                   f"  rate {s.rate * 100:5.1f} %  buffer {s.frames_in_flight}")
+        if not connected:
+            out.append("   DISCONNECTED", "bold white on red")
+        so_far = "" if s.duration_final else " so far"
+        lines = [f"{'':<6}" + "".join(f"{a.upper():>12}" for a in AXES),
                  _row("mach", pos, "{:10.4f}"),
                  _row("work", pos - self.work_origin, "{:10.4f}"),
                  _row("v", s.velocity, "{:10.3f}"), _row("a", s.acceleration, "{:10.1f}"),
                  _row("j", s.jerk, "{:10.0f}"), _row("snap", s.snap, "{:10.0f}"),
-                 f"speed {speed:9.3f} mm/s   t {s.t:8.3f} / {s.duration:8.3f} s"]
-        if not connected:
-            lines[0] += "   DISCONNECTED"
-        self.update("\n".join(lines))
+                 f"speed {speed:9.3f} mm/s   t {s.t:8.3f} / {s.duration:8.3f} s{so_far}"]
+        out.append("\n" + "\n".join(lines))
+        self.update(out)
 
 
 class Health(Static):

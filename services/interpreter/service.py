@@ -24,6 +24,7 @@ from services.codec import block_to_message
 from gcode import blocks
 from gcode.errors import GCodeError
 from gcode.interpreter import Interpreter, Options
+from gcode.summary import TimeBound
 
 WINDOW = 64
 QUEUED = 8  # programs accepted while one streams
@@ -86,11 +87,15 @@ def _with_text(msg: LoadProgram, dirs: list[Path]) -> LoadProgram:
     return dataclasses.replace(msg, text=text, name=msg.name or Path(msg.path).name)
 
 
-def validate(msg: LoadProgram, travel: list[tuple[float, float]] | None) -> None:
+def validate(msg: LoadProgram, travel: list[tuple[float, float]] | None,
+             bound: TimeBound) -> None:
     """Interpret the whole program; raise the first error as a refusal — a G-code error,
-    or a move that would leave the machine's travel (refused before anything moves)."""
+    or a move that would leave the machine's travel (refused before anything moves).
+    ``bound`` adds up the lower bound of its cycle time as it goes (what a UI says of the
+    time left until the whole program is planned)."""
     interp = Interpreter(msg.text, _options(msg))
     for block in interp.check():
+        bound.add(block)
         problem = leaves_travel(block, travel) if travel else None
         if problem and not interp.errors:
             raise ProtocolError(ErrorCode.BAD_PROGRAM, f"{block.src.file}:{block.src.line}: "
@@ -150,8 +155,9 @@ def start(node: Node) -> Callable[[], None]:
         msg = _with_text(msg, dirs)
         if msg.origin is None:
             msg = dataclasses.replace(msg, origin=_where_the_machine_stands(node))
+        bound = TimeBound.of(node.cfg)
         if msg.validate:
-            validate(msg, node.cfg.soft_travel())
+            validate(msg, node.cfg.soft_travel(), bound)
         try:  # one program streams at a time; the next ones wait their turn
             jobs.put_nowait(msg)
         except queue.Full:
@@ -162,9 +168,24 @@ def start(node: Node) -> Callable[[], None]:
         node.emit("program", f"{msg.name} accepted as job {msg.job}", job=msg.job,
                   data={"name": msg.name, "text": msg.text, "profile": msg.profile,
                         "speed": msg.speed, "start": msg.start})  # what a recording keeps of the program
-        return Reply(True, {"job": msg.job, "lines": msg.text.count("\n") + 1})
+        return Reply(True, {"job": msg.job, "lines": msg.text.count("\n") + 1,
+                            # validated: at least this long (s; every move at its top speed)
+                            "time_bound": bound.seconds if msg.validate else None})
 
     node.on_command("load", load)
+
+    def check(payload: bytes) -> Reply:
+        """A program checked as ``load`` with ``validate`` would, and not loaded: a UI
+        shows its error, with the line, as it opens it (before anyone starts it); the
+        travel is checked from where the machine stands now."""
+        msg = _with_text(messages.decode(payload, LoadProgram), dirs)
+        if msg.origin is None:
+            msg = dataclasses.replace(msg, origin=_where_the_machine_stands(node))
+        bound = TimeBound.of(node.cfg)
+        validate(msg, node.cfg.soft_travel(), bound)
+        return Reply(True, {"lines": msg.text.count("\n") + 1, "time_bound": bound.seconds})
+
+    node.on_command("check", check)
 
     def stream(msg: LoadProgram) -> None:
         m = node.cfg.section("machine")
