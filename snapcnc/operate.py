@@ -1,5 +1,6 @@
 """``snapcnc ctl``: the operator's commands to a running machine (``snapcnc up``), from
-the shell — the same executor commands a script or the terminal UI sends."""
+the shell — the same executor commands a script or the terminal UI sends — and
+``ctl watch``, the status followed from a shell."""
 from __future__ import annotations
 
 import argparse
@@ -12,17 +13,21 @@ from pathlib import Path
 from protocol import keys, messages
 from protocol.bus import Node, RequestFailed, resolve_endpoint
 from protocol.config import load_machine
+from protocol.errors import ProtocolError
 from protocol.messages import (Configure, Event, FeedOverride, JobReport, Jog, LoadProgram,
-                               LogsRequest)
+                               LogsRequest, Status)
 
 COMMANDS = ("start", "hold", "resume", "stop", "estop", "reset", "feed", "jog", "run",
-            "configure", "logs",
+            "watch", "configure", "logs",
             "motion", "position", "time", "version", "config", "states", "command_log",
             "position_log")
 USAGE = {"feed": "feed PERCENT (0-200)",
          "jog": "jog AXIS MM (increment) | jog AXIS + / - / 0 (continuous, 0 stops) | "
                 "jog to X,Y,Z",
-         "run": "run PROGRAM (load it from where the machine stands, wait for its report)",
+         "run": "run PROGRAM (load it from where the machine stands, wait for its report: "
+                "a summary, the whole report with --json)",
+         "watch": "watch [SECONDS] (a line of status every --every s, JSON lines with "
+                  "--json; until Ctrl-C, or for SECONDS)",
          "configure": "configure MACHINE.toml (every process restarts with it; IDLE only)",
          "logs": "logs PROCESS [LINES] (the last lines of its log; default 50)"}
 
@@ -38,6 +43,10 @@ def add_parser(sub) -> None:
     ctl.add_argument("args", nargs="*", metavar="ARG", help="; ".join(USAGE.values()))
     ctl.add_argument("--speed", type=float, default=1.0,
                      help="run: the machine clock (1 = real time, 0 = as fast as possible)")
+    ctl.add_argument("--json", action="store_true",
+                     help="run: the job's whole summary as JSON; watch: JSON lines")
+    ctl.add_argument("--every", type=float, default=0.2, metavar="S",
+                     help="watch: seconds between two lines (default 0.2)")
     ctl.add_argument("--machine", metavar="FILE", help="machine TOML")
     ctl.add_argument("--endpoint", help="the machine's zenoh endpoint (default: "
                      "$SNAPCNC_ENDPOINT or bus.endpoint)")
@@ -58,6 +67,13 @@ def _message(name: str, args: list[str]):
     if name == "run":  # read here, on the operator's host (OSError: it cannot be)
         (program,) = args
         return Path(program).name, Path(program).read_text(encoding="utf-8")
+    if name == "watch":
+        if len(args) > 1:
+            raise ValueError("watch takes [SECONDS]")
+        seconds = float(args[0]) if args else None
+        if seconds is not None and not seconds > 0:
+            raise ValueError("watch SECONDS must be positive")
+        return seconds
     if name == "logs":
         process, *lines = args
         if len(lines) > 1:
@@ -91,7 +107,9 @@ def cmd_ctl(args: argparse.Namespace) -> int:
             return 2
         try:
             if args.name == "run":
-                return _run(node, msg, args.speed)
+                return _run(node, msg, args.speed, args.json)
+            if args.name == "watch":
+                return watch(node, msg, max(args.every, 0.02), args.json)
             process = keys.LAUNCHER if args.name in ("configure", "logs") else "executor"
             reply = node.request(process, args.name, msg, timeout=10.0)
             if args.name == "logs":
@@ -106,23 +124,73 @@ def cmd_ctl(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run(node: Node, program: tuple[str, str], speed: float) -> int:
-    """Load ``program`` from where the machine stands and print its job report."""
+def _run(node: Node, program: tuple[str, str], speed: float, as_json: bool) -> int:
+    """Load ``program`` from where the machine stands, wait for its job report and print
+    it as ``snapcnc run`` does (a summary; ``as_json``: the whole of it)."""
+    from snapcnc.job import Outcome, print_summary, summary
     reports: queue.Queue = queue.Queue()
+    events: list[Event] = []
     job = messages.new_job_id(time.time())
 
     def on_event(sample) -> None:
         msg = messages.decode(sample.payload.to_bytes(), (JobReport, Event))
-        if msg.job == job and (isinstance(msg, JobReport) or msg.kind == "error"):
+        if msg.job != job:
+            return
+        if isinstance(msg, Event):
+            events.append(msg)
+        if isinstance(msg, JobReport) or msg.kind == "error":
             reports.put(msg)
     node.subscribe(keys.events_any(node.machine), on_event)
     name, text = program  # (sent as text: the machine reads paths only in its program
     # folders, machine.program_dirs)
+    began = time.monotonic()
     node.request("interpreter", "load", LoadProgram(job, name, text, speed=speed,
                                                     origin=None))
     msg = reports.get(timeout=3600)  # the report, or the first error of the job
     if isinstance(msg, Event):
         print(f"snapcnc ctl: run: {msg.message}", file=sys.stderr)
         return 1
-    print(json.dumps(messages.to_obj(msg), indent=1))
-    return 0 if msg.completed else 1
+    s = summary(Outcome(msg, time.monotonic() - began, events=list(events)), name, speed)
+    if as_json:
+        print(json.dumps(s, indent=1))
+    else:
+        print_summary(s)
+    return 0 if s["completed"] else 1
+
+
+def status_line(s: Status) -> str:
+    """One status sample as an operator reads it in a shell."""
+    pos = "  ".join(f"{a} {v:9.4f}" for a, v in zip("XYZ", s.position))
+    speed = sum(v * v for v in s.velocity) ** 0.5
+    job = f"job {s.job} line {s.line:<5}" if s.job is not None else "no job"
+    total = f"{s.duration:.2f}" + ("" if s.duration_final else "+")
+    return (f"{s.state.upper():<6} {job}  {pos}  {speed:7.2f} mm/s  feed "
+            f"{s.feed * 100:3.0f} %  t {s.t:.2f} / {total} s")
+
+
+def watch(node: Node, seconds: float | None, every: float, as_json: bool) -> int:
+    """Print the executor's status every ``every`` s (the latest sample; JSON lines with
+    ``as_json``) until Ctrl-C, or for ``seconds``; 1 if no status comes within 2 s."""
+    latest: list[Status] = []
+
+    def on_status(sample) -> None:
+        try:
+            latest[:] = [messages.decode(sample.payload.to_bytes(), Status)]
+        except ProtocolError:
+            pass  # (a bad sample: the next one)
+    node.subscribe(keys.status(node.machine, "executor"), on_status)
+    end = None if seconds is None else time.monotonic() + seconds
+    deadline = time.monotonic() + 2.0
+    while not latest:
+        if time.monotonic() > deadline:
+            print("snapcnc ctl: watch: no status from the executor in 2 s", file=sys.stderr)
+            return 1
+        time.sleep(0.01)
+    try:
+        while end is None or time.monotonic() < end:
+            s = latest[0]
+            print(json.dumps(messages.to_obj(s)) if as_json else status_line(s), flush=True)
+            time.sleep(every)
+    except KeyboardInterrupt:
+        pass
+    return 0

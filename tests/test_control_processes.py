@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 import os
 import signal
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -240,6 +242,37 @@ def test_status_runs_at_50_hz_with_the_motion_and_health(machine):
     assert pos["job"] == 8 and pos["columns"] == ["period", "path_time", "x", "y", "z"]
     assert len(rows) > 1000 and np.all(np.diff(rows[:, 0]) > 0)
     assert rows[-1, 2] == pytest.approx(0.0, abs=1e-9) and rows[:, 2].max() > 50
+
+
+def test_ctl_run_summarises_and_ctl_watch_follows_the_status(machine, tmp_path):
+    """#19 item 9: `ctl run` prints what `snapcnc run` prints (the whole summary with
+    --json); `ctl watch` a line of status at a time, JSON lines with --json, while a
+    program runs."""
+    node, got, status, up = machine
+    env = {"SNAPCNC_ENDPOINT": node.endpoint}
+    prog = tmp_path / "x.ngc"
+    prog.write_text("G21 G90\nG1 X30 F1200\nG0 X0\nM30\n")  # about 2 s
+    res = snapcnc("ctl", "run", str(prog), env=env)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith("x.ngc: completed") and "cycle time" in res.stdout
+    assert "axis    steps" in res.stdout
+    watcher = subprocess.Popen([sys.executable, "-m", "snapcnc", "ctl", "watch", "3",
+                                "--every", "0.1"], cwd=ROOT, env={**os.environ, **env},
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    res = snapcnc("ctl", "run", str(prog), "--json", env=env)
+    out, err = watcher.communicate(timeout=30)
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout)
+    assert s["completed"] and s["final_position"]["steps"] == {"x": 0, "y": 0, "z": 0}
+    lines = out.splitlines()
+    assert watcher.returncode == 0 and len(lines) >= 10, (out, err)
+    assert any(line.startswith("AUTO") for line in lines), out
+    assert all(" mm/s  feed " in line for line in lines)
+    res = snapcnc("ctl", "watch", "0.3", "--json", env=env)
+    rows = [json.loads(line) for line in res.stdout.splitlines()]
+    assert res.returncode == 0 and rows and rows[-1]["state"] == "idle"
+    res = snapcnc("ctl", "watch", "-1", env=env)
+    assert res.returncode == 2 and "usage: watch" in res.stderr
 
 
 def test_a_program_loads_from_a_path_on_the_machine(machine, tmp_path):
