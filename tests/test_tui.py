@@ -158,12 +158,12 @@ def test_a_continuous_jog_follows_the_key_and_increments_step(up, endpoint):
             assert 0.35 < app.keyjog.delay < 0.7  # learnt (0.4 s and what the UI took)
             app.simulate_key("left")  # a tap: one step back, 1 mm
             deadline = time.monotonic() + 20
-            while mach(app) != [round(x - 1.0, 4), 0.0, 0.0] or \
+            while mach(app) != [round(x - 1.0, 3), 0.0, 0.0] or \
                     "STATE IDLE" not in text(app, "#dro"):
                 assert time.monotonic() < deadline, (x, text(app, "#dro"))
                 await pilot.pause(0.05)
             await pilot.pause(1.0)  # and nothing more
-            assert mach(app) == [round(x - 1.0, 4), 0.0, 0.0]
+            assert mach(app) == [round(x - 1.0, 3), 0.0, 0.0]
             x = mach(app)[0]
             await pilot.press("i", "up", "up")  # increments of 1 mm on Y
             assert "increment 1 mm" in text(app, "#jog")
@@ -321,7 +321,7 @@ def test_a_long_programs_time_left_is_a_bound_until_planned_and_states_stand_out
             shown = await until(pilot, app, "#source", "(still planning)")
             least = float(shown.split("remaining at least ")[1].split(" s")[0])
             assert 40.0 < least <= 50.0, shown
-            assert "so far" in text(app, "#dro") and app.sub_title == "AUTO"
+            assert "+ s" in text(app, "#dro") and app.sub_title == "AUTO"  # more to come
             dro = app.query_one("#dro").content
             badge = [str(sp.style) for sp in dro.spans
                      if dro.plain[sp.start:sp.end] == " AUTO "]
@@ -352,4 +352,44 @@ def test_a_programs_error_shows_at_open_with_its_line_marked(up, endpoint, tmp_p
             app.load_file(str(good))
             shown = await until(pilot, app, "#source", "checked: at least 1.0 s")
             assert "ERROR" not in shown and "!" not in shown
+    run(scenario)
+
+
+@pytest.mark.parametrize("size", [(80, 24), (100, 30), (160, 48)])
+def test_each_layout_keeps_the_dro_state_program_controls_and_log_visible(up, endpoint,
+                                                                          size):
+    """#19 item 7: at 80×24, 100×30 and 160×48 nothing of the DRO wraps or is cut, the
+    state is in the DRO and the header, the program, the E-STOP, hold and stop buttons,
+    the footer's quit and a log of at least a line are on the screen."""
+    w, h = size
+
+    def on_screen(widget) -> bool:
+        r = widget.region
+        return r.width > 0 and r.height > 0 and r.right <= w and r.bottom <= h
+
+    async def scenario():
+        app = SnapApp(parse_machine(), endpoint, program=str(EXAMPLES / "square.ngc"))
+        async with app.run_test(size=size) as pilot:
+            await until(pilot, app, "#dro", "STATE IDLE")
+            await until(pilot, app, "#health", "alive")
+            dro = app.query_one("#dro")
+            rows = text(app, "#dro").splitlines()
+            assert len(rows) == 10 and max(map(len, rows)) <= dro.content_region.width, rows
+            assert dro.content_region.height >= len(rows) and on_screen(dro)
+            assert app.sub_title == "IDLE"
+            source = app.query_one("#source")
+            assert on_screen(source) and source.content_region.height >= 6
+            for name in ("estop", "hold", "stop", "start"):
+                assert on_screen(app.query_one(f"#b-{name}")), name
+            log = app.query_one("#log")
+            assert on_screen(log) and log.content_region.height >= 1
+            deadline = time.monotonic() + 5  # (the footer recomposes as bindings change)
+            while not any(on_screen(k) for k in app.screen.query("FooterKey")
+                          if "quit" in str(k.render())):
+                assert time.monotonic() < deadline, "no quit in the footer"
+                await pilot.pause(0.05)
+            await pilot.press("r")  # and while it runs
+            await until(pilot, app, "#dro", "STATE AUTO")
+            rows = text(app, "#dro").splitlines()
+            assert max(map(len, rows)) <= dro.content_region.width, rows
     run(scenario)

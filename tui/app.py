@@ -35,6 +35,8 @@ from tui.panels import JOG_STEPS, Dro, Health, JogPanel, SourceView
 from tui.toolpath import Toolpath
 
 REFRESH_HZ = 25.0
+SHORT_ROWS = 36  # a screen with fewer rows gets the compact layout
+NARROW_COLUMNS = 120  # ... with fewer columns, fewer buttons (the footer has every key)
 KEY_WATCH_S = 0.02  # how often a continuous jog's key is checked for being up
 MOTION = ("start", "hold", "resume", "stop", "feed", "jog")  # disabled without a machine
 JOG_KEYS = {"right": ("x", 1), "left": ("x", -1), "up": ("y", 1), "down": ("y", -1),
@@ -53,28 +55,41 @@ class SnapApp(App):
     """The operator's terminal."""
 
     TITLE = "snapcnc"
+    # the DRO's 36 columns always fit (the right pane never narrower than 38); the
+    # source and the toolpath take what is left; on a short screen (``short``: fewer than
+    # SHORT_ROWS rows) the health panel is one line and the jog panel's help goes (the
+    # footer lists the keys), so the log keeps a few lines at 80×24
     CSS = """
-    #left { width: 3fr; }
-    #right { width: 2fr; }
-    #source { height: 11; border: round $primary; }
-    #dro { height: 11; border: round $primary; }
+    #left { width: 1fr; min-width: 30; }
+    #right { width: 40%; min-width: 38; max-width: 66; }
+    #source { height: 11; border: round $primary; text-wrap: nowrap; text-overflow: ellipsis; }
+    #dro { height: 12; border: round $primary; text-wrap: nowrap; }
     #path { border: round $primary; }
-    #jog { height: 4; border: round $primary; }
-    #health { height: 9; border: round $primary; }
-    #log { height: 1fr; border: round $primary; }
+    #jog { height: 4; border: round $primary; text-wrap: nowrap; text-overflow: ellipsis; }
+    #health { height: auto; max-height: 9; border: round $primary; text-wrap: nowrap; }
+    #log { height: 1fr; min-height: 3; border: round $primary; }
     #buttons { height: 3; }
     #buttons Button { min-width: 8; margin: 0 1 0 0; }
+    .narrow #buttons Button { min-width: 6; margin: 0; padding: 0; }
+    .narrow #b-resume, .narrow #b-reset { display: none; }
     #picker { width: 80%; height: 80%; background: $panel; border: thick $primary; }
+    .short #source { height: 8; }
+    .short #jog { height: 3; }
     """
+    # in the footer's order: what stops the machine first, so a narrow screen keeps them
     BINDINGS = [
-        Binding("o", "open", "open"), Binding("r", "start", "start"),
-        Binding("space", "hold_resume", "hold/resume", priority=True), Binding("t", "stop", "stop"),
-        Binding("e", "estop", "E-STOP", priority=True), Binding("R", "reset", "reset"),
+        Binding("e", "estop", "E-STOP", priority=True),
+        Binding("space", "hold_resume", "hold/resume", priority=True),
+        Binding("t", "stop", "stop"), Binding("r", "start", "start"),
+        Binding("q", "quit", "quit"), Binding("o", "open", "open"),
+        Binding("R", "reset", "reset"),
         Binding("plus", "feed(10)", "feed+"), Binding("minus", "feed(-10)", "feed-"),
         Binding("i", "jog_mode", "jog mode"), Binding("left_square_bracket", "jog_step(-1)",
                                                       "step-", show=False),
         Binding("right_square_bracket", "jog_step(1)", "step+", show=False),
-        Binding("z", "zero_work", "zero work", show=False), Binding("q", "quit", "quit"),
+        Binding("z", "zero_work", "zero work", show=False),
+        Binding("shift+up", "scroll_log(-1)", "log up", show=False),
+        Binding("shift+down", "scroll_log(1)", "log down", show=False),
         *[Binding(k, f"jog('{k}')", f"jog {a}{'+' if d > 0 else '-'}", show=False)
           for k, (a, d) in JOG_KEYS.items()],
     ]
@@ -102,9 +117,11 @@ class SnapApp(App):
                 yield SourceView(id="source")
                 yield Toolpath(id="path")
                 with Horizontal(id="buttons"):
-                    for name, label in [("start", "Start r"), ("hold", "Hold ␣"),
-                                        ("resume", "Resume ␣"), ("stop", "Stop t"),
-                                        ("estop", "E-STOP e"), ("reset", "Reset R")]:
+                    # (what stops first: a narrow screen cuts the last ones, which the
+                    # footer's keys still offer)
+                    for name, label in [("estop", "E-STOP e"), ("hold", "Hold ␣"),
+                                        ("stop", "Stop t"), ("start", "Start r"),
+                                        ("resume", "Resume ␣"), ("reset", "Reset R")]:
                         button = Button(label, id=f"b-{name}",
                                         variant="error" if name == "estop" else "default")
                         button.can_focus = False  # Enter must never start (a key, or a click)
@@ -116,7 +133,17 @@ class SnapApp(App):
                 log = RichLog(id="log", wrap=True, max_lines=500, markup=True, min_width=20)
                 log.can_focus = False  # the arrows jog
                 yield log
-        yield Footer()
+        yield Footer(compact=True)
+
+    def on_resize(self, event) -> None:
+        """Short screens keep the log: the health panel on one line, a shorter source."""
+        short = event.size.height < SHORT_ROWS
+        self.screen_stack[0].set_class(short, "short")
+        self.screen_stack[0].set_class(event.size.width < NARROW_COLUMNS, "narrow")
+        self.panel(Health).set_class(short, "compact")
+
+    def action_scroll_log(self, lines: int) -> None:
+        self.panel(RichLog).scroll_relative(y=lines * 3, animate=False)
 
     def on_mount(self) -> None:
         self.link = MachineLink(self.cfg, self.endpoint, lambda item: self.post_message(

@@ -89,8 +89,11 @@ class SourceView(Static):
         self.update(out)
 
 
+COLUMN = 10  # characters per axis column: the DRO fits 36 columns (an 80-column screen)
+
+
 def _row(name: str, values, fmt: str) -> str:
-    return f"{name:<6}" + "".join(f"{_number(fmt, v):>12}" for v in values)
+    return f"{name:<5}" + "".join(f"{_number(fmt, v):>{COLUMN}}" for v in values)
 
 
 def _number(fmt: str, v: float) -> str:
@@ -114,17 +117,18 @@ class Dro(Static):
         speed = math.sqrt(sum(v * v for v in s.velocity))
         out = Text("STATE")
         out.append(f" {s.state.upper()} ", STATE_STYLES.get(s.state, "bold reverse"))
-        out.append(f" line {s.line:<5} feed {s.feed * 100:3.0f} %"
-                   f"  rate {s.rate * 100:5.1f} %  buffer {s.frames_in_flight}")
+        out.append(f" line {s.line}")
         if not connected:
-            out.append("   DISCONNECTED", "bold white on red")
-        so_far = "" if s.duration_final else " so far"
-        lines = [f"{'':<6}" + "".join(f"{a.upper():>12}" for a in AXES),
-                 _row("mach", pos, "{:10.4f}"),
-                 _row("work", pos - self.work_origin, "{:10.4f}"),
-                 _row("v", s.velocity, "{:10.3f}"), _row("a", s.acceleration, "{:10.1f}"),
-                 _row("j", s.jerk, "{:10.0f}"), _row("snap", s.snap, "{:10.0f}"),
-                 f"speed {speed:9.3f} mm/s   t {s.t:8.3f} / {s.duration:8.3f} s{so_far}"]
+            out.append(" DISCONNECTED", "bold white on red")
+        so_far = "" if s.duration_final else "+"
+        lines = [f"feed {s.feed * 100:3.0f} %  rate {s.rate * 100:5.1f} %  buf "
+                 f"{s.frames_in_flight}",
+                 f"{'':<5}" + "".join(f"{a.upper():>{COLUMN}}" for a in AXES),
+                 _row("mach", pos, "{:9.3f}"),
+                 _row("work", pos - self.work_origin, "{:9.3f}"),
+                 _row("v", s.velocity, "{:9.2f}"), _row("a", s.acceleration, "{:9.1f}"),
+                 _row("j", s.jerk, "{:9.0f}"), _row("snap", s.snap, "{:9.0f}"),
+                 f"speed {speed:7.2f}  t {s.t:.2f}/{s.duration:.2f}{so_far} s"]
         out.append("\n" + "\n".join(lines))
         self.update(out)
 
@@ -135,9 +139,24 @@ class Health(Static):
 
     def show(self, endpoint: str, alive: dict[str, bool], source: str,
              losses: dict[str, int] | None = None) -> None:
-        out = Text(f"{source} {endpoint}\n", "bold")
-        for p, ok in alive.items():
-            lost = (losses or {}).get(p, 0)
+        """Every process, one a line; on a short screen (``compact``, set by the app's
+        layout) one line while all are alive and none was lost, else the ones that are
+        or were."""
+        out = Text(f"{source} {endpoint}\n", "bold", no_wrap=True, overflow="ellipsis")
+        losses = losses or {}
+        rows = [(p, ok, losses.get(p, 0)) for p, ok in alive.items()]
+        if self.has_class("compact"):
+            down = [p for p, ok, _ in rows if not ok]
+            before = [f"{p} {lost}x" for p, ok, lost in rows if ok and lost]
+            if down:
+                out.append(f"○ LOST: {', '.join(down)}", "bold red")
+            else:
+                out.append(f"● all {len(rows)} processes alive", "green")
+            if before:
+                out.append(f"  (lost before: {', '.join(before)})", "yellow")
+            self.update(out)
+            return
+        for p, ok, lost in rows:
             note = f" (lost {lost}x)" if lost else ""
             out.append(f"{'●' if ok else '○'} {p:<13}{'alive' if ok else 'LOST'}{note}\n",
                        "bold red" if not ok else "yellow" if lost else "green")
@@ -162,4 +181,4 @@ class JogPanel(Static):
         mode = f"increment {self.step:g} mm" if self.incremental else f"continuous (hold; a tap steps {self.step:g} mm)"
         held = ", ".join(f"{a.upper()}{'+' if d > 0 else '-'}" for a, d in self.held.items())
         self.update(f"JOG {mode}   held: {held or 'none'}\n"
-                    "←/→ X  ↑/↓ Y  PgUp/PgDn Z   i mode   [ ] step")
+                    "←→ X  ↑↓ Y  PgUp/PgDn Z  i mode  [ ] step")

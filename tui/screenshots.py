@@ -3,7 +3,8 @@
 
 It starts ``snapcnc up`` on a free loopback endpoint (a subprocess: the UI reaches the
 machine only over the bus), opens ``examples/butterfly.ngc``, starts it, and saves the
-screen at 25 % and 60 % of the program, then holds, saves, and stops.
+screen at 25 % and 60 % of the program, then holds, saves, and stops (160×48); then runs
+it at each smaller size (``SIZES``) and saves the screen 5 s in.
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from protocol.config import parse_machine
 from tui.app import SnapApp
 
 ROOT = Path(__file__).resolve().parents[1]
+SIZES = ((80, 24), (100, 30))  # the layouts besides 160×48 (docs/manual.md)
 
 
 def _free_endpoint() -> str:
@@ -49,6 +51,25 @@ async def _shoot(endpoint: str, out: Path) -> list[str]:
     return saved
 
 
+async def _small(endpoint: str, out: Path) -> list[str]:
+    saved = []
+    for w, h in SIZES:
+        app = SnapApp(parse_machine(), endpoint,
+                      program=str(ROOT / "examples" / "butterfly.ngc"))
+        async with app.run_test(size=(w, h)) as pilot:
+            while not app.connected or (s := app.link.status) is None or s.state != "idle":
+                await pilot.pause(0.1)
+            await pilot.press("r")
+            while (s := app.link.status) is None or s.state != "auto" or s.t < 5.0:
+                await pilot.pause(0.1)
+            await pilot.pause(0.3)
+            saved.append(app.save_screenshot(f"tui-{w}x{h}.svg", str(out)))
+            await pilot.press("t")
+            while (s := app.link.status) is None or s.state != "idle":
+                await pilot.pause(0.1)
+    return saved
+
+
 def main() -> None:
     out = Path(sys.argv[1] if len(sys.argv) > 1 else ROOT / "docs")
     endpoint = _free_endpoint()
@@ -57,7 +78,7 @@ def main() -> None:
     try:
         up.stdout.readline()
         t0 = time.monotonic()
-        for path in asyncio.run(_shoot(endpoint, out)):
+        for path in asyncio.run(_shoot(endpoint, out)) + asyncio.run(_small(endpoint, out)):
             print(f"{path} ({time.monotonic() - t0:.0f} s)")
     finally:
         up.terminate()
