@@ -223,6 +223,8 @@ class SnapApp(App):
 
     def _from_bus(self, item: Any) -> None:
         if isinstance(item, Reply):
+            if item.process == "executor" and item.error is None:
+                self._tick()  # the command's effect at once, not at the next 25 Hz sample
             if item.name == "check":
                 self.checked(item)
             elif item.error is not None:
