@@ -1,4 +1,5 @@
-"""What a program amounts to (pure): block count, path length, exact bounding box."""
+"""What a program amounts to (pure): block count, path length, exact bounding box, a
+lower bound of its cycle time, and a preview of its path (bounded in size)."""
 from __future__ import annotations
 
 import math
@@ -92,19 +93,39 @@ def arc_length(arc: Arc) -> float:
     return math.hypot(arc_radius(arc) * arc.sweep, rise)
 
 
-def arc_extremes(arc: Arc) -> np.ndarray:
-    """Start, end and every axis-aligned extreme the arc passes (exact, not sampled)."""
+def _arc_frame(arc: Arc):
+    """(centre, normal, unit radial at the start, direction of travel there, radius,
+    rise along the normal); the radial and the direction are None for a zero radius."""
     n = np.asarray(arc.normal, dtype=float)
     c = np.asarray(arc.center, dtype=float)
     u = np.subtract(arc.start, c)
     u -= n * np.dot(u, n)
     r = float(np.linalg.norm(u))
-    pts = [arc.start, arc.end]
-    if r == 0:
-        return np.array(pts)
-    u /= r
-    v = np.cross(n, u)  # the direction of travel at the start
     rise = float(np.dot(np.subtract(arc.end, arc.start), n))
+    if r == 0:
+        return c, n, None, None, 0.0, rise
+    u /= r
+    return c, n, u, np.cross(n, u), r, rise
+
+
+def arc_points(arc: Arc, step: float) -> np.ndarray:
+    """Points along the arc (or helix) at most ``step`` rad apart, its ends exact."""
+    c, n, u, v, r, rise = _arc_frame(arc)
+    if u is None:
+        return np.array([arc.start, arc.end], dtype=float)
+    t = np.linspace(0.0, arc.sweep, max(2, int(math.ceil(arc.sweep / step)) + 1))
+    pts = c + r * (np.cos(t)[:, None] * u + np.sin(t)[:, None] * v) \
+        + n * (rise * t / arc.sweep)[:, None]
+    pts[0], pts[-1] = arc.start, arc.end
+    return pts
+
+
+def arc_extremes(arc: Arc) -> np.ndarray:
+    """Start, end and every axis-aligned extreme the arc passes (exact, not sampled)."""
+    c, n, u, v, r, rise = _arc_frame(arc)
+    pts = [arc.start, arc.end]
+    if u is None:
+        return np.array(pts)
     for axis in range(3):
         # position along axis: c + r(cos t · u + sin t · v): extremes where tan t = v/u
         if abs(u[axis]) < 1e-15 and abs(v[axis]) < 1e-15:
@@ -117,3 +138,58 @@ def arc_extremes(arc: Arc) -> np.ndarray:
                            + n * rise * t / arc.sweep)
                 t += 2 * math.pi
     return np.array(pts, dtype=float)
+
+
+PREVIEW_POINTS = 4000  # at most, in a path preview (a UI draws it on a few thousand dots)
+PREVIEW_STEP = math.radians(5.0)  # an arc's points in a preview at most this far apart
+
+
+@dataclass
+class PathPreview:
+    """The programmed path as polylines of one kind each (``rapid`` or ``feed``: arcs
+    sampled), about ``PREVIEW_POINTS`` points: when more come, every run keeps every
+    other point (and its ends), so the memory is bounded on a program of any length (past
+    ``PREVIEW_POINTS`` runs — rapids and feeds alternating that often — the rest is left
+    out: ``truncated``)."""
+
+    runs: list = field(default_factory=list)  # [kind, [points]]
+    points: int = 0
+    truncated: bool = False  # more runs than points allowed: the rest is left out
+
+    def add(self, block: Block) -> None:
+        if self.truncated:
+            return
+        if isinstance(block, Line):
+            kind, pts = ("rapid" if block.kind == "rapid" else "feed"), [block.start,
+                                                                         block.end]
+        elif isinstance(block, Arc):
+            kind, pts = "feed", arc_points(block, PREVIEW_STEP).tolist()
+        else:
+            return
+        last = self.runs[-1] if self.runs else None
+        if last is not None and last[0] == kind and last[1][-1] == list(pts[0]):
+            last[1].extend(list(p) for p in pts[1:])
+            self.points += len(pts) - 1
+        else:
+            self.runs.append([kind, [list(p) for p in pts]])
+            self.points += len(pts)
+        while self.points > 2 * PREVIEW_POINTS:
+            if len(self.runs) > PREVIEW_POINTS:  # (thinning keeps each run's ends)
+                self.truncated = True
+                return
+            self._thin()
+
+    def _thin(self) -> None:
+        self.points = 0
+        for run in self.runs:
+            pts = run[1]
+            if len(pts) > 2:
+                run[1] = pts[:-1:2] + [pts[-1]]
+            self.points += len(run[1])
+
+    def polylines(self) -> list[dict]:
+        """The runs, ``PREVIEW_POINTS`` points at most, as plain data (JSON)."""
+        while self.points > PREVIEW_POINTS and any(len(r[1]) > 2 for r in self.runs):
+            self._thin()
+        return [{"kind": k, "points": [[float(x) for x in p] for p in pts]}
+                for k, pts in self.runs]

@@ -19,6 +19,7 @@ from textual.widgets import Button
 
 from tui.app import SnapApp
 from tui.dialogs import ConfirmQuit
+from tui.toolpath import FEED, RAPID
 
 pytestmark = pytest.mark.integration
 SIZE = (160, 48)
@@ -341,7 +342,7 @@ def test_a_programs_error_shows_at_open_with_its_line_marked(up, endpoint, tmp_p
     bad = tmp_path / "bad.ngc"
     bad.write_text("G21 G90\nG1 X10 F600\nG1 X20 Y5 G2\nG1 Y10\nM2\n")
     good = tmp_path / "good.ngc"
-    good.write_text("G21 G90\nG1 X10 F600\nM2\n")  # 10 mm at 10 mm/s: at least 1 s
+    good.write_text("G21 G90\nG1 X10 F600\nG0 X0 Y5\nM2\n")  # 10 mm at 10 mm/s, and back
 
     async def scenario():
         app = SnapApp(parse_machine(), endpoint, program=str(bad))
@@ -350,8 +351,13 @@ def test_a_programs_error_shows_at_open_with_its_line_marked(up, endpoint, tmp_p
             assert "bad.ngc:3" in shown and "!    3  G1 X20 Y5 G2" in shown, shown
             assert "bad.ngc:3" in text(app, "#log")
             app.load_file(str(good))
-            shown = await until(pilot, app, "#source", "checked: at least 1.0 s")
+            shown = await until(pilot, app, "#source", "checked: at least 1.2 s")  # +0.2 s G0
             assert "ERROR" not in shown and "!" not in shown
+            # and its path before it runs: the preview, rapids apart from feeds
+            path = app.query_one("#path")
+            assert [(k, p.tolist()) for k, p in path.segments] == [
+                (FEED, [[0.0, 0.0], [10.0, 0.0]]), (RAPID, [[10.0, 0.0], [0.0, 5.0]])]
+            assert "blue" in {str(sp.style) for sp in path.render().spans}
     run(scenario)
 
 

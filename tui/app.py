@@ -312,8 +312,11 @@ class SnapApp(App):
         or its bound on the cycle time."""
         view = self.panel(SourceView)
         if item.error is None:
-            bound = (item.data or {}).get("time_bound") or 0.0
+            data = item.data or {}
+            bound = data.get("time_bound") or 0.0
             view.checked_as(None, f"checked: at least {bound:.1f} s; r starts it")
+            if self.job is None:  # (not over a run started meanwhile)
+                self.panel(Toolpath).preview(data.get("path") or [])
         elif item.code == ErrorCode.BAD_PROGRAM:
             view.checked_as((item.line or 0, item.error))
             self.say(f"[b red]{self.program[0] if self.program else 'program'}: "

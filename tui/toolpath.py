@@ -1,9 +1,10 @@
-"""A 2-D (XY) toolpath on braille cells: the programmed path, the machine's position
-trail and the measured (encoder) position, zoomed to fit.
+"""A 2-D (XY) toolpath on braille cells: the programmed path (rapids apart), the
+machine's position trail and the measured (encoder) position, zoomed to fit.
 
 Each terminal cell is a 2×4 braille dot matrix, so a 60×20 panel draws 120×80 points.
-The path comes from the program's canonical blocks on the bus (lines; arcs sampled along
-their sweep), the trail from the status telemetry.
+Before a program starts its path is the interpreter's preview (its ``check`` at open);
+while it runs, the program's canonical blocks on the bus (lines; arcs sampled along
+their sweep); the trail comes from the status telemetry.
 """
 from __future__ import annotations
 
@@ -40,14 +41,19 @@ def block_points(b: Block) -> np.ndarray:
     return pts[:, :2]
 
 
+RAPID, FEED, TRAIL, HERE = 1, 2, 3, 4  # what a dot shows (the highest wins a cell)
+STYLES = {0: "", RAPID: "blue", FEED: "grey50", TRAIL: "green", HERE: "bold yellow"}
+
+
 class Toolpath(Widget):
-    """Programmed path (dim), trail (green), current position (bright dot)."""
+    """Programmed path (feeds dim grey, rapids blue), trail (green), current position
+    (bright dot)."""
 
     DEFAULT_CSS = "Toolpath { height: 1fr; min-height: 8; }"
 
     def __init__(self, **kw) -> None:
         super().__init__(**kw)
-        self.segments: list[np.ndarray] = []
+        self.segments: list[tuple[int, np.ndarray]] = []  # (RAPID or FEED, XY points)
         self.trail = np.zeros((0, 2))
         self.here: np.ndarray | None = None
         self.measured: np.ndarray | None = None
@@ -58,7 +64,16 @@ class Toolpath(Widget):
         self.refresh()
 
     def add_block(self, b: Block) -> None:
-        self.segments.append(block_points(b))
+        self.segments.append((RAPID if b.kind == "rapid" else FEED, block_points(b)))
+        self.refresh()
+
+    def preview(self, polylines: list[dict]) -> None:
+        """The program's path before it runs (the interpreter's ``check``: polylines of
+        ``rapid`` or ``feed`` points), in place of what was drawn."""
+        self.segments = [(RAPID if p["kind"] == "rapid" else FEED,
+                          np.asarray(p["points"], float)[:, :2]) for p in polylines
+                         if p.get("points")]
+        self.trail = np.zeros((0, 2))
         self.refresh()
 
     def move_to(self, xy: np.ndarray, measured: np.ndarray | None) -> None:
@@ -69,7 +84,7 @@ class Toolpath(Widget):
         self.refresh()
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        pts = self.segments + [self.trail]
+        pts = [p for _, p in self.segments] + [self.trail]
         if self.here is not None:
             pts.append(self.here[None, :])
         allp = np.vstack([p for p in pts if len(p)] or [np.zeros((1, 2))])
@@ -82,7 +97,7 @@ class Toolpath(Widget):
         W, H = 2 * w, 4 * h
         lo, hi = self.bounds()
         scale = min((W - 1) / (hi[0] - lo[0]), (H - 1) / (hi[1] - lo[1]) * 1.0)
-        grid = np.zeros((H, W), np.uint8)  # 0 empty, 1 path, 2 trail, 3 here/measured
+        grid = np.zeros((H, W), np.uint8)  # 0 empty, else what the dot shows
 
         def plot(pts: np.ndarray, value: int) -> None:
             if not len(pts):
@@ -98,23 +113,22 @@ class Toolpath(Widget):
             ok = (c >= 0) & (c < W) & (r >= 0) & (r < H)
             grid[r[ok], c[ok]] = np.maximum(grid[r[ok], c[ok]], value)
 
-        for s in self.segments:
-            plot(s, 1)
-        plot(self.trail, 2)
+        for kind, pts in self.segments:
+            plot(pts, kind)
+        plot(self.trail, TRAIL)
         for p in (self.measured, self.here):
             if p is not None:
-                plot(np.asarray(p[:2], float)[None, :], 3)
+                plot(np.asarray(p[:2], float)[None, :], HERE)
         cells = grid.reshape(h, 4, w, 2)
         codes = ((cells > 0) * np.array(DOTS)[None, :, None, :]).sum(axis=(1, 3))
         tops = cells.max(axis=(1, 3))
         text = Text()
-        styles = {0: "", 1: "grey50", 2: "green", 3: "bold yellow"}
         for row in range(h):
             chars = "".join(chr(BRAILLE + c) if c else " " for c in codes[row].tolist())
             start = 0
             for col in range(1, w + 1):  # runs of one style
                 if col == w or tops[row, col] != tops[row, start]:
-                    text.append(chars[start:col], styles[int(tops[row, start])])
+                    text.append(chars[start:col], STYLES[int(tops[row, start])])
                     start = col
             if row < h - 1:
                 text.append("\n")

@@ -24,7 +24,7 @@ from services.codec import block_to_message
 from gcode import blocks
 from gcode.errors import GCodeError
 from gcode.interpreter import Interpreter, Options
-from gcode.summary import TimeBound
+from gcode.summary import PathPreview, TimeBound
 
 WINDOW = 64
 QUEUED = 8  # programs accepted while one streams
@@ -88,14 +88,16 @@ def _with_text(msg: LoadProgram, dirs: list[Path]) -> LoadProgram:
 
 
 def validate(msg: LoadProgram, travel: list[tuple[float, float]] | None,
-             bound: TimeBound) -> None:
+             bound: TimeBound, preview: PathPreview | None = None) -> None:
     """Interpret the whole program; raise the first error as a refusal — a G-code error,
     or a move that would leave the machine's travel (refused before anything moves).
     ``bound`` adds up the lower bound of its cycle time as it goes (what a UI says of the
-    time left until the whole program is planned)."""
+    time left until the whole program is planned), ``preview`` its path."""
     interp = Interpreter(msg.text, _options(msg))
     for block in interp.check():
         bound.add(block)
+        if preview is not None:
+            preview.add(block)
         problem = leaves_travel(block, travel) if travel else None
         if problem and not interp.errors:
             raise ProtocolError(ErrorCode.BAD_PROGRAM, f"{block.src.file}:{block.src.line}: "
@@ -181,9 +183,10 @@ def start(node: Node) -> Callable[[], None]:
         msg = _with_text(messages.decode(payload, LoadProgram), dirs)
         if msg.origin is None:
             msg = dataclasses.replace(msg, origin=_where_the_machine_stands(node))
-        bound = TimeBound.of(node.cfg)
-        validate(msg, node.cfg.soft_travel(), bound)
-        return Reply(True, {"lines": msg.text.count("\n") + 1, "time_bound": bound.seconds})
+        bound, preview = TimeBound.of(node.cfg), PathPreview()
+        validate(msg, node.cfg.soft_travel(), bound, preview)
+        return Reply(True, {"lines": msg.text.count("\n") + 1, "time_bound": bound.seconds,
+                            "path": preview.polylines(), "path_truncated": preview.truncated})
 
     node.on_command("check", check)
 
