@@ -54,7 +54,8 @@ def stop(procs: list[subprocess.Popen]) -> None:
 
 
 def run_program(ns: str | None, program: str, speed: str, machine: Path) -> dict:
-    res = snapcnc(ns, "ctl", "run", program, "--speed", speed, "--machine", str(machine),
+    res = snapcnc(ns, "ctl", "run", program, "--json", "--speed", speed, "--machine",
+                  str(machine),
                   stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     out, err = res.communicate(timeout=600)
     if res.returncode != 0:

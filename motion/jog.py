@@ -125,23 +125,42 @@ def stop_along(pieces: list[TimedMove], here: np.ndarray, t: float, lim: JogLimi
 
 
 def redirect(pieces: list[TimedMove], here: np.ndarray, t: float,
-             target: np.ndarray | None, speed: float, lim: JogLimits) -> list[TimedMove]:
+             target: np.ndarray | None, speed: float, lim: JogLimits
+             ) -> list[TimedMove] | None:
     """The jog's moves, replacing ``pieces`` (every move of the trajectory) from ``t`` on,
     ``here`` being the position at ``t``: with no ``target`` their motion brought to
     rest along its path; else the earlier finishing of two plans: (a) that stop with the
     line to ``target`` superposed on it, (b) the motion left as planned with the line
     from its end superposed (a jog further on in the same direction: the new line takes
     over the old one's deceleration) — preferring one that keeps moving (:func:`_flows`):
-    a jog re-targeted mid-move continues into the new motion without stopping."""
+    a jog re-targeted mid-move continues into the new motion without stopping.
+
+    Where no ramp brings the motion to rest from ``t``, a move that has not begun by
+    ``t`` is dropped (a continuous jog re-planned from rest at ``t`` began there: kept,
+    a stop at that same ``t`` ran on to the end of the travel); one in its deceleration
+    runs out (its own stop is the soonest); a stop of one not yet decelerating is None:
+    no stop from ``t`` — plan it from later."""
     here = np.asarray(here, dtype=float)
     warped = stop_along(pieces, here, t, lim)
-    stopped = [TimedMove(t, warped)] if warped is not None else list(pieces)
+    stopped = [TimedMove(t, warped)] if warped is not None else \
+        [p for p in pieces if p.t0 < t]
     if target is None:
+        if warped is None and any(t < p.t1 - _deceleration(p.move) - 1e-12 for p in stopped):
+            return None
         return stopped
     plans = [_then(stopped, here, t, np.asarray(target, float), speed, lim)]
     if warped is not None:
         plans.append(_then(list(pieces), here, t, np.asarray(target, float), speed, lim))
     return min(plans, key=lambda ps: (not _flows(ps, t, speed, lim), max(p.t1 for p in ps)))
+
+
+def _deceleration(move) -> float:
+    """How long a rest-to-rest move's last phase (its deceleration) lasts (a warped one
+    is a stop: all of it)."""
+    if not hasattr(move, "profile"):
+        return move.duration
+    d = move.profile.durations
+    return float(np.sum(d[len(d) // 2 + 1:]))
 
 
 def _flows(plan: list[TimedMove], t: float, speed: float, lim: JogLimits) -> bool:

@@ -25,7 +25,7 @@ USAGE = {"feed": "feed PERCENT (0-200)",
          "jog": "jog AXIS MM (increment) | jog AXIS + / - / 0 (continuous, 0 stops) | "
                 "jog to X,Y,Z",
          "run": "run PROGRAM (load it from where the machine stands, wait for its report: "
-                "a summary, the whole report with --json)",
+                "a summary; the job report as JSON with --json)",
          "watch": "watch [SECONDS] (a line of status every --every s, JSON lines with "
                   "--json; until Ctrl-C, or for SECONDS)",
          "configure": "configure MACHINE.toml (every process restarts with it; IDLE only)",
@@ -44,7 +44,7 @@ def add_parser(sub) -> None:
     ctl.add_argument("--speed", type=float, default=1.0,
                      help="run: the machine clock (1 = real time, 0 = as fast as possible)")
     ctl.add_argument("--json", action="store_true",
-                     help="run: the job's whole summary as JSON; watch: JSON lines")
+                     help="run: the job report as JSON; watch: JSON lines")
     ctl.add_argument("--every", type=float, default=0.2, metavar="S",
                      help="watch: seconds between two lines (default 0.2)")
     ctl.add_argument("--machine", metavar="FILE", help="machine TOML")
@@ -126,7 +126,7 @@ def cmd_ctl(args: argparse.Namespace) -> int:
 
 def _run(node: Node, program: tuple[str, str], speed: float, as_json: bool) -> int:
     """Load ``program`` from where the machine stands, wait for its job report and print
-    it as ``snapcnc run`` does (a summary; ``as_json``: the whole of it)."""
+    it as ``snapcnc run`` does (a summary; ``as_json``: the report itself, as JSON)."""
     from snapcnc.job import Outcome, print_summary, summary
     reports: queue.Queue = queue.Queue()
     events: list[Event] = []
@@ -150,11 +150,11 @@ def _run(node: Node, program: tuple[str, str], speed: float, as_json: bool) -> i
     if isinstance(msg, Event):
         print(f"snapcnc ctl: run: {msg.message}", file=sys.stderr)
         return 1
+    if as_json:  # the job report as the executor sent it
+        print(json.dumps(messages.to_obj(msg), indent=1))
+        return 0 if msg.completed else 1
     s = summary(Outcome(msg, time.monotonic() - began, events=list(events)), name, speed)
-    if as_json:
-        print(json.dumps(s, indent=1))
-    else:
-        print_summary(s)
+    print_summary(s)
     return 0 if s["completed"] else 1
 
 

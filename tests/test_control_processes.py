@@ -245,7 +245,7 @@ def test_status_runs_at_50_hz_with_the_motion_and_health(machine):
 
 
 def test_ctl_run_summarises_and_ctl_watch_follows_the_status(machine, tmp_path):
-    """#19 item 9: `ctl run` prints what `snapcnc run` prints (the whole summary with
+    """#19 item 9: `ctl run` prints what `snapcnc run` prints (the job report as JSON with
     --json); `ctl watch` a line of status at a time, JSON lines with --json, while a
     program runs."""
     node, got, status, up = machine
@@ -262,8 +262,8 @@ def test_ctl_run_summarises_and_ctl_watch_follows_the_status(machine, tmp_path):
     res = snapcnc("ctl", "run", str(prog), "--json", env=env)
     out, err = watcher.communicate(timeout=30)
     assert res.returncode == 0, res.stderr
-    s = json.loads(res.stdout)
-    assert s["completed"] and s["final_position"]["steps"] == {"x": 0, "y": 0, "z": 0}
+    s = json.loads(res.stdout)  # the job report
+    assert s["completed"] and s["final_steps"] == [0, 0, 0]
     lines = out.splitlines()
     assert watcher.returncode == 0 and len(lines) >= 10, (out, err)
     assert any(line.startswith("AUTO") for line in lines), out

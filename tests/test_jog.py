@@ -30,11 +30,13 @@ def _run(first, t_c, target, speed=50.0, lim=LIM):
     traj = Trajectory(np.zeros(3))
     traj.append(TimedMove(0.0, line))
     k_c = int(round(t_c / PERIOD))
+    while (new := redirect(list(traj.active), traj.position_at(k_c * PERIOD), k_c * PERIOD,
+                           target, speed, lim)) is None:
+        k_c += 1  # no stop fits from there (a limit fully used): a period later
     before = traj.evaluate(np.arange(k_c) * PERIOD) if k_c else np.zeros((5, 3, 0))
     here = traj.position_at(k_c * PERIOD)
-    new = redirect(list(traj.active), here, k_c * PERIOD, target, speed, lim)
     traj.replace(k_c * PERIOD, here, new)
-    end = max(p.t1 for p in new)
+    end = max([k_c * PERIOD] + [p.t1 for p in new])
     after = traj.evaluate(np.arange(k_c, int(np.ceil(end / PERIOD)) + 2) * PERIOD)
     return np.concatenate((before, after), axis=2), new
 
@@ -157,3 +159,37 @@ def test_a_jog_rewound_into_its_replans_produces_what_it_produced():
         assert np.array_equal(again, whole[:, k:]), k
     # past the re-plan's time the motion turned towards the new target
     assert np.abs(whole[1, 4000:]).sum() > 0 and not whole[1, :4000].any()
+
+
+def test_a_stop_at_the_time_a_jog_began_from_rest_stops_it():
+    """A 1 mm step, then a continuous jog re-planned from rest at t, then a stop re-planned
+    at that same t (the executor plans a re-plan no earlier than the last one): no ramp
+    fits from t (the new line's snap is at its limit there), and the stop kept the line —
+    the axis ran on to the end of its travel (the UI's jog that followed the key, 2 runs
+    in 20).  The line not begun by t is dropped: at rest from t on."""
+    step = plan_line(np.zeros(3), np.array([1.0, 0, 0]), "snap", LIM.path, LIM.axes, 20.0)
+    t = 0.684
+    here = np.array([1.0, 0.0, 0.0])
+    run = redirect([TimedMove(0.0, step)], here, t, np.array([150.0, 0, 0]), 20.0, LIM)
+    assert max(p.t1 for p in run) > 5.0  # the continuous jog, to the travel's end
+    stop = redirect(run, here, t, None, 20.0, LIM)
+    assert [p.t0 for p in stop] == [0.0]  # the step alone: it ended at 0.30 s, at rest
+    later = evaluate_pieces(stop, np.array([t, t + 0.5, t + 5.0]), 2)
+    assert np.allclose(later[0], here[:, None], atol=1e-12) and not later[1].any()
+
+
+def test_a_stop_that_no_ramp_fits_mid_move_is_none_to_be_planned_later():
+    """Under way at t where no ramp to rest fits: no stop from t (None), never the move
+    left to run out to its end."""
+    line = plan_line(np.zeros(3), np.array([100.0, 0, 0]), "snap", LIM.path, LIM.axes, 50)
+    old = [TimedMove(0.0, line)]
+    seen = set()
+    for t in np.linspace(0.001, 0.5, 40):  # the acceleration (none fits), then cruise
+        here = evaluate_pieces(old, np.array([t]), 1)[0, :, 0]
+        new = redirect(old, here, float(t), None, 50, LIM)
+        assert new is None or isinstance(new[0].move, Warped)
+        seen.add(new is None)
+        if new is not None:
+            v = evaluate_pieces(new, np.array([max(p.t1 for p in new) - 1e-9]), 2)[1]
+            assert np.abs(v).max() < 1e-6  # at rest at its end, on the path
+    assert seen == {True, False}  # both happen

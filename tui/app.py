@@ -15,7 +15,7 @@ from pathlib import Path as FilePath
 from typing import Any, Iterable
 
 import numpy as np
-from textual import on
+from textual import events, on
 from textual.app import App, ComposeResult, SystemCommand
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
@@ -38,6 +38,7 @@ REFRESH_HZ = 25.0
 SHORT_ROWS = 36  # a screen with fewer rows gets the compact layout
 NARROW_COLUMNS = 120  # ... with fewer columns, fewer buttons (the footer has every key)
 KEY_WATCH_S = 0.02  # how often a continuous jog's key is checked for being up
+KEY_STALL_S = 0.1  # a watch this late means the UI stalled: look again at the next one
 MOTION = ("start", "hold", "resume", "stop", "feed", "jog")  # disabled without a machine
 JOG_KEYS = {"right": ("x", 1), "left": ("x", -1), "up": ("y", 1), "down": ("y", -1),
             "pageup": ("z", 1), "pagedown": ("z", -1)}
@@ -108,6 +109,9 @@ class SnapApp(App):
         self.replayer = None  # `snapcnc replay` of a recording opened here
         self.quitting = False  # the operator quit while the machine ran: stopping first
         self.keyjog = KeyJog()  # the continuous jogs' keys, held or up
+        self.watched = time.monotonic()  # when the keys were last watched
+        self.skipped = False  # the last watch was skipped (the UI had stalled)
+        self.key_time = time.monotonic()  # when the key being handled came
 
     # ---- layout -----------------------------------------------------------------------
     def compose(self) -> ComposeResult:
@@ -387,15 +391,28 @@ class SnapApp(App):
         if jp.incremental:
             self.command("jog", Jog("increment", axis, distance=d * jp.step))
             return
-        what = self.keyjog.press(axis, d, time.monotonic())
+        what = self.keyjog.press(axis, d, self.key_time)
         if what == STEP:  # a tap: one step, at once
             self.command("jog", Jog("increment", axis, distance=d * jp.step))
         elif what == RUN:  # held (its first repeat), or a reversal
             self.command("jog", Jog("continuous", axis, d))
 
+    async def on_event(self, event: events.Event) -> None:
+        if isinstance(event, events.Key):
+            self.key_time = event.time  # when the key came (monotonic), not when handled:
+            # a busy UI handles a held key's repeats late and unevenly
+        await super().on_event(event)
+
     def watch_keys(self) -> None:
-        """Stop the continuous jogs whose key is up (its repeats stopped)."""
-        for axis in self.keyjog.released(time.monotonic()):
+        """Stop the continuous jogs whose key is up (its repeats stopped) — not right
+        after the UI itself stalled, when the repeats may be waiting in its queue (once:
+        a UI that stalls on every watch still stops the jog at the next)."""
+        now = time.monotonic()
+        stalled = now - self.watched > KEY_STALL_S and not self.skipped
+        self.watched, self.skipped = now, stalled
+        if stalled:
+            return
+        for axis in self.keyjog.released(now):
             self.command("jog", Jog("continuous", axis, 0))
 
     def action_jog_mode(self) -> None:

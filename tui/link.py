@@ -4,9 +4,12 @@ and sends the commands scripts send (``protocol/`` alone, no private channel).
 Telemetry is kept as *latest wins* (the UI samples it on its own timer, so a slow
 screen drops status, never blocks the bus); events, the programmed path and command
 replies are handed to the UI through ``deliver`` — the App's thread-safe
-``post_message`` — in order.  Commands run on a small thread pool: a command is never
+``post_message`` — in order.  Commands run on threads of their own: a command is never
 dropped and never blocks the UI, its reply (or the machine's refusal) comes back as a
-message too.
+message too.  The executor's commands go one after another, in the order sent (a jog's
+stop must not overtake the jog it stops: on a pool of four it could, and the axis ran
+on), except the e-stop, which overtakes anything; the others' (a program's check or
+load, which may take minutes) on a small pool.
 """
 from __future__ import annotations
 
@@ -55,6 +58,7 @@ class MachineLink:
         self.measured: np.ndarray | None = None  # last encoder position (mm), X and Y
         self.counts_per_mm: dict[str, float] = {}
         self.pool = ThreadPoolExecutor(max_workers=4, thread_name_prefix="tui-cmd")
+        self.in_order = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tui-executor")
 
     def __enter__(self) -> "MachineLink":
         self.node.__enter__()
@@ -69,6 +73,7 @@ class MachineLink:
 
     def __exit__(self, *exc: object) -> None:
         self.pool.shutdown(wait=False, cancel_futures=True)
+        self.in_order.shutdown(wait=False, cancel_futures=True)
         self.node.__exit__(None, None, None)
 
     # ---- from the bus (zenoh's threads: catch everything, hand over, return) ------------
@@ -126,10 +131,11 @@ class MachineLink:
 
     # ---- commands ---------------------------------------------------------------------------
     def send(self, process: str, name: str, msg: Any = None) -> None:
-        """Send a command on the pool; its :class:`Reply` is delivered when it answers
-        (a checked program's load may take minutes: it is not given up on after 5 s while
-        the interpreter goes on and starts it)."""
-        self.pool.submit(self._send, process, name, msg)
+        """Send a command (the executor's in order, but the e-stop); its :class:`Reply`
+        is delivered when it answers (a checked program's load may take minutes: it is
+        not given up on after 5 s while the interpreter goes on and starts it)."""
+        ordered = process == "executor" and name != "estop"
+        (self.in_order if ordered else self.pool).submit(self._send, process, name, msg)
 
     def _send(self, process: str, name: str, msg: Any) -> None:
         timeout = VALIDATED_LOAD_TIMEOUT_S if getattr(msg, "validate", False) else 5.0

@@ -139,6 +139,8 @@ class Jogger:
             began = time.monotonic()
             new = redirect(pieces, here, t, target, speed, self.lim)
             self.plan_s[_kind(target)] = time.monotonic() - began
+            if new is None:  # no stop fits from t (a limit fully used there): from later
+                continue
             replan = Replan(t, here, new)
             with ex.cv:
                 if job.finished.is_set() or job.closing:
@@ -154,8 +156,27 @@ class Jogger:
                 with ex.cv:
                     self.flags = flags
                     return Reply(True, self._reply(target, t))
+        if active and not job.closing and plan[3] is None:
+            return self._halt(job)  # a stop is never refused
         raise ProtocolError(ErrorCode.REFUSED, "jog: the executor is too busy to re-plan the jog "
                             "(the machine kept passing the re-plan time)", state=ex.state)
+
+    def _halt(self, job: Job) -> Reply:
+        """A stop whose re-plan kept coming late (a very busy computer): the jog's path
+        clock ramps to rest instead, as a program's hold does (after the frames in flight:
+        a jog is not cut), and the jog ends there — never a stop refused while the axis
+        runs on to the end of its travel."""
+        ex = self.ex
+        with ex.cv:
+            if not job.finished.is_set():
+                job.rate.target, job.rate.urgent = 0.0, True
+                job.stopping = job.stopping or ("jog stopped on its path (its re-plan came "
+                                                "late: a busy computer)")
+                ex.cv.notify_all()
+            self.flags = {}
+            log.warning("executor: a jog's stop re-plan came late %d times: the path clock "
+                        "brings it to rest", ATTEMPTS)
+            return Reply(True, self._reply(None, 0.0))
 
     # ---- the producer's side ------------------------------------------------------------
     def apply(self, job: Job) -> None:
@@ -287,7 +308,7 @@ class Jogger:
                              now.position_at(max(t_m, now.end_time)))[0]
         guard = self.cuts.cut_keep(job.start.speed) * job.period_s + PLAN_GUARD \
             + (2 + attempt) * self.plan_s[_kind(ahead)]
-        t = max(t_m + guard, job.jog.path.last_time)
+        t = max(t_m + guard, job.jog.path.last_time + attempt * PLAN_GUARD)
         traj = job.jog.path.trajectory_from(t)
         here = traj.position_at(t)
         going = traj.position_at(max(t, traj.end_time))
