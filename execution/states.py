@@ -25,6 +25,7 @@ ALLOWED: dict[str, tuple[str, ...]] = {  # command -> the states it is accepted 
     "estop": STATES,  # always: a latched e-stop answers with its state
     "reset": (IDLE, ESTOP, FAULT),
     "feed": (IDLE, AUTO, HOLD, MANUAL),  # MANUAL: for the next program (a jog has a speed)
+    "optional_stop": (IDLE, AUTO, HOLD, MANUAL),  # the M1 switch: any time it may run
     "jog": (IDLE, MANUAL),
 }
 AFTER = {"start": AUTO, "hold": HOLD, "resume": AUTO, "estop": ESTOP, "reset": IDLE,

@@ -29,7 +29,8 @@ EVENTS = "events"  # reliable: job reports, errors, state changes
 # may send them (every other command is a read: motion, position, config, info, ...)
 OPERATOR_COMMANDS = {
     "interpreter": ("load",),
-    "executor": ("start", "hold", "resume", "stop", "feed", "jog", "estop", "reset"),
+    "executor": ("start", "hold", "resume", "stop", "feed", "optional_stop", "jog", "estop",
+                 "reset"),
     "hardware_sim": ("cut", "estop", "reset"),
     "launcher": ("configure",),
 }

@@ -260,6 +260,7 @@ class Status:
     health: dict[str, bool] = field(default_factory=dict)
     machine_time: float = 0.0  # s of machine clock the machine has run
     duration_final: bool = False  # the whole program is known: ``duration`` is its end
+    optional_stop: bool = True  # the M1 switch (on: M1 pauses the program as M0 does)
 
 
 @message("cut")
@@ -271,6 +272,13 @@ class Cut:
     job: int
     through_seq: int
     keep: int = 1 << 30  # entries to keep, ring first (the rest is dropped)
+
+
+@message("optional_stop")
+class OptionalStop:
+    """Command payload of the executor's ``optional_stop``: the switch M1 obeys (on: a
+    program's M1 pauses it as M0 does; off: M1 is passed)."""
+    on: bool
 
 
 @message("feed_override")

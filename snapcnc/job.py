@@ -49,7 +49,8 @@ class Progress:
 def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: float,
             progress: Progress, timeout: float | None = None, tolerance: float | None = None,
             blend: str | None = None, rapid_profile: str | None = None) -> Outcome:
-    """Load ``text`` into the interpreter and wait for the executor's job report."""
+    """Load ``text`` into the interpreter and wait for the executor's job report (an M0
+    or M1 pause resumed at once: nobody is there to resume it)."""
     node = sup.node
     inbox: queue.Queue = queue.Queue()
     latest: dict[str, Any] = {}
@@ -92,6 +93,10 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
             out.events.append(msg)
             if msg.kind == "job_planned":
                 out.planning_time = float(msg.data.get("planning_time", 0.0))
+            elif msg.kind == "state" and "the program pauses" in msg.message:
+                # M0 (or M1 with the switch on) in an unattended run: it goes on at once
+                # (a machine operated with `up` and the UI or `ctl` waits for resume)
+                node.request("executor", "resume", timeout=10.0)
             elif msg.kind == "error" and msg.process != "executor":
                 _died_first(sup)
                 raise RequestFailed(messages.ErrorReply("job_failed", msg.message,

@@ -15,13 +15,15 @@ from protocol.bus import Node, RequestFailed, resolve_endpoint
 from protocol.config import load_machine
 from protocol.errors import ProtocolError
 from protocol.messages import (Configure, Event, FeedOverride, JobReport, Jog, LoadProgram,
-                               LogsRequest, Status)
+                               LogsRequest, OptionalStop, Status)
 
-COMMANDS = ("start", "hold", "resume", "stop", "estop", "reset", "feed", "jog", "run",
+COMMANDS = ("start", "hold", "resume", "stop", "estop", "reset", "feed", "optional_stop",
+            "jog", "run",
             "watch", "configure", "logs",
             "motion", "position", "time", "version", "config", "states", "command_log",
             "position_log")
 USAGE = {"feed": "feed PERCENT (0-200)",
+         "optional_stop": "optional_stop on|off (whether a program's M1 pauses it)",
          "jog": "jog AXIS MM (increment) | jog AXIS + / - / 0 (continuous, 0 stops) | "
                 "jog to X,Y,Z",
          "run": "run PROGRAM (load it from where the machine stands, wait for its report: "
@@ -57,6 +59,11 @@ def _message(name: str, args: list[str]):
     if name == "feed":
         (percent,) = args
         return FeedOverride(float(percent) / 100.0)
+    if name == "optional_stop":
+        (switch,) = args
+        if switch not in ("on", "off"):
+            raise ValueError(switch)
+        return OptionalStop(switch == "on")
     if name == "jog":
         what, value = args
         if what == "to":

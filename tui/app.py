@@ -27,6 +27,7 @@ from textual.widgets import Button, Footer, Header, RichLog
 from protocol.config import MachineConfig
 from protocol.errors import ErrorCode
 from protocol.messages import (JOG_JOBS, Event, FeedOverride, JobReport, Jog, LoadProgram,
+                               OptionalStop,
                                new_job_id)
 from tui.dialogs import BUSY_STATES, ConfirmQuit, OpenProgram
 from tui.keyjog import RUN, STEP, KeyJog
@@ -39,7 +40,7 @@ SHORT_ROWS = 36  # a screen with fewer rows gets the compact layout
 NARROW_COLUMNS = 120  # ... with fewer columns, fewer buttons (the footer has every key)
 KEY_WATCH_S = 0.02  # how often a continuous jog's key is checked for being up
 KEY_STALL_S = 0.1  # a watch this late means the UI stalled: look again at the next one
-MOTION = ("start", "hold", "resume", "stop", "feed", "jog")  # disabled without a machine
+MOTION = ("start", "hold", "resume", "stop", "feed", "jog", "optional_stop")  # disabled without a machine
 JOG_KEYS = {"right": ("x", 1), "left": ("x", -1), "up": ("y", 1), "down": ("y", -1),
             "pageup": ("z", 1), "pagedown": ("z", -1)}
 
@@ -85,7 +86,8 @@ class SnapApp(App):
         Binding("q", "quit", "quit"), Binding("o", "open", "open"),
         Binding("R", "reset", "reset"),
         Binding("plus", "feed(10)", "feed+"), Binding("minus", "feed(-10)", "feed-"),
-        Binding("i", "jog_mode", "jog mode"), Binding("left_square_bracket", "jog_step(-1)",
+        Binding("i", "jog_mode", "jog mode"),
+        Binding("m", "optional_stop", "M1 stop", show=False), Binding("left_square_bracket", "jog_step(-1)",
                                                       "step-", show=False),
         Binding("right_square_bracket", "jog_step(1)", "step+", show=False),
         Binding("z", "zero_work", "zero work", show=False),
@@ -414,6 +416,11 @@ class SnapApp(App):
             return
         for axis in self.keyjog.released(now):
             self.command("jog", Jog("continuous", axis, 0))
+
+    def action_optional_stop(self) -> None:
+        """Turn the M1 switch over (the machine keeps it; the DRO shows it)."""
+        s = self.link.status
+        self.command("optional_stop", OptionalStop(not (s.optional_stop if s else True)))
 
     def action_jog_mode(self) -> None:
         jp = self.panel(JogPanel)

@@ -117,7 +117,7 @@ class Dro(Static):
         speed = math.sqrt(sum(v * v for v in s.velocity))
         out = Text("STATE")
         out.append(f" {s.state.upper()} ", STATE_STYLES.get(s.state, "bold reverse"))
-        out.append(f" line {s.line}")
+        out.append(f" line {s.line:<6} M1 {'stop' if s.optional_stop else 'skip'}")
         if not connected:
             out.append(" DISCONNECTED", "bold white on red")
         so_far = "" if s.duration_final else "+"

@@ -17,7 +17,7 @@ from execution.states import AUTO, ESTOP, HOLD, IDLE, MANUAL
 from protocol import keys, messages
 from protocol.bus import Node, RequestFailed, StreamSender, no_payload
 from protocol.errors import ErrorCode, ProtocolError
-from protocol.messages import FeedOverride, Reply
+from protocol.messages import FeedOverride, OptionalStop, Reply
 from services.executor.job import Job
 from services.executor.jogging import Jogger
 
@@ -32,6 +32,7 @@ class CommandHost(Protocol):
     cv: threading.Condition
     state: str
     feed: float
+    optional_stop: bool
     job: Job | None
     tx: StreamSender
     jogger: Jogger
@@ -66,7 +67,9 @@ class OperatorCommands:
         return run
 
     def command(self, name: str, payload: bytes) -> Reply:
-        if name == "feed":
+        if name == "optional_stop":
+            msg = messages.decode(payload, OptionalStop)
+        elif name == "feed":
             msg = messages.decode(payload, FeedOverride)
             if not 0.0 <= msg.override <= MAX_OVERRIDE:
                 raise ProtocolError(ErrorCode.INVALID_FIELD, f"feed_override.override must lie in "
@@ -107,6 +110,8 @@ class OperatorCommands:
             if not job.started:  # never moved: end it where it stands
                 job.stepper.clock.freeze(job.stepper.next_period * job.period_s)
                 job.started = True
+        elif name == "optional_stop":
+            self.ex.optional_stop = msg.on  # (read when a program's M1 is reached)
         elif name == "feed":
             self.ex.feed = msg.override
             if job is not None and self.ex.state == AUTO:

@@ -53,6 +53,8 @@ class Executor:
         self.state = IDLE
         self.reason = ""
         self.feed = 1.0
+        self.optional_stop = True  # the M1 switch (LinuxCNC's "stop at M1"): on until the
+        # operator turns it off — a program's M1 is there to stop for
         self.job: Job | None = None
         self.here = np.zeros(3)  # where the machine stands after the last job (mm)
         self.axis_limits = np.array([a.limits for a in cfg.axes]).T  # (4, 3)
@@ -231,7 +233,8 @@ class Executor:
         """State, feed, and the motion the machine is running now (called with cv held)."""
         job = self.job
         out: dict[str, Any] = {"state": self.state, "reason": self.reason,
-                               "feed": self.feed, "job": job.start.job if job else None,
+                               "feed": self.feed, "optional_stop": self.optional_stop,
+                               "job": job.start.job if job else None,
                                "here": self.here.tolist(), "jog": dict(self.jogger.flags)}
         if job is not None:
             done = min(self.tx.consumed, len(job.frame_ends)) - 1
@@ -263,7 +266,8 @@ class Executor:
         if job is None:
             zero = [0.0, 0.0, 0.0]
             return Status(self.node.machine, None, self.state, 0, 0.0, 0.0,
-                          self.here.tolist(), zero, 0, feed=self.feed, health=health)
+                          self.here.tolist(), zero, 0, feed=self.feed, health=health,
+                          optional_stop=self.optional_stop)
         snap = self.snapshot()
         in_flight = 0 if job.finished.is_set() else max(0, self.tx.sent - self.tx.consumed)
         return Status(
@@ -272,4 +276,4 @@ class Executor:
             snap["velocity"], job.frames, acceleration=snap["acceleration"],
             jerk=snap["jerk"], snap=snap["snap"], feed=self.feed, rate=snap["rate"],
             frames_in_flight=in_flight, health=health, machine_time=snap["t"],
-            duration_final=job.end is not None)
+            duration_final=job.end is not None, optional_stop=self.optional_stop)

@@ -16,6 +16,7 @@ from motion.steps import StepOverflow
 from protocol import frames, messages
 from protocol.bus import Node, StreamBroken, StreamSender
 from protocol.messages import Action
+from execution.states import HOLD
 from services.executor.job import Job
 from services.executor.jogging import Jogger
 from services.executor.retime import Retimer
@@ -28,6 +29,9 @@ class ProducerHost(Protocol):
     cv: threading.Condition
     job: Job | None
     tx: StreamSender
+    optional_stop: bool
+
+    def set_state(self, state: str, reason: str = "") -> None: ...
 
     def finish(self, job: Job, summary: dict) -> None: ...
 
@@ -123,6 +127,17 @@ class Producer:
                     frames.CMD_DWELL, periods=n)))
                 st.skip(n)
             return  # otherwise in path time: the held trajectory makes still entries
+        if b.kind == "pause" and (not b.optional or self.ex.optional_stop):
+            # M0, or M1 with the switch on: the path is at rest here (the blender ends
+            # what comes before a non-motion block at rest, every derivative zero), so
+            # its clock stops at once — not after a ramp that would start past it — and
+            # the operator's resume goes on
+            now = st.next_period * st.period_s
+            st.clock.freeze(now)
+            job.rate.target, job.rate_changed = 0.0, True
+            self.retimer.announce(job, st.clock.last, f"M{1 if b.optional else 0} pause")
+            self.ex.set_state(HOLD, f"M{1 if b.optional else 0} at line {b.line}: the program "
+                              "pauses (resume goes on)")
         if b.kind == "spindle":
             job.pending = np.concatenate((job.pending, frames.command_entry(
                 frames.CMD_SPINDLE, on=int(b.on), ccw=int(b.ccw), rpm=float(b.rpm))))

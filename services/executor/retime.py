@@ -96,12 +96,17 @@ class Retimer:
             job.rate.slowing_since = None
             seg = clock.change(start, target, T)
             job.rate_changed = True
-            self.node.emit("rate", f"feed rate {clock.rate_after() * 100:.0f} % in "
-                           f"{T * 1000:.0f} ms from t={start:.3f} s", job=job.start.job,
-                           data={"rate": target, "ramp": T, "t": start,
-                                 "cut": job.rate.last_cut, "rewound_to": job.rate.rewound_to,
-                                 "segment": [seg.t0, seg.tau0, seg.r0, seg.r1, seg.T]})
-            job.rate.rewound_to = None  # (the event is how a recording rebuilds the clock)
+            self.announce(job, seg)
+
+    def announce(self, job: Job, seg, why: str = "") -> None:
+        """Say a change of the path clock (``seg``, its new segment) as a ``rate`` event:
+        how a recording rebuilds the clock."""
+        self.node.emit("rate", f"feed rate {seg.r1 * 100:.0f} % in {seg.T * 1000:.0f} ms from "
+                       f"t={seg.t0:.3f} s" + (f" ({why})" if why else ""), job=job.start.job,
+                       data={"rate": seg.r1, "ramp": seg.T, "t": seg.t0,
+                             "cut": job.rate.last_cut, "rewound_to": job.rate.rewound_to,
+                             "segment": [seg.t0, seg.tau0, seg.r0, seg.r1, seg.T]})
+        job.rate.rewound_to = None
 
     def cut_and_fit(self, job: Job, target: float, known: float,
                     ladder: tuple[float, ...]) -> tuple[bool, float, float | None]:

@@ -70,7 +70,7 @@ def start(node: Node) -> Callable[[], None]:
         return None
 
     cmds = ex.commands
-    for name in ("start", "hold", "resume", "stop", "feed"):
+    for name in ("start", "hold", "resume", "stop", "feed", "optional_stop"):
         node.on_command(name, cmds.logged(name, lambda payload, name=name:
                                           cmds.command(name, payload)))
     node.on_command("jog", cmds.logged("jog", ex.jogger.command))
