@@ -164,13 +164,8 @@ class LookAheadBlender:
         la = self.stretch
         if not la.sized or move.speed <= la.top_speed:
             return False
-        speed = move.speed
-        if move.arc is None:
-            d = np.asarray(move.end, float) - np.asarray(move.start, float)
-            norm = math.sqrt(float(d @ d))
-            if norm <= 0:
-                return False
-            speed = min(speed, line_limits(d / norm, self.path, self.axes).v)
+        speed = move.speed if move.arc is not None else \
+            self._line_speed(move.start, move.end, move.speed)
         if speed <= la.top_speed:
             return False
         gain = move.length * (1.0 / la.top_speed - 1.0 / speed)
@@ -324,12 +319,17 @@ class LookAheadBlender:
     def _line(self, a: np.ndarray, b: np.ndarray, speed: float, line: int, eps: float
               ) -> list[Placed]:
         """A straight piece at ``speed`` within its axes' velocities (eq. 4.1)."""
+        if not np.any(np.asarray(b, float) != np.asarray(a, float)):
+            return []
+        return self._piece(Piece(a, b, self._line_speed(a, b, speed), line, eps))
+
+    def _line_speed(self, a: np.ndarray, b: np.ndarray, speed: float) -> float:
+        """``speed`` within the velocities of the axes a line from ``a`` to ``b`` moves
+        (eq. 4.1; a line of no length: ``speed``)."""
         d = np.asarray(b, float) - np.asarray(a, float)
         norm = math.sqrt(float(d @ d))
-        if norm <= 0:
-            return []
-        speed = min(speed, line_limits(d / norm, self.path, self.axes).v)
-        return self._piece(Piece(a, b, speed, line, eps))
+        return min(speed, line_limits(d / norm, self.path, self.axes).v) if norm > 0 \
+            else speed
 
     def _merge(self, move: Unplanned, tolerance: float, q: float, line: int) -> list[Placed]:
         c = self.chain

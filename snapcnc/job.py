@@ -93,7 +93,7 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
             out.events.append(msg)
             if msg.kind == "job_planned":
                 out.planning_time = float(msg.data.get("planning_time", 0.0))
-            elif msg.kind == "state" and "the program pauses" in msg.message:
+            elif msg.kind == "pause" and msg.data.get("paused"):
                 # M0 (or M1 with the switch on) in an unattended run: it goes on at once
                 # (a machine operated with `up` and the UI or `ctl` waits for resume)
                 node.request("executor", "resume", timeout=10.0)

@@ -127,17 +127,10 @@ class Producer:
                     frames.CMD_DWELL, periods=n)))
                 st.skip(n)
             return  # otherwise in path time: the held trajectory makes still entries
-        if b.kind == "pause" and (not b.optional or self.ex.optional_stop):
-            # M0, or M1 with the switch on: the path is at rest here (the blender ends
-            # what comes before a non-motion block at rest, every derivative zero), so
-            # its clock stops at once — not after a ramp that would start past it — and
-            # the operator's resume goes on
-            now = st.next_period * st.period_s
-            st.clock.freeze(now)
-            job.rate.target, job.rate_changed = 0.0, True
-            self.retimer.announce(job, st.clock.last, f"M{1 if b.optional else 0} pause")
-            self.ex.set_state(HOLD, f"M{1 if b.optional else 0} at line {b.line}: the program "
-                              "pauses (resume goes on)")
+        data = {k: v for k, v in messages.to_obj(b).items()
+                if v is not None and k not in ("type", "v", "job", "seq")}
+        if b.kind == "pause":
+            data["paused"] = self.pause(job, b)
         if b.kind == "spindle":
             job.pending = np.concatenate((job.pending, frames.command_entry(
                 frames.CMD_SPINDLE, on=int(b.on), ccw=int(b.ccw), rpm=float(b.rpm))))
@@ -145,9 +138,22 @@ class Producer:
             job.pending = np.concatenate((job.pending, frames.command_entry(
                 frames.CMD_COOLANT, flood=int(b.flood), mist=int(b.mist))))
         text = b.text if b.kind == "message" else f"{b.kind.replace('_', ' ')} at t={item.t:.3f} s"
-        self.node.emit(b.kind, text, job=item.job, line=b.line,
-                       data={k: v for k, v in messages.to_obj(b).items()
-                             if v is not None and k not in ("type", "v", "job", "seq")})
+        self.node.emit(b.kind, text, job=item.job, line=b.line, data=data)
+
+    def pause(self, job: Job, b) -> bool:
+        """M0, or M1 with the switch on (else False: passed): the path is at rest here
+        (the blender ends what comes before a non-motion block at rest, every derivative
+        zero), so its clock stops at once — not after a ramp, which would start past it —
+        in HOLD until the operator's resume."""
+        if b.optional and not self.ex.optional_stop:
+            return False
+        st = job.stepper
+        st.clock.freeze(st.next_period * st.period_s)
+        job.rate.target, job.rate_changed = 0.0, True
+        self.retimer.announce(job, st.clock.last, f"M{1 if b.optional else 0} pause")
+        self.ex.set_state(HOLD, f"M{1 if b.optional else 0} at line {b.line}: the program "
+                          "pauses (resume goes on)")
+        return True
 
     def send_frames(self, job: Job, final: bool) -> None:
         """Send every full frame of pending entries (and the rest when ``final``)."""

@@ -157,8 +157,8 @@ def start(node: Node) -> Callable[[], None]:
         msg = _with_text(msg, dirs)
         if msg.origin is None:
             msg = dataclasses.replace(msg, origin=_where_the_machine_stands(node))
-        bound = TimeBound.of(node.cfg)
-        if msg.validate:
+        bound = TimeBound.of(node.cfg) if msg.validate else None
+        if bound is not None:
             validate(msg, node.cfg.soft_travel(), bound)
         try:  # one program streams at a time; the next ones wait their turn
             jobs.put_nowait(msg)
@@ -172,7 +172,7 @@ def start(node: Node) -> Callable[[], None]:
                         "speed": msg.speed, "start": msg.start})  # what a recording keeps of the program
         return Reply(True, {"job": msg.job, "lines": msg.text.count("\n") + 1,
                             # validated: at least this long (s; every move at its top speed)
-                            "time_bound": bound.seconds if msg.validate else None})
+                            "time_bound": None if bound is None else bound.seconds})
 
     node.on_command("load", load)
 
