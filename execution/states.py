@@ -4,6 +4,7 @@
     AUTO   a program moving
     HOLD   a program held on its path (ramping down, stopped, or ramping back up)
     MANUAL jogging: ``stop`` brings every jog to rest; IDLE again once at rest
+    HOMING homing axes (``home``): ``stop`` brings it to rest and leaves the axis unhomed
     ESTOP  the e-stop latched in the machine: ``reset`` clears it
     FAULT  a fault latched (underrun, a process lost, a machine fault): ``reset`` clears it
 
@@ -14,22 +15,25 @@ from __future__ import annotations
 
 from protocol.errors import ErrorCode, ProtocolError
 
-IDLE, AUTO, HOLD, MANUAL, ESTOP, FAULT = "idle", "auto", "hold", "manual", "estop", "fault"
-STATES = (IDLE, AUTO, HOLD, MANUAL, ESTOP, FAULT)
+IDLE, AUTO, HOLD, MANUAL, HOMING, ESTOP, FAULT = ("idle", "auto", "hold", "manual", "homing",
+                                                  "estop", "fault")
+STATES = (IDLE, AUTO, HOLD, MANUAL, HOMING, ESTOP, FAULT)
 
 ALLOWED: dict[str, tuple[str, ...]] = {  # command -> the states it is accepted in
     "start": (IDLE,),
     "hold": (AUTO,),
     "resume": (HOLD,),
-    "stop": (IDLE, AUTO, HOLD, MANUAL),  # IDLE: a loaded program waiting for start
+    "stop": (IDLE, AUTO, HOLD, MANUAL, HOMING),  # IDLE: a loaded program waiting for start
     "estop": STATES,  # always: a latched e-stop answers with its state
     "reset": (IDLE, ESTOP, FAULT),
     "feed": (IDLE, AUTO, HOLD, MANUAL),  # MANUAL: for the next program (a jog has a speed)
-    "optional_stop": (IDLE, AUTO, HOLD, MANUAL),  # the M1 switch: any time it may run
+    "optional_stop": (IDLE, AUTO, HOLD, MANUAL, HOMING),  # the M1 switch: any time
+    "spindle_override": (IDLE, AUTO, HOLD, MANUAL, HOMING),
     "jog": (IDLE, MANUAL),
+    "home": (IDLE,),
 }
 AFTER = {"start": AUTO, "hold": HOLD, "resume": AUTO, "estop": ESTOP, "reset": IDLE,
-         "jog": MANUAL}
+         "jog": MANUAL, "home": HOMING}
 
 
 def check(command: str, state: str) -> None:

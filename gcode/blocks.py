@@ -72,6 +72,7 @@ class ToolChange:
 class Pause:
     optional: bool  # M1: only when the optional-stop switch is on
     src: Source
+    single_block: bool = False  # not the program's: single block, after its line
 
 
 @dataclass(frozen=True)

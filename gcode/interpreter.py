@@ -34,6 +34,7 @@ from gcode.codes import (GGroup, G_0, G_1, G_10, G_17, G_18, G_19, G_2, G_20, G_
                          system_offset)
 from gcode.errors import GCodeCode, GCodeError, unsupported
 from gcode.lexer import LineItems, Word, oword_of, read_line
+from gcode.parameters import PERSISTENT_SET
 
 INCH = 25.4
 AXES = "xyz"
@@ -147,6 +148,8 @@ class Options:
     # calls in the whole program (nested loops or branching recursion, each within its own
     # bound, multiply: a program-wide count keeps the time bounded)
     max_call_depth: int = 100
+    parameters: dict[int, float] = field(default_factory=dict)  # kept ones at the start
+    # (gcode.parameters: the work offsets, G92, G28/G30 of the parameter file)
 
 
 @dataclass
@@ -187,6 +190,9 @@ class Interpreter:
         self.cycle = CycleWords()  # a canned cycle's sticky words and initial level
         self.path_mode: PathMode | None = None  # the last G61/G61.1/G64 (a cycle restores it)
         self.params[P_COORD_SYSTEM] = 1.0  # G54
+        for n, v in self.opt.parameters.items():
+            self.params[n] = v
+        self.kept_changed = False  # a kept parameter was set (the file is written again)
         self.tool_offset = 0.0  # mm on Z
         self.f_word = 0.0  # the last F as written (#<_feed>)
         self.tool_selected = 0
@@ -227,6 +233,7 @@ class Interpreter:
                 raise GCodeError(GCodeCode.PARAMETER, f"Parameter #{key} (the current "
                                  "position) is read-only")
             self.params[key] = value
+            self.kept_changed = self.kept_changed or key in PERSISTENT_SET
         elif key in READ_ONLY:
             raise GCodeError(GCodeCode.PARAMETER, f"Cannot assign to read-only parameter "
                              f"#<{key}>")
@@ -790,6 +797,8 @@ class Interpreter:
     # ---- G10, G28, G30, G92 -------------------------------------------------------------------
     def non_modal(self, code: int, col: int, w: "Words", src: Source, k: float
                   ) -> Iterator[Block]:
+        if code not in (G_28, G_30, G_53):
+            self.kept_changed = True  # (G10, G28.1/G30.1, G92 …: the kept parameters)
         if code == G_10:
             self.g10(w, k, col)
         elif code in (G_28, G_30):

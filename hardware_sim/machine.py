@@ -6,9 +6,19 @@ them for its periods, a spindle or coolant entry switches its relays at once.  T
 steps drive each axis's plant (hardware_sim.plant); the carriage drives the encoders
 (hardware_sim.encoder), sampled every ``sample_every`` periods; the carriage also meets the
 limit switches, just outside the travel, and a switch stops step output at the end of the
-period it trips in: ESTOP.  ``stop`` is the e-stop input and the fault path: no step is
-output after it, the entries not yet run are dropped, the relays open, the plant keeps
-moving (a carriage does not stop dead) and the encoders keep counting it.
+period it trips in: ESTOP.  Each axis also has a home switch (:class:`HomeSwitch`): an
+input with hysteresis whose every change latches the step counter of that period, as a
+coprocessor's capture input does (the controller homes on it).
+
+Two frames: the step counter (the controller's coordinates: a job's origin sets it) and
+the machine's own, where the switches are (``shift`` = machine − counter; the carriage
+stands at ``power_on`` when switched on, the counter at 0).  A machine that ``places``
+(homing not required: the simulation stands in for it) puts the carriage at a job's
+origin; one that does not keeps the carriage where it is and only sets the counter.
+
+``stop`` is the e-stop input and the fault path: no step is output after it, the entries
+not yet run are dropped, the relays open, the plant keeps moving (a carriage does not
+stop dead) and the encoders keep counting it.
 """
 from __future__ import annotations
 
@@ -39,6 +49,39 @@ class MachineSpec:
     counts_per_mm: tuple[float, ...]  # per encoder channel
     sample_every: int  # periods between encoder samples
     decoder_oversample: int  # decoder samples per period
+    home_switches: tuple["HomeSwitch", ...] = ()  # per axis (none: no home switches)
+    power_on: tuple[float, float, float] = (0.0, 0.0, 0.0)  # machine mm at switch-on
+    places: bool = True  # a job's origin places the carriage (else it sets the counter)
+
+
+@dataclass(frozen=True)
+class HomeSwitch:
+    """A home switch: closed at or beyond ``position`` toward ``side`` (+1: the travel's
+    max end, −1: its min end), open again only ``hysteresis`` back from it."""
+    position: float  # machine mm
+    side: int
+    hysteresis: float
+
+    def closes(self, x: np.ndarray) -> np.ndarray:
+        return self.side * (x - self.position) >= 0
+
+    def opens(self, x: np.ndarray) -> np.ndarray:
+        return self.side * (x - self.position) < -self.hysteresis
+
+
+@dataclass
+class SwitchInput:
+    """One home switch input as the coprocessor sees it: its level and the step counter
+    (mm) it latched at its last closing and opening, with how many of each."""
+    closed: bool
+    closings: int = 0
+    openings: int = 0
+    closed_at: float | None = None
+    opened_at: float | None = None
+
+    def public(self) -> dict:
+        return {"closed": self.closed, "closings": self.closings, "openings": self.openings,
+                "closed_at": self.closed_at, "opened_at": self.opened_at}
 
 
 @dataclass
@@ -48,6 +91,7 @@ class Ran:
     samples: list[np.ndarray] = field(default_factory=list)
     io: list[dict] = field(default_factory=list)  # relay switches, in order
     tripped: str | None = None  # the limit switch that stopped the machine
+    edges: list[dict] = field(default_factory=list)  # home switch changes, in order
 
 
 class Machine:
@@ -57,12 +101,22 @@ class Machine:
         self.spm = np.asarray(spec.steps_per_mm, dtype=float)
         self.state, self.reason = OK, ""
         self.relays = {"spindle": 0, "ccw": 0, "rpm": 0.0, "flood": 0, "mist": 0}
+        self.shift = np.asarray(spec.power_on, dtype=float)  # machine − counter, mm
+        self.switches = [SwitchInput(bool(sw.closes(np.array([p]))[0])) for sw, p in
+                         zip(spec.home_switches, spec.power_on)]
+        self.origin_steps = np.zeros(3, dtype=np.int64)
+        self.steps = np.zeros(frames.STEP_AXES, dtype=np.int64)
         self.reset_job(np.zeros(3, dtype=np.int64))
 
     def reset_job(self, origin_steps: np.ndarray) -> None:
-        """A new job from ``origin_steps`` (absolute): the carriage at rest there."""
+        """A new job from ``origin_steps`` (the counter, absolute): the carriage at rest
+        there (a machine that places), or where it stood with the counter set to it."""
         s = self.spec
-        self.origin_steps = np.asarray(origin_steps, dtype=np.int64)
+        origin_steps = np.asarray(origin_steps, dtype=np.int64)
+        if not s.places:  # the carriage stays: the counter's frame moves under it
+            end = self.origin_steps + self.steps[:3]
+            self.shift = self.shift + (end - origin_steps) / self.spm
+        self.origin_steps = origin_steps
         self.origin_mm = self.origin_steps / self.spm
         self.steps = np.zeros(frames.STEP_AXES, dtype=np.int64)  # summed this job
         self.period = 0  # periods run this job
@@ -76,7 +130,11 @@ class Machine:
                          for a, c in zip(s.encoder_axes, s.counts_per_mm)]
         self.counts = np.array([e.count for e in self.encoders], dtype=np.int64)
         self.bounds = np.array([(lo - s.switch_overtravel, hi + s.switch_overtravel)
-                                for lo, hi in s.travel])
+                                for lo, hi in s.travel]) - self.shift[:, None]  # (counter)
+
+    def machine_position(self) -> list[float]:
+        """Where the carriage is in the machine's own frame (mm): what homing finds."""
+        return (self.carriage + self.shift).tolist()
 
     @property
     def illegal(self) -> int:
@@ -186,6 +244,7 @@ class Machine:
                     p.state, p.last = st, last
                 summed = summed[:n]
                 carriage = self._carriage(summed)
+        self._home_switches(carriage, summed, out)
         self.steps[:3] = summed[-1]
         self.carriage = carriage[:, -1].copy()
         periods = self.period + 1 + np.arange(n)
@@ -202,6 +261,28 @@ class Machine:
                 out.samples.append(sample)
         self.period += n
         return n
+
+    def _home_switches(self, carriage: np.ndarray, summed: np.ndarray, out: Ran) -> None:
+        """Each home switch's changes over these periods (the carriage in the machine's
+        frame), each latching the step counter of its period."""
+        for axis, (sw, inp) in enumerate(zip(self.spec.home_switches, self.switches)):
+            x = carriage[axis] + self.shift[axis]
+            i = 0
+            while i < len(x):
+                change = (sw.opens(x[i:]) if inp.closed else sw.closes(x[i:]))
+                hit = np.flatnonzero(change)
+                if not hit.size:
+                    break
+                i += int(hit[0])
+                at = float(self.origin_mm[axis] + summed[i, axis] / self.spm[axis])
+                inp.closed = not inp.closed
+                if inp.closed:
+                    inp.closings, inp.closed_at = inp.closings + 1, at
+                else:
+                    inp.openings, inp.opened_at = inp.openings + 1, at
+                out.edges.append({"axis": AXES[axis], "closed": inp.closed, "at": at,
+                                  "period": self.period + 1 + i})
+                i += 1
 
     def _carriage(self, summed: np.ndarray) -> np.ndarray:
         """Carriage positions (3, N), mm absolute, for the summed steps after each period."""

@@ -48,25 +48,48 @@ BLENDS = ("lookahead", "superposition", "polynomial", "none")
 _AXIS = {"travel_min": -150.0, "travel_max": 150.0, "steps_per_rev": 1600,
          "screw_lead": 10.0, "velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0,
          "snap": 60000.0}
+# Homing per axis, LinuxCNC's [JOINT_n] keys (docs/manual.md "Homing"): the search toward
+# the home switch (its sign is the direction; 0: the axis homes where it stands), the
+# latch move (same sign: back off, then approach again slowly and latch where the switch
+# closes; opposite sign: leave it slowly and latch where it opens), the machine
+# coordinate of the latch point (HOME_OFFSET), where the axis goes after (HOME) and how
+# fast (0: jog_velocity), and the order (HOME_SEQUENCE: lower first).
+# (offset "": the simulated switch's latch point; home "": offset, the axis stays by it)
+_HOMING_AXIS = {"search_velocity": 10.0, "latch_velocity": 1.0, "final_velocity": 0.0,
+                "offset": "", "home": 0.0, "sequence": 1}
+HOMING_KEYS = tuple(_HOMING_AXIS)
 # The plant of each axis (hardware_sim.plant): the carriage follows the commanded (step)
 # position through a second-order mode, the motor against its magnetic stiffness and the
 # axis's inertia, and an optional second, structural mode (frequency 0 = none).  X is the
 # lighter axis; Y carries the gantry.  Lag at 50 mm/s: Σ 2ζ/ω·v = 48 µm (X), 56 µm (Y).
+# Its home switch: ``home_switch_inset`` mm inside the travel's ``home_switch_side`` end
+# ("max" or "min"), closed from there outward, open again only ``home_hysteresis`` back;
+# ``power_on``: where the carriage stands when the machine is switched on (machine
+# coordinates; the controller counts from 0 there).
+_SWITCH = {"home_switch_inset": 5.0, "home_switch_side": "max", "home_hysteresis": 0.05,
+           "power_on": 0.0}
 _PLANT = {"x": {"frequency": 120.0, "damping": 0.35, "mode2_frequency": 400.0,
-                "mode2_damping": 0.05},
+                "mode2_damping": 0.05, **_SWITCH},
           "y": {"frequency": 90.0, "damping": 0.30, "mode2_frequency": 320.0,
-                "mode2_damping": 0.05},
+                "mode2_damping": 0.05, **_SWITCH},
           "z": {"frequency": 150.0, "damping": 0.40, "mode2_frequency": 0.0,
-                "mode2_damping": 0.05}}
+                "mode2_damping": 0.05, **_SWITCH}}
 DEFAULTS: dict[str, Any] = {
     "machine": {"name": "sim", "control_period": 125e-6, "buffer_entries": 512,
                 "frame_entries": 128, "fast_frame_entries": 2048, "link_frames": 32,
                 "profile": "snap", "rapid_profile": "", "rapid_velocity": 50.0, "jog_velocity": 20.0,
                 "tolerance": 0.1, "blend": "lookahead", "soft_limits": True,
-                "priority": "nice", "program_dirs": []},
+                "priority": "nice", "program_dirs": [], "parameter_file": ""},
     "limits": {"velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0, "snap": 60000.0},
     "axes": {"x": dict(_AXIS), "y": dict(_AXIS),
              "z": dict(_AXIS, travel_min=-50.0, travel_max=50.0)},
+    # required: programs are refused until every axis is homed, soft limits hold only on
+    # homed axes, and the simulator never places the carriage (a program starts where
+    # the machine stands). false (the thesis prototype): the machine starts homed and a
+    # program's origin places the simulated carriage there (docs/manual.md "Homing").
+    "homing": {"required": False,
+               **{n: dict(_HOMING_AXIS) for n in ("x", "y")},
+               "z": dict(_HOMING_AXIS, home="", sequence=0)},
     "plant": {"switch_overtravel": 1.0, "settle_time": 0.1,
               **{n: dict(v) for n, v in _PLANT.items()}},
     "encoders": {"axes": ["x", "y"], "lines": 400, "rate": 1000.0, "decoder_rate": 1.0e6},
@@ -152,6 +175,14 @@ class MachineConfig:
             return m["fast_frame_entries"]
         return min(m["fast_frame_entries"], m["frame_entries"] * max(1, math.ceil(speed)))
 
+    def homing(self, axis: str) -> dict[str, Any]:
+        """``axis``'s homing keys (``[homing.<axis>]``)."""
+        return self.data["homing"][axis]
+
+    @property
+    def homing_required(self) -> bool:
+        return self.data["homing"]["required"]
+
     def soft_travel(self) -> list[tuple[float, float]] | None:
         """Each axis's travel, where programs must stay (None: soft limits off)."""
         if not self.data["machine"]["soft_limits"]:
@@ -204,8 +235,8 @@ def _merge(base: dict, user: dict, where: str, src: str) -> dict:
 def _validate(d: dict, src: str) -> None:
     """Every section of a machine tree checked (numbers converted in place); the first
     problem raised as a ConfigError naming the file and the key."""
-    for check in (_validate_machine, _validate_axes, _validate_plant, _validate_encoders,
-                  _validate_bus):
+    for check in (_validate_machine, _validate_axes, _validate_plant, _validate_homing,
+                  _validate_encoders, _validate_bus):
         check(d, src)
 
 
@@ -229,6 +260,9 @@ def _validate_machine(d: dict, src: str) -> None:
             isinstance(d, str) and d for d in m["program_dirs"]):
         raise ConfigError(f"{src}: machine.program_dirs must be a list of folders, got "
                           f"{m['program_dirs']!r}")
+    if not isinstance(m["parameter_file"], str):
+        raise ConfigError(f"{src}: machine.parameter_file must be a path (\"\": in the log "
+                          f"folder), got {m['parameter_file']!r}")
     if m["priority"] not in PRIORITIES:
         raise ConfigError(f"{src}: machine.priority must be one of {', '.join(PRIORITIES)}, "
                           f"got {m['priority']!r}")
@@ -266,11 +300,72 @@ def _validate_plant(d: dict, src: str) -> None:
                           ">= 0")
     for name in AXIS_NAMES:
         for k, v in plant[name].items():
+            if k == "home_switch_side":
+                if v not in ("min", "max"):
+                    raise ConfigError(f"{src}: plant.{name}.home_switch_side must be 'min' or "
+                                      f"'max', got {v!r}")
+                continue
             plant[name][k] = _number(f"{src}: plant.{name}.{k}", v,
-                                     positive=k != "mode2_frequency")
+                                     positive=k not in ("mode2_frequency", "power_on",
+                                                        "home_switch_inset"))
+        ax, p = d["axes"][name], plant[name]
+        lo, hi = ax["travel_min"] - plant["switch_overtravel"], \
+            ax["travel_max"] + plant["switch_overtravel"]
+        if not 0 <= p["home_switch_inset"] < ax["travel_max"] - ax["travel_min"]:
+            raise ConfigError(f"{src}: plant.{name}.home_switch_inset must lie in [0, the "
+                              f"travel's length), got {p['home_switch_inset']!r}")
+        if not lo < p["power_on"] < hi:
+            raise ConfigError(f"{src}: plant.{name}.power_on must lie between the limit "
+                              f"switches ({lo:g}, {hi:g}), got {p['power_on']!r}")
         if plant[name]["mode2_frequency"] < 0:
             raise ConfigError(f"{src}: plant.{name}.mode2_frequency must be >= 0 (0: no "
                               f"second mode), got {plant[name]['mode2_frequency']!r}")
+
+
+def home_switch_position(d: dict, axis: str) -> float:
+    """Where ``axis``'s simulated home switch closes (machine mm)."""
+    p, ax = d["plant"][axis], d["axes"][axis]
+    return ax["travel_max"] - p["home_switch_inset"] if p["home_switch_side"] == "max" \
+        else ax["travel_min"] + p["home_switch_inset"]
+
+
+def _validate_homing(d: dict, src: str) -> None:
+    h = d["homing"]
+    if not isinstance(h["required"], bool):
+        raise ConfigError(f"{src}: homing.required must be true or false, got "
+                          f"{h['required']!r}")
+    for name in AXIS_NAMES:
+        a, ax = h[name], d["axes"][name]
+        if a["offset"] == "":  # the simulated switch: where it closes, or where it
+            # opens again (its hysteresis back) for a latch that leaves it
+            p = d["plant"][name]
+            leaves = isinstance(a["latch_velocity"], (int, float)) and isinstance(
+                a["search_velocity"], (int, float)) and a["latch_velocity"] * a[
+                "search_velocity"] < 0
+            side = 1.0 if p["home_switch_side"] == "max" else -1.0
+            a["offset"] = home_switch_position(d, name) - (side * p["home_hysteresis"]
+                                                           if leaves else 0.0)
+        if a["home"] == "":
+            a["home"] = a["offset"]
+        for k in ("search_velocity", "latch_velocity", "final_velocity", "offset", "home"):
+            a[k] = _number(f"{src}: homing.{name}.{k}", a[k], positive=False)
+        if not isinstance(a["sequence"], int) or isinstance(a["sequence"], bool) \
+                or a["sequence"] < 0:
+            raise ConfigError(f"{src}: homing.{name}.sequence must be an integer >= 0, got "
+                              f"{a['sequence']!r}")
+        for k in ("search_velocity", "latch_velocity", "final_velocity"):
+            if abs(a[k]) > ax["velocity"]:
+                raise ConfigError(f"{src}: homing.{name}.{k} must lie within the axis's "
+                                  f"velocity {ax['velocity']:g} mm/s, got {a[k]!r}")
+        if a["final_velocity"] < 0:
+            raise ConfigError(f"{src}: homing.{name}.final_velocity must be >= 0 (0: the "
+                              f"jog velocity), got {a['final_velocity']!r}")
+        if a["search_velocity"] and not a["latch_velocity"]:
+            raise ConfigError(f"{src}: homing.{name}.latch_velocity must not be 0 when "
+                              "search_velocity is not (the latch move finds the switch)")
+        if not ax["travel_min"] <= a["home"] <= ax["travel_max"]:
+            raise ConfigError(f"{src}: homing.{name}.home must lie in the travel "
+                              f"[{ax['travel_min']:g}, {ax['travel_max']:g}], got {a['home']!r}")
 
 
 def _validate_encoders(d: dict, src: str) -> None:

@@ -73,6 +73,9 @@ class LoadProgram:
     rapid_profile: Optional[ProfileName] = None  # None: the machine's ("" there: = profile)
     start: bool = True  # False: the machine waits for the executor's ``start`` command
     path: Optional[str] = None  # a G-code file to read instead of ``text``
+    from_line: Optional[int] = None  # run from this line (gcode.partial: the program read
+    # from its start, nothing before it moving, then a safe approach)
+    single_block: bool = False  # a pause after every line that moves (resume: the next)
 
 
 @message("job_start")
@@ -261,6 +264,8 @@ class Status:
     machine_time: float = 0.0  # s of machine clock the machine has run
     duration_final: bool = False  # the whole program is known: ``duration`` is its end
     optional_stop: bool = True  # the M1 switch (on: M1 pauses the program as M0 does)
+    homed: list[bool] = field(default_factory=lambda: [True, True, True])  # x, y, z
+    spindle_override: float = 1.0
 
 
 @message("cut")
@@ -274,6 +279,23 @@ class Cut:
     keep: int = 1 << 30  # entries to keep, ring first (the rest is dropped)
 
 
+@message("home")
+class Home:
+    """Command payload of the executor's ``home``: home ``axes`` (None: every axis, in
+    the machine's ``homing.<axis>.sequence``), each as its homing keys say."""
+    axes: Optional[list[Literal["x", "y", "z"]]] = None
+
+
+@message("touch_off")
+class TouchOff:
+    """Command payload of the interpreter's ``touch_off`` (G10 L20 semantics): the work
+    coordinate ``axis`` has where the machine stands now is ``value`` (program units of
+    the machine: mm), in ``system`` (None: the one in effect; "G54" … "G59.3")."""
+    axis: Literal["x", "y", "z"]
+    value: float
+    system: Optional[str] = None
+
+
 @message("optional_stop")
 class OptionalStop:
     """Command payload of the executor's ``optional_stop``: the switch M1 obeys (on: a
@@ -284,6 +306,13 @@ class OptionalStop:
 @message("feed_override")
 class FeedOverride:
     """Command payload of the executor's ``feed``: 0 … 2 (1 = the programmed feed)."""
+    override: float
+
+
+@message("spindle_override")
+class SpindleOverride:
+    """Command payload of the executor's ``spindle_override``: 0 … 2 times the programmed
+    spindle speed (1 = as programmed)."""
     override: float
 
 

@@ -104,7 +104,8 @@ def block_to_message(block, job: int) -> Block:
     if isinstance(block, blocks.ToolChange):
         return Block(kind="tool_change", tool=block.tool, **base)
     if isinstance(block, blocks.Pause):
-        return Block(kind="pause", optional=block.optional, **base)
+        return Block(kind="pause", optional=block.optional,
+                     mode="single_block" if block.single_block else None, **base)
     if isinstance(block, blocks.Message):
         return Block(kind="message", text=block.text, mode=block.kind, **base)
     if isinstance(block, blocks.PathMode):

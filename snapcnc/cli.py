@@ -302,7 +302,8 @@ def cmd_tui(args: argparse.Namespace) -> int:
         SnapApp(cfg, free_endpoint(), program=args.replay, source="replay").run()
         return 0
     endpoint = resolve_endpoint(args.endpoint, cfg)
-    with Supervisor(cfg, endpoint, args.config, log_dir=LOG_DIR / cfg.name) as sup:
+    with Supervisor(cfg, endpoint, args.config, log_dir=LOG_DIR / cfg.name,
+                    keep_parameters=True) as sup:
         stop = threading.Event()
         watcher = threading.Thread(target=_supervise, args=(sup, stop, None), daemon=True)
         watcher.start()
@@ -345,7 +346,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     try:
         with Supervisor(cfg, endpoint, args.machine, log_dir=LOG_DIR / cfg.name,
                         record=record, record_exclude=args.record_exclude,
-                        only=args.only) as sup:
+                        only=args.only, keep_parameters=True) as sup:
             print(f"snapcnc up: machine {cfg.name} on {endpoint}; processes "
                   + ", ".join(f"{n} ({pid})" for n, pid in sup.pids().items())
                   + f"; logs in {sup.log_dir}; Ctrl-C to stop", flush=True)

@@ -67,10 +67,15 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
 
     node.subscribe(keys.events_any(node.machine), on_event)
     node.subscribe(keys.status(node.machine, "executor"), on_status)
+    homes = sup.cfg.homing_required  # a machine that homes: homed first (in real time),
+    # the program from where that leaves it (nothing is placed)
+    if homes:
+        home_all(node, latest)
     t0 = time.monotonic()
     node.request("interpreter", "load",
                  LoadProgram(job, name, text, profile, speed, validate=True,
-                             tolerance=tolerance, blend=blend, rapid_profile=rapid_profile),
+                             tolerance=tolerance, blend=blend, rapid_profile=rapid_profile,
+                             origin=None if homes else [0.0, 0.0, 0.0]),
                  timeout=messages.VALIDATED_LOAD_TIMEOUT_S)
     out = Outcome(None, 0.0)
     while out.report is None:
@@ -104,6 +109,25 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
     out.wall_time = time.monotonic() - t0
     progress.clear()
     return out
+
+
+def home_all(node, latest: dict[str, Any], timeout: float = 600.0) -> None:
+    """Home every axis and wait for the sequence's end (RequestFailed: it did not home
+    them all, with the machine's reason)."""
+    node.request("executor", "home", messages.Home(), timeout=10.0)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        time.sleep(0.05)
+        s = latest.get("status")
+        if s is not None and s.state != "homing":
+            data = node.request("executor", "motion", timeout=5.0).data
+            if data["state"] == "homing":
+                continue
+            if all(data["homed"]):
+                return
+            raise RequestFailed(messages.ErrorReply("refused", f"homing: {data['reason']}",
+                                                    "executor"))
+    raise TimeoutError(f"homing did not end within {timeout:g} s")
 
 
 def _died_first(sup: Supervisor, grace: float = 1.0) -> None:

@@ -14,20 +14,30 @@ from protocol import keys, messages
 from protocol.bus import Node, RequestFailed, resolve_endpoint
 from protocol.config import load_machine
 from protocol.errors import ProtocolError
-from protocol.messages import (Configure, Event, FeedOverride, JobReport, Jog, LoadProgram,
-                               LogsRequest, OptionalStop, Status)
+from protocol.messages import (Configure, Event, FeedOverride, Home, JobReport, Jog,
+                               LoadProgram, LogsRequest, OptionalStop, SpindleOverride,
+                               Status, TouchOff)
 
-COMMANDS = ("start", "hold", "resume", "stop", "estop", "reset", "feed", "optional_stop",
-            "jog", "run",
+COMMANDS = ("start", "hold", "resume", "stop", "estop", "reset", "feed", "spindle_override",
+            "optional_stop", "jog", "home", "touch_off", "offsets", "mdi", "run",
             "watch", "configure", "logs",
             "motion", "position", "time", "version", "config", "states", "command_log",
             "position_log")
 USAGE = {"feed": "feed PERCENT (0-200)",
+         "spindle_override": "spindle_override PERCENT (0-200: of the programmed speed)",
+         "mdi": "mdi G-CODE ... (one line run at once from where the machine stands; waits "
+                "for its report)",
          "optional_stop": "optional_stop on|off (whether a program's M1 pauses it)",
          "jog": "jog AXIS MM (increment) | jog AXIS + / - / 0 (continuous, 0 stops) | "
                 "jog to X,Y,Z",
+         "home": "home [AXIS ...] (every axis by default, in the machine's homing order; "
+                 "waits for the sequence to end)",
+         "touch_off": "touch_off AXIS VALUE [G54..G59.3] (the work coordinate where the "
+                      "machine stands is VALUE: G10 L20)",
+         "offsets": "offsets (the work offsets G54-G59.3, G92, the system in effect)",
          "run": "run PROGRAM (load it from where the machine stands, wait for its report: "
-                "a summary; the job report as JSON with --json)",
+                "a summary; the job report as JSON with --json; from a line with "
+                "--from-line N)",
          "watch": "watch [SECONDS] (a line of status every --every s, JSON lines with "
                   "--json; until Ctrl-C, or for SECONDS)",
          "configure": "configure MACHINE.toml (every process restarts with it; IDLE only)",
@@ -45,6 +55,13 @@ def add_parser(sub) -> None:
     ctl.add_argument("args", nargs="*", metavar="ARG", help="; ".join(USAGE.values()))
     ctl.add_argument("--speed", type=float, default=1.0,
                      help="run: the machine clock (1 = real time, 0 = as fast as possible)")
+    ctl.add_argument("--jog-speed", type=float, metavar="MM/S",
+                     help="jog: its speed (default machine.jog_velocity)")
+    ctl.add_argument("--single-block", action="store_true",
+                     help="run: a pause after every line that moves (ctl resume: the next)")
+    ctl.add_argument("--from-line", type=int, metavar="N",
+                     help="run: from line N (the program read from its start, nothing "
+                     "before N moving, then a safe approach: docs/manual.md)")
     ctl.add_argument("--json", action="store_true",
                      help="run: the job report as JSON; watch: JSON lines")
     ctl.add_argument("--every", type=float, default=0.2, metavar="S",
@@ -54,11 +71,18 @@ def add_parser(sub) -> None:
                      "$SNAPCNC_ENDPOINT or bus.endpoint)")
 
 
-def _message(name: str, args: list[str]):
+def _message(name: str, args: list[str], jog_speed: float | None = None):
     """The command's payload from its arguments (ValueError: they do not fit)."""
     if name == "feed":
         (percent,) = args
         return FeedOverride(float(percent) / 100.0)
+    if name == "spindle_override":
+        (percent,) = args
+        return SpindleOverride(float(percent) / 100.0)
+    if name == "mdi":
+        if not args:
+            raise ValueError("mdi takes a line of G-code")
+        return "MDI", " ".join(args) + "\n"
     if name == "optional_stop":
         (switch,) = args
         if switch not in ("on", "off"):
@@ -67,10 +91,19 @@ def _message(name: str, args: list[str]):
     if name == "jog":
         what, value = args
         if what == "to":
-            return Jog("to", target=[float(v) for v in value.split(",")])
+            return Jog("to", target=[float(v) for v in value.split(",")], speed=jog_speed)
         if value in ("+", "-", "0"):
-            return Jog("continuous", what, {"+": 1, "-": -1, "0": 0}[value])
-        return Jog("increment", what, distance=float(value))
+            return Jog("continuous", what, {"+": 1, "-": -1, "0": 0}[value], speed=jog_speed)
+        return Jog("increment", what, distance=float(value), speed=jog_speed)
+    if name == "home":
+        if not set(args) <= set("xyz") or len(set(args)) != len(args):
+            raise ValueError(args)
+        return Home(list(args) if args else None)
+    if name == "touch_off":
+        axis, value, *system = args
+        if axis not in ("x", "y", "z") or len(system) > 1:
+            raise ValueError(args)
+        return TouchOff(axis, float(value), system[0].upper() if system else None)
     if name == "run":  # read here, on the operator's host (OSError: it cannot be)
         (program,) = args
         return Path(program).name, Path(program).read_text(encoding="utf-8")
@@ -97,7 +130,7 @@ def _message(name: str, args: list[str]):
 def cmd_ctl(args: argparse.Namespace) -> int:
     cfg = load_machine(args.machine)
     try:
-        msg = _message(args.name, args.args)
+        msg = _message(args.name, args.args, args.jog_speed)
     except OSError as exc:
         print(f"snapcnc ctl: {exc}", file=sys.stderr)
         return 2
@@ -106,18 +139,24 @@ def cmd_ctl(args: argparse.Namespace) -> int:
         return 2
     with Node("ctl", cfg, resolve_endpoint(args.endpoint, cfg)) as node:
         try:
-            node.wait_alive({"run": keys.PROCESSES, "logs": [keys.LAUNCHER]}.get(
-                args.name, ["executor"]), 10.0)
+            needs = {"run": keys.PROCESSES, "mdi": keys.PROCESSES, "logs": [keys.LAUNCHER],
+                     "touch_off": ["interpreter"], "offsets": ["interpreter"]}
+            node.wait_alive(needs.get(args.name, ["executor"]), 10.0)
         except TimeoutError:
             print(f"snapcnc ctl: the processes of machine {cfg.name} do not answer",
                   file=sys.stderr)
             return 2
         try:
-            if args.name == "run":
-                return _run(node, msg, args.speed, args.json)
+            if args.name in ("run", "mdi"):
+                run = args.name == "run"
+                return _run(node, msg, args.speed, args.json, args.from_line if run else None,
+                            args.single_block and run)
             if args.name == "watch":
                 return watch(node, msg, max(args.every, 0.02), args.json)
-            process = keys.LAUNCHER if args.name in ("configure", "logs") else "executor"
+            if args.name == "home":
+                return _home(node, msg)
+            process = keys.LAUNCHER if args.name in ("configure", "logs") else \
+                "interpreter" if args.name in ("touch_off", "offsets") else "executor"
             reply = node.request(process, args.name, msg, timeout=10.0)
             if args.name == "logs":
                 print(f"# {reply.data['path']}")
@@ -131,7 +170,8 @@ def cmd_ctl(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run(node: Node, program: tuple[str, str], speed: float, as_json: bool) -> int:
+def _run(node: Node, program: tuple[str, str], speed: float, as_json: bool,
+         from_line: int | None = None, single_block: bool = False) -> int:
     """Load ``program`` from where the machine stands, wait for its job report and print
     it as ``snapcnc run`` does (a summary; ``as_json``: the report itself, as JSON)."""
     from snapcnc.job import Outcome, print_summary, summary
@@ -152,7 +192,9 @@ def _run(node: Node, program: tuple[str, str], speed: float, as_json: bool) -> i
     # folders, machine.program_dirs)
     began = time.monotonic()
     node.request("interpreter", "load", LoadProgram(job, name, text, speed=speed,
-                                                    origin=None))
+                                                    origin=None, from_line=from_line,
+                                                    validate=from_line is not None,
+                                                    single_block=single_block))
     msg = reports.get(timeout=3600)  # the report, or the first error of the job
     if isinstance(msg, Event):
         print(f"snapcnc ctl: run: {msg.message}", file=sys.stderr)
@@ -163,6 +205,34 @@ def _run(node: Node, program: tuple[str, str], speed: float, as_json: bool) -> i
     s = summary(Outcome(msg, time.monotonic() - began, events=list(events)), name, speed)
     print_summary(s)
     return 0 if s["completed"] else 1
+
+
+def _home(node: Node, msg: Home) -> int:
+    """Start the homing sequence and follow it to its end: its steps as they come, then
+    the axes homed and where the machine stands (1 if any asked for is not homed)."""
+    said: queue.Queue = queue.Queue()
+
+    def on_event(sample) -> None:
+        try:
+            ev = messages.decode(sample.payload.to_bytes(), Event)
+        except ProtocolError:
+            return
+        if ev.kind in ("homing", "homed", "warning", "error", "state"):
+            said.put(ev)
+    node.subscribe(keys.events(node.machine, "executor"), on_event)
+    reply = node.request("executor", "home", msg, timeout=10.0)
+    asked = reply.data["axes"]
+    while True:
+        ev = said.get(timeout=600)
+        if ev.kind == "state":
+            if ev.data and ev.data.get("from") == "homing":
+                break
+            continue
+        print(ev.message, flush=True)
+    data = node.request("executor", "position", timeout=5.0).data
+    homed = dict(zip("xyz", data["homed"]))
+    print(json.dumps({"homed": homed, "here": data["here"]}, indent=1))
+    return 0 if all(homed[a] for a in asked) else 1
 
 
 def status_line(s: Status) -> str:

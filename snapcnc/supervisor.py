@@ -78,8 +78,10 @@ class Supervisor:
 
     def __init__(self, cfg: MachineConfig, endpoint: str, machine_file: str | None,
                  log_dir: Path | None = None, record: Path | None = None,
-                 record_exclude: list[str] = (), only: list[str] | None = None) -> None:
+                 record_exclude: list[str] = (), only: list[str] | None = None,
+                 keep_parameters: bool = False) -> None:
         self.cfg, self.endpoint, self.machine_file = cfg, endpoint, machine_file
+        self.keep_parameters = keep_parameters  # the work offsets outlive this launch
         # the processes to run here (the rest run elsewhere: on another host, joined
         # through a router)
         self.modules = {n: m for n, m in MODULES.items() if only is None or n in only}
@@ -97,6 +99,7 @@ class Supervisor:
         self._tmp = None if log_dir else tempfile.TemporaryDirectory(prefix="snapcnc-")
         self.log_dir = Path(log_dir or self._tmp.name)
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        self._fresh: tempfile.TemporaryDirectory | None = None  # a run's parameter file
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
         self.args: dict[str, tuple[str, list[str]]] = {}  # how each was started
@@ -149,7 +152,8 @@ class Supervisor:
             self.given_up.pop(name, None)
             self.hung.discard(name)
         for name, module in self.modules.items():
-            self._spawn(name, module, env)
+            self._spawn(name, module, env, ["--parameters", str(self.parameter_file())]
+                        if name == "interpreter" else [])
         self.node.wait_alive(self.modules, START_TIMEOUT_S, check=self._check_exited)
         self.watching = True
 
@@ -198,6 +202,23 @@ class Supervisor:
         finally:
             with self.lock:
                 self.pending = None
+
+    def parameter_file(self) -> Path:
+        """The interpreter's parameter file: ``machine.parameter_file`` (relative to the
+        machine file), else for a machine that stays up (``up``, ``tui``: the offsets
+        outlive it) ``parameters.var`` in its log folder (``logs/<machine>/``), else (a
+        ``snapcnc run``, which starts from the same state every time) a new one."""
+        given = self.cfg.section("machine")["parameter_file"]
+        if not given:
+            if self.keep_parameters:
+                return self.log_dir / "parameters.var"
+            if self._fresh is None:
+                self._fresh = tempfile.TemporaryDirectory(prefix="snapcnc-var-")
+            return Path(self._fresh.name) / "parameters.var"
+        path = Path(given)
+        if not path.is_absolute() and self.machine_file:
+            path = Path(self.machine_file).resolve().parent / path
+        return path
 
     def _spawn(self, name: str, module: str, env: dict, extra: list[str] = (),
                again: bool = False) -> None:
@@ -335,3 +356,5 @@ class Supervisor:
             self._tmp.cleanup()
         if self._secrets is not None:
             self._secrets.cleanup()
+        if self._fresh is not None:
+            self._fresh.cleanup()

@@ -222,4 +222,4 @@ def test_keys_are_spelled_only_in_protocol():
 def test_documented_machine_file_is_the_defaults():
     assert load_machine(ROOT / "machines" / "thesis.toml").data == \
         load_machine(None).data
-    assert set(DEFAULTS) == {"machine", "limits", "axes", "plant", "encoders", "bus"}
+    assert set(DEFAULTS) == {"machine", "limits", "axes", "homing", "plant", "encoders", "bus"}

@@ -90,7 +90,7 @@ def test_open_start_hold_resume_to_the_end(up, endpoint, tmp_path):
             await until(pilot, app, "#source", ">    2  G1 X80 F1200")  # highlighted
             await pilot.press("space")
             held = await until(pilot, app, "#dro", "STATE HOLD")
-            await until(pilot, app, "#dro", "rate   0.0 %")
+            await until(pilot, app, "#dro", "rate   0.0%")
             assert "executor: AUTO -> HOLD: operator hold" in text(app, "#log")
             x, y, _ = mach(app)  # held mid-program, on the path (the corner is blended
             # within the 0.1 mm tolerance): not at its start, nor past the second line

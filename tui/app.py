@@ -26,13 +26,13 @@ from textual.widgets import Button, Footer, Header, RichLog
 
 from protocol.config import MachineConfig
 from protocol.errors import ErrorCode
-from protocol.messages import (JOG_JOBS, Event, FeedOverride, JobReport, Jog, LoadProgram,
-                               OptionalStop,
+from protocol.messages import (JOG_JOBS, Event, FeedOverride, Home, JobReport, Jog,
+                               LoadProgram, OptionalStop, SpindleOverride, TouchOff,
                                new_job_id)
-from tui.dialogs import BUSY_STATES, ConfirmQuit, OpenProgram
+from tui.dialogs import BUSY_STATES, AskLine, ConfirmQuit, OpenProgram, touch_off_words
 from tui.keyjog import RUN, STEP, KeyJog
 from tui.link import MachineLink, Path, Reply
-from tui.panels import JOG_STEPS, Dro, Health, JogPanel, SourceView
+from tui.panels import JOG_SPEEDS, JOG_STEPS, Dro, Health, JogPanel, SourceView
 from tui.toolpath import Toolpath
 
 REFRESH_HZ = 25.0
@@ -40,7 +40,9 @@ SHORT_ROWS = 36  # a screen with fewer rows gets the compact layout
 NARROW_COLUMNS = 120  # ... with fewer columns, fewer buttons (the footer has every key)
 KEY_WATCH_S = 0.02  # how often a continuous jog's key is checked for being up
 KEY_STALL_S = 0.1  # a watch this late means the UI stalled: look again at the next one
-MOTION = ("start", "hold", "resume", "stop", "feed", "jog", "optional_stop")  # disabled without a machine
+MANUAL_RPM = 1000.0  # the spindle speed F9/F10 start it at (LinuxCNC's DEFAULT_SPINDLE_SPEED)
+MOTION = ("start", "hold", "resume", "stop", "feed", "jog", "optional_stop", "home",
+          "touch_off", "load", "spindle_override")  # disabled without a machine
 JOG_KEYS = {"right": ("x", 1), "left": ("x", -1), "up": ("y", 1), "down": ("y", -1),
             "pageup": ("z", 1), "pagedown": ("z", -1)}
 
@@ -90,7 +92,18 @@ class SnapApp(App):
         Binding("m", "optional_stop", "M1 stop", show=False), Binding("left_square_bracket", "jog_step(-1)",
                                                       "step-", show=False),
         Binding("right_square_bracket", "jog_step(1)", "step+", show=False),
-        Binding("z", "zero_work", "zero work", show=False),
+        Binding("H", "home", "home", show=False),
+        Binding("b", "single_block", "single block", show=False),
+        Binding("L", "run_from_line", "run from line", show=False),
+        Binding("g", "jog_to", "jog to", show=False),
+        Binding("comma", "jog_speed(-1)", "jog slower", show=False),
+        Binding("full_stop", "jog_speed(1)", "jog faster", show=False),
+        Binding("less_than_sign", "spindle_override(-10)", "spindle-", show=False),
+        Binding("greater_than_sign", "spindle_override(10)", "spindle+", show=False),
+        *[Binding(k, f"manual('{k}')", what, show=False) for k, what in (
+            ("f9", "spindle cw"), ("f10", "spindle ccw"), ("f7", "mist"), ("f8", "flood"))],
+        Binding("z", "touch_off", "touch off", show=False),
+        Binding("f5", "mdi", "MDI", show=False),
         Binding("shift+up", "scroll_log(-1)", "log up", show=False),
         Binding("shift+down", "scroll_log(1)", "log down", show=False),
         *[Binding(k, f"jog('{k}')", f"jog {a}{'+' if d > 0 else '-'}", show=False)
@@ -114,6 +127,9 @@ class SnapApp(App):
         self.watched = time.monotonic()  # when the keys were last watched
         self.skipped = False  # the last watch was skipped (the UI had stalled)
         self.key_time = time.monotonic()  # when the key being handled came
+        self.mdi_history: list[str] = []  # the MDI lines given, oldest first
+        self.manual_state = {"spindle": None, "mist": False, "flood": False}  # what the
+        # F7-F10 keys last switched (None: spindle off; "cw" / "ccw")
 
     # ---- layout -----------------------------------------------------------------------
     def compose(self) -> ComposeResult:
@@ -127,7 +143,8 @@ class SnapApp(App):
                     # footer's keys still offer)
                     for name, label in [("estop", "E-STOP e"), ("hold", "Hold ␣"),
                                         ("stop", "Stop t"), ("start", "Start r"),
-                                        ("resume", "Resume ␣"), ("reset", "Reset R")]:
+                                        ("resume", "Resume ␣"), ("reset", "Reset R"),
+                                        ("home", "Home H")]:
                         button = Button(label, id=f"b-{name}",
                                         variant="error" if name == "estop" else "default")
                         button.can_focus = False  # Enter must never start (a key, or a click)
@@ -154,7 +171,10 @@ class SnapApp(App):
     def on_mount(self) -> None:
         self.link = MachineLink(self.cfg, self.endpoint, lambda item: self.post_message(
             Bus(item))).__enter__()
-        self.panel(JogPanel).show()
+        jp = self.panel(JogPanel)
+        jp.speed_index = int(np.argmin([abs(v - self.cfg.section("machine")["jog_velocity"])
+                                        for v in JOG_SPEEDS]))
+        jp.show()
         self.say(f"connecting to {self.source} {self.cfg.name} on {self.endpoint}")
         if self.initial:  # (a recording switches the link first)
             self.load_file(self.initial)
@@ -195,10 +215,12 @@ class SnapApp(App):
             self.connected = connected
             self.say("machine connected" if connected else
                      "[b red]machine LOST: motion commands disabled[/]")
-            for name in ("start", "hold", "resume", "stop"):
+            for name in ("start", "hold", "resume", "stop", "home"):
                 self.panel(f"#b-{name}", Button).disabled = not connected
             if connected and self.panel(SourceView).checked == "checking ...":
                 self.check_program()
+            if connected:  # the work offsets kept: the DRO's work row
+                self.link.send("interpreter", "offsets")
         if self.replayer is not None and self.replayer.poll() not in (None, 0):
             err = self.replayer.stderr.read().decode(errors="replace").strip()
             self.say(f"[b red]replay failed: {err or self.replayer.returncode}[/]")
@@ -241,6 +263,8 @@ class SnapApp(App):
                 self.notify(f"{item.name}: {item.error}", severity="error")
             elif item.name == "load" and item.data and item.data.get("job") == self.job:
                 self.panel(SourceView).bound = item.data.get("time_bound")
+            elif item.name in ("offsets", "touch_off") and item.data:
+                self.work_zero("G54", item.data["zero"])
             elif item.name in ("jog",) and item.data:
                 self.panel(JogPanel).held = dict(item.data["held"])
                 self.panel(JogPanel).show()
@@ -263,11 +287,22 @@ class SnapApp(App):
         elif isinstance(item, Event):
             self.event(item)
 
+    def work_zero(self, system: str, zero: list[float]) -> None:
+        """The program zero in machine coordinates (the DRO's work row) and its system."""
+        dro = self.panel(Dro)
+        dro.work_origin, dro.system = np.asarray(zero, float), system
+
     def event(self, e: Event) -> None:
         if e.kind == "process_lost" and (e.data or {}).get("process"):
             name = e.data["process"]
             self.losses[name] = self.losses.get(name, 0) + 1
+        data = e.data or {}
+        if e.kind == "work_offset" and isinstance(data.get("offset"), list):
+            self.work_zero(str(data.get("system", "G54")), data["offset"])
+        elif e.kind == "offsets" and isinstance(data.get("zero"), list):
+            self.work_zero("G54", data["zero"])
         if e.kind in ("state", "error", "warning", "message", "estop", "hard_limit",
+                      "homing", "homed", "offsets", "spindle", "coolant",
                       "underrun", "fault", "program", "configured", "replay_end", "pause",
                       "process_lost", "process_restarted", "starved", "fed", "under_way", "stopping",
                       "link_lost"):
@@ -354,10 +389,11 @@ class SnapApp(App):
         self.panel(Toolpath).clear_path()
         self.say(f"replaying {path} on {endpoint}")
 
-    def action_start(self) -> None:
+    def action_start(self, from_line: int | None = None) -> None:
         """Run the program opened here, from where the machine stands (soft limits checked
-        before it moves); with none opened, the executor's ``start`` (a program loaded
-        elsewhere with ``start: false``, or the machine's reason why not)."""
+        before it moves; one line at a time in single block); with none opened, the
+        executor's ``start`` (a program loaded elsewhere with ``start: false``, or the
+        machine's reason why not)."""
         if self.program is None or not self.connected:
             self.command("start")
             return
@@ -365,7 +401,81 @@ class SnapApp(App):
         self.job = new_job_id(time.time())
         self.panel(SourceView).started()
         self.link.send("interpreter", "load", LoadProgram(
-            self.job, FilePath(path).name, text, origin=None, validate=True))
+            self.job, FilePath(path).name, text, origin=None, validate=True,
+            from_line=from_line, single_block=self.panel(Dro).single_block))
+
+    def action_single_block(self) -> None:
+        """Single block for the next start: it pauses after every line that moves (Space
+        runs the next); the DRO says SB."""
+        dro = self.panel(Dro)
+        dro.single_block = not dro.single_block
+        self.say(f"single block {'on' if dro.single_block else 'off'} (from the next start)")
+
+    def action_run_from_line(self) -> None:
+        """Run the program opened from a line: read from its start, nothing before the
+        line moving, then a safe approach (up, across, down) to where it is there."""
+        if self.program is None:
+            self.say("[b red]run from line: open a program first (o)[/]")
+            return
+
+        def given(text: str | None) -> None:
+            if text is None:
+                return
+            try:
+                line = int(text)
+            except ValueError:
+                self.say(f"[b red]run from line: {text!r} is not a line number[/]")
+                return
+            self.action_start(from_line=line)
+        self.push_screen(AskLine("Run from line: the line to start at (the program is read "
+                                 "from its start; a safe approach first), Esc cancels",
+                                 str(max(1, self.panel(SourceView).current))), given)
+
+    def action_jog_to(self) -> None:
+        """Jog to a point: X,Y,Z in machine coordinates, at the panel's jog speed."""
+        def given(text: str | None) -> None:
+            if text is None:
+                return
+            try:
+                target = [float(v) for v in text.replace(",", " ").split()]
+                if len(target) != 3:
+                    raise ValueError
+            except ValueError:
+                self.say(f"[b red]jog to: give X Y Z in machine mm, not {text!r}[/]")
+                return
+            self.command("jog", Jog("to", target=target, speed=self.jog_speed()))
+        self.push_screen(AskLine("Jog to: X Y Z in machine coordinates (mm), Esc cancels",
+                                 "0 0 0"), given)
+
+    def jog_speed(self) -> float:
+        return min(self.panel(JogPanel).speed, self.cfg.path_limits[0])
+
+    def action_jog_speed(self, d: int) -> None:
+        jp = self.panel(JogPanel)
+        jp.speed_index = min(len(JOG_SPEEDS) - 1, max(0, jp.speed_index + d))
+        jp.show()
+
+    def action_spindle_override(self, delta: int) -> None:
+        s = self.link.status
+        now = s.spindle_override if s is not None else 1.0
+        self.command("spindle_override",
+                     SpindleOverride(min(2.0, max(0.0, round(now + delta / 100, 2)))))
+
+    def action_manual(self, key: str) -> None:
+        """F9 spindle clockwise, F10 counter-clockwise (again: stop), F7 mist, F8 flood:
+        each an MDI line (M3/M4 S…, M5, M7/M8, M9) as LinuxCNC's AXIS sends them."""
+        st = self.manual_state
+        if key in ("f9", "f10"):
+            way = "cw" if key == "f9" else "ccw"  # (again the same key: off)
+            st["spindle"] = None if st["spindle"] == way else way
+            line = "M5" if st["spindle"] is None else \
+                f"{'M3' if way == 'cw' else 'M4'} S{MANUAL_RPM:g}"
+        else:
+            name = "mist" if key == "f7" else "flood"
+            st[name] = not st[name]
+            line = " ".join(["M9"] + (["M7"] if st["mist"] else [])
+                            + (["M8"] if st["flood"] else []))
+        self.mdi(line)
 
     def action_hold_resume(self) -> None:
         s = self.link.status
@@ -391,13 +501,15 @@ class SnapApp(App):
         axis, d = JOG_KEYS[key]
         jp = self.panel(JogPanel)
         if jp.incremental:
-            self.command("jog", Jog("increment", axis, distance=d * jp.step))
+            self.command("jog", Jog("increment", axis, distance=d * jp.step,
+                                    speed=self.jog_speed()))
             return
         what = self.keyjog.press(axis, d, self.key_time)
         if what == STEP:  # a tap: one step, at once
-            self.command("jog", Jog("increment", axis, distance=d * jp.step))
+            self.command("jog", Jog("increment", axis, distance=d * jp.step,
+                                    speed=self.jog_speed()))
         elif what == RUN:  # held (its first repeat), or a reversal
-            self.command("jog", Jog("continuous", axis, d))
+            self.command("jog", Jog("continuous", axis, d, speed=self.jog_speed()))
 
     async def on_event(self, event: events.Event) -> None:
         if isinstance(event, events.Key):
@@ -445,7 +557,7 @@ class SnapApp(App):
             self.exit()
             return
         what = {"auto": f"running job {s.job}", "hold": f"holding job {s.job}",
-                "manual": "jogging"}[s.state]
+                "manual": "jogging", "homing": "homing"}[s.state]
         self.push_screen(ConfirmQuit(what, may_leave=self.source == "remote"), self._quit_as)
 
     def _quit_as(self, how: str | None) -> None:
@@ -456,16 +568,53 @@ class SnapApp(App):
             self.say("[b]quitting: stopping the machine first[/]")
             self.link.send("executor", "stop")
 
-    def action_zero_work(self) -> None:
-        s = self.link.status
-        if s is not None:
-            self.panel(Dro).work_origin = np.asarray(s.position, float)
+    def action_home(self) -> None:
+        """Home every axis, in the machine's homing order (the DRO's column heads say
+        which are not homed yet)."""
+        self.command("home", Home())
+
+    def action_touch_off(self) -> None:
+        """Touch off: the work coordinate an axis has where the machine stands (G10 L20,
+        kept in the machine's parameter file)."""
+        def given(text: str | None) -> None:
+            if text is None:
+                return
+            try:
+                axis, value, system = touch_off_words(text)
+            except ValueError as exc:
+                self.say(f"[b red]touch off: {exc}[/]")
+                return
+            self.command("touch_off", TouchOff(axis, value, system), process="interpreter")
+        self.push_screen(AskLine("Touch off: the axis and its work coordinate here "
+                                 "(G54 unless a system is given), Enter sets it, Esc cancels",
+                                 "x 0   or   z 12.5 G55"), given)
+
+    def mdi(self, text: str) -> None:
+        """Run a line of G-code now, from where the machine stands."""
+        self.job = None  # (the program opened stays; this is not its run)
+        self.say(f"MDI: {text}")
+        self.command("load", LoadProgram(new_job_id(time.time()), "MDI", text + "\n",
+                                         origin=None, validate=True), process="interpreter")
+
+    def action_mdi(self) -> None:
+        """MDI: a line of G-code run at once from where the machine stands (with the
+        kept work offsets; each line starts in the program's initial modes)."""
+        def given(text: str | None) -> None:
+            if text is None:
+                return
+            if not self.mdi_history or self.mdi_history[-1] != text:
+                self.mdi_history.append(text)
+            self.mdi(text)
+        self.push_screen(AskLine("MDI: a line of G-code, run at once (Up/Down: the lines "
+                                 "before), Esc cancels", "G0 X10 Y10",
+                                 self.mdi_history), given)
 
     @on(Button.Pressed)
     def pressed(self, event: Button.Pressed) -> None:
         name = event.button.id.removeprefix("b-")
         {"start": self.action_start, "estop": self.action_estop,
-         "reset": self.action_reset, "stop": self.action_stop}.get(
+         "reset": self.action_reset, "stop": self.action_stop,
+         "home": self.action_home}.get(
             name, lambda: self.command(name))()
 
     def get_system_commands(self, screen: Screen) -> Iterable[SystemCommand]:
@@ -478,5 +627,18 @@ class SnapApp(App):
                 ("Stop", "controlled stop, the rest dropped", self.action_stop),
                 ("E-stop", "stop step output now", self.action_estop),
                 ("Reset", "clear ESTOP / FAULT", self.action_reset),
-                ("Zero work position", "work = machine − here", self.action_zero_work)]:
+                ("Home", "home every axis", self.action_home),
+                ("Touch off", "set an axis's work coordinate here (G10 L20)",
+                 self.action_touch_off),
+                ("MDI", "run a line of G-code now", self.action_mdi),
+                ("Spindle clockwise / stop", "M3 S1000 / M5 (F9)",
+                 lambda: self.action_manual("f9")),
+                ("Spindle counter-clockwise / stop", "M4 S1000 / M5 (F10)",
+                 lambda: self.action_manual("f10")),
+                ("Flood coolant on / off", "M8 / M9 (F8)", lambda: self.action_manual("f8")),
+                ("Mist coolant on / off", "M7 / M9 (F7)", lambda: self.action_manual("f7")),
+                ("Single block", "the next start runs a line at a time (b)",
+                 self.action_single_block),
+                ("Run from line", "start the program at a line (L)", self.action_run_from_line),
+                ("Jog to", "a point in machine coordinates (g)", self.action_jog_to)]:
             yield SystemCommand(title, help_, cb)

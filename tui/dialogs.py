@@ -1,5 +1,6 @@
-"""The UI's dialogs: opening a program (anywhere, programs only, or a typed path) and
-quitting while the machine runs (asked first; the machine brought to a controlled stop)."""
+"""The UI's dialogs: opening a program (anywhere, programs only, or a typed path),
+quitting while the machine runs (asked first; the machine brought to a controlled stop),
+and a line typed for the machine (a touch-off, an MDI line)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -13,7 +14,7 @@ from textual.screen import ModalScreen
 from textual.widgets import DirectoryTree, Input, Static
 
 PROGRAM_SUFFIXES = (".ngc", ".nc", ".tap", ".mcap")  # G-code, and recordings to replay
-BUSY_STATES = ("auto", "hold", "manual")  # a job or a jog on: quitting asks first
+BUSY_STATES = ("auto", "hold", "manual", "homing")  # moving: quitting asks first
 
 
 class ProgramTree(DirectoryTree):
@@ -103,3 +104,60 @@ class ConfirmQuit(ModalScreen[str | None]):
         yield Static(f"The machine is {self.what}.\n\n"
                      f"  s  stop it (a controlled stop on the path), then quit{leave}\n"
                      "  Esc  stay", id="ask")
+
+
+class AskLine(ModalScreen[str | None]):
+    """One line typed for the machine: Enter gives it, Esc cancels; Up and Down go
+    through the lines given before (``history``, oldest first)."""
+
+    DEFAULT_CSS = """
+    AskLine { align: center middle; }
+    #box { width: 70; height: auto; border: thick $primary; background: $surface;
+           padding: 0 1; }
+    """
+    BINDINGS = [Binding("escape", "dismiss(None)", "cancel"),
+                Binding("up", "recall(-1)", "earlier", show=False),
+                Binding("down", "recall(1)", "later", show=False)]
+
+    def __init__(self, title: str, placeholder: str, history: list[str] | None = None
+                 ) -> None:
+        super().__init__()
+        self.title_, self.placeholder = title, placeholder
+        self.history = history if history is not None else []
+        self.at = len(self.history)
+
+    def compose(self) -> ComposeResult:
+        with Vertical(id="box"):
+            yield Static(self.title_)
+            yield Input(placeholder=self.placeholder, id="line")
+
+    def on_mount(self) -> None:
+        self.query_one(Input).focus()
+
+    def action_recall(self, step: int) -> None:
+        if not self.history:
+            return
+        self.at = max(0, min(len(self.history), self.at + step))
+        self.query_one(Input).value = self.history[self.at] if self.at < len(self.history) \
+            else ""
+
+    @on(Input.Submitted, "#line")
+    def given(self, event: Input.Submitted) -> None:
+        text = event.value.strip()
+        self.dismiss(text or None)
+
+
+def touch_off_words(text: str) -> tuple[str, float, str | None]:
+    """``"x 12.5"`` or ``"X12.5 G55"``: the axis, its work coordinate here and the
+    system (None: G54); ValueError naming what does not fit."""
+    words = text.replace("=", " ").split()
+    if words and len(words[0]) > 1 and words[0][0].lower() in "xyz":
+        words = [words[0][0], words[0][1:]] + words[1:]
+    if len(words) not in (2, 3) or words[0].lower() not in ("x", "y", "z"):
+        raise ValueError("give an axis and its work coordinate here, e.g. 'x 0' or "
+                         "'z 12.5 G55'")
+    try:
+        value = float(words[1])
+    except ValueError:
+        raise ValueError(f"{words[1]!r} is not a number of mm") from None
+    return words[0].lower(), value, words[2].upper() if len(words) == 3 else None

@@ -19,6 +19,7 @@ STATE_STYLES = {"idle": "bold", "auto": "bold black on green",
                 "homing": "bold black on magenta", "estop": "bold white on red",
                 "fault": "bold white on red"}
 JOG_STEPS = (0.01, 0.1, 1.0, 10.0)  # mm, incremental jog
+JOG_SPEEDS = (1.0, 5.0, 20.0, 50.0)  # mm/s (capped at the machine's limit)
 
 
 class SourceView(Static):
@@ -103,11 +104,15 @@ def _number(fmt: str, v: float) -> str:
 
 
 class Dro(Static):
-    """Machine and work position per axis, speed, feed, v, a, j, snap, state, buffer."""
+    """Machine and work position per axis (the work row named by its system: G54 …, the
+    program zero the interpreter says), speed, feed, v, a, j, snap, state, buffer; an
+    axis not homed yet says so in its column's head."""
 
     def __init__(self, **kw) -> None:
         super().__init__("DRO: waiting for telemetry", **kw)
         self.work_origin = np.zeros(3)
+        self.system = "G54"
+        self.single_block = False  # the next start runs one line at a time
 
     def show(self, s: Status | None, connected: bool) -> None:
         if s is None:
@@ -118,18 +123,24 @@ class Dro(Static):
         out = Text("STATE")
         out.append(f" {s.state.upper()} ", STATE_STYLES.get(s.state, "bold reverse"))
         out.append(f" line {s.line:<6} M1 {'stop' if s.optional_stop else 'skip'}")
+        if self.single_block:
+            out.append(" SB", "bold black on yellow")
         if not connected:
             out.append(" DISCONNECTED", "bold white on red")
         so_far = "" if s.duration_final else "+"
-        lines = [f"feed {s.feed * 100:3.0f} %  rate {s.rate * 100:5.1f} %  buf "
-                 f"{s.frames_in_flight}",
-                 f"{'':<5}" + "".join(f"{a.upper():>{COLUMN}}" for a in AXES),
+        lines = [f"feed {s.feed * 100:3.0f}% sp {s.spindle_override * 100:3.0f}% rate "
+                 f"{s.rate * 100:5.1f}% buf {s.frames_in_flight}",
+                 None,
                  _row("mach", pos, "{:9.3f}"),
-                 _row("work", pos - self.work_origin, "{:9.3f}"),
+                 _row(self.system, pos - self.work_origin, "{:9.3f}"),
                  _row("v", s.velocity, "{:9.2f}"), _row("a", s.acceleration, "{:9.1f}"),
                  _row("j", s.jerk, "{:9.0f}"), _row("snap", s.snap, "{:9.0f}"),
                  f"speed {speed:7.2f}  t {s.t:.2f}/{s.duration:.2f}{so_far} s"]
-        out.append("\n" + "\n".join(lines))
+        out.append("\n" + lines[0] + "\n" + f"{'':<5}")
+        for a, homed in zip(AXES, s.homed):  # (unhomed: its coordinates mean nothing yet)
+            out.append(f"{a.upper():>{COLUMN}}" if homed else f"{a.upper() + ' unhomed':>{COLUMN}}",
+                       "" if homed else "bold black on yellow")
+        out.append("\n" + "\n".join(lines[2:]))
         self.update(out)
 
 
@@ -171,14 +182,19 @@ class JogPanel(Static):
         super().__init__(**kw)
         self.incremental = False
         self.step_index = 2
+        self.speed_index = 2  # the machine's jog_velocity by default (20 mm/s)
         self.held: dict[str, int] = {}
 
     @property
     def step(self) -> float:
         return JOG_STEPS[self.step_index]
 
+    @property
+    def speed(self) -> float:
+        return JOG_SPEEDS[self.speed_index]
+
     def show(self) -> None:
         mode = f"increment {self.step:g} mm" if self.incremental else f"continuous (hold; a tap steps {self.step:g} mm)"
         held = ", ".join(f"{a.upper()}{'+' if d > 0 else '-'}" for a, d in self.held.items())
-        self.update(f"JOG {mode}   held: {held or 'none'}\n"
-                    "←→ X  ↑↓ Y  PgUp/PgDn Z  i mode  [ ] step")
+        self.update(f"JOG {mode} at {self.speed:g} mm/s  held: {held or 'none'}\n"
+                    "←→ X  ↑↓ Y  PgUp/PgDn Z  i mode  [ ] step  , . speed  g to")

@@ -13,12 +13,13 @@ from typing import Callable, Protocol
 import numpy as np
 
 from execution import states
-from execution.states import AUTO, ESTOP, HOLD, IDLE, MANUAL
+from execution.states import AUTO, ESTOP, HOLD, HOMING, IDLE, MANUAL
 from protocol import keys, messages
 from protocol.bus import Node, RequestFailed, StreamSender, no_payload
 from protocol.errors import ErrorCode, ProtocolError
-from protocol.messages import FeedOverride, OptionalStop, Reply
+from protocol.messages import Action, FeedOverride, OptionalStop, Reply, SpindleOverride
 from services.executor.job import Job
+from services.executor.homing import Homing
 from services.executor.jogging import Jogger
 
 MAX_OVERRIDE = 2.0
@@ -33,9 +34,11 @@ class CommandHost(Protocol):
     state: str
     feed: float
     optional_stop: bool
+    spindle_override: float
     job: Job | None
     tx: StreamSender
     jogger: Jogger
+    homing: Homing
 
     def set_state(self, state: str, reason: str = "") -> None: ...
 
@@ -69,21 +72,24 @@ class OperatorCommands:
     def command(self, name: str, payload: bytes) -> Reply:
         if name == "optional_stop":
             msg = messages.decode(payload, OptionalStop)
-        elif name == "feed":
-            msg = messages.decode(payload, FeedOverride)
+        elif name in ("feed", "spindle_override"):
+            msg = messages.decode(payload, FeedOverride if name == "feed" else SpindleOverride)
             if not 0.0 <= msg.override <= MAX_OVERRIDE:
-                raise ProtocolError(ErrorCode.INVALID_FIELD, f"feed_override.override must lie in "
-                                    f"[0, {MAX_OVERRIDE:g}], got {msg.override!r}",
-                                    field="override")
+                raise ProtocolError(ErrorCode.INVALID_FIELD, f"{msg.TYPE}."
+                                    f"override must lie in [0, {MAX_OVERRIDE:g}], got "
+                                    f"{msg.override!r}", field="override")
         else:
             no_payload(name, payload)
             msg = None
         with self.ex.cv:
             states.check(name, self.ex.state)
-            if not (name == "stop" and self.ex.state == MANUAL):
+            homing = name == "stop" and self.ex.state == HOMING
+            if not (name == "stop" and self.ex.state in (MANUAL, HOMING)):
                 self._apply(name, msg)
                 self.ex.cv.notify_all()
                 return Reply(True, self.ex.snapshot())
+        if homing:
+            return self.ex.homing.stop()
         return self.ex.jogger.stop()  # (it plans outside the lock)
 
     def _apply(self, name: str, msg: FeedOverride | None) -> None:
@@ -116,6 +122,12 @@ class OperatorCommands:
             self.ex.feed = msg.override
             if job is not None and self.ex.state == AUTO:
                 job.rate.target, job.rate.cut_next = self.ex.feed, True
+        elif name == "spindle_override":
+            self.ex.spindle_override = msg.override
+            if job is not None and not job.finished.is_set() and job.spindle is not None \
+                    and job.spindle.on:  # the spindle turning: its speed again, from the
+                # point production is at (an action: made again if production rewinds)
+                job.actions.insert(0, Action(job.start.job, -1, job.stepper.tau, job.spindle))
 
     def estop(self, payload: bytes) -> Reply:
         no_payload("estop", payload)

@@ -20,7 +20,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from execution.states import AUTO, ESTOP, FAULT, IDLE, MANUAL
+from execution.states import AUTO, ESTOP, FAULT, HOMING, IDLE, MANUAL
 from motion.trajectory import TimedMove
 from protocol import keys, messages
 from protocol.bus import JobFailed, Node, RequestFailed, StreamBroken, StreamReceiver, \
@@ -29,6 +29,7 @@ from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import Action, JobStart, Status, StreamEnd, TrajectoryPiece
 from services.codec import move_from_message
 from services.executor.commands import OperatorCommands
+from services.executor.homing import Homing
 from services.executor.job import Job, Stopped
 from services.executor.jogging import Jogger
 from services.executor.production import Producer
@@ -53,10 +54,15 @@ class Executor:
         self.state = IDLE
         self.reason = ""
         self.feed = 1.0
+        self.spindle_override = 1.0  # times the programmed spindle speed
         self.optional_stop = True  # the M1 switch (LinuxCNC's "stop at M1"): on until the
         # operator turns it off — a program's M1 is there to stop for
         self.job: Job | None = None
         self.here = np.zeros(3)  # where the machine stands after the last job (mm)
+        # homed axes: a machine that must home starts with none (until then its
+        # coordinates are the step counter's since switch-on); one that need not (the
+        # simulation places its carriage) starts homed
+        self.homed = [not cfg.homing_required] * 3
         self.axis_limits = np.array([a.limits for a in cfg.axes]).T  # (4, 3)
         self.steps_per_mm = np.array([a.steps_per_mm for a in cfg.axes])
         self.path_limits = np.array(cfg.path_limits)
@@ -67,12 +73,16 @@ class Executor:
         self.rx: StreamReceiver | None = None  # the trajectory stream (start() sets it)
         self.retimer = Retimer(node, self.tx, self.axis_limits, self.path_limits)
         self.jogger = Jogger(self, self.retimer)
+        self.jogger.set_homed(self.homed)
+        self.homing = Homing(self)
         self.producer = Producer(self, self.retimer, self.jogger)
         self.commands = OperatorCommands(self)
         self.supervision = Supervision(self)
 
     # ---- state ----------------------------------------------------------------------
     def set_state(self, state: str, reason: str = "") -> None:
+        if state in (IDLE, MANUAL) and self.homing.active:
+            state = HOMING  # (its moves are jogs: between and during them, still homing)
         if state != self.state:
             old, self.state, self.reason = self.state, state, reason
             job = self.job.start.job if self.job else None
@@ -92,6 +102,9 @@ class Executor:
             if self.job is not None and self.job.jog and not self.job.finished.is_set():
                 raise JobFailed(f"refused: the machine is jogging (job {self.job.start.job},"
                                 " state MANUAL): stop the jog, then load the program")
+            why = self.not_ready()
+            if why:
+                raise JobFailed(f"refused: {why}")
             job = Job(item, self.node, item.autostart, self.feed)
             self.job = job
             if self.state not in (ESTOP, FAULT):  # (latched: the machine refuses the job)
@@ -104,6 +117,16 @@ class Executor:
             with self.cv:
                 job.linked = True
                 self.cv.notify_all()
+
+    def not_ready(self) -> str | None:
+        """Why no program may start now (cv held; None: it may)."""
+        if self.state == HOMING:
+            return "the machine is homing"
+        if not all(self.homed):
+            names = ", ".join(a for a, h in zip("xyz", self.homed) if not h)
+            return (f"the machine is not homed ({names} not homed): home it first "
+                    "(snapcnc ctl home; H in the UI)")
+        return None
 
     def begin_jog(self, item: JobStart, prepare: Callable[[Job], None]) -> None:
         """Start a jog job (``prepare`` gives it its motion before the producer sees it)."""
@@ -234,8 +257,10 @@ class Executor:
         job = self.job
         out: dict[str, Any] = {"state": self.state, "reason": self.reason,
                                "feed": self.feed, "optional_stop": self.optional_stop,
+                               "spindle_override": self.spindle_override,
                                "job": job.start.job if job else None,
-                               "here": self.here.tolist(), "jog": dict(self.jogger.flags)}
+                               "here": self.here.tolist(), "jog": dict(self.jogger.flags),
+                               "homed": list(self.homed)}
         if job is not None:
             done = min(self.tx.consumed, len(job.frame_ends)) - 1
             # a finished job: where it ended (every frame ran), not the last credit's
@@ -267,7 +292,8 @@ class Executor:
             zero = [0.0, 0.0, 0.0]
             return Status(self.node.machine, None, self.state, 0, 0.0, 0.0,
                           self.here.tolist(), zero, 0, feed=self.feed, health=health,
-                          optional_stop=self.optional_stop)
+                          optional_stop=self.optional_stop, homed=list(self.homed),
+                          spindle_override=self.spindle_override)
         snap = self.snapshot()
         in_flight = 0 if job.finished.is_set() else max(0, self.tx.sent - self.tx.consumed)
         return Status(
@@ -276,4 +302,5 @@ class Executor:
             snap["velocity"], job.frames, acceleration=snap["acceleration"],
             jerk=snap["jerk"], snap=snap["snap"], feed=self.feed, rate=snap["rate"],
             frames_in_flight=in_flight, health=health, machine_time=snap["t"],
-            duration_final=job.end is not None, optional_stop=self.optional_stop)
+            duration_final=job.end is not None, optional_stop=self.optional_stop,
+            homed=list(self.homed), spindle_override=self.spindle_override)

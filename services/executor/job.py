@@ -59,6 +59,7 @@ class Job:
         self.pieces: list[TimedMove] = []  # the program's moves as streamed (a jog's
         # are in ``jog.path``)
         self.actions: list[Action] = []  # non-motion blocks waiting for their path time
+        self.spindle = None  # the last spindle block performed (the override scales it)
         self.done_actions: list[tuple[int, Action]] = []  # (period, action) performed
         self.encoders = EncoderLog(start.job)
         self.t0s: list[float] = []

@@ -20,6 +20,7 @@ that time, the jog is planned again from later.  The trajectory is kept as re-pl
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import threading
@@ -87,8 +88,14 @@ class Jogger:
         self.cuts = cuts
         cfg = ex.cfg
         axes = [Limits(*a.limits) for a in cfg.axes]
-        self.travel = [(a.travel_min, a.travel_max) for a in cfg.axes]
-        self.soft = cfg.soft_travel()
+        self.homed_travel = [(a.travel_min, a.travel_max) for a in cfg.axes]
+        over = cfg.section("plant")["switch_overtravel"]
+        # an axis not homed yet: its coordinates are the counter's since switch-on, so it
+        # may be anywhere within the span between its limit switches either way
+        self.unhomed_travel = [(-(hi - lo + 2 * over), hi - lo + 2 * over)
+                               for lo, hi in self.homed_travel]
+        self.soft_limits = cfg.soft_travel() is not None
+        self.travel, self.soft = self.homed_travel, cfg.soft_travel()
         self.lim = JogLimits(cfg.data["machine"]["profile"], Limits(*cfg.path_limits), axes,
                              cfg.control_period, self.soft)
         self.default_speed = float(cfg.data["machine"]["jog_velocity"])
@@ -97,6 +104,14 @@ class Jogger:
         self.plan_s = dict(PLAN_S)  # how long the last re-plan of each kind took
         self.lock = threading.Lock()
 
+    def set_homed(self, homed: list[bool]) -> None:
+        """The travel each axis keeps (cv held): its own once homed, else the span its
+        limit switches allow (no soft limit before homing: LinuxCNC's rule)."""
+        self.travel = [h if ok else u for h, u, ok in
+                       zip(self.homed_travel, self.unhomed_travel, homed)]
+        self.soft = self.travel if self.soft_limits else None
+        self.lim = dataclasses.replace(self.lim, travel=self.soft)
+
     # ---- the command ----------------------------------------------------------------
     def command(self, payload: bytes) -> Reply:
         msg = messages.decode(payload, Jog)
@@ -104,17 +119,25 @@ class Jogger:
         with self.lock:  # one jog command at a time (jog and stop are two queryables)
             return self._command(msg, speed)
 
-    def stop(self) -> Reply:
-        """``stop`` in MANUAL: every jog brought to rest along its path."""
+    def internal(self, msg: Jog) -> Reply:
+        """A jog of the executor's own (homing: in state HOMING, which refuses the
+        operator's jogs)."""
+        speed = self._check(msg)
         with self.lock:
-            return self._command(None, self.lim.path.v)
+            return self._command(msg, speed, internal=True)
 
-    def _command(self, msg: Jog | None, speed: float) -> Reply:
+    def stop(self, internal: bool = False) -> Reply:
+        """``stop`` in MANUAL (or HOMING): every jog brought to rest along its path."""
+        with self.lock:
+            return self._command(None, self.lim.path.v, internal)
+
+    def _command(self, msg: Jog | None, speed: float, internal: bool = False) -> Reply:
         """Start a jog from rest, or re-plan the one under way (``msg`` None: to rest)."""
         ex = self.ex
         for attempt in range(ATTEMPTS):
             with ex.cv:
-                states.check("jog", ex.state)
+                if not (internal and ex.state == states.HOMING):
+                    states.check("jog", ex.state)
                 job = ex.job
                 active = job is not None and not job.finished.is_set()
                 if active and not job.jog:

@@ -30,6 +30,7 @@ class ProducerHost(Protocol):
     job: Job | None
     tx: StreamSender
     optional_stop: bool
+    spindle_override: float
 
     def set_state(self, state: str, reason: str = "") -> None: ...
 
@@ -131,9 +132,12 @@ class Producer:
                 if v is not None and k not in ("type", "v", "job", "seq")}
         if b.kind == "pause":
             data["paused"] = self.pause(job, b)
-        if b.kind == "spindle":
+        if b.kind == "spindle":  # (at the operator's spindle override)
+            job.spindle = b
+            rpm = float(b.rpm) * self.ex.spindle_override if b.on else 0.0
+            data["rpm_commanded"] = rpm
             job.pending = np.concatenate((job.pending, frames.command_entry(
-                frames.CMD_SPINDLE, on=int(b.on), ccw=int(b.ccw), rpm=float(b.rpm))))
+                frames.CMD_SPINDLE, on=int(b.on), ccw=int(b.ccw), rpm=rpm)))
         elif b.kind == "coolant":
             job.pending = np.concatenate((job.pending, frames.command_entry(
                 frames.CMD_COOLANT, flood=int(b.flood), mist=int(b.mist))))
@@ -150,9 +154,11 @@ class Producer:
         st = job.stepper
         st.clock.freeze(st.next_period * st.period_s)
         job.rate.target, job.rate_changed = 0.0, True
-        self.retimer.announce(job, st.clock.last, f"M{1 if b.optional else 0} pause")
-        self.ex.set_state(HOLD, f"M{1 if b.optional else 0} at line {b.line}: the program "
-                          "pauses (resume goes on)")
+        what = "single block" if b.mode == "single_block" else f"M{1 if b.optional else 0}"
+        self.retimer.announce(job, st.clock.last, f"{what} pause")
+        self.ex.set_state(HOLD, f"single block: line {b.line} done (resume runs the next)"
+                          if b.mode == "single_block" else
+                          f"{what} at line {b.line}: the program pauses (resume goes on)")
         return True
 
     def send_frames(self, job: Job, final: bool) -> None:

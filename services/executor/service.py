@@ -70,10 +70,11 @@ def start(node: Node) -> Callable[[], None]:
         return None
 
     cmds = ex.commands
-    for name in ("start", "hold", "resume", "stop", "feed", "optional_stop"):
+    for name in ("start", "hold", "resume", "stop", "feed", "optional_stop", "spindle_override"):
         node.on_command(name, cmds.logged(name, lambda payload, name=name:
                                           cmds.command(name, payload)))
     node.on_command("jog", cmds.logged("jog", ex.jogger.command))
+    node.on_command("home", cmds.logged("home", ex.homing.command))
     node.on_command("estop", cmds.logged("estop", cmds.estop))
     node.on_command("reset", cmds.logged("reset", cmds.reset))
     node.on_command("command_log", lambda p: no_payload("command_log", p) or Reply(
@@ -82,7 +83,8 @@ def start(node: Node) -> Callable[[], None]:
         True, cmds.position_log()))
     node.on_command("motion", lambda p: no_payload("motion", p) or Reply(True, _locked(ex)))
     node.on_command("position", lambda p: no_payload("position", p) or Reply(
-        True, {k: v for k, v in _locked(ex).items() if k in ("position", "period", "t", "here")}))
+        True, {k: v for k, v in _locked(ex).items()
+               if k in ("position", "period", "t", "here", "homed")}))
     node.on_command("time", lambda p: no_payload("time", p) or Reply(
         True, {"wall": time.time(), "monotonic": time.monotonic(),
                **{k: v for k, v in _locked(ex).items() if k in ("t", "path_time", "period")}}))

@@ -54,6 +54,10 @@ class Supervision:
                     "from": FAULT, "to": FAULT, "reason": self.ex.reason})
             elif self.ex.state not in (ESTOP, FAULT):
                 self.ex.set_state(FAULT, text)
+            if process == "hardware_sim" and self.ex.cfg.homing_required:
+                # a restarted coprocessor counts from 0 again: where the axes are is lost
+                self.ex.homed = [False] * 3
+                self.ex.jogger.set_homed(self.ex.homed)
             self.ex.cv.notify_all()
 
     def adopt_machine_state(self) -> None:

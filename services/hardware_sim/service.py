@@ -37,11 +37,12 @@ import numpy as np
 
 from hardware_sim.guard import frame_violation
 from hardware_sim.selfstop import motion_held, ramp_to_rest
-from hardware_sim.machine import AXES, ESTOP, FAULT, OK, Machine, MachineSpec, Ran
+from hardware_sim.machine import AXES, ESTOP, FAULT, OK, HomeSwitch, Machine, MachineSpec, \
+    Ran
 from hardware_sim.ring import Overrun
 from protocol import frames, keys, messages
 from protocol.bus import Node, StreamBroken, StreamReceiver, no_payload
-from protocol.config import MachineConfig
+from protocol.config import MachineConfig, home_switch_position
 from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import JobStart, Reply, StreamEnd
 
@@ -70,7 +71,13 @@ def machine_spec(cfg: MachineConfig) -> MachineSpec:
         modes=tuple(cfg.plant_modes(a) for a in AXES), encoder_axes=enc_axes,
         counts_per_mm=tuple(cfg.counts_per_mm(AXES[i]) for i in enc_axes),
         sample_every=max(1, round(1.0 / (enc["rate"] * period))),
-        decoder_oversample=max(1, round(enc["decoder_rate"] * period)))
+        decoder_oversample=max(1, round(enc["decoder_rate"] * period)),
+        home_switches=tuple(HomeSwitch(home_switch_position(cfg.data, a),
+                                       1 if cfg.section("plant")[a]["home_switch_side"] == "max"
+                                       else -1, cfg.section("plant")[a]["home_hysteresis"])
+                            for a in AXES),
+        power_on=tuple(cfg.section("plant")[a]["power_on"] for a in AXES),
+        places=not cfg.homing_required)
 
 
 def _decode(payload: bytes):
@@ -301,6 +308,10 @@ class Coprocessor:
                            f"{' ccw' if change['ccw'] else ''} {change['rpm']:g} rpm, "
                            f"flood {change['flood']}, mist {change['mist']} at period "
                            f"{change['period']}", job=self.job, data=change)
+        for edge in ran.edges:
+            self.node.emit("home_switch", f"home switch {edge['axis']} "
+                           f"{'closed' if edge['closed'] else 'opened'} at {edge['at']:.4f} mm "
+                           f"(period {edge['period']})", job=self.job, data=edge)
         if ran.tripped:  # the machine stopped itself: drop what it will not run
             self.drop_queued()
             self.announce(ESTOP, "hard_limit")
@@ -457,6 +468,8 @@ class Coprocessor:
                 "steps": (m.origin_steps + m.steps[:3]).tolist(),  # absolute
                 "encoder_counts": {n: int(c) for n, c in zip(names, m.counts)},
                 "relays": dict(m.relays), "carriage": m.carriage.tolist(),
+                "carriage_machine": m.machine_position(),  # (the simulation's truth)
+                "home_switches": {AXES[i]: s.public() for i, s in enumerate(m.switches)},
                 "job": self.job, "ring_ready": m.ring.ready, "queued": self.queued(),
                 "illegal_transitions": m.illegal}
 

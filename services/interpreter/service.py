@@ -5,26 +5,36 @@ of a long program is out at once.  Programs loaded while one streams wait their 
 to eight), so a script may send the next one as soon as a job report arrives.  An error part-way ends the stream with the error (the
 blocks before it are valid, as in LinuxCNC); ``validate: true`` interprets the whole program
 first and refuses it, with the first error, before anything is sent.
+
+The work offsets, G92 and the G28/G30 positions outlive a program (LinuxCNC's parameter
+file: :mod:`services.interpreter.parameters`): every program starts from them, and what a
+program or a touch-off (``cmd/touch_off``, G10 L20 from where the machine stands) changes
+is written back; ``cmd/offsets`` says them.
 """
 from __future__ import annotations
 
 import dataclasses
 import queue
 import stat
+import threading
 import traceback
 from pathlib import Path
 from typing import Callable
 
 from protocol import messages
-from protocol.bus import Node, RequestFailed, StreamBroken, StreamSender
+from protocol.bus import Node, RequestFailed, StreamBroken, StreamSender, no_payload
 from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import JobStart, LoadProgram, Reply
 from motion.travel import move_outside
 from services.codec import block_to_message
 from gcode import blocks
 from gcode.errors import GCodeError
+from gcode.codes import P_G92, P_G92_ON, SYSTEM_NAMES, system_name, system_offset
 from gcode.interpreter import Interpreter, Options
+from gcode.parameters import ParameterFileError, kept
+from gcode.partial import from_line, single_blocks
 from gcode.summary import PathPreview, TimeBound
+from services.interpreter.parameters import ParameterStore
 
 WINDOW = 64
 QUEUED = 8  # programs accepted while one streams
@@ -32,18 +42,52 @@ MAX_PROGRAM_BYTES = 64 * 2**20  # a program read from a path (the corpus's large
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
-def _options(msg: LoadProgram) -> Options:
-    return Options(file=msg.name, origin=tuple(msg.origin))
+def _options(msg: LoadProgram, parameters: dict[int, float]) -> Options:
+    return Options(file=msg.name, origin=tuple(msg.origin), parameters=parameters)
+
+
+def offsets(values: dict[int, float]) -> dict:
+    """The kept offsets as an operator reads them (mm): each work system's, G92's, and
+    the program zero a program starts with (G54 + G92)."""
+    g92_on = bool(values.get(P_G92_ON, 0.0))
+    g92 = [values.get(P_G92 + i, 0.0) for i in range(3)]
+    systems = {system_name(n): [values.get(system_offset(n, i), 0.0) for i in range(3)]
+               for n in range(1, 10)}
+    applied = g92 if g92_on else [0.0, 0.0, 0.0]
+    return {"systems": systems, "g92": g92, "g92_on": g92_on, "system": "G54",
+            "zero": [a + b for a, b in zip(systems["G54"], applied)]}
+
+
+def _machine_now(node: Node) -> dict:
+    """The executor's ``position`` reply: where the machine stands (after a jog or the
+    last program) and which axes are homed."""
+    try:
+        return node.request("executor", "position", timeout=2.0).data
+    except (RequestFailed, TimeoutError) as exc:
+        raise ProtocolError(ErrorCode.REFUSED, "the executor did not say where the machine "
+                            f"stands ({exc}): is it running? (snapcnc ctl logs executor)",
+                            field="origin") from None
 
 
 def _where_the_machine_stands(node: Node) -> list[float]:
-    """``origin: null``: the executor's position now (after a jog or the last program)."""
-    try:
-        return list(node.request("executor", "position", timeout=2.0).data["here"])
-    except (RequestFailed, TimeoutError) as exc:
-        raise ProtocolError(ErrorCode.REFUSED, "load_program.origin null: the executor did not say "
-                            f"where the machine stands ({exc}); give the origin",
-                            field="origin") from None
+    """``origin: null``: the executor's position now."""
+    return list(_machine_now(node)["here"])
+
+
+def _from_here(node: Node, msg: LoadProgram) -> LoadProgram:
+    """The program's origin on a machine that homes: where it stands, once homed (the
+    simulation places nothing there: an origin elsewhere is refused)."""
+    now = _machine_now(node)
+    if not all(now["homed"]):
+        names = ", ".join(a for a, h in zip("xyz", now["homed"]) if not h)
+        raise ProtocolError(ErrorCode.REFUSED, f"load: the machine is not homed ({names} not "
+                            "homed): home it first (snapcnc ctl home; H in the UI)")
+    here = list(now["here"])
+    if msg.origin is not None and max(abs(a - b) for a, b in zip(msg.origin, here)) > 1e-6:
+        raise ProtocolError(ErrorCode.REFUSED, f"load_program.origin {list(msg.origin)}: a "
+                            f"machine that homes starts a program where it stands ({here}); "
+                            "leave origin null", field="origin")
+    return dataclasses.replace(msg, origin=here)
 
 
 def program_dirs(cfg) -> list[Path]:
@@ -87,22 +131,33 @@ def _with_text(msg: LoadProgram, dirs: list[Path]) -> LoadProgram:
     return dataclasses.replace(msg, text=text, name=msg.name or Path(msg.path).name)
 
 
+def as_asked(msg: LoadProgram, blocks):
+    """The program's blocks as the load asks: from a line, one line at a time."""
+    if msg.from_line is not None:
+        blocks = from_line(blocks, msg.from_line, tuple(msg.origin))
+    return single_blocks(blocks) if msg.single_block else blocks
+
+
 def validate(msg: LoadProgram, travel: list[tuple[float, float]] | None,
-             bound: TimeBound, preview: PathPreview | None = None) -> None:
+             bound: TimeBound, preview: PathPreview | None = None,
+             parameters: dict[int, float] | None = None) -> None:
     """Interpret the whole program; raise the first error as a refusal — a G-code error,
     or a move that would leave the machine's travel (refused before anything moves).
     ``bound`` adds up the lower bound of its cycle time as it goes (what a UI says of the
     time left until the whole program is planned), ``preview`` its path."""
-    interp = Interpreter(msg.text, _options(msg))
-    for block in interp.check():
-        bound.add(block)
-        if preview is not None:
-            preview.add(block)
-        problem = leaves_travel(block, travel) if travel else None
-        if problem and not interp.errors:
-            raise ProtocolError(ErrorCode.BAD_PROGRAM, f"{block.src.file}:{block.src.line}: "
-                                f"the move leaves the travel: {problem}",
-                                line=block.src.line)
+    interp = Interpreter(msg.text, _options(msg, parameters or {}))
+    try:
+        for block in as_asked(msg, interp.check()):
+            bound.add(block)
+            if preview is not None:
+                preview.add(block)
+            problem = leaves_travel(block, travel) if travel else None
+            if problem and not interp.errors:
+                raise ProtocolError(ErrorCode.BAD_PROGRAM, f"{block.src.file}:"
+                                    f"{block.src.line}: the move leaves the travel: {problem}",
+                                    line=block.src.line)
+    except GCodeError as exc:  # (run from a line past the program's end)
+        raise ProtocolError(ErrorCode.BAD_PROGRAM, str(exc), line=exc.line) from None
     if interp.errors:
         e = interp.errors[0]
         more = f" (and {len(interp.errors) - 1} more)" if len(interp.errors) > 1 else ""
@@ -131,7 +186,18 @@ def say_work_offset(node: Node, interp: Interpreter, job: int, line: int, said):
     return now
 
 
+def add_arguments(parser) -> None:
+    parser.add_argument("--parameters", metavar="FILE",
+                        help="the parameter file (LinuxCNC's .var format) the work offsets "
+                        "are kept in; without it they last as long as the process")
+
+
 def start(node: Node) -> Callable[[], None]:
+    try:
+        store = ParameterStore(getattr(node.options, "parameters", None))
+    except (OSError, ParameterFileError) as exc:
+        raise SystemExit(f"snapcnc interpreter: {exc} (fix or remove it: the work offsets "
+                         "are not reset silently)") from None
     sender = StreamSender(node, "blocks", WINDOW)
     jobs: queue.Queue = queue.Queue(maxsize=QUEUED)
     dirs = program_dirs(node.cfg)
@@ -155,11 +221,18 @@ def start(node: Node) -> Callable[[], None]:
                                 "this machine: every program needs a new job id (for "
                                 "example the time in milliseconds)", field="job")
         msg = _with_text(msg, dirs)
-        if msg.origin is None:
+        lines = msg.text.count("\n") + 1
+        if msg.from_line is not None and not 1 <= msg.from_line <= lines:
+            raise ProtocolError(ErrorCode.INVALID_FIELD, f"load_program.from_line must be a "
+                                f"line of the program (1 … {lines}), got {msg.from_line!r}",
+                                field="from_line")
+        if node.cfg.homing_required:
+            msg = _from_here(node, msg)
+        elif msg.origin is None:
             msg = dataclasses.replace(msg, origin=_where_the_machine_stands(node))
         bound = TimeBound.of(node.cfg) if msg.validate else None
         if bound is not None:
-            validate(msg, node.cfg.soft_travel(), bound)
+            validate(msg, node.cfg.soft_travel(), bound, parameters=store.snapshot())
         try:  # one program streams at a time; the next ones wait their turn
             jobs.put_nowait(msg)
         except queue.Full:
@@ -181,12 +254,17 @@ def start(node: Node) -> Callable[[], None]:
         shows its error, with the line, as it opens it (before anyone starts it); the
         travel is checked from where the machine stands now."""
         msg = _with_text(messages.decode(payload, LoadProgram), dirs)
+        travel = node.cfg.soft_travel()
         if msg.origin is None:
-            msg = dataclasses.replace(msg, origin=_where_the_machine_stands(node))
+            now = _machine_now(node)
+            msg = dataclasses.replace(msg, origin=list(now["here"]))
+            if not all(now["homed"]):
+                travel = None  # (its coordinates mean nothing yet: checked once homed)
         bound, preview = TimeBound.of(node.cfg), PathPreview()
-        validate(msg, node.cfg.soft_travel(), bound, preview)
+        validate(msg, travel, bound, preview, store.snapshot())
         return Reply(True, {"lines": msg.text.count("\n") + 1, "time_bound": bound.seconds,
-                            "path": preview.polylines(), "path_truncated": preview.truncated})
+                            "path": preview.polylines(), "path_truncated": preview.truncated,
+                            "travel_checked": travel is not None})
 
     node.on_command("check", check)
 
@@ -199,16 +277,77 @@ def start(node: Node) -> Callable[[], None]:
                               m["rapid_profile"] if msg.rapid_profile is None
                               else msg.rapid_profile, msg.start))
         error = None
+        busy.set()
         try:
-            interp, said = Interpreter(msg.text, _options(msg)), None
-            for block in interp.blocks():
+            interp, said = Interpreter(msg.text, _options(msg, store.snapshot())), None
+            for block in as_asked(msg, interp.blocks()):
                 sender.send_message(block_to_message(block, msg.job))
                 said = say_work_offset(node, interp, msg.job, block.src.line, said)
+                if interp.kept_changed:  # (G10, G92, G28.1 …: written as they change)
+                    interp.kept_changed = False
+                    save(interp)
         except GCodeError as exc:
             error = str(exc)
             node.report(error, job=msg.job, line=exc.line,
                         data={"file": exc.file, "column": exc.column, "code": exc.code})
+        finally:
+            busy.clear()
         sender.finish(error)
+
+    busy = threading.Event()  # a program is being interpreted (its offsets are its own)
+
+    def save(interp: Interpreter) -> None:
+        try:
+            if store.save(kept(interp.params)):
+                node.emit("offsets", "the kept offsets changed", data=offsets(store.snapshot()))
+        except OSError as exc:
+            node.report(f"the parameter file could not be written: {exc}")
+
+    def touch_off(payload: bytes) -> Reply:
+        """G10 L20 from where the machine stands: ``axis`` reads ``value`` in ``system``."""
+        msg = messages.decode(payload, messages.TouchOff)
+        name = (msg.system or "G54").upper()
+        if name not in SYSTEM_NAMES:
+            raise ProtocolError(ErrorCode.INVALID_FIELD, f"touch_off.system must be one of "
+                                f"{', '.join(SYSTEM_NAMES)}, got {msg.system!r}",
+                                field="system")
+        if not isinstance(msg.value, (int, float)) or msg.value != msg.value \
+                or abs(msg.value) > 1e6:
+            raise ProtocolError(ErrorCode.INVALID_FIELD, "touch_off.value must be a number of "
+                                f"mm, got {msg.value!r}", field="value")
+        try:
+            now = node.request("executor", "motion", timeout=2.0).data
+        except (RequestFailed, TimeoutError) as exc:
+            raise ProtocolError(ErrorCode.REFUSED, f"touch_off: the executor does not say where "
+                                f"the machine stands ({exc})") from None
+        if now["state"] != "idle" or busy.is_set() or not jobs.empty():
+            raise ProtocolError(ErrorCode.REFUSED, "touch_off is refused while a program or a "
+                                f"jog runs (state {now['state'].upper()}): in IDLE only",
+                                state=now["state"])
+        i = "xyz".index(msg.axis)
+        if not now["homed"][i]:
+            raise ProtocolError(ErrorCode.REFUSED, f"touch_off: {msg.axis} is not homed (its "
+                                "coordinates mean nothing yet): home it first")
+        values = store.snapshot()
+        g92 = values.get(P_G92 + i, 0.0) if values.get(P_G92_ON, 0.0) else 0.0
+        values[system_offset(SYSTEM_NAMES.index(name) + 1, i)] = now["here"][i] - g92 - msg.value
+        try:
+            store.save(values)
+        except OSError as exc:
+            raise ProtocolError(ErrorCode.REFUSED, f"touch_off: the parameter file could not "
+                                f"be written: {exc}") from None
+        out = offsets(store.snapshot())
+        node.emit("offsets", f"touch-off: {msg.axis.upper()} = {msg.value:g} in {name} at "
+                  f"machine {now['here'][i]:.4f}", data=out)
+        zero = out["zero"]
+        node.emit("work_offset", f"G54 zero at machine {zero}",
+                  data={"system": "G54", "offset": zero})
+        return Reply(True, out)
+
+    node.on_command("touch_off", touch_off)
+    node.on_command("offsets", lambda p: no_payload("offsets", p) or Reply(
+        True, {**offsets(store.snapshot()),
+               "file": None if store.path is None else str(store.path)}))
 
     def loop() -> None:
         while not node.stopping.is_set():
