@@ -29,6 +29,7 @@ ALLOWED: dict[str, tuple[str, ...]] = {  # command -> the states it is accepted 
     "feed": (IDLE, AUTO, HOLD, MANUAL),  # MANUAL: for the next program (a jog has a speed)
     "optional_stop": (IDLE, AUTO, HOLD, MANUAL, HOMING),  # the M1 switch: any time
     "spindle_override": (IDLE, AUTO, HOLD, MANUAL, HOMING),
+    "rapid_override": (IDLE, AUTO, HOLD, MANUAL, HOMING),
     "jog": (IDLE, MANUAL),
     "home": (IDLE,),
 }

@@ -30,8 +30,7 @@ EVENTS = "events"  # reliable: job reports, errors, state changes
 OPERATOR_COMMANDS = {
     "interpreter": ("load", "touch_off"),
     "executor": ("start", "hold", "resume", "stop", "feed", "optional_stop", "spindle_override",
-                 "jog", "home",
-                 "estop", "reset"),
+                 "rapid_override", "jog", "home", "estop", "reset"),
     "hardware_sim": ("cut", "estop", "reset"),
     "launcher": ("configure",),
 }

@@ -204,6 +204,8 @@ class TrajectoryPiece:
     t0: float
     committed: float
     move: PlannedMove
+    rapid_lines: list[int] = field(default_factory=list)  # its lines whose moves are all
+    # rapids (G0): where the rapid override applies
 
 
 @message("action")
@@ -266,6 +268,7 @@ class Status:
     optional_stop: bool = True  # the M1 switch (on: M1 pauses the program as M0 does)
     homed: list[bool] = field(default_factory=lambda: [True, True, True])  # x, y, z
     spindle_override: float = 1.0
+    rapid_override: float = 1.0
 
 
 @message("cut")
@@ -306,6 +309,13 @@ class OptionalStop:
 @message("feed_override")
 class FeedOverride:
     """Command payload of the executor's ``feed``: 0 … 2 (1 = the programmed feed)."""
+    override: float
+
+
+@message("rapid_override")
+class RapidOverride:
+    """Command payload of the executor's ``rapid_override``: 0 … 1 of the rapids' speed
+    (LinuxCNC's, which goes to 100 %)."""
     override: float
 
 

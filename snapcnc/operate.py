@@ -15,16 +15,18 @@ from protocol.bus import Node, RequestFailed, resolve_endpoint
 from protocol.config import load_machine
 from protocol.errors import ProtocolError
 from protocol.messages import (Configure, Event, FeedOverride, Home, JobReport, Jog,
-                               LoadProgram, LogsRequest, OptionalStop, SpindleOverride,
-                               Status, TouchOff)
+                               LoadProgram, LogsRequest, OptionalStop, RapidOverride,
+                               SpindleOverride, Status, TouchOff)
 
-COMMANDS = ("start", "hold", "resume", "stop", "estop", "reset", "feed", "spindle_override",
+COMMANDS = ("start", "hold", "resume", "stop", "estop", "reset", "feed", "rapid_override",
+            "spindle_override",
             "optional_stop", "jog", "home", "touch_off", "offsets", "mdi", "run",
             "watch", "configure", "logs",
             "motion", "position", "time", "version", "config", "states", "command_log",
             "position_log")
 USAGE = {"feed": "feed PERCENT (0-200)",
          "spindle_override": "spindle_override PERCENT (0-200: of the programmed speed)",
+         "rapid_override": "rapid_override PERCENT (0-100: of the rapids' speed)",
          "mdi": "mdi G-CODE ... (one line run at once from where the machine stands; waits "
                 "for its report)",
          "optional_stop": "optional_stop on|off (whether a program's M1 pauses it)",
@@ -76,9 +78,10 @@ def _message(name: str, args: list[str], jog_speed: float | None = None):
     if name == "feed":
         (percent,) = args
         return FeedOverride(float(percent) / 100.0)
-    if name == "spindle_override":
+    if name in ("spindle_override", "rapid_override"):
         (percent,) = args
-        return SpindleOverride(float(percent) / 100.0)
+        kind = SpindleOverride if name == "spindle_override" else RapidOverride
+        return kind(float(percent) / 100.0)
     if name == "mdi":
         if not args:
             raise ValueError("mdi takes a line of G-code")

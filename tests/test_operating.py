@@ -9,9 +9,10 @@ import time
 
 import pytest
 
-from protocol.messages import LoadProgram, SpindleOverride
+from protocol.messages import LoadProgram, RapidOverride, SpindleOverride
 from tests.conftest import ROOT, snapcnc
-from tests.test_control_processes import _cmd, _wait_state, collect_status, machine  # noqa: F401
+from tests.test_control_processes import (_cmd, _speed, _wait_state, collect_status,  # noqa: F401
+                                          machine)
 from tests.test_machine_processes import _report
 from tests.test_pauses import _paused_at
 
@@ -96,3 +97,24 @@ def test_a_jog_at_the_speed_asked_and_single_block_from_the_shell(machine, tmp_p
     finally:
         if runner.poll() is None:
             runner.kill()
+
+
+def test_the_rapid_override_slows_the_rapids_and_leaves_the_feeds(machine):
+    node, got, status, up = machine
+    assert _cmd(node, "rapid_override", RapidOverride(0.5))["rapid_override"] == 0.5
+    text = "G21 G90\nG0 X100\nG1 X110 F600\nG0 X0\nM30\n"
+    node.request("interpreter", "load", LoadProgram(22, "r.ngc", text, "snap", 1.0))
+    rep = _report(got, 22, up)
+    assert rep.completed and rep.violations == []  # every limit, ramps included
+    seen = [s for s in status if s.job == 22]
+    first = [_speed(s) for s in seen if s.line == 2]
+    back = [_speed(s) for s in seen if s.line == 4]
+    feed = [(s.rate, _speed(s)) for s in seen if s.line == 3]
+    assert 24.0 < max(first) <= 25.0 + 1e-6  # half the rapid velocity, 50 mm/s
+    # back from the feed's end (a reversal: at rest there, the rate changes at once)
+    assert 24.0 < max(back) <= 25.0 + 1e-6
+    assert max(r for r, _ in feed) == 1.0 and max(v for _, v in feed) == pytest.approx(10.0)
+    assert status[-1].rapid_override == 0.5
+    assert _cmd(node, "rapid_override", RapidOverride(1.0))["rapid_override"] == 1.0
+    with pytest.raises(Exception, match=r"override must lie in \[0, 1\]"):
+        node.request("executor", "rapid_override", RapidOverride(1.5), timeout=5.0)

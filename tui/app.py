@@ -27,8 +27,8 @@ from textual.widgets import Button, Footer, Header, RichLog
 from protocol.config import MachineConfig
 from protocol.errors import ErrorCode
 from protocol.messages import (JOG_JOBS, Event, FeedOverride, Home, JobReport, Jog,
-                               LoadProgram, OptionalStop, SpindleOverride, TouchOff,
-                               new_job_id)
+                               LoadProgram, OptionalStop, RapidOverride, SpindleOverride,
+                               TouchOff, new_job_id)
 from tui.dialogs import BUSY_STATES, AskLine, ConfirmQuit, OpenProgram, touch_off_words
 from tui.keyjog import RUN, STEP, KeyJog
 from tui.link import MachineLink, Path, Reply
@@ -42,7 +42,7 @@ KEY_WATCH_S = 0.02  # how often a continuous jog's key is checked for being up
 KEY_STALL_S = 0.1  # a watch this late means the UI stalled: look again at the next one
 MANUAL_RPM = 1000.0  # the spindle speed F9/F10 start it at (LinuxCNC's DEFAULT_SPINDLE_SPEED)
 MOTION = ("start", "hold", "resume", "stop", "feed", "jog", "optional_stop", "home",
-          "touch_off", "load", "spindle_override")  # disabled without a machine
+          "touch_off", "load", "spindle_override", "rapid_override")  # disabled without a machine
 JOG_KEYS = {"right": ("x", 1), "left": ("x", -1), "up": ("y", 1), "down": ("y", -1),
             "pageup": ("z", 1), "pagedown": ("z", -1)}
 
@@ -98,6 +98,8 @@ class SnapApp(App):
         Binding("g", "jog_to", "jog to", show=False),
         Binding("comma", "jog_speed(-1)", "jog slower", show=False),
         Binding("full_stop", "jog_speed(1)", "jog faster", show=False),
+        Binding("left_parenthesis", "rapid_override(-10)", "rapid-", show=False),
+        Binding("right_parenthesis", "rapid_override(10)", "rapid+", show=False),
         Binding("less_than_sign", "spindle_override(-10)", "spindle-", show=False),
         Binding("greater_than_sign", "spindle_override(10)", "spindle+", show=False),
         *[Binding(k, f"manual('{k}')", what, show=False) for k, what in (
@@ -454,6 +456,12 @@ class SnapApp(App):
         jp = self.panel(JogPanel)
         jp.speed_index = min(len(JOG_SPEEDS) - 1, max(0, jp.speed_index + d))
         jp.show()
+
+    def action_rapid_override(self, delta: int) -> None:
+        s = self.link.status
+        now = s.rapid_override if s is not None else 1.0
+        self.command("rapid_override",
+                     RapidOverride(min(1.0, max(0.0, round(now + delta / 100, 2)))))
 
     def action_spindle_override(self, delta: int) -> None:
         s = self.link.status

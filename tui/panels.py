@@ -103,6 +103,11 @@ def _number(fmt: str, v: float) -> str:
     return fmt.format(0.0) if float(text) == 0 else text
 
 
+def _s(seconds: float) -> str:
+    """A time in the DRO's width: tenths below 100 s, whole seconds above."""
+    return f"{seconds:.1f}" if seconds < 100 else f"{seconds:.0f}"
+
+
 class Dro(Static):
     """Machine and work position per axis (the work row named by its system: G54 …, the
     program zero the interpreter says), speed, feed, v, a, j, snap, state, buffer; an
@@ -128,14 +133,15 @@ class Dro(Static):
         if not connected:
             out.append(" DISCONNECTED", "bold white on red")
         so_far = "" if s.duration_final else "+"
-        lines = [f"feed {s.feed * 100:3.0f}% sp {s.spindle_override * 100:3.0f}% rate "
-                 f"{s.rate * 100:5.1f}% buf {s.frames_in_flight}",
+        lines = [f"feed {s.feed * 100:3.0f}% G0 {s.rapid_override * 100:3.0f}% sp "
+                 f"{s.spindle_override * 100:3.0f}% buf {s.frames_in_flight}",
                  None,
                  _row("mach", pos, "{:9.3f}"),
                  _row(self.system, pos - self.work_origin, "{:9.3f}"),
                  _row("v", s.velocity, "{:9.2f}"), _row("a", s.acceleration, "{:9.1f}"),
                  _row("j", s.jerk, "{:9.0f}"), _row("snap", s.snap, "{:9.0f}"),
-                 f"speed {speed:7.2f}  t {s.t:.2f}/{s.duration:.2f}{so_far} s"]
+                 f"v {speed:6.2f} rate {s.rate * 100:5.1f}% t {_s(s.t)}/{_s(s.duration)}"
+                 f"{so_far} s"]
         out.append("\n" + lines[0] + "\n" + f"{'':<5}")
         for a, homed in zip(AXES, s.homed):  # (unhomed: its coordinates mean nothing yet)
             out.append(f"{a.upper():>{COLUMN}}" if homed else f"{a.upper() + ' unhomed':>{COLUMN}}",

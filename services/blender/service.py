@@ -18,6 +18,8 @@ from services.codec import blendable, move_from_message, move_to_message
 from planning.planner import machine_limits
 
 WINDOW = 64
+KINDS_KEPT = 4096  # program lines whose move kinds the blender remembers (the recent ones:
+# a part's lines are among them)
 STARVED = 0.5  # s without an item before the look-ahead stops at the end of what it knows
 # (the executor keeps up to 2 s of path time committed ahead of the machine)
 DIRECTIVES = ("path_control", "profile")  # planning directives: no stop, no action
@@ -30,6 +32,13 @@ def start(node: Node) -> Callable[[], None]:
     path, axes = machine_limits(node.cfg)
     state: dict = {}
 
+    kinds: dict[int, set] = {}  # line -> the kinds of its moves (rapid, feed, arc)
+
+    def rapid_lines(msg: PlannedMove) -> list[int]:
+        """The piece's lines whose moves are all rapids (the rapid override's)."""
+        lines = set(msg.lines) if msg.lines else {msg.line}
+        return sorted(n for n in lines if kinds.get(n) == {"rapid"})
+
     def emit(placed) -> None:
         for p in placed:
             msg = p.payload
@@ -38,7 +47,8 @@ def start(node: Node) -> Callable[[], None]:
                 msg = move_to_message(p.move, state["job"].job, p.line, kind)
             elif isinstance(msg, tuple):  # made by the look-ahead: (kind, how)
                 msg = move_to_message(p.move, state["job"].job, p.line, msg[0])
-            tx.send_message(TrajectoryPiece(msg.job, 0, p.t0, p.committed, msg))
+            tx.send_message(TrajectoryPiece(msg.job, 0, p.t0, p.committed, msg,
+                                            rapid_lines(msg)))
 
     def idle() -> None:
         """Starved (nothing for ``STARVED`` s): the look-ahead ends what it knows at rest,
@@ -51,11 +61,15 @@ def start(node: Node) -> Callable[[], None]:
     def handle(item) -> dict | None:
         state["last"] = time.monotonic()
         if isinstance(item, JobStart):
+            kinds.clear()
             control = PathControl(item.tolerance, item.blend)
             state.update(job=item, blender=make_blender(control.mode, path, axes),
                          path=control)
             tx.begin(item)
         elif isinstance(item, PlannedMove):
+            kinds.setdefault(item.line, set()).add(item.kind)
+            if len(kinds) > KINDS_KEPT:
+                del kinds[next(iter(kinds))]  # (the oldest: dicts keep their order)
             control = state["path"]
             tol = control.tolerance if control.blending and blendable(item) else 0.0
             emit(add_move(state["blender"], control, move_from_message(item), item.order,

@@ -17,7 +17,8 @@ from execution.states import AUTO, ESTOP, HOLD, HOMING, IDLE, MANUAL
 from protocol import keys, messages
 from protocol.bus import Node, RequestFailed, StreamSender, no_payload
 from protocol.errors import ErrorCode, ProtocolError
-from protocol.messages import Action, FeedOverride, OptionalStop, Reply, SpindleOverride
+from protocol.messages import (Action, FeedOverride, OptionalStop, RapidOverride, Reply,
+                               SpindleOverride)
 from services.executor.job import Job
 from services.executor.homing import Homing
 from services.executor.jogging import Jogger
@@ -72,11 +73,13 @@ class OperatorCommands:
     def command(self, name: str, payload: bytes) -> Reply:
         if name == "optional_stop":
             msg = messages.decode(payload, OptionalStop)
-        elif name in ("feed", "spindle_override"):
-            msg = messages.decode(payload, FeedOverride if name == "feed" else SpindleOverride)
-            if not 0.0 <= msg.override <= MAX_OVERRIDE:
+        elif name in ("feed", "spindle_override", "rapid_override"):
+            msg = messages.decode(payload, {"feed": FeedOverride, "rapid_override":
+                                            RapidOverride}.get(name, SpindleOverride))
+            top = 1.0 if name == "rapid_override" else MAX_OVERRIDE
+            if not 0.0 <= msg.override <= top:
                 raise ProtocolError(ErrorCode.INVALID_FIELD, f"{msg.TYPE}."
-                                    f"override must lie in [0, {MAX_OVERRIDE:g}], got "
+                                    f"override must lie in [0, {top:g}], got "
                                     f"{msg.override!r}", field="override")
         else:
             no_payload(name, payload)
@@ -122,6 +125,8 @@ class OperatorCommands:
             self.ex.feed = msg.override
             if job is not None and self.ex.state == AUTO:
                 job.rate.target, job.rate.cut_next = self.ex.feed, True
+        elif name == "rapid_override":
+            self.ex.retimer.rapid_override = msg.override  # (the producer's next frame)
         elif name == "spindle_override":
             self.ex.spindle_override = msg.override
             if job is not None and not job.finished.is_set() and job.spindle is not None \

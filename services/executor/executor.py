@@ -156,6 +156,7 @@ class Executor:
             job.pieces.append(piece)
             job.t0s.append(item.t0)
             job.lines.append(item.move.line)
+            job.rapid_lines.update(item.rapid_lines)
             job.horizon = max(job.horizon, item.committed)
             self.cv.notify_all()
             while (job.horizon - job.stepper.tau > LOOKAHEAD and not job.finished.is_set()
@@ -258,6 +259,7 @@ class Executor:
         out: dict[str, Any] = {"state": self.state, "reason": self.reason,
                                "feed": self.feed, "optional_stop": self.optional_stop,
                                "spindle_override": self.spindle_override,
+                               "rapid_override": self.retimer.rapid_override,
                                "job": job.start.job if job else None,
                                "here": self.here.tolist(), "jog": dict(self.jogger.flags),
                                "homed": list(self.homed)}
@@ -293,7 +295,8 @@ class Executor:
             return Status(self.node.machine, None, self.state, 0, 0.0, 0.0,
                           self.here.tolist(), zero, 0, feed=self.feed, health=health,
                           optional_stop=self.optional_stop, homed=list(self.homed),
-                          spindle_override=self.spindle_override)
+                          spindle_override=self.spindle_override,
+                          rapid_override=self.retimer.rapid_override)
         snap = self.snapshot()
         in_flight = 0 if job.finished.is_set() else max(0, self.tx.sent - self.tx.consumed)
         return Status(
@@ -303,4 +306,5 @@ class Executor:
             jerk=snap["jerk"], snap=snap["snap"], feed=self.feed, rate=snap["rate"],
             frames_in_flight=in_flight, health=health, machine_time=snap["t"],
             duration_final=job.end is not None, optional_stop=self.optional_stop,
-            homed=list(self.homed), spindle_override=self.spindle_override)
+            homed=list(self.homed), spindle_override=self.spindle_override,
+            rapid_override=self.retimer.rapid_override)

@@ -60,6 +60,7 @@ class Job:
         # are in ``jog.path``)
         self.actions: list[Action] = []  # non-motion blocks waiting for their path time
         self.spindle = None  # the last spindle block performed (the override scales it)
+        self.rapid_lines: set[int] = set()  # lines that are rapids (the rapid override's)
         self.done_actions: list[tuple[int, Action]] = []  # (period, action) performed
         self.encoders = EncoderLog(start.job)
         self.t0s: list[float] = []

@@ -31,6 +31,7 @@ CUT_MARGIN = 0.048  # s of wall time a cut leaves in the machine's ring: the tim
 # stall on an idle 2-core VM, 24 ms before that)
 RETRY_FRAMES = 4  # frames between two tries of a ramp that did not fit, at least
 RETRY_COST = 4.0  # ... and at least this many times the failed try's own time
+RAPID_LEAD = 0.2  # s of path time before a rapid's line its rapid override is asked for
 LONG_RAMP_S = 1.0  # a slow-down ramp longer than this is taken only once a quarter of
 # its length has gone by in tries: where only a long one fits (the path uses a limit
 # fully there: the end of an acceleration), a short one fits a little later (a hold at
@@ -45,6 +46,22 @@ class Retimer:
                  path_limits: np.ndarray) -> None:
         self.node, self.cfg, self.tx = node, node.cfg, tx
         self.axis_limits, self.path_limits = axis_limits, path_limits
+        self.rapid_override = 1.0  # the operator's, 0 … 1: on the rapids' lines
+
+    def target(self, job: Job) -> float:
+        """The rate asked for where production is: the operator's (hold 0, resume and
+        the feed override), on a rapid's line times the rapid override (there the feed
+        override only slows, never speeds: min(feed, 1) × rapid, as a machinist expects
+        of a rapid already at the machine's speed) — from ``RAPID_LEAD`` s of path before
+        the rapid's line (its ramp down done as it starts; the ramp back up after it)."""
+        target = job.rate.target
+        if self.rapid_override == 1.0 or target == 0.0 or not job.rapid_lines:
+            return target
+        tau = job.stepper.tau
+        if job.line_at(tau) in job.rapid_lines or \
+                job.line_at(tau + RAPID_LEAD) in job.rapid_lines:
+            return min(target, 1.0) * self.rapid_override
+        return target
 
     def apply_rate(self, job: Job) -> None:
         """Start a ramp to the rate asked for once the last one has run, fitted to the
@@ -54,10 +71,15 @@ class Retimer:
         now = st.next_period * st.period_s
         if clock.ramping_until() > now + 1e-12:
             return
-        target = 0.0 if self.starved(job) else job.rate.target
+        target = 0.0 if self.starved(job) else self.target(job)
         if target > 1.0:
             target = min(target, self.rate_cap(job))
         if target == clock.rate_after():
+            return
+        if st.next_period == 0 and target > 0.0:  # nothing made yet: the job starts at
+            # rest, where the clock's rate may change at once (every derivative is 0)
+            self.announce(job, clock.change(0.0, target, 0.0))
+            job.rate_changed = True
             return
         # a fit fails where the motion itself uses a limit fully (a ramp adds to it):
         # retried once more path is known, or further along the path: every
@@ -83,6 +105,11 @@ class Retimer:
             T = self.fit(job, start, target, known, ladder)
             if target == 0.0:
                 rest = self.next_rest(job, start, start + (LONG_RAMP_S if T is None else T))
+                if rest is not None:
+                    start, T = rest, 0.0
+            elif T is None and self.rapid_override != 1.0:  # (into or out of a rapid
+                # where the path uses a limit fully: at its rest, if it comes to one)
+                rest = self.next_rest(job, start, start + 2 * RAPID_LEAD)
                 if rest is not None:
                     start, T = rest, 0.0
         job.rate.failed_fit = what if T is None else None

@@ -70,7 +70,8 @@ def start(node: Node) -> Callable[[], None]:
         return None
 
     cmds = ex.commands
-    for name in ("start", "hold", "resume", "stop", "feed", "optional_stop", "spindle_override"):
+    for name in ("start", "hold", "resume", "stop", "feed", "optional_stop", "spindle_override",
+                 "rapid_override"):
         node.on_command(name, cmds.logged(name, lambda payload, name=name:
                                           cmds.command(name, payload)))
     node.on_command("jog", cmds.logged("jog", ex.jogger.command))
