@@ -12,6 +12,7 @@ from protocol import keys, messages
 from protocol.bus import RequestFailed
 from protocol.errors import ProtocolError
 from protocol.messages import DERIVATIVES, Event, JobReport, LoadProgram, Status
+from snapcnc.operate import home_and_wait
 from snapcnc.supervisor import Supervisor
 
 
@@ -70,7 +71,7 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
     homes = sup.cfg.homing_required  # a machine that homes: homed first (in real time),
     # the program from where that leaves it (nothing is placed)
     if homes:
-        home_all(node, latest)
+        home_all(node)
     t0 = time.monotonic()
     node.request("interpreter", "load",
                  LoadProgram(job, name, text, profile, speed, validate=True,
@@ -111,23 +112,12 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
     return out
 
 
-def home_all(node, latest: dict[str, Any], timeout: float = 600.0) -> None:
-    """Home every axis and wait for the sequence's end (RequestFailed: it did not home
-    them all, with the machine's reason)."""
-    node.request("executor", "home", messages.Home(), timeout=10.0)
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        time.sleep(0.05)
-        s = latest.get("status")
-        if s is not None and s.state != "homing":
-            data = node.request("executor", "motion", timeout=5.0).data
-            if data["state"] == "homing":
-                continue
-            if all(data["homed"]):
-                return
-            raise RequestFailed(messages.ErrorReply("refused", f"homing: {data['reason']}",
-                                                    "executor"))
-    raise TimeoutError(f"homing did not end within {timeout:g} s")
+def home_all(node) -> None:
+    """Home every axis (RequestFailed: not all are, with the machine's reason)."""
+    _, data = home_and_wait(node, messages.Home())
+    if not all(data["homed"]):
+        raise RequestFailed(messages.ErrorReply("refused", f"homing: {data['reason']}",
+                                                "executor"))
 
 
 def _died_first(sup: Supervisor, grace: float = 1.0) -> None:

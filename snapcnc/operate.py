@@ -210,29 +210,31 @@ def _run(node: Node, program: tuple[str, str], speed: float, as_json: bool,
     return 0 if s["completed"] else 1
 
 
-def _home(node: Node, msg: Home) -> int:
-    """Start the homing sequence and follow it to its end: its steps as they come, then
-    the axes homed and where the machine stands (1 if any asked for is not homed)."""
-    said: queue.Queue = queue.Queue()
+def home_and_wait(node: Node, msg: Home, timeout: float = 600.0) -> tuple[list[str], dict]:
+    """Start the homing sequence and wait for its end: the axes asked for, and the
+    executor's ``motion`` reply then (its state, reason, here, homed)."""
+    asked = node.request("executor", "home", msg, timeout=10.0).data["axes"]
+    deadline = time.monotonic() + timeout
+    while (data := node.request("executor", "motion", timeout=5.0).data)["state"] == "homing":
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"homing did not end within {timeout:g} s")
+        time.sleep(0.05)
+    return asked, data
 
+
+def _home(node: Node, msg: Home) -> int:
+    """Home, printing its steps as they come, then the axes homed and where the machine
+    stands (1 if any asked for is not homed)."""
     def on_event(sample) -> None:
         try:
             ev = messages.decode(sample.payload.to_bytes(), Event)
         except ProtocolError:
             return
-        if ev.kind in ("homing", "homed", "warning", "error", "state"):
-            said.put(ev)
+        if ev.kind in ("homing", "homed", "warning", "error"):
+            print(ev.message, flush=True)
     node.subscribe(keys.events(node.machine, "executor"), on_event)
-    reply = node.request("executor", "home", msg, timeout=10.0)
-    asked = reply.data["axes"]
-    while True:
-        ev = said.get(timeout=600)
-        if ev.kind == "state":
-            if ev.data and ev.data.get("from") == "homing":
-                break
-            continue
-        print(ev.message, flush=True)
-    data = node.request("executor", "position", timeout=5.0).data
+    asked, data = home_and_wait(node, msg)
+    time.sleep(0.1)  # (the last events printed first)
     homed = dict(zip("xyz", data["homed"]))
     print(json.dumps({"homed": homed, "here": data["here"]}, indent=1))
     return 0 if all(homed[a] for a in asked) else 1

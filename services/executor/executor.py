@@ -20,6 +20,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from execution import states
 from execution.states import AUTO, ESTOP, FAULT, HOMING, IDLE, MANUAL
 from motion.trajectory import TimedMove
 from protocol import keys, messages
@@ -122,11 +123,7 @@ class Executor:
         """Why no program may start now (cv held; None: it may)."""
         if self.state == HOMING:
             return "the machine is homing"
-        if not all(self.homed):
-            names = ", ".join(a for a, h in zip("xyz", self.homed) if not h)
-            return (f"the machine is not homed ({names} not homed): home it first "
-                    "(snapcnc ctl home; H in the UI)")
-        return None
+        return states.not_homed(self.homed)
 
     def begin_jog(self, item: JobStart, prepare: Callable[[Job], None]) -> None:
         """Start a jog job (``prepare`` gives it its motion before the producer sees it)."""

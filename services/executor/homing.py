@@ -20,7 +20,8 @@ z: LinuxCNC moves them together):
 ``search_velocity`` 0: no switch — the axis is homed where it stands (that position
 becomes ``offset``), then the final move.  Every move is a jog job of the executor's own
 (same limits, frames and checks), with the state HOMING throughout.  ``stop`` ends the
-sequence at rest, the axis being homed left unhomed; an e-stop or fault ends it too.
+sequence at rest, the axis being homed left unhomed (homed already once latched, during
+its final move); an e-stop or fault ends it too.
 Until an axis is homed it has no soft limits (its coordinates mean nothing yet): it may
 be jogged anywhere its hard limit switches allow.
 
@@ -110,8 +111,7 @@ class Homing:
     def stop(self) -> Reply:
         """``stop`` in HOMING: the move under way to rest, the sequence ended."""
         self.abort.set()
-        reply = self.ex.jogger.stop(internal=True)
-        return reply
+        return self.ex.jogger.stop(internal=True)
 
     # ---- the sequence (its own thread) -----------------------------------------------
     def _run(self, order: list[str]) -> None:
@@ -191,9 +191,7 @@ class Homing:
             self._check_going()
             sw = self._switch(axis)
             if sw[count] > before:
-                log.info("DEBUG switch seen %s", sw)
-                r = self.ex.jogger.stop(internal=True)
-                log.info("DEBUG stop reply %s", r.data)
+                self.ex.jogger.stop(internal=True)
                 self._wait_rest()
                 self._check_going()
                 return float(sw["closed_at" if closed else "opened_at"])

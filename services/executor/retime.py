@@ -32,6 +32,7 @@ CUT_MARGIN = 0.048  # s of wall time a cut leaves in the machine's ring: the tim
 RETRY_FRAMES = 4  # frames between two tries of a ramp that did not fit, at least
 RETRY_COST = 4.0  # ... and at least this many times the failed try's own time
 RAPID_LEAD = 0.2  # s of path time before a rapid's line its rapid override is asked for
+REST_CHANGE_S = 0.4  # s ahead in which a change that fits no ramp is made at a rest
 LONG_RAMP_S = 1.0  # a slow-down ramp longer than this is taken only once a quarter of
 # its length has gone by in tries: where only a long one fits (the path uses a limit
 # fully there: the end of an acceleration), a short one fits a little later (a hold at
@@ -107,9 +108,9 @@ class Retimer:
                 rest = self.next_rest(job, start, start + (LONG_RAMP_S if T is None else T))
                 if rest is not None:
                     start, T = rest, 0.0
-            elif T is None and self.rapid_override != 1.0:  # (into or out of a rapid
-                # where the path uses a limit fully: at its rest, if it comes to one)
-                rest = self.next_rest(job, start, start + 2 * RAPID_LEAD)
+            elif T is None:  # no ramp fits (the path uses a limit fully): at once where
+                # the path itself comes to rest soon, if it does (every derivative 0 there)
+                rest = self.next_rest(job, start, start + REST_CHANGE_S)
                 if rest is not None:
                     start, T = rest, 0.0
         job.rate.failed_fit = what if T is None else None

@@ -29,6 +29,7 @@ from motion.travel import move_outside
 from services.codec import block_to_message
 from gcode import blocks
 from gcode.errors import GCodeError
+from execution.states import not_homed
 from gcode.codes import P_G92, P_G92_ON, SYSTEM_NAMES, system_name, system_offset
 from gcode.interpreter import Interpreter, Options
 from gcode.parameters import ParameterFileError, kept
@@ -48,14 +49,26 @@ def _options(msg: LoadProgram, parameters: dict[int, float]) -> Options:
 
 def offsets(values: dict[int, float]) -> dict:
     """The kept offsets as an operator reads them (mm): each work system's, G92's, and
-    the program zero a program starts with (G54 + G92)."""
-    g92_on = bool(values.get(P_G92_ON, 0.0))
-    g92 = [values.get(P_G92 + i, 0.0) for i in range(3)]
-    systems = {system_name(n): [values.get(system_offset(n, i), 0.0) for i in range(3)]
-               for n in range(1, 10)}
-    applied = g92 if g92_on else [0.0, 0.0, 0.0]
-    return {"systems": systems, "g92": g92, "g92_on": g92_on, "system": "G54",
-            "zero": [a + b for a, b in zip(systems["G54"], applied)]}
+    the program zero a program starts with (the interpreter's own, at a start)."""
+    interp = Interpreter("", Options(parameters=values))
+    system, zero = interp.work_offset()
+    p = interp.params
+    return {"systems": {system_name(n): [p[system_offset(n, i)] for i in range(3)]
+                        for n in range(1, 10)},
+            "g92": [p[P_G92 + i] for i in range(3)], "g92_on": bool(p[P_G92_ON]),
+            "system": system, "zero": zero}
+
+
+def touched_off(values: dict[int, float], here: list[float], axis: str, value: float,
+                system: str) -> dict[int, float]:
+    """The kept parameters after a touch-off: the interpreter's own G10 L20 run where the
+    machine stands (G92 and its units as a program's)."""
+    line = f"G10 L20 P{SYSTEM_NAMES.index(system) + 1} {axis.upper()}{value:.6f}\n"
+    interp = Interpreter(line, Options(file="touch_off", origin=tuple(here),
+                                       parameters=values))
+    for _ in interp.blocks():
+        pass
+    return kept(interp.params)
 
 
 def _machine_now(node: Node) -> dict:
@@ -78,10 +91,9 @@ def _from_here(node: Node, msg: LoadProgram) -> LoadProgram:
     """The program's origin on a machine that homes: where it stands, once homed (the
     simulation places nothing there: an origin elsewhere is refused)."""
     now = _machine_now(node)
-    if not all(now["homed"]):
-        names = ", ".join(a for a, h in zip("xyz", now["homed"]) if not h)
-        raise ProtocolError(ErrorCode.REFUSED, f"load: the machine is not homed ({names} not "
-                            "homed): home it first (snapcnc ctl home; H in the UI)")
+    why = not_homed(now["homed"])
+    if why:
+        raise ProtocolError(ErrorCode.REFUSED, f"load: {why}")
     here = list(now["here"])
     if msg.origin is not None and max(abs(a - b) for a, b in zip(msg.origin, here)) > 1e-6:
         raise ProtocolError(ErrorCode.REFUSED, f"load_program.origin {list(msg.origin)}: a "
@@ -328,9 +340,7 @@ def start(node: Node) -> Callable[[], None]:
         if not now["homed"][i]:
             raise ProtocolError(ErrorCode.REFUSED, f"touch_off: {msg.axis} is not homed (its "
                                 "coordinates mean nothing yet): home it first")
-        values = store.snapshot()
-        g92 = values.get(P_G92 + i, 0.0) if values.get(P_G92_ON, 0.0) else 0.0
-        values[system_offset(SYSTEM_NAMES.index(name) + 1, i)] = now["here"][i] - g92 - msg.value
+        values = touched_off(store.snapshot(), now["here"], msg.axis, msg.value, name)
         try:
             store.save(values)
         except OSError as exc:
