@@ -46,16 +46,6 @@ def check(command: str, state: str) -> None:
                             state=state)
 
 
-def not_homed(homed: list[bool]) -> str | None:
-    """Why nothing may run on a machine that must home, with these axes homed (None: all
-    are)."""
-    if all(homed):
-        return None
-    names = ", ".join(a for a, h in zip("xyz", homed) if not h)
-    return (f"the machine is not homed ({names} not homed): home it first (snapcnc ctl "
-            "home; H in the UI)")
-
-
 def table() -> list[dict]:
     """The transition table, for the docs and ``snapcnc states``."""
     return [{"command": c, "allowed": list(a), "then": AFTER.get(c)} for c, a in ALLOWED.items()]

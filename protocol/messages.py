@@ -271,6 +271,16 @@ class Status:
     rapid_override: float = 1.0
 
 
+def not_homed(homed: list[bool]) -> str | None:
+    """Why nothing may run on a machine that must home with these axes (``Status.homed``)
+    homed; None when all are."""
+    if all(homed):
+        return None
+    names = ", ".join(a for a, h in zip("xyz", homed) if not h)
+    return (f"the machine is not homed ({names} not homed): home it first (snapcnc ctl "
+            "home; H in the UI)")
+
+
 @message("cut")
 class Cut:
     """Command payload of the machine's ``cut``: keep the ``keep`` oldest entries the

@@ -12,7 +12,6 @@ from protocol import keys, messages
 from protocol.bus import RequestFailed
 from protocol.errors import ProtocolError
 from protocol.messages import DERIVATIVES, Event, JobReport, LoadProgram, Status
-from snapcnc.operate import home_and_wait
 from snapcnc.supervisor import Supervisor
 
 
@@ -110,6 +109,18 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
     out.wall_time = time.monotonic() - t0
     progress.clear()
     return out
+
+
+def home_and_wait(node, msg: messages.Home, timeout: float = 600.0) -> tuple[list[str], dict]:
+    """Start the homing sequence and wait for its end: the axes asked for, and the
+    executor's ``motion`` reply then (its state, reason, here, homed)."""
+    asked = node.request("executor", "home", msg, timeout=10.0).data["axes"]
+    deadline = time.monotonic() + timeout
+    while (data := node.request("executor", "motion", timeout=5.0).data)["state"] == "homing":
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"homing did not end within {timeout:g} s")
+        time.sleep(0.05)
+    return asked, data
 
 
 def home_all(node) -> None:

@@ -14,6 +14,7 @@ from protocol import keys, messages
 from protocol.bus import Node, RequestFailed, resolve_endpoint
 from protocol.config import load_machine
 from protocol.errors import ProtocolError
+from snapcnc.job import home_and_wait
 from protocol.messages import (Configure, Event, FeedOverride, Home, JobReport, Jog,
                                LoadProgram, LogsRequest, OptionalStop, RapidOverride,
                                SpindleOverride, Status, TouchOff)
@@ -208,18 +209,6 @@ def _run(node: Node, program: tuple[str, str], speed: float, as_json: bool,
     s = summary(Outcome(msg, time.monotonic() - began, events=list(events)), name, speed)
     print_summary(s)
     return 0 if s["completed"] else 1
-
-
-def home_and_wait(node: Node, msg: Home, timeout: float = 600.0) -> tuple[list[str], dict]:
-    """Start the homing sequence and wait for its end: the axes asked for, and the
-    executor's ``motion`` reply then (its state, reason, here, homed)."""
-    asked = node.request("executor", "home", msg, timeout=10.0).data["axes"]
-    deadline = time.monotonic() + timeout
-    while (data := node.request("executor", "motion", timeout=5.0).data)["state"] == "homing":
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"homing did not end within {timeout:g} s")
-        time.sleep(0.05)
-    return asked, data
 
 
 def _home(node: Node, msg: Home) -> int:

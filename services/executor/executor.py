@@ -20,7 +20,6 @@ from typing import Any, Callable
 
 import numpy as np
 
-from execution import states
 from execution.states import AUTO, ESTOP, FAULT, HOMING, IDLE, MANUAL
 from motion.trajectory import TimedMove
 from protocol import keys, messages
@@ -123,7 +122,7 @@ class Executor:
         """Why no program may start now (cv held; None: it may)."""
         if self.state == HOMING:
             return "the machine is homing"
-        return states.not_homed(self.homed)
+        return messages.not_homed(self.homed)
 
     def begin_jog(self, item: JobStart, prepare: Callable[[Job], None]) -> None:
         """Start a jog job (``prepare`` gives it its motion before the producer sees it)."""

@@ -29,7 +29,6 @@ from motion.travel import move_outside
 from services.codec import block_to_message
 from gcode import blocks
 from gcode.errors import GCodeError
-from execution.states import not_homed
 from gcode.codes import P_G92, P_G92_ON, SYSTEM_NAMES, system_name, system_offset
 from gcode.interpreter import Interpreter, Options
 from gcode.parameters import ParameterFileError, kept
@@ -91,7 +90,7 @@ def _from_here(node: Node, msg: LoadProgram) -> LoadProgram:
     """The program's origin on a machine that homes: where it stands, once homed (the
     simulation places nothing there: an origin elsewhere is refused)."""
     now = _machine_now(node)
-    why = not_homed(now["homed"])
+    why = messages.not_homed(now["homed"])
     if why:
         raise ProtocolError(ErrorCode.REFUSED, f"load: {why}")
     here = list(now["here"])
