@@ -78,7 +78,7 @@ class Pause:
 @dataclass(frozen=True)
 class Message:
     text: str
-    kind: str  # "msg" | "debug" | "print"
+    kind: str  # "msg" | "debug" | "print" | "warning" (the interpreter's own)
     src: Source
 
 

@@ -19,6 +19,7 @@ G_54, G_55, G_56, G_57, G_58, G_59, G_59_1, G_59_2, G_59_3 = (
 G_61, G_61_1, G_64 = 610, 611, 640
 G_73 = 730  # canned cycles: chip-break drilling; G81 drilling, G82 with a dwell,
 G_81, G_82, G_83, G_85, G_89 = 810, 820, 830, 850, 890  # G83 peck, G85 and G89 boring
+G_74, G_84, G_86 = 740, 840, 860  # tapping left and right hand; boring, spindle stopped out
 G_80 = 800
 G_90, G_91, G_90_1, G_91_1 = 900, 910, 901, 911
 G_92, G_92_1, G_92_2, G_92_3 = 920, 921, 922, 923
@@ -31,6 +32,8 @@ M_0, M_1, M_2, M_30 = 0, 1, 2, 30
 M_3, M_4, M_5, M_6 = 3, 4, 5, 6
 M_7, M_8, M_9 = 7, 8, 9
 M_48, M_49 = 48, 49
+M_61 = 61  # set the current tool without a change (group 6, with M6)
+M_98, M_99 = 98, 99  # Fanuc subprograms: call O<P> L times, return
 
 
 class GGroup(IntEnum):
@@ -57,6 +60,7 @@ class MGroup(IntEnum):
     SPINDLE = 7
     COOLANT = 8
     OVERRIDES = 9
+    SUBPROGRAM = 10  # M98/M99 (LinuxCNC's Fanuc-style subprograms)
 
 
 # numbered parameters (LinuxCNC's: an axis's is the base + 0 for X, 1 for Y, 2 for Z)
@@ -70,6 +74,8 @@ P_SYSTEM_STRIDE = 20
 PARAMETERS = 5602  # LinuxCNC's RS274NGC_MAX_PARAMETERS: #0 … #5601
 
 
+P_TOOL = 5400  # the current tool's table entry, read-only: 5400 its number, 5401-5409
+# its offsets X … W, 5410 its diameter, 5411/5412 front/back angle, 5413 orientation
 P_POSITION = 5420  # the current position, 5420-5428: program coordinates and units
 # (read-only); the other position parameters are in machine units (mm), as LinuxCNC
 # keeps them in its machine's

@@ -9,13 +9,17 @@ nothing is skipped or guessed.
 Choices where LinuxCNC leaves them to the machine (documented in docs/manual.md, "Programs"):
 the program starts in G17 G21 G90 G91.1 G94 G54 G40 G49 G64 G80 G99 (motion mode cancelled),
 at ``origin``, with block delete on; a file may end without M2/M30 or ``%``; zero-length
-moves produce no block; tool lengths come from ``tool_lengths`` (0 for unknown tools);
-system parameters (offsets, G28/G30 homes) are kept in millimetres.
+moves produce no block; without a tool table (``Options.only_listed_tools`` false) every
+tool number exists, with zero offsets until a G10 L1 sets them; system parameters (offsets, G28/G30 homes) and the tool table
+are kept in millimetres.  Coordinates go from the program to the machine as LinuxCNC's
+canon takes them: G92, then the work system's XY rotation (G10 L2 R), its offset and the
+tool's (:meth:`Interpreter.to_machine`).
 """
 from __future__ import annotations
 
 import math
 import re
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable, Iterator, Optional
 
@@ -27,14 +31,16 @@ from gcode.codes import (GGroup, G_0, G_1, G_10, G_17, G_18, G_19, G_2, G_20, G_
                          G_52, G_53, G_54, G_55, G_56, G_57, G_58, G_59, G_59_1, G_59_2,
                          G_59_3, G_61, G_61_1, G_64, G_80, G_90, G_90_1, G_91, G_91_1,
                          G_92, G_92_1, G_92_2, G_92_3, G_93, G_94, G_97, G_98, G_99,
-                         MGroup, M_0, M_1, M_2, M_3, M_30, M_4, M_48, M_49, M_5, M_6,
-                         G_73, G_81, G_82, G_83, G_85, G_89,
+                         MGroup, M_0, M_1, M_2, M_3, M_30, M_4, M_48, M_49, M_5, M_6, M_61,
+                         M_98, M_99,
+                         G_73, G_74, G_81, G_82, G_83, G_84, G_85, G_86, G_89,
                          M_7, M_8, M_9, PARAMETERS, P_COORD_SYSTEM, P_G28, P_G30, P_G92,
-                         P_G92_ON, P_POSITION, system_code, system_name, system_number,
+                         P_G92_ON, P_POSITION, P_TOOL, system_code, system_name, system_number,
                          system_offset)
 from gcode.errors import GCodeCode, GCodeError, unsupported
 from gcode.lexer import LineItems, Word, oword_of, read_line
 from gcode.parameters import PERSISTENT_SET
+from gcode.tools import OFFSET_AXES, Tool
 
 INCH = 25.4
 AXES = "xyz"
@@ -43,7 +49,7 @@ MIN_FEED = 1e-3  # mm/min (or inch/min): a slower F is an error, not a move of y
 MAX_DWELL_S = 86400.0  # G4 P: one day
 MAX_TURNS = 1000  # G2/G3 P: turns of one helix (its chords are bounded by it)
 
-CYCLES = {73, 81, 82, 83, 85, 89}  # the canned cycles (motion modes ÷ 10)
+CYCLES = {73, 74, 81, 82, 83, 84, 85, 86, 89}  # the canned cycles (motion modes ÷ 10)
 VERSION = (2.9, 0.0)  # #<_vmajor>, #<_vminor>: the LinuxCNC whose language this reads
 # LinuxCNC 2.9's predefined named parameters, read-only, from the interpreter's state
 # (codes ×10 as LinuxCNC gives them: G17 → 170; flags 1 or 0; positions in program units)
@@ -57,7 +63,7 @@ PREDEFINED: dict[str, Callable[["Interpreter"], float]] = {
     "_inverse_time": lambda i: i.inverse_time, "_units_per_minute": lambda i: not i.inverse_time,
     "_units_per_rev": lambda i: 0,
     "_coord_system": lambda i: system_code(int(i.params[P_COORD_SYSTEM])),
-    "_tool_offset": lambda i: i.tool_offset != 0.0,  # (a G43 of length 0: 0, as LinuxCNC)
+    "_tool_offset": lambda i: any(i.tool_offset),  # (a G43 of length 0: 0, as LinuxCNC)
     "_retract_r_plane": lambda i: i.retract_to_r, "_retract_old_z": lambda i: not i.retract_to_r,
     "_spindle_rpm_mode": lambda i: 1, "_spindle_css_mode": lambda i: 0,
     "_ijk_absolute_mode": lambda i: i.arc_absolute,
@@ -94,7 +100,8 @@ class CycleWords:
 G_GROUPS = {
     GGroup.NON_MODAL: {G_4, G_10, G_28, G_28_1, G_30, G_30_1, G_52, G_53, G_92, G_92_1,
                        G_92_2, G_92_3},
-    GGroup.MOTION: {G_0, G_1, G_2, G_3, G_80, G_73, G_81, G_82, G_83, G_85, G_89},
+    GGroup.MOTION: {G_0, G_1, G_2, G_3, G_80, G_73, G_74, G_81, G_82, G_83, G_84, G_85, G_86,
+                    G_89},
     GGroup.PLANE: {G_17, G_18, G_19},
     GGroup.DISTANCE: {G_90, G_91},
     GGroup.ARC_DISTANCE: {G_90_1, G_91_1},
@@ -110,8 +117,9 @@ G_GROUPS = {
 G_GROUP_OF = {g: grp for grp, codes in G_GROUPS.items() for g in codes}
 UNSUPPORTED_G = {
     **{g: "cutter radius compensation (G41/G42)" for g in (410, 411, 420, 421)},
-    **{g: "tapping, boring and back-boring cycles (G74, G84, G86, G87, G88)"
-       for g in (740, 840, 860, 870, 880)},
+    870: "back boring (G87: it orients the spindle, M19, which this machine cannot)",
+    880: "boring with a manual retract (G88: it stops the program for the operator to "
+         "jog out, and the program here is planned ahead of the machine)",
     **{g: "NURBS and splines (G5, G5.1, G5.2, G5.3, G6.2)" for g in (50, 51, 52, 53, 62)},
     **{g: "threading (G33, G33.1, G76)" for g in (330, 331, 760)},
     **{g: "probing (G38.x)" for g in (382, 383, 384, 385)},
@@ -122,12 +130,12 @@ UNSUPPORTED_G = {
     950: "feed per revolution (G95)",
     960: "constant surface speed (G96)",
 }
-M_GROUPS = {MGroup.STOPPING: {M_0, M_1, M_2, M_30}, MGroup.TOOL_CHANGE: {M_6},
+M_GROUPS = {MGroup.STOPPING: {M_0, M_1, M_2, M_30}, MGroup.TOOL_CHANGE: {M_6, M_61},
             MGroup.SPINDLE: {M_3, M_4, M_5}, MGroup.COOLANT: {M_7, M_8, M_9},
-            MGroup.OVERRIDES: {M_48, M_49}}
+            MGroup.OVERRIDES: {M_48, M_49}, MGroup.SUBPROGRAM: {M_98, M_99}}
 M_GROUP_OF = {m: grp for grp, codes in M_GROUPS.items() for m in codes}
 UNSUPPORTED_M = {19: "spindle orientation (M19)", 60: "pallet change (M60)",
-                 61: "set current tool (M61)", 50: "feed override control (M50)",
+                 50: "feed override control (M50)",
                  51: "spindle override control (M51)", 52: "adaptive feed (M52)",
                  53: "feed stop control (M53)", 62: "digital outputs (M62-M65)",
                  63: "digital outputs (M62-M65)", 64: "digital outputs (M62-M65)",
@@ -143,12 +151,19 @@ class Options:
     file: str = "<program>"
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)  # machine position at start, mm
     block_delete: bool = True  # lines starting with '/' are skipped
-    tool_lengths: dict[int, float] = field(default_factory=dict)  # mm, for G43 H
+    tools: dict[int, Tool] = field(default_factory=dict)  # the tool table (gcode.tools)
+    only_listed_tools: bool = False  # True: a tool not in ``tools`` is an error (LinuxCNC,
+    # a machine with a tool table); False: every tool exists, offsets 0 until G10 L1 sets them
     max_loop_iterations: int = 1_000_000  # per loop, and loop passes plus subroutine
     # calls in the whole program (nested loops or branching recursion, each within its own
     # bound, multiply: a program-wide count keeps the time bounded)
     max_call_depth: int = 100
+    warn_without_end: bool = True  # a Message "warning" where the file ends without M2,
+    # M30 or % (a line typed in, MDI, has none)
     parameters: dict[int, float] = field(default_factory=dict)  # kept ones at the start
+    subroutine_file: Optional[Callable[[str], Optional[tuple[str, str]]]] = None
+    # ``o<name> call`` of a subroutine the program does not define: the (file, text) of
+    # ``name.ngc`` where the shell finds it (None: nowhere; gcode stays free of I/O)
     # (gcode.parameters: the work offsets, G92, G28/G30 of the parameter file)
 
 
@@ -162,6 +177,8 @@ class Frame:
     iterations: int = 0
     taken: bool = False  # if: a branch has run
     numbered: Optional[list[float]] = None  # call: the caller's #1-#30
+    source: Optional[tuple[str, str]] = None  # call: the caller's (file, text)
+    start: tuple[int, int] = (0, 0)  # m98: where the subprogram's body starts (L repeats)
     named: Optional[dict[str, float]] = None  # call: the caller's local names
     seen: Optional[str] = None  # loop: its state at a pass (Interpreter._never_ends)
 
@@ -193,7 +210,9 @@ class Interpreter:
         for n, v in self.opt.parameters.items():
             self.params[n] = v
         self.kept_changed = False  # a kept parameter was set (the file is written again)
-        self.tool_offset = 0.0  # mm on Z
+        self.tool_offset = [0.0, 0.0, 0.0]  # mm, X Y Z: the G43/G43.1 in effect
+        self.tools = dict(self.opt.tools)
+        self.tools_changed = False  # G10 L1/L10/L11 changed the table (it is written again)
         self.f_word = 0.0  # the last F as written (#<_feed>)
         self.tool_selected = 0
         self.tool = 0
@@ -202,7 +221,9 @@ class Interpreter:
         self.flood = self.mist = False
         self.stack: list[Frame] = []
         self.passes = 0  # loop passes and calls so far (Options.max_loop_iterations)
-        self.subs: dict[str, tuple[int, int]] = {}
+        self.subs: dict[str, tuple[str, str, tuple[int, int]]] = {}  # label -> (file, text,
+        # where its body starts)
+        self.file = self.opt.file  # the file being read: the program's, or a subroutine's
         self.cursor = (0, 1)  # (offset in text, line number) of the next line
         self.line_start = (0, 1)  # the same, of the line just read
         self.percent = False  # program delimited by %
@@ -212,9 +233,11 @@ class Interpreter:
     # ---- parameters (the lexer's view) ---------------------------------------------------
     def get(self, key: int | str) -> float:
         if isinstance(key, int):
+            if P_TOOL <= key <= P_TOOL + 13:
+                return self.tool_parameter(key - P_TOOL)
             if P_POSITION <= key < P_POSITION + 9:  # where the program is, in its own terms
                 axis = key - P_POSITION
-                return (self.pos[axis] - self.offset(axis)) / self.unit() if axis < 3 else 0.0
+                return self.to_program(self.pos)[axis] / self.unit() if axis < 3 else 0.0
             return self.params[key]  # (the position parameters in machine units, mm:
             # LinuxCNC keeps them in its machine's units, whatever G20/G21 says)
         if key in PREDEFINED:
@@ -229,9 +252,10 @@ class Interpreter:
 
     def set(self, key: int | str, value: float) -> None:
         if isinstance(key, int):
-            if P_POSITION <= key < P_POSITION + 9:
+            if P_POSITION <= key < P_POSITION + 9 or P_TOOL <= key <= P_TOOL + 13:
                 raise GCodeError(GCodeCode.PARAMETER, f"Parameter #{key} (the current "
-                                 "position) is read-only")
+                                 f"{'position' if key >= P_POSITION else 'tool'}) is "
+                                 "read-only")
             self.params[key] = value
             self.kept_changed = self.kept_changed or key in PERSISTENT_SET
         elif key in READ_ONLY:
@@ -245,6 +269,27 @@ class Interpreter:
     def unit(self) -> float:
         """mm per program unit now (G20: 25.4, G21: 1)."""
         return INCH if self.inch else 1.0
+
+    # ---- the tool table ---------------------------------------------------------------
+    def tool_entry(self, number: int, col: int) -> Tool:
+        """Tool ``number``'s entry; without a table any tool is there, offsets 0."""
+        if number in self.tools:
+            return self.tools[number]
+        if number == 0 or number > 0 and not self.opt.only_listed_tools:
+            return Tool(number, number)
+        raise GCodeError(GCodeCode.WORD, f"Requested tool {number} not found in the tool "
+                         "table", column=col)
+
+    def tool_parameter(self, index: int) -> float:
+        """#5400 + ``index``: the current tool's number, offsets, diameter, angles and
+        orientation (machine units, mm)."""
+        tool = self.tools.get(self.tool, Tool(self.tool, self.tool))
+        if index == 0:
+            return float(tool.number)
+        if index <= 9:
+            return tool.offset(OFFSET_AXES[index - 1])
+        return [tool.diameter, tool.front_angle, tool.back_angle, float(tool.orientation)
+                ][index - 10]
 
     # ---- driving ----------------------------------------------------------------------------
     def next_line(self) -> tuple[int, str] | None:
@@ -262,8 +307,22 @@ class Interpreter:
 
     @property
     def read_fraction(self) -> float:
-        """How much of the text has been read (0–1): a long command's progress."""
-        return min(1.0, self.cursor[0] / max(len(self.text), 1))
+        """How much of the program has been read (0–1): a long command's progress (inside
+        a subroutine file, where its call was)."""
+        calls = [f for f in self.stack if f.kind == "call" and f.source[1] is not self.text]
+        if self.file == self.opt.file or not calls:
+            return min(1.0, self.cursor[0] / max(len(self.text), 1))
+        outer = next(f for f in calls if f.source[0] == self.opt.file) if any(
+            f.source[0] == self.opt.file for f in calls) else calls[0]
+        return min(1.0, outer.resume[0] / max(len(outer.source[1]), 1))
+
+    def _calling_line(self) -> int:
+        """Inside a subroutine file: the program's line that called into it (its blocks
+        are that line's, for the plan's rows, the progress and the UI; an error names the
+        subroutine file and its own line)."""
+        outer = next((f for f in self.stack if f.kind == "call"
+                      and f.source[0] == self.opt.file), None)
+        return outer.resume[1] - 1 if outer is not None else self.line_start[1]
 
     def blocks(self) -> Iterator[Block]:
         """The program's canonical blocks, lazily; raises GCodeError at the first error."""
@@ -275,18 +334,19 @@ class Interpreter:
         return self._run(collect=True)
 
     def _run(self, collect: bool) -> Iterator[Block]:
-        last = Source(self.opt.file, 0, "")
+        last = Source(self.file, 0, "")
         while not self.ended:
             nxt = self.next_line()
             if nxt is None:
                 break
             number, line = nxt
-            src = Source(self.opt.file, number, line)
+            src = Source(self.file, number, line) if self.file == self.opt.file else \
+                Source(self.opt.file, self._calling_line(), line)
             last = src
             try:
                 yield from self.execute(line, src)
             except GCodeError as exc:
-                exc.located(self.opt.file, number)
+                exc.located(self.file, number)
                 if not collect or exc.fatal:
                     if collect:
                         self.errors.append(exc)
@@ -297,18 +357,22 @@ class Interpreter:
             if self.stack:
                 top = self.stack[-1]
                 exc = GCodeError(GCodeCode.FLOW, f"o{top.label} {top.kind} is never closed",
-                                 last.line, 1, self.opt.file, fatal=True)
+                                 last.line, 1, self.file, fatal=True)
                 if collect:
                     self.errors.append(exc)
                     return
                 raise exc
             if self.percent:  # opened by % and never closed (nor ended by M2/M30)
                 exc = GCodeError(GCodeCode.SYNTAX, "File ended with no percent sign",
-                                 last.line, 1, self.opt.file, fatal=True)
+                                 last.line, 1, self.file, fatal=True)
                 if collect:
                     self.errors.append(exc)
                     return
                 raise exc
+            if self._seen_code and self.opt.warn_without_end:  # (LinuxCNC refuses it: "File ended with no percent sign or
+                # program end"; run here, and said)
+                yield Message(f"{self.opt.file} ends without M2, M30 or %: the program ends "
+                              "at its last line (LinuxCNC refuses such a file)", "warning", last)
             yield End(last)
 
     # ---- one line -----------------------------------------------------------------------
@@ -421,7 +485,16 @@ class Interpreter:
             yield Dwell(p[0], src)
         k = yield from self._modes(w, src, k)
         yield from self._motion_or_axes_code(w, src, k, g0)
+        sub = w.mgroups.get(MGroup.SUBPROGRAM)
+        p_l = (w.take("p"), w.take("l")) if sub and sub[0] == M_98 else None
         w.leftovers()
+        if sub is not None:  # (the line's other words done first, as an O-word call)
+            if sub[0] == M_98:
+                self.m98(p_l[0], p_l[1], sub[1])
+            elif self.m99(sub[1]):
+                self.ended = True  # M99 in the main program ends it (LinuxCNC 2.9)
+                yield End(src)
+                return
         if MGroup.STOPPING in w.mgroups:
             m = w.mgroups[MGroup.STOPPING][0]
             if m in (M_2, M_30):
@@ -454,13 +527,23 @@ class Interpreter:
             if t < 0 or t != int(t):
                 raise GCodeError(GCodeCode.WORD, "Negative tool id used" if t < 0 else
                                  "Tool id must be an integer", column=col)
+            self.tool_entry(int(t), col)  # (a tool not in the table: refused here)
             self.tool_selected = int(t)
 
     def _switches(self, w: "Words", src: Source) -> Iterator[Block]:
         """M6, the spindle (M3/M4/M5), coolant (M7/M8/M9) and overrides (M48/M49)."""
         if MGroup.TOOL_CHANGE in w.mgroups:
-            self.tool = self.tool_selected
-            yield ToolChange(self.tool, src)
+            m, col = w.mgroups[MGroup.TOOL_CHANGE]
+            if m == M_61:  # the tool in the spindle is now Q, nothing moves
+                q = w.take("q")
+                if q is None or q[0] < 0 or q[0] != int(q[0]):
+                    raise GCodeError(GCodeCode.WORD, "Need non-negative Q-word to specify tool "
+                                     "number with M61", column=col)
+                self.tool_entry(int(q[0]), q[1])
+                self.tool = self.tool_selected = int(q[0])
+            else:
+                self.tool = self.tool_selected
+                yield ToolChange(self.tool, src)
         if MGroup.SPINDLE in w.mgroups:
             m = w.mgroups[MGroup.SPINDLE][0]
             self.spindle = None if m == M_5 else (m == M_4)
@@ -488,16 +571,21 @@ class Interpreter:
         if GGroup.TOOL_LENGTH in g:
             code, col = g[GGroup.TOOL_LENGTH]
             if code == G_49:
-                self.tool_offset = 0.0
-            elif code == G_43:
+                self.tool_offset = [0.0, 0.0, 0.0]
+            elif code == G_43:  # the table's offsets of H, or of the tool in the spindle
                 h = w.take("h")
-                tool = int(h[0]) if h is not None else self.tool
-                self.tool_offset = self.opt.tool_lengths.get(tool, 0.0)
-            else:  # G43.1: the offset given on the line
-                z = w.take("z")
-                if z is None:
-                    raise GCodeError(GCodeCode.WORD, "G43.1 needs a Z value", column=col)
-                self.tool_offset = z[0] * k
+                if h is not None and h[0] != int(h[0]):
+                    raise GCodeError(GCodeCode.WORD, "H word must be an integer", column=h[1])
+                tool = self.tool_entry(int(h[0]) if h is not None else self.tool,
+                                       h[1] if h is not None else col)
+                self.tool_offset = [tool.offset(a) for a in AXES]
+            else:  # G43.1: the offsets given on the line
+                given = {a: w.take(a) for a in AXES}
+                if all(v is None for v in given.values()):
+                    raise GCodeError(GCodeCode.WORD, "G43.1 needs an X, Y or Z value",
+                                     column=col)
+                self.tool_offset = [v[0] * k if v is not None else 0.0
+                                    for v in given.values()]
         if GGroup.COORD_SYSTEM in g:
             self.params[P_COORD_SYSTEM] = float(system_number(g[GGroup.COORD_SYSTEM][0]))
         if GGroup.PATH_CONTROL in g:
@@ -549,11 +637,41 @@ class Interpreter:
                              column=w.first_axis_column())
 
     # ---- coordinates --------------------------------------------------------------------------
-    def offset(self, axis: int) -> float:
-        """Program zero of ``axis`` in machine mm: work offset + G92 + tool length (Z)."""
+    def rotation(self) -> float:
+        """The XY rotation of the work system in effect, degrees (G10 L2 R)."""
+        return self.params[system_offset(int(self.params[P_COORD_SYSTEM]), 9)]
+
+    def to_machine(self, prog: list[float]) -> list[float]:
+        """Machine mm of a point in program coordinates (mm): as LinuxCNC's canon, G92
+        first, then the system's XY rotation about its zero, then its offset and the
+        tool's (``rotate_and_offset``)."""
         cs = int(self.params[P_COORD_SYSTEM])
-        off = self.params[system_offset(cs, axis)] + self.g92(axis)
-        return off + (self.tool_offset if axis == 2 else 0.0)
+        x, y, z = (prog[i] + self.g92(i) for i in range(3))
+        r = self.rotation()
+        if r:
+            c, s = math.cos(math.radians(r)), math.sin(math.radians(r))
+            x, y = x * c - y * s, x * s + y * c
+        return [v + self.params[system_offset(cs, i)] + self.tool_offset[i]
+                for i, v in enumerate((x, y, z))]
+
+    def to_program(self, machine: list[float] | tuple) -> list[float]:
+        """Program coordinates (mm) of a machine point: :meth:`to_machine` undone."""
+        cs = int(self.params[P_COORD_SYSTEM])
+        x, y, z = (machine[i] - self.params[system_offset(cs, i)] - self.tool_offset[i]
+                   for i in range(3))
+        r = self.rotation()
+        if r:
+            c, s = math.cos(math.radians(r)), math.sin(math.radians(r))
+            x, y = x * c + y * s, -x * s + y * c
+        return [v - self.g92(i) for i, v in enumerate((x, y, z))]
+
+    def to_machine_vector(self, vec: list[float]) -> tuple[float, float, float]:
+        """A direction in program coordinates, in the machine's (the rotation only)."""
+        r = self.rotation()
+        if not r:
+            return tuple(vec)
+        c, s = math.cos(math.radians(r)), math.sin(math.radians(r))
+        return (vec[0] * c - vec[1] * s, vec[0] * s + vec[1] * c, vec[2])
 
     def g92(self, axis: int) -> float:
         """The G92 (or G52) offset of ``axis`` in effect, mm: the parameters #5211… while
@@ -568,17 +686,28 @@ class Interpreter:
                                  for i in range(3)]
 
     def target(self, w: "Words", k: float, g53: bool = False) -> list[float]:
-        out = list(self.pos)
+        """The end of a move in machine mm: G53's axis words as machine coordinates, or
+        the program point with the axes given (G90: the value, G91: added) and the
+        others where they are."""
+        if g53:
+            out = list(self.pos)
+            for i, axis in enumerate(AXES):
+                val = w.take(axis)
+                if val is not None:
+                    out[i] = val[0] * k
+            return out
+        prog = self.to_program(self.pos)
+        given = [False, False, False]
         for i, axis in enumerate(AXES):
             val = w.take(axis)
-            if val is None:
-                continue
-            if g53:
-                out[i] = val[0] * k
-            elif self.absolute:
-                out[i] = val[0] * k + self.offset(i)
-            else:
-                out[i] = self.pos[i] + val[0] * k
+            if val is not None:
+                given[i] = True
+                prog[i] = val[0] * k if self.absolute else prog[i] + val[0] * k
+        out = self.to_machine(prog)
+        coupled = bool(self.rotation()) and (given[0] or given[1])  # (X and Y turn together)
+        for i in range(3):  # an axis not given stays exactly where it is (no rounding)
+            if not given[i] and not (coupled and i < 2):
+                out[i] = self.pos[i]
         return out
 
     # ---- motion ----------------------------------------------------------------------------
@@ -606,7 +735,7 @@ class Interpreter:
 
     # ---- canned cycles (LinuxCNC's interp_cycles.cc) --------------------------------------
     def canned_cycle(self, w: "Words", src: Source, k: float, col: int) -> Iterator[Block]:
-        """G73, G81, G82, G83, G85, G89 in the active plane: L repeats (G91: each one
+        """G73, G74, G81–G86, G89 in the active plane: L repeats (G91: each one
         moved by the plane's words), retract to R (G99) or to the level the cycle began
         at (G98), R/Z/P/Q sticky while the cycle mode lasts; the moves run exact-path
         (G61) and the path mode in effect comes back after them."""
@@ -619,6 +748,14 @@ class Interpreter:
                              column=col)
         if self.feed <= 0:
             raise GCodeError(GCodeCode.FEED, "Cannot feed with zero feed rate", column=col)
+        if code in (74, 84, 86):  # tapping (G84 right hand, G74 left) and G86 boring
+            name = "g86" if code == 86 else f"G{code}"
+            if self.spindle is None:
+                raise GCodeError(GCodeCode.WORD, f"Spindle not turning in {name}", column=col)
+            if code != 86 and self.spindle != (code == 74):
+                raise GCodeError(GCodeCode.WORD, f"Spindle turning "
+                                 f"{'clockwise' if code == 74 else 'counterclockwise'} in "
+                                 f"G{code}", column=col)
         r = w.take("r")
         if r is None and first:
             raise GCodeError(GCodeCode.WORD, "R clearance plane unspecified in cycle",
@@ -637,14 +774,14 @@ class Interpreter:
             raise GCodeError(GCodeCode.WORD, "Cannot do zero repeats of cycle", column=col)
         p = w.take("p")
         dwell = p[0] if p is not None else None if first else self.cycle.p
-        if code in (82, 89) and dwell is None:
+        if code in (82, 86, 89) and dwell is None:
             raise GCodeError(GCodeCode.WORD, f"Dwell time p word missing with g{code}",
                              column=col)
         q = w.take("q")
         peck = q[0] if q is not None else None if first else self.cycle.q
         if code in (73, 83) and (peck is None or peck <= 0):
             raise GCodeError(GCodeCode.WORD, f"Q word missing with g{code}", column=col)
-        here = [(self.pos[i] - self.offset(i)) / k for i in range(3)]  # program coordinates
+        here = [v / k for v in self.to_program(self.pos)]  # program coordinates
         if self.cycle.initial is None:  # the level the cycle began at (G98 returns there)
             self.cycle.initial = here[c]
         old, current = self.cycle.initial, here[c]
@@ -697,9 +834,27 @@ class Interpreter:
                     yield from to("rapid", top)
                 yield from to("rapid", depth + delta)
                 depth -= peck
+        if code in (74, 84):  # tapping: in at the feed, the spindle reversed, out at it,
+            # the overrides off meanwhile (LinuxCNC 2.9: a floating tap, not synchronized)
+            ccw, rpm = self.spindle, self.rpm
+            yield Overrides(False, src)
+            yield from to("feed", bottom)
+            yield Spindle(False, ccw, rpm, src)
+            yield Spindle(True, not ccw, rpm, src)
+            yield Dwell(dwell or 0.0, src)
+            yield from to("feed", clear)
+            yield Spindle(False, not ccw, rpm, src)
+            yield Spindle(True, ccw, rpm, src)
+            yield Overrides(True, src)
+            return
         yield from to("feed", bottom)
-        if code in (82, 89):
+        if code in (82, 86, 89):
             yield Dwell(dwell, src)
+        if code == 86:  # the spindle stopped for the rapid out, then started again
+            yield Spindle(False, self.spindle, self.rpm, src)
+            yield from to("rapid", clear)
+            yield Spindle(True, self.spindle, self.rpm, src)
+            return
         if code == 85:  # out at the feed to R, G89 to the clear level
             yield from to("feed", top)
         yield from to("feed" if code == 89 else "rapid", clear)
@@ -709,9 +864,10 @@ class Interpreter:
         """A rapid or feed to a point given as (first, second, normal) of the plane in
         program coordinates and units."""
         a, b, c = arcs.PLANES[self.plane]
-        end = [0.0, 0.0, 0.0]
+        prog = [0.0, 0.0, 0.0]
         for axis, v in zip((a, b, c), plane_point):
-            end[axis] = v * k + self.offset(axis)
+            prog[axis] = v * k
+        end = self.to_machine(prog)
         start = tuple(self.pos)
         self.pos = end
         if math.dist(start, end) > 0:
@@ -760,7 +916,8 @@ class Interpreter:
         start = list(self.pos)
         end = self.target(w, k)
         cw = self.motion == 2
-        s2, e2 = (start[a], start[b]), (end[a], end[b])
+        sp, ep = self.to_program(start), self.to_program(end)  # (the arc's own frame)
+        s2, e2 = (sp[a], sp[b]), (ep[a], ep[b])
         if r is not None:
             if r[0] == 0:
                 raise GCodeError(GCodeCode.ARC, "Zero-radius arc", column=r[1])
@@ -772,24 +929,24 @@ class Interpreter:
         else:
             da = ia[0] * k if ia is not None else 0.0
             db = ib[0] * k if ib is not None else 0.0
-            if self.arc_absolute:
-                c2 = (da + self.offset(a), db + self.offset(b))
-            else:
-                c2 = (start[a] + da, start[b] + db)
-            oa, ob = self.offset(a), self.offset(b)
-            prog = lambda p2: ((p2[0] - oa) / k, (p2[1] - ob) / k)  # noqa: E731
+            c2 = (da, db) if self.arc_absolute else (s2[0] + da, s2[1] + db)
+            prog = lambda p2: (p2[0] / k, p2[1] / k)  # noqa: E731
             try:
                 arcs.check_radius(prog(s2), prog(c2), prog(e2), self.plane, self.inch)
             except GCodeError as exc:
                 raise exc.located("", 0, col)
         sweep = arcs.sweep_angle(s2, c2, e2, cw, turns)
         radius = math.hypot(s2[0] - c2[0], s2[1] - c2[1])
-        length = math.hypot(radius * sweep, end[n] - start[n])
+        length = math.hypot(radius * sweep, ep[n] - sp[n])
         feed = self.feed_rate(length, f_on_line, col)
-        center = [0.0, 0.0, 0.0]
-        center[a], center[b], center[n] = c2[0], c2[1], start[n]
-        normal = [0.0, 0.0, 0.0]
-        normal[n] = -1.0 if cw else 1.0
+        center_p = [0.0, 0.0, 0.0]
+        center_p[a], center_p[b], center_p[n] = c2[0], c2[1], sp[n]
+        center = self.to_machine(center_p)
+        if n == 2 or not self.rotation():  # (along the normal: the start's, unrounded)
+            center[n] = start[n]
+        normal_p = [0.0, 0.0, 0.0]
+        normal_p[n] = -1.0 if cw else 1.0
+        normal = self.to_machine_vector(normal_p)
         self.pos = end
         yield Arc(tuple(start), tuple(end), tuple(center), tuple(normal), sweep, turns,
                   feed, src)
@@ -828,19 +985,14 @@ class Interpreter:
             if not w.has_axes():
                 raise GCodeError(GCodeCode.WORD, "All axes missing with G52 or G92",
                                  column=col)
-            cs = int(self.params[P_COORD_SYSTEM])
             current = [self.g92(i) for i in range(9)]
+            unshifted = [p + current[i] for i, p in enumerate(self.to_program(self.pos))]
             self.params[P_G92:P_G92 + 9] = current
             for i, a in enumerate(AXES):
                 v = w.take(a)
                 if v is None:
                     continue
-                if code == G_52:
-                    self.params[P_G92 + i] = v[0] * k
-                else:
-                    work = self.params[system_offset(cs, i)]
-                    tool = self.tool_offset if i == 2 else 0.0
-                    self.params[P_G92 + i] = self.pos[i] - work - tool - v[0] * k
+                self.params[P_G92 + i] = v[0] * k if code == G_52 else unshifted[i] - v[0] * k
             self.params[P_G92_ON] = 1.0
         elif code == G_92_1:
             for i in range(9):
@@ -853,11 +1005,15 @@ class Interpreter:
         return
 
     def g10(self, w: "Words", k: float, col: int) -> None:
+        """G10 L2 (a system's offsets and rotation R), L20 (the current point becomes the
+        values in it), L1 (a tool's table entry), L10 and L11 (a tool's offsets so that the
+        current point becomes the values, in the current system or in G59.3)."""
         l, p = w.take("l"), w.take("p")
         if l is None:
             raise GCodeError(GCodeCode.WORD, "Line with G10 does not have L2 or L20", column=col)
         if l[0] in (1, 10, 11):
-            raise unsupported("tool table editing (G10 L1/L10/L11)", l[1])
+            self.g10_tool(int(l[0]), p, w, k, col)
+            return
         if l[0] not in (2, 20):
             raise GCodeError(GCodeCode.WORD, "Line with G10 does not have L2 or L20", column=l[1])
         if p is None or p[0] != int(p[0]) or not 0 <= p[0] <= 9:
@@ -865,18 +1021,72 @@ class Interpreter:
                              "P value out of range with G10 L20", column=col)
         cs = int(p[0]) or int(self.params[P_COORD_SYSTEM])
         r = w.take("r")
-        if r is not None and r[0] != 0.0:  # R0 is no rotation
-            raise unsupported("rotated coordinate systems (G10 L2 R)", r[1])
-        for i, a in enumerate(AXES):
-            v = w.take(a)
-            if v is None:
-                continue
-            idx = system_offset(cs, i)
-            if l[0] == 2:
-                self.params[idx] = v[0] * k
-            else:
-                tool = self.tool_offset if i == 2 else 0.0
-                self.params[idx] = self.pos[i] - self.g92(i) - tool - v[0] * k
+        if r is not None and l[0] == 20:
+            raise GCodeError(GCodeCode.WORD, "R not allowed in G10 L20", column=r[1])
+        given = {i: v[0] * k for i, a in enumerate(AXES) if (v := w.take(a)) is not None}
+        if l[0] == 2:
+            for i, v in given.items():
+                self.params[system_offset(cs, i)] = v
+            if r is not None:
+                self.params[system_offset(cs, 9)] = r[0]
+            return
+        # L20: system cs's offsets such that the machine point reads the values given there
+        # (the other axes as they read now there), its rotation and G92 as they are
+        now = self.params[P_COORD_SYSTEM]
+        self.params[P_COORD_SYSTEM] = float(cs)
+        try:
+            prog = self.to_program(self.pos)
+            for i, v in given.items():
+                prog[i] = v
+            zero = [self.params[system_offset(cs, i)] for i in range(3)]
+            placed = [m - z for m, z in zip(self.to_machine(prog), zero)]
+        finally:
+            self.params[P_COORD_SYSTEM] = now
+        moved = set(given)
+        if self.params[system_offset(cs, 9)] and moved & {0, 1}:
+            moved |= {0, 1}  # (rotated, X and Y move together)
+        for i in moved:
+            self.params[system_offset(cs, i)] = self.pos[i] - placed[i]
+
+    def g10_tool(self, l: int, p, w: "Words", k: float, col: int) -> None:
+        """G10 L1, L10, L11: tool P's table entry (LinuxCNC's: a tool must be in the table,
+        the words not given keep their values; the offset in effect does not change until
+        the next G43)."""
+        if p is None or p[0] != int(p[0]) or p[0] <= 0:
+            raise GCodeError(GCodeCode.WORD, f"P value out of range with G10 L{l}", column=col)
+        number = int(p[0])
+        tool = self.tool_entry(number, p[1])
+        given = {a: v[0] * k for a in AXES if (v := w.take(a)) is not None}
+        r, q = w.take("r"), w.take("q")
+        i_word, j_word = w.take("i"), w.take("j")
+        if l == 1:
+            offsets = given
+        else:  # L10: in the current system and G92; L11: in G59.3, no G92
+            now, on = self.params[P_COORD_SYSTEM], self.params[P_G92_ON]
+            if l == 11:
+                self.params[P_COORD_SYSTEM], self.params[P_G92_ON] = 9.0, 0.0
+            try:
+                prog = self.to_program(self.pos)
+                for a, v in given.items():
+                    prog[AXES.index(a)] = v
+                saved, self.tool_offset = self.tool_offset, [0.0, 0.0, 0.0]
+                bare = self.to_machine(prog)  # (where prog is with no tool offset)
+                self.tool_offset = saved
+            finally:
+                self.params[P_COORD_SYSTEM], self.params[P_G92_ON] = now, on
+            offsets = {a: self.pos[AXES.index(a)] - bare[AXES.index(a)] for a in given}
+        tool = tool.with_offsets(**offsets)
+        changes = {}
+        if r is not None:
+            changes["diameter"] = 2.0 * r[0] * k
+        if i_word is not None:
+            changes["front_angle"] = i_word[0]
+        if j_word is not None:
+            changes["back_angle"] = j_word[0]
+        if q is not None:
+            changes["orientation"] = int(q[0])
+        self.tools[number] = dataclasses.replace(tool, **changes)
+        self.tools_changed = True
 
     # ---- O-words ----------------------------------------------------------------------------
     def control(self, items: LineItems, src: Source) -> None:
@@ -884,7 +1094,7 @@ class Interpreter:
         label, kw, col = ow.label, ow.keyword, ow.column
         top = self.stack[-1] if self.stack else None
         if kw == "sub":
-            self.subs[label] = self.cursor  # a redefinition wins, as in LinuxCNC
+            self.subs[label] = (self.file, self.text, self.cursor)  # a redefinition wins
             self.skip_to(label, ("endsub",), src, forbid_sub=True)
         elif kw == "endsub" or kw == "return":
             frame = self._pop_to(label, kw, col)
@@ -896,10 +1106,11 @@ class Interpreter:
                     self.globals["_value_returned"] = 0.0
             self.params[1:31] = frame.numbered
             self.locals = frame.named
+            self.file, self.text = frame.source
             self.cursor = frame.resume
         elif kw == "call":
             body = self.subs.get(label) or self.find_sub(label, col)
-            depth = sum(1 for f in self.stack if f.kind == "call")
+            depth = sum(1 for f in self.stack if f.kind in ("call", "m98"))
             if depth >= self.opt.max_call_depth:
                 raise GCodeError(GCodeCode.LIMIT, f"Subroutine calls nested deeper than "
                                  f"{self.opt.max_call_depth} (o{label})", column=col, fatal=True)
@@ -908,12 +1119,12 @@ class Interpreter:
                                  "More than 30 arguments to a subroutine", column=col)
             self._count_pass(f"the call of o{label}", col)
             self.stack.append(Frame("call", label, self.cursor, numbered=self.params[1:31],
-                                    named=self.locals))
+                                    named=self.locals, source=(self.file, self.text)))
             self.params[1:31] = ow.args + [0.0] * (30 - len(ow.args))
             self.locals = {}
             self.globals.pop("_value_returned", None)
             self.globals["_value_returned"] = 0.0
-            self.cursor = body
+            self.file, self.text, self.cursor = body
         elif kw == "if":
             frame = Frame("if", label)
             self.stack.append(frame)
@@ -952,6 +1163,74 @@ class Interpreter:
             self._repeat_again(top, col)
         elif kw in ("break", "continue"):
             self.break_continue(kw, label, col, src)
+        # kw "program" (a bare O1000: a Fanuc program's number, or where a subprogram
+        # begins when reached in the flow): nothing to do
+
+    # ---- Fanuc-style subprograms: O1000 … M99, called by M98 P1000 L2 ------------------
+    def m98(self, p, l, col: int) -> None:
+        """Call subprogram O<P> ``L`` times (default once).  As in LinuxCNC it shares the
+        caller's parameters (no #1–#30 of its own) and is found by its bare ``O<P>`` line."""
+        if p is None:
+            raise GCodeError(GCodeCode.WORD, "Found 'm98' code with no P-word", column=col)
+        if p[0] != int(p[0]) or p[0] < 0:
+            raise GCodeError(GCodeCode.WORD, "M98 P must be a program number", column=p[1])
+        count = 1 if l is None else l[0]
+        if count != int(count) or count < 1:
+            raise GCodeError(GCodeCode.WORD, "M98 L must be a count of 1 or more",
+                             column=l[1])
+        number = str(int(p[0]))
+        start = self._fanuc_program(number, col)
+        depth = sum(1 for f in self.stack if f.kind in ("call", "m98"))
+        if depth >= self.opt.max_call_depth:
+            raise GCodeError(GCodeCode.LIMIT, f"Subroutine calls nested deeper than "
+                             f"{self.opt.max_call_depth} (M98 P{number})", column=col,
+                             fatal=True)
+        self._count_pass(f"M98 P{number}", col)
+        self.stack.append(Frame("m98", number, self.cursor, count=count,
+                                source=(self.file, self.text), start=start))
+        self.cursor = start
+
+    def m99(self, col: int) -> bool:
+        """Return from the innermost M98 subprogram (again from its start while its L
+        lasts); True where there is none: M99 in the main program ends it."""
+        while self.stack and self.stack[-1].kind not in ("m98", "call"):
+            self.stack.pop()  # (loops and ifs left open inside the subprogram)
+        if not self.stack:
+            return True
+        frame = self.stack[-1]
+        if frame.kind == "call":
+            raise GCodeError(GCodeCode.FLOW, f"M99 inside o{frame.label} sub: an O-word "
+                             "subroutine returns with endsub or return", column=col)
+        frame.count -= 1
+        if frame.count >= 1:
+            self._count_pass(f"M98 P{frame.label}", col)
+            self.cursor = frame.start
+            return False
+        self.stack.pop()
+        self.file, self.text = frame.source
+        self.cursor = frame.resume
+        return False
+
+    def _fanuc_program(self, number: str, col: int) -> tuple[int, int]:
+        """Where the body of ``O<number>`` starts (after its line) in this file."""
+        key = f"O{number}"
+        if key in self.subs:
+            return self.subs[key][2]
+        digits = r"0*" + re.escape(number) if number != "0" else r"0+"
+        found = re.search(r"^[ \t]*(?:n[ \t]*\d+[ \t]*)?o[ \t]*" + digits +
+                          r"[ \t]*(?:\r?$|[(;]|(sub\b))", self.text, re.I | re.M)
+        if found is not None and found.group(1):
+            raise GCodeError(GCodeCode.FLOW, "'O.... sub' subroutine must be called with "
+                             "'O.... call'", column=col)
+        if found is None:
+            raise GCodeError(GCodeCode.FLOW, f"EOF in file:{self.file} seeking o-word: "
+                             f"o<{number}> (no O{number} line: M98 P{number} calls it)",
+                             column=col)
+        line = self.text.count("\n", 0, found.start()) + 1
+        end = self.text.find("\n", found.start())
+        start = (len(self.text) + 1 if end < 0 else end + 1, line + 1)
+        self.subs[key] = (self.file, self.text, start)
+        return start
 
     def while_(self, ow, top: Frame | None, src: Source) -> None:
         label, col = ow.label, ow.column
@@ -978,10 +1257,11 @@ class Interpreter:
     def break_continue(self, kw: str, label: str, col: int, src: Source) -> None:
         while self.stack and not (self.stack[-1].label == label
                                   and self.stack[-1].kind in ("while", "do", "repeat")):
-            if self.stack[-1].kind == "call":
+            if self.stack[-1].kind in ("call", "m98"):
                 break
             self.stack.pop()
-        if not self.stack or self.stack[-1].label != label or self.stack[-1].kind == "call":
+        if not self.stack or self.stack[-1].label != label or \
+                self.stack[-1].kind in ("call", "m98"):
             raise GCodeError(GCodeCode.FLOW, f"o{label} {kw} outside a loop o{label}", column=col,
                              fatal=True)
         loop = self.stack[-1]
@@ -1038,8 +1318,9 @@ class Interpreter:
 
     def _state(self) -> str:
         """All the interpreter's state but the text, the counts and the errors found."""
-        skip = ("text", "opt", "passes", "errors", "stack", "line_start")
+        skip = ("text", "opt", "passes", "errors", "stack", "line_start", "subs")
         state = [(k, v) for k, v in sorted(vars(self).items()) if k not in skip]
+        state.append(("subs", sorted((k, v[0], v[2]) for k, v in self.subs.items())))
         frames = [(f.kind, f.label, f.resume, f.count, f.taken, f.numbered, f.named)
                   for f in self.stack]
         return repr((state, frames))
@@ -1054,11 +1335,12 @@ class Interpreter:
 
     def _pop_to(self, label: str, kw: str, col: int) -> Frame:
         """Leave the innermost call (LinuxCNC does not check a return's label)."""
-        while self.stack and self.stack[-1].kind != "call":
+        while self.stack and self.stack[-1].kind not in ("call", "m98"):
             self.stack.pop()
-        if not self.stack:
-            raise GCodeError(GCodeCode.FLOW, f"o{label} {kw} outside a subroutine", column=col,
-                             fatal=True)
+        if not self.stack or self.stack[-1].kind == "m98":
+            raise GCodeError(GCodeCode.FLOW, f"o{label} {kw} outside a subroutine" + (
+                " (in an M98 subprogram: M99 returns from it)" if self.stack else ""),
+                column=col, fatal=True)
         return self.stack.pop()
 
     def skip_branch(self, frame: Frame, src: Source) -> None:
@@ -1085,19 +1367,41 @@ class Interpreter:
                     self.cursor = here
                 return found[1]
 
-    def find_sub(self, label: str, col: int) -> tuple[int, int]:
-        """A subroutine defined later in the file: find its ``sub`` line from the start."""
-        pattern = re.compile(r"^[ \t]*(?:n[ \t]*\d+[ \t]*)?o[ \t]*" + re.escape(label) +
-                             r"[ \t]*sub\b", re.I | re.M)
-        m = pattern.search(self.text)
-        if m is None:
+    def find_sub(self, label: str, col: int) -> tuple[str, str, tuple[int, int]]:
+        """A subroutine defined later in the file, or else in a file of its own, as
+        LinuxCNC searches ``name.ngc``: its ``sub`` line found from the start."""
+        found = self._sub_in(self.file, self.text, label)
+        if found is None and label.startswith("<") and self.opt.subroutine_file is not None:
+            try:
+                got = self.opt.subroutine_file(label[1:-1])
+            except (OSError, ValueError) as exc:  # (a file there that cannot be read)
+                raise GCodeError(GCodeCode.FLOW, str(exc), column=col) from None
+            if got is not None:
+                found = self._sub_in(got[0], got[1], label)
+                if found is None:
+                    raise GCodeError(GCodeCode.FLOW, f"{got[0]} does not define o{label} sub",
+                                     column=col)
+        if found is None and self.opt.subroutine_file is None:
             raise unsupported(f"subroutines from separate files (o{label} is not defined in "
                               "this program)", col)
-        line = self.text.count("\n", 0, m.start()) + 1
-        end = self.text.find("\n", m.start())
-        body = (len(self.text) + 1 if end < 0 else end + 1, line + 1)
-        self.subs[label] = body
-        return body
+        if found is None:
+            where = (f"; no {label[1:-1]}.ngc in the program's folder or on "
+                     "interpreter.subroutine_path" if label.startswith("<") else "")
+            raise GCodeError(GCodeCode.FLOW, f"EOF in file:{self.file} seeking o-word: "
+                             f"o{label}{where}", column=col)
+        self.subs[label] = found
+        return found
+
+    @staticmethod
+    def _sub_in(file: str, text: str, label: str) -> Optional[tuple[str, str, tuple[int, int]]]:
+        pattern = re.compile(r"^[ \t]*(?:n[ \t]*\d+[ \t]*)?o[ \t]*" + re.escape(label) +
+                             r"[ \t]*sub\b", re.I | re.M)
+        m = pattern.search(text)
+        if m is None:
+            return None
+        line = text.count("\n", 0, m.start()) + 1
+        end = text.find("\n", m.start())
+        return file, text, (len(text) + 1 if end < 0 else end + 1, line + 1)
 
 
 class Words:

@@ -258,6 +258,9 @@ class _Reader:
         while j < self.n and self.s[j].isalpha():
             j += 1
         keyword = keyword_of(self.s[self.i:j])
+        if keyword is None and j == self.i and label.isdigit() and (
+                j >= self.n or self.s[j] in " \t\r(;"):
+            keyword = "program"  # Fanuc: a bare O1000 names the (sub)program that follows
         if keyword is None:
             raise self.error(GCodeCode.SYNTAX, "Unknown command in O line")
         self.i = j

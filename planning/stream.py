@@ -123,7 +123,8 @@ class PlanStream:
     def __init__(self, text: str, cfg: MachineConfig, profile: str | None = None,
                  file: str = "<program>", origin=(0.0, 0.0, 0.0),
                  tolerance: float | None = None, blend: str | None = None,
-                 rapid_profile: str | None = None) -> None:
+                 rapid_profile: str | None = None,
+                 interpreter_options: dict | None = None) -> None:
         m = cfg.section("machine")
         self.cfg, self.file = cfg, file
         self.order_name = profile or m["profile"]
@@ -133,7 +134,8 @@ class PlanStream:
         path, axes = machine_limits(cfg)
         self.blender = make_blender(self.path_state.mode, path, axes)
         self.origin = tuple(origin)
-        self.interp = Interpreter(text, Options(file=file, origin=self.origin))
+        self.interp = Interpreter(text, Options(file=file, origin=self.origin, **(
+            interpreter_options or {})))  # (the machine's tool table, subroutine files)
         self.cycle_time = self.path_length = self.planning_time = 0.0
         self.low_speed = self.max_deviation = math.nan
         self.move_costs: list[float] | None = None  # a list: each move's seconds in the

@@ -79,7 +79,8 @@ DEFAULTS: dict[str, Any] = {
                 "frame_entries": 128, "fast_frame_entries": 2048, "link_frames": 32,
                 "profile": "snap", "rapid_profile": "", "rapid_velocity": 50.0, "jog_velocity": 20.0,
                 "tolerance": 0.1, "blend": "lookahead", "soft_limits": True,
-                "priority": "nice", "program_dirs": [], "parameter_file": ""},
+                "priority": "nice", "program_dirs": [], "parameter_file": "",
+                "subroutine_path": [], "tool_table": ""},
     "limits": {"velocity": 50.0, "acceleration": 1500.0, "jerk": 5000.0, "snap": 60000.0},
     "axes": {"x": dict(_AXIS), "y": dict(_AXIS),
              "z": dict(_AXIS, travel_min=-50.0, travel_max=50.0)},
@@ -203,6 +204,27 @@ class MachineConfig:
             out["bus"]["password"] = "(set)"
         return out
 
+    def relative_path(self, given: str) -> Path:
+        """A path of the machine file: relative to the file's folder."""
+        path = Path(given)
+        if not path.is_absolute() and not self.source.startswith("<"):
+            path = Path(self.source).resolve().parent / path
+        return path
+
+    def subroutine_dirs(self, program: str | None, extra: list[Path] = ()) -> list[Path]:
+        """Where ``o<name> call`` looks for ``name.ngc`` (LinuxCNC: PROGRAM_PREFIX, then
+        SUBROUTINE_PATH): the program's own folder, ``extra``, then
+        ``machine.subroutine_path``."""
+        dirs = [Path(program).resolve().parent] if program and Path(program).is_file() else []
+        return dirs + list(extra) + [self.relative_path(d)
+                                     for d in self.section("machine")["subroutine_path"]]
+
+    @property
+    def tool_table(self) -> Path | None:
+        """``machine.tool_table``: the machine's tool table (None: the machine has none)."""
+        given = self.section("machine")["tool_table"]
+        return self.relative_path(given) if given else None
+
     def section(self, name: str) -> dict[str, Any]:
         return self.data[name]
 
@@ -263,6 +285,13 @@ def _validate_machine(d: dict, src: str) -> None:
     if not isinstance(m["parameter_file"], str):
         raise ConfigError(f"{src}: machine.parameter_file must be a path (\"\": in the log "
                           f"folder), got {m['parameter_file']!r}")
+    if not isinstance(m["subroutine_path"], list) or not all(
+            isinstance(d, str) and d for d in m["subroutine_path"]):
+        raise ConfigError(f"{src}: machine.subroutine_path must be a list of folders, got "
+                          f"{m['subroutine_path']!r}")
+    if not isinstance(m["tool_table"], str):
+        raise ConfigError(f"{src}: machine.tool_table must be a path (\"\": no tool table), "
+                          f"got {m['tool_table']!r}")
     if m["priority"] not in PRIORITIES:
         raise ConfigError(f"{src}: machine.priority must be one of {', '.join(PRIORITIES)}, "
                           f"got {m['priority']!r}")
@@ -439,3 +468,28 @@ def load_machine(path: str | Path | None) -> MachineConfig:
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read machine file: {exc.strerror}") from None
     return parse_machine(text, str(p))
+
+
+MAX_SUBROUTINE_BYTES = 16 * 2**20
+
+
+def subroutine_reader(dirs: list[Path]):
+    """``find(name)``: the (file, text) of ``name.ngc`` in the first of ``dirs`` that has
+    it, or None — what :class:`gcode.interpreter.Options` calls for a subroutine the
+    program does not define (a file that cannot be read is a ConfigError naming it)."""
+    def find(name: str) -> tuple[str, str] | None:
+        if not name or "/" in name or "\\" in name or name.startswith("."):
+            return None
+        for d in dirs:
+            path = d / f"{name}.ngc"
+            if not path.is_file():
+                continue
+            if path.stat().st_size > MAX_SUBROUTINE_BYTES:
+                raise ConfigError(f"{path}: a subroutine file of more than "
+                                  f"{MAX_SUBROUTINE_BYTES} bytes")
+            try:
+                return str(path), path.read_text(encoding="utf-8")
+            except (OSError, UnicodeDecodeError) as exc:
+                raise ConfigError(f"{path}: cannot read the subroutine file: {exc}") from None
+        return None
+    return find

@@ -49,6 +49,7 @@ def new_job_id(now_s: float) -> int:
     return int(now_s * 1000) % JOG_JOBS
 
 
+MDI_NAME = "MDI"  # load_program.name of a line typed in (MDI): no warning that it has no M2
 VALIDATED_LOAD_TIMEOUT_S = 300.0  # how long a `load` with ``validate`` may take to answer:
 # the interpreter checks the whole program first (2,000,001 lines: 38 s on the reference
 # machine; a runaway loop is stopped by the program's pass limit within about 90 s)
@@ -106,7 +107,7 @@ class Block:
     center (in the plane through the start), normal (unit, motion counter-clockwise
     about it), sweep (> 0, full turns included), turns, feed; dwell: seconds; spindle:
     on, ccw, rpm; coolant: flood, mist; tool_change: tool; pause: optional (M1);
-    message: text, mode (msg, debug, print); path_control: mode (exact_path, exact_stop,
+    message: text, mode (msg, debug, print, warning); path_control: mode (exact_path, exact_stop,
     blend), tolerance (mm, None = machine default), merge (G64 Q, mm: the naive-CAM
     merge of nearly collinear feeds; None = half the tolerance in effect); overrides: enabled; profile: mode
     (trapezoid, jerk, snap: the program's choice from here on); end.

@@ -249,7 +249,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         record = (recordings.record_path(args.record, args.program)
                   if args.record is not None else None)
         with Supervisor(cfg, endpoint, args.machine, log_dir=LOG_DIR / cfg.name,
-                        record=record, record_exclude=args.record_exclude) as sup:
+                        record=record, record_exclude=args.record_exclude,
+                        program_dir=Path(path).resolve().parent) as sup:
             outcome = run_job(sup, str(path), text, args.profile, args.speed, progress,
                               tolerance=args.tolerance, blend=args.blend,
                               rapid_profile=args.rapid_profile)
@@ -303,7 +304,8 @@ def cmd_tui(args: argparse.Namespace) -> int:
         return 0
     endpoint = resolve_endpoint(args.endpoint, cfg)
     with Supervisor(cfg, endpoint, args.config, log_dir=LOG_DIR / cfg.name,
-                    keep_parameters=True) as sup:
+                    keep_parameters=True, program_dir=Path(args.program).resolve().parent
+                    if args.program else None) as sup:
         stop = threading.Event()
         watcher = threading.Thread(target=_supervise, args=(sup, stop, None), daemon=True)
         watcher.start()

@@ -13,7 +13,7 @@ import numpy as np
 
 from motion.profiles import ORDER_NAMES, InfeasibleProfile, Limits, plan_profile
 from motion.spectrum import amplitude_spectrum, threshold_frequency
-from protocol.config import load_machine
+from protocol.config import ConfigError, load_machine
 from snapcnc.progress import ReadProgress
 from snapcnc.samples import AXES, LimitCheck, SampleFile
 
@@ -149,7 +149,27 @@ def _law(args: argparse.Namespace) -> int:
     return 0
 
 
+def interpreter_options(cfg, program: str) -> dict:
+    """What the interpreter reads beside the program (``Options``): the machine's tool
+    table (read, never written offline) and where its subroutine files are."""
+    from gcode import tools
+    from protocol.config import subroutine_reader
+    table = cfg.tool_table
+    listed: dict = {}
+    if table is not None:
+        try:
+            listed = tools.parse(table.read_text(encoding="utf-8"), str(table))
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"{table}: cannot read the tool table (machine.tool_table): "
+                              f"{exc}") from None
+        except tools.ToolTableError as exc:
+            raise ConfigError(str(exc)) from None
+    return {"tools": listed, "only_listed_tools": table is not None,
+            "subroutine_file": subroutine_reader(cfg.subroutine_dirs(program))}
+
+
 def cmd_check(args: argparse.Namespace) -> int:
+    from gcode.blocks import Message
     from gcode.interpreter import Interpreter, Options
     from gcode.summary import ProgramSummary, TimeBound
     cfg = load_machine(getattr(args, "machine", None))
@@ -161,14 +181,20 @@ def cmd_check(args: argparse.Namespace) -> int:
             print(f"{name}: cannot read: {exc}", file=sys.stderr)
             status = 1
             continue
-        interp = Interpreter(text, Options(file=name))
+        interp = Interpreter(text, Options(file=name, **interpreter_options(cfg, name)))
         summary, bound = ProgramSummary(), TimeBound.of(cfg)
         progress = ReadProgress.for_terminal(name, args.json, "checking")
+        warnings = []
         for block in interp.check():
             summary.add(block)
             bound.add(block)
+            if isinstance(block, Message) and block.kind == "warning":
+                warnings.append(f"{block.src.file}:{block.src.line}: warning: {block.text}")
             progress.show(interp.line_start[1], interp.read_fraction)
         progress.clear()
+        if not args.json:
+            for w in warnings:
+                print(w, file=sys.stderr)
         counts = Counter(str(e) for e in interp.errors)  # (in the order first met)
         errors = list(counts)
         if errors:
@@ -178,7 +204,7 @@ def cmd_check(args: argparse.Namespace) -> int:
         planned = _planned_time(text, name, cfg, args) if args.time and not errors else None
         bbox = summary.bbox
         results.append({"program": name, "valid": not errors, "errors": errors,
-                        "error_counts": [counts[e] for e in errors],
+                        "error_counts": [counts[e] for e in errors], "warnings": warnings,
                         "blocks": summary.blocks, "moves": summary.moves,
                         "arcs": summary.arcs, "length": summary.length,
                         "dwell": summary.dwell, "bbox": bbox,
@@ -201,7 +227,8 @@ def _planned_time(text: str, name: str, cfg, args: argparse.Namespace) -> float 
     """``check --time``: the cycle time the real planner gives (None, said, when a block
     cannot be planned)."""
     from planning.stream import PlanError, PlanStream
-    stream = PlanStream(text, cfg, file=name)
+    stream = PlanStream(text, cfg, file=name,
+                        interpreter_options=interpreter_options(cfg, name))
     progress = ReadProgress.for_terminal(name, args.json, "planning")
     try:
         for _ in stream:
@@ -231,8 +258,10 @@ def _stream(args: argparse.Namespace):
     text = _read(args.program)
     if text is None:
         return None
+    cfg = load_machine(args.machine)
+    options = interpreter_options(cfg, args.program)
     progress = ReadProgress.for_terminal(args.program, args.json, "checking")
-    interp = Interpreter(text, Options(file=args.program))
+    interp = Interpreter(text, Options(file=args.program, **options))
     try:
         for _ in interp.blocks():
             progress.show(interp.line_start[1], interp.read_fraction)
@@ -241,9 +270,9 @@ def _stream(args: argparse.Namespace):
         print(str(exc), file=sys.stderr)
         return None
     progress.clear()
-    return PlanStream(text, load_machine(args.machine), args.profile, args.program,
-                      tolerance=args.tolerance, blend=args.blend,
-                      rapid_profile=args.rapid_profile)
+    return PlanStream(text, cfg, args.profile, args.program, tolerance=args.tolerance,
+                      blend=args.blend, rapid_profile=args.rapid_profile,
+                      interpreter_options=options)
 
 
 def _run_stream(stream, args, on_rows, sinks: list) -> str | None:

@@ -15,13 +15,13 @@ from protocol.bus import Node, RequestFailed, resolve_endpoint
 from protocol.config import load_machine
 from protocol.errors import ProtocolError
 from snapcnc.job import home_and_wait
-from protocol.messages import (Configure, Event, FeedOverride, Home, JobReport, Jog,
+from protocol.messages import (MDI_NAME, Configure, Event, FeedOverride, Home, JobReport, Jog,
                                LoadProgram, LogsRequest, OptionalStop, RapidOverride,
                                SpindleOverride, Status, TouchOff)
 
 COMMANDS = ("start", "hold", "resume", "stop", "estop", "reset", "feed", "rapid_override",
             "spindle_override",
-            "optional_stop", "jog", "home", "touch_off", "offsets", "mdi", "run",
+            "optional_stop", "jog", "home", "touch_off", "offsets", "tools", "mdi", "run",
             "watch", "configure", "logs",
             "motion", "position", "time", "version", "config", "states", "command_log",
             "position_log")
@@ -38,6 +38,7 @@ USAGE = {"feed": "feed PERCENT (0-200)",
          "touch_off": "touch_off AXIS VALUE [G54..G59.3] (the work coordinate where the "
                       "machine stands is VALUE: G10 L20)",
          "offsets": "offsets (the work offsets G54-G59.3, G92, the system in effect)",
+         "tools": "tools (the tool table: each tool's offsets and diameter, mm)",
          "run": "run PROGRAM (load it from where the machine stands, wait for its report: "
                 "a summary; the job report as JSON with --json; from a line with "
                 "--from-line N)",
@@ -86,7 +87,7 @@ def _message(name: str, args: list[str], jog_speed: float | None = None):
     if name == "mdi":
         if not args:
             raise ValueError("mdi takes a line of G-code")
-        return "MDI", " ".join(args) + "\n"
+        return MDI_NAME, " ".join(args) + "\n"
     if name == "optional_stop":
         (switch,) = args
         if switch not in ("on", "off"):
@@ -144,7 +145,8 @@ def cmd_ctl(args: argparse.Namespace) -> int:
     with Node("ctl", cfg, resolve_endpoint(args.endpoint, cfg)) as node:
         try:
             needs = {"run": keys.PROCESSES, "mdi": keys.PROCESSES, "logs": [keys.LAUNCHER],
-                     "touch_off": ["interpreter"], "offsets": ["interpreter"]}
+                     "touch_off": ["interpreter"], "offsets": ["interpreter"],
+                     "tools": ["interpreter"]}
             node.wait_alive(needs.get(args.name, ["executor"]), 10.0)
         except TimeoutError:
             print(f"snapcnc ctl: the processes of machine {cfg.name} do not answer",
@@ -160,7 +162,7 @@ def cmd_ctl(args: argparse.Namespace) -> int:
             if args.name == "home":
                 return _home(node, msg)
             process = keys.LAUNCHER if args.name in ("configure", "logs") else \
-                "interpreter" if args.name in ("touch_off", "offsets") else "executor"
+                "interpreter" if args.name in ("touch_off", "offsets", "tools") else "executor"
             reply = node.request(process, args.name, msg, timeout=10.0)
             if args.name == "logs":
                 print(f"# {reply.data['path']}")

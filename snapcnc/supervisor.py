@@ -79,9 +79,11 @@ class Supervisor:
     def __init__(self, cfg: MachineConfig, endpoint: str, machine_file: str | None,
                  log_dir: Path | None = None, record: Path | None = None,
                  record_exclude: list[str] = (), only: list[str] | None = None,
-                 keep_parameters: bool = False) -> None:
+                 keep_parameters: bool = False, program_dir: Path | None = None) -> None:
         self.cfg, self.endpoint, self.machine_file = cfg, endpoint, machine_file
         self.keep_parameters = keep_parameters  # the work offsets outlive this launch
+        self.program_dir = program_dir  # the folder of the program given at the start:
+        # where its subroutine files are looked for first (then machine.subroutine_path)
         # the processes to run here (the rest run elsewhere: on another host, joined
         # through a router)
         self.modules = {n: m for n, m in MODULES.items() if only is None or n in only}
@@ -152,7 +154,7 @@ class Supervisor:
             self.given_up.pop(name, None)
             self.hung.discard(name)
         for name, module in self.modules.items():
-            self._spawn(name, module, env, ["--parameters", str(self.parameter_file())]
+            self._spawn(name, module, env, self._interpreter_args()
                         if name == "interpreter" else [])
         self.node.wait_alive(self.modules, START_TIMEOUT_S, check=self._check_exited)
         self.watching = True
@@ -202,6 +204,11 @@ class Supervisor:
         finally:
             with self.lock:
                 self.pending = None
+
+    def _interpreter_args(self) -> list[str]:
+        args = ["--parameters", str(self.parameter_file()),
+                "--tool-table", str(self.parameter_file().with_name("tools.tbl"))]
+        return args + (["--subroutine-dir", str(self.program_dir)] if self.program_dir else [])
 
     def parameter_file(self) -> Path:
         """The interpreter's parameter file: ``machine.parameter_file`` (relative to the

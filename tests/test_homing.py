@@ -19,7 +19,7 @@ from protocol.bus import Node, RequestFailed
 from protocol.config import ConfigError, parse_machine
 from protocol.messages import Event, Home, JobReport, Jog, LoadProgram, Status, TouchOff
 from services.hardware_sim.service import machine_spec
-from services.interpreter.parameters import ParameterStore
+from services.interpreter.parameters import parameter_store
 from tests.conftest import processes_using
 from tests.test_processes import _start
 from tui.dialogs import touch_off_words
@@ -124,9 +124,9 @@ def test_the_parameter_file_round_trips_and_a_corrupt_one_is_named(tmp_path):
         with pytest.raises(ParameterFileError, match=where):
             parse(text, "f.var")
     path = tmp_path / "p.var"
-    store = ParameterStore(path)
+    store = parameter_store(path)
     assert store.snapshot() == {} and not path.exists()
-    assert store.save(values) and ParameterStore(path).snapshot() == values
+    assert store.save(values) and parameter_store(path).snapshot() == values
     assert not store.save(values)  # unchanged: not written again
     assert [p.name for p in tmp_path.iterdir()] == ["p.var"]  # (no temporary left)
     # a program starts from them: G55's zero where the file says, and the G92 offset

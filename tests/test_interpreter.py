@@ -2,12 +2,14 @@
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 
 from gcode.blocks import Arc, Coolant, End, Line, Message, Spindle
 from gcode.errors import GCodeError
 from gcode.interpreter import Interpreter, Options
+from gcode.tools import Tool
 
 
 def run(text: str, **opt) -> list:
@@ -227,7 +229,7 @@ def test_g53_moves_in_machine_coordinates():
 
 def test_tool_length_offsets():
     m = motions("T1 M6\nG43 H1 G0 Z0\nG49 Z0\nG43 Z1\nG43.1 Z-2\nG0 Z0\n",
-                tool_lengths={1: 10.0})
+                tools={1: Tool(1, 1, {"z": 10.0})})
     assert [b.end[2] for b in m] == [10, 0, 11, -2]
 
 
@@ -265,9 +267,19 @@ def test_comments_messages_and_debug():
     out = run("(MSG, Change to the 6 mm cutter)\n#<d> = 6\n(DEBUG, d=#<d> #1)\n(a plain "
               "comment) G0 X1 ; and another\n")
     msgs = [b for b in out if isinstance(b, Message)]
-    assert [(m.kind, m.text) for m in msgs] == [("msg", "Change to the 6 mm cutter"),
-                                                ("debug", "d=6.000000 0.000000")]
+    assert [(m.kind, m.text) for m in msgs[:2]] == [("msg", "Change to the 6 mm cutter"),
+                                                    ("debug", "d=6.000000 0.000000")]
     assert motions("(x) G0 X1 (y) Y2 ; z\n")[0].end == (1, 2, 0)
+
+
+def test_a_file_without_a_program_end_runs_and_is_warned_of():
+    def warnings(text, **opt):
+        return [b.text for b in run(text, **opt) if isinstance(b, Message)
+                and b.kind == "warning"]
+    said = warnings("G0 X1\nG1 X2 F100\n", file="p.ngc")
+    assert len(said) == 1 and "p.ngc ends without M2, M30 or %" in said[0]
+    assert warnings("G0 X1\nM2\n") == warnings("%\nG0 X1\n%\n") == []
+    assert warnings("G0 X1\n", warn_without_end=False) == []  # (a line typed in: MDI)
 
 
 def test_block_delete_and_percent_delimiters():
@@ -446,15 +458,14 @@ def test_g80_cancels_motion_and_may_share_a_line_with_g0():
 
 @pytest.mark.parametrize("line, feature", [
     ("G41 D1", "cutter radius compensation"),
-    ("G84 X0 Y0 Z-1 R1", "tapping, boring and back-boring cycles"),
+    ("G87 X0 Y0 Z-1 R1 I1 J0 K-1", "back boring"), ("G88 X0 Y0 Z-1 R1 P1", "manual retract"),
     ("G5.1 X1 I1 J1", "NURBS and splines"), ("G33 Z-1 K1", "threading"),
     ("G38.2 Z-1 F10", "probing"), ("G71 Q1", "lathe cycles"), ("G7", "lathe diameter mode"),
     ("G0 A10", "rotary and extra axes"), ("M19", "spindle orientation"),
     ("M62 P1", "digital outputs"), ("M101", "user M code M101"), ("G96 S100", "constant "
                                                                   "surface speed"),
     ("G95", "feed per revolution"), ("G0 @1 ^45", "polar coordinates"),
-    ("G10 L1 P1 Z1", "tool table editing"), ("o<elsewhere> call", "subroutines from separate "
-                                             "files"),
+    ("o<elsewhere> call", "subroutines from separate files"),
 ])
 def test_unsupported_features_are_named_never_skipped(line, feature):
     e = error(line)
@@ -521,3 +532,76 @@ def test_a_loop_that_changes_something_each_pass_runs_to_its_end():
     text = "G21 F100\n#1=0\no1 while [#1 LT 3000]\nG1 X[#1 MOD 7]\n#1=[#1+1]\no1 endwhile\nM2\n"
     moves = [b for b in Interpreter(text).blocks() if isinstance(b, Line)]
     assert len(moves) == 2999  # (X0 at the first pass is where it stands: no move)
+
+
+# ---- rotated systems, the tool table, subprograms, subroutine files ------------------------
+def test_a_rotated_work_system_turns_the_program_about_its_zero():
+    m = motions("G10 L2 P1 X10 Y5 R90\nG0 X1 Y0\nG91 G0 X1\nG90 G3 X1 Y1 I-1 J0 F60\n")
+    assert m[0].end == pytest.approx((10, 6, 0)) and m[1].end == pytest.approx((10, 7, 0))
+    arc = m[2]
+    assert arc.end == pytest.approx((9, 6, 0)) and arc.center == pytest.approx((10, 6, 0))
+    assert arc.normal == pytest.approx((0, 0, 1))  # (G3 about Z: the rotation keeps it)
+    assert error("G10 L20 P1 X1 R30").message == "R not allowed in G10 L20"
+
+
+def test_the_tool_table_gives_offsets_and_refuses_tools_it_does_not_list():
+    table = {1: Tool(1, 1, {"z": 10.0}, 6.0), 2: Tool(2, 2, {"x": 1.0, "z": 20.0})}
+    m = motions("T2 M6\nG43\nG0 X0 Z0\nG43 H1\nG0 Z0\n", tools=table)
+    assert [b.end for b in m] == [(1, 0, 20), (1, 0, 10)]
+    assert error("T3\n", tools=table, only_listed_tools=True).message == \
+        "Requested tool 3 not found in the tool table"
+    assert motions("T3 M6 G43\nG0 Z1\n", tools=table)[0].end == (0, 0, 1)  # (no table: any)
+    i = Interpreter("G10 L1 P1 Z3 R2\nT1 M6\n(debug,#5403 #5410)\n", Options(tools=table))
+    said = [b.text for b in i.blocks() if isinstance(b, Message) and b.kind == "debug"]
+    assert said == ["3.000000 4.000000"] and i.tools_changed and i.tools[1].diameter == 4.0
+    assert i.tools[1].offsets == {"z": 3.0} and table[1].offsets == {"z": 10.0}
+
+
+def test_the_tool_table_file_round_trips_and_a_bad_line_is_named():
+    from gcode.tools import ToolTableError, format_file, parse
+    text = "T1 P1 Z+1.5 D6 ;end mill\n\nT7 P3 X-0.25 Z12 Q2 ;\n"
+    tools = parse(text, "t.tbl")
+    assert tools[1].offset("z") == 1.5 and tools[1].comment == "end mill"
+    assert tools[7].offsets == {"x": -0.25, "z": 12.0} and tools[7].orientation == 2
+    assert parse(format_file(tools), "again") == tools
+    for bad, why in [("T1 P1 K3\n", "t.tbl:1: 'K3' is not a tool table word"),
+                     ("P1 Z1\n", "t.tbl:1: a tool line needs its number"),
+                     ("T1 Z1\nT1 Z2\n", "t.tbl:2: tool T1 is listed twice"),
+                     ("T1 Zx\n", "t.tbl:1: 'Zx': Z needs a number")]:
+        with pytest.raises(ToolTableError, match=re.escape(why)):
+            parse(bad, "t.tbl")
+
+
+def test_m98_calls_a_fanuc_subprogram_l_times_and_m99_returns():
+    text = "G21\nM98 P1000 L3\nG0 Y1\nM30\nO1000 (the subprogram)\nG91 G0 X1\nG90\nM99\n"
+    assert [b.end for b in motions(text)] == [(1, 0, 0), (2, 0, 0), (3, 0, 0), (3, 1, 0)]
+    assert [b.end for b in motions("G0 X1\nM99\nG0 X2\n")] == [(1, 0, 0)]  # (the main: ends)
+    assert error("o1 sub\nM99\no1 endsub\no1 call\n").message.startswith("M99 inside o1 sub")
+
+
+def test_a_subroutine_is_read_from_its_own_file_on_the_path():
+    files = {"drill": ("/lib/drill.ngc", "o<drill> sub\nG0 Z#1\no<drill> endsub\n"),
+             "empty": ("/lib/empty.ngc", "(nothing here)\n")}
+    opt = {"subroutine_file": lambda name: files.get(name)}
+    m = motions("o<drill> call [5]\no<drill> call [2]\nG0 X1\n", **opt)
+    assert [b.end for b in m] == [(0, 0, 5), (0, 0, 2), (1, 0, 2)]
+    # (a subroutine file's blocks are the calling line's: the plan's rows, the progress)
+    assert [(b.src.file, b.src.line, b.src.text) for b in m] == [
+        ("<program>", 1, "G0 Z#1"), ("<program>", 2, "G0 Z#1"), ("<program>", 3, "G0 X1")]
+    files["feed"] = ("/lib/feed.ngc", "o<feed> sub\nG1 X1\no<feed> endsub\n")
+    e = error("G0 X1\no<feed> call\n", **opt)  # (an error there: its file and line)
+    assert (e.file, e.line, e.message) == ("/lib/feed.ngc", 2, "Cannot do g1 with zero feed rate")
+    e = error("G0 X1\no<nowhere> call\n", **opt)
+    assert "seeking o-word: o<nowhere>" in e.message and "subroutine_path" in e.message
+    assert e.line == 2
+    assert error("o<empty> call\n", **opt).message == "/lib/empty.ngc does not define o<empty> sub"
+
+
+def test_tapping_feeds_along_the_planes_normal_with_the_spindle_reversed_at_the_bottom():
+    """(LinuxCNC 2.9's G84 in G18 feeds along X instead of Y: not copied.)"""
+    out = run("F100 S500 M3\nG18 G0 Y5\nG84 X1 Z1 Y-2 R1\nG80\nM2\n")
+    lines = [b for b in out if isinstance(b, Line)]
+    assert [b.end for b in lines] == [(0, 5, 0), (1, 5, 1), (1, 1, 1), (1, -2, 1), (1, 1, 1)]
+    spindle = [(b.on, b.ccw) for b in out if isinstance(b, Spindle)]
+    assert spindle == [(True, False), (False, False), (True, True), (False, True),
+                       (True, False)]

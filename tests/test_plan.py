@@ -88,7 +88,7 @@ def test_check_summarises_valid_programs_with_a_time_bound_or_the_planned_time()
     res = snapcnc("check", str(EXAMPLES / "arcs.ngc"), "--json")
     assert res.returncode == 0, res.stderr
     (out,) = json.loads(res.stdout)
-    assert out["valid"] and out["arcs"] == 5 and out["moves"] == 3
+    assert out["valid"] and out["arcs"] == 5 and out["moves"] == 3 and out["warnings"] == []
     plan = plan_program((EXAMPLES / "arcs.ngc").read_text(), CFG)
     assert out["planned_time"] is None  # no plan unless asked
     # a lower bound: the path at its programmed speeds, no acceleration
@@ -106,8 +106,11 @@ def test_check_reports_every_error_and_fails(tmp_path):
     bad.write_text("G1 X1\nG0 X1 Q2\nG0 X2\n")
     res = snapcnc("check", str(bad))
     assert res.returncode == 1
-    assert res.stderr.splitlines() == [f"{bad}:1:1: Cannot do g1 with zero feed rate",
-                                       f"{bad}:2:7: Q word with no g code that uses it"]
+    assert res.stderr.splitlines() == [
+        f"{bad}:3: warning: {bad} ends without M2, M30 or %: the program ends at its last "
+        "line (LinuxCNC refuses such a file)",
+        f"{bad}:1:1: Cannot do g1 with zero feed rate",
+        f"{bad}:2:7: Q word with no g code that uses it"]
 
 
 def test_check_reports_an_error_repeated_in_a_loop_once_with_its_count(tmp_path):

@@ -190,6 +190,11 @@ CYCLE_PROGRAMS = {
     "g98-after-g99": "G21 G0 Z4\nG99 G81 X1 Y1 Z-2 R1 F60\nG98 G82 X2 Z-2 R1 P1\nX3\nG80\nM2\n",
     "g82-then-g89-sticky-p": "G21 G0 Z4\nG82 X1 Y1 Z-2 R1 P1 F60\nG89 X2\nM2\n",
     "r-raised": "G21 G0 Z4\nG99 G81 X1 Y1 Z-2 R1 F60\nX2 R2\nX3 R0.5 L2 G91\nG90 G80\nM2\n",
+    "g84": "G21 F100 S500 M3\nG0 Z5\nG84 X1 Y1 Z-2 R1\nX2 P0.5\nG98 X3\nG80\nM2\n",
+    "g74": "G21 F100 S500 M4\nG0 Z5\nG74 X1 Y1 Z-2 R1 P2\nG91 G74 X1 R-3 Z-3\nG90 G80\n"
+           "M2\n",  # (L repeats: LinuxCNC 2.9 refuses them with G74 alone; taken here)
+    "g84-l": "G21 F100 S500 M3\nG0 Z5\nG91 G84 X1 Y1 Z-2 R-1 L2\nG90 G80\nM2\n",
+    "g86": "G21 F100 S500 M3\nG0 Z5\nG98 G86 X1 Y1 Z-2 R1 P1\nG99 X2\nG80\nM2\n",
 }
 
 
@@ -218,6 +223,11 @@ def test_canned_cycles_move_as_linuxcncs(tmp_path, name):
     ("G21 G0 Z5\nG82 X1 Z-2 R1 F100\n", "Dwell time p word missing with g82"),
     ("G21 G0 Z5\nG81 X1 Z-2 R1 L0 F100\n", "Cannot do zero repeats of cycle"),
     ("G21 G0 Z5\nG81 X1 Z-2 R1\n", "Cannot feed with zero feed rate"),
+    ("G21 F100 S500 M4\nG0 Z5\nG84 X1 Y1 Z-2 R1\n", "Spindle turning counterclockwise in G84"),
+    ("G21 F100\nG0 Z5\nG84 X1 Y1 Z-2 R1\n", "Spindle not turning in G84"),
+    ("G21 F100 S500 M3\nG0 Z5\nG74 X1 Y1 Z-2 R1\n", "Spindle turning clockwise in G74"),
+    ("G21 F100\nG0 Z5\nG86 X1 Y1 Z-2 R1 P1\n", "Spindle not turning in g86"),
+    ("G21 F100 S500 M3\nG0 Z5\nG86 X1 Y1 Z-2 R1\n", "Dwell time p word missing with g86"),
 ])
 def test_canned_cycle_errors_are_linuxcncs(tmp_path, text, message):
     _, out = rs274(tmp_path, text + "M2\n")
@@ -304,3 +314,110 @@ def test_programs_linuxcnc_refuses_are_refused(tmp_path, text, message):
     with pytest.raises(GCodeError) as exc:
         ours(text)
     assert message.lower() in str(exc.value).lower()
+
+
+# ---- the whole canonical motion, offsets applied (benchmarks.differential) -------------
+def _both(tmp_path, text: str, files: dict[str, str] | None = None):
+    """rs274's and snapcnc's motion of ``text`` (with subroutine ``files`` beside it)."""
+    from benchmarks.differential import TOOLS, rs274 as theirs, snapcnc
+    for name, body in (files or {}).items():
+        (tmp_path / name).write_text(body)
+    program = tmp_path / "main.ngc"
+    program.write_text(text)
+    return theirs(program, TOOLS, [tmp_path]), snapcnc(program, TOOLS, [tmp_path])
+
+
+def _agree(theirs, ours) -> None:
+    assert theirs.error is None and ours.error is None, (theirs.error, ours.error)
+    assert len(theirs.motions) == len(ours.motions) > 0, (theirs.motions, ours.motions)
+    for t, o in zip(theirs.motions, ours.motions):
+        assert t.agrees(o), (t.describe(), o.describe())
+
+
+ROTATED = {
+    "g10-l2-r": "G21 F100\nG10 L2 P1 X10 Y5 R30\nG0 X1 Y2\nG1 X4 Y-1\nG2 X6 Y1 I1 J1\n"
+                "G3 X4 Y3 R2\nG91 G1 X1 Y1\nG90 G0 X0 Y0\nM2\n",
+    "l20-in-rotated": "G21 F100\nG10 L2 P1 X10 Y5 R30\nG0 X1 Y2\nG10 L20 P1 X3\nG0 X2 Y3\n"
+                      "G1 X0 Y0\nM2\n",
+    "l20-other-system": "G21\nG10 L2 P1 R30\nG10 L2 P2 X1 R10\nG55\nG0 X2\nG10 L20 P1 X3\n"
+                        "G54 G0 X1 Y1\nM2\n",
+    "g92-in-rotated": "G21\nG10 L2 P1 X25.4 R10\nG92 X1\nG0 X1 Y1\nG20 G0 X1 Y1\nG21 G92.1\n"
+                      "G0 X0 Y0\nM2\n",
+    "xz-arc-rotated": "G20 G90 G61\nG10 L2 P0 X-2 Y1 R60\nF1000\nG0 X0 Y0 Z0\nG1 X1.5 Z.5\n"
+                      "G18\nG2 X.5 Z1.5 K1\nG3 X1.5 Z.5 R1\nG19 G2 Y1 Z.5 J.5 K0\nG17\nG0 X0 Y0 "
+                      "Z0\nM2\n",
+    "helix-rotated-g55": "G21 F300\nG10 L2 P2 X3 Y4 Z1 R-45\nG55 G0 X5 Y0\nG3 X0 Y5 Z2 R5 P2\n"
+                         "G53 G0 X0 Y0\nG28.1\nG0 X2\nG28\nM2\n",
+}
+
+
+@pytest.mark.parametrize("name", sorted(ROTATED))
+def test_rotated_coordinate_systems_move_as_linuxcncs(tmp_path, name):
+    _agree(*_both(tmp_path, ROTATED[name]))
+
+
+TOOLED = {
+    "g43-h": "G21\nT2 M6\nG43 H2\nG0 X1 Z0\nG43 H5\nG0 Z1\nG49\nG0 Z1\nM2\n",
+    "g43-current": "G21\nT3 M6\nG0 Z5\nG43\nG0 X1\nG0 Z0\nM2\n",
+    "g10-l1": "G21\nG10 L1 P2 Z3 R0.5\nT2 M6\nG0 Z10\nG43\nG0 Z0\nG10 L1 P2 X0.5\nG43\nG0 X0\n"
+              "(debug,#5400 #5401 #5403 #5410)\nM2\n",
+    "g10-l10": "G21\nT1 M6\nG0 X1 Y1 Z4\nG43\nG10 L10 P2 Z0.5\nT2 M6\nG43\nG0 Z0.5\n"
+               "(debug,#5403)\nM2\n",
+    "g10-l11": "G21\nG10 L2 P9 Z-7\nG0 Z5\nG92 Z1\nG10 L11 P2 Z3\nT2 M6\nG43\nG0 Z3\nM2\n",
+    "g43-1": "G21\nG0 Z5\nG43.1 X1 Z2\nG0 X0\nG0 Z0\nM2\n",
+    "m61": "G21\nM61 Q4\nG0 Z5\n(debug,#5400)\nM2\n",
+}
+
+
+@pytest.mark.parametrize("name", sorted(TOOLED))
+def test_tool_table_offsets_are_linuxcncs(tmp_path, name):
+    theirs, ours = _both(tmp_path, TOOLED[name])
+    _agree(theirs, ours)
+
+
+@pytest.mark.parametrize("text,message", [
+    ("G21\nT25\nM2\n", "Requested tool 25 not found in the tool table"),
+    ("G21\nG43 H30\nM2\n", "Requested tool 30 not found in the tool table"),
+    ("G21\nG10 L1 P40 Z1\nM2\n", "Requested tool 40 not found in the tool table"),
+    ("G21\nG10 L1 Z3\nM2\n", "P value out of range with G10 L1"),
+    ("G21\nG10 L10 Z1\nM2\n", "P value out of range with G10 L10"),
+    ("G21\nM61\nM2\n", "Need non-negative Q-word to specify tool number with M61"),
+    ("G21\nM61 Q99\nM2\n", "Requested tool 99 not found in the tool table"),
+    ("G21 G10 L20 P1 X1 R30\nM2\n", "R not allowed in G10 L20"),
+    ("G21\nM98\nM30\n", "Found 'm98' code with no P-word"),
+    ("G21\no100 sub\nG0 X1\no100 endsub\nM98 P100\nM30\n",
+     "'O.... sub' subroutine must be called with 'O.... call'"),
+    ("G21\nM98 P7\nM30\n", "EOF in file:"),
+])
+def test_tool_and_subprogram_errors_are_linuxcncs(tmp_path, text, message):
+    theirs, ours = _both(tmp_path, text)
+    assert message in theirs.error and message in ours.error, (theirs.error, ours.error)
+
+
+SUBPROGRAMS = {
+    "m98-l": "G21\nM98 P1000 L2\nG0 X9\nM30\nO1000\n(debug,in 1000)\nG91 G0 X1\nG90\nM99\n",
+    "m98-nested": "O0001\nG21\nM98 P1000 L2\nM30\nO1000\nG91 G0 X1\nM98 P2000\nG90\nM99\n"
+                  "O2000\nG91 G0 Y1 Z-1\nG90\nM99\n",
+    "m98-shares-parameters": "G21\n#1=5\nM98 P1000\nG0 X#1\nM30\nO1000\nG0 Y#1\n#1=7\nM99\n",
+    "m99-in-main": "G21\nG0 X1\nM99\nG0 X5\nM2\n",
+}
+
+
+@pytest.mark.parametrize("name", sorted(SUBPROGRAMS))
+def test_fanuc_subprograms_run_as_linuxcncs(tmp_path, name):
+    _agree(*_both(tmp_path, SUBPROGRAMS[name]))
+
+
+def test_subroutines_in_files_of_their_own_are_linuxcncs(tmp_path):
+    lib = tmp_path / "lib"
+    lib.mkdir()
+    (lib / "inlib.ngc").write_text("(a comment)\no<inlib> sub\nG0 Y#1\no<side> call [#1 + 1]\n"
+                                   "o<inlib> endsub\n")
+    files = {"side.ngc": "o<side> sub\nG91 G0 X#1\nG90\no<side> endsub\nM2\n"}
+    text = "G21\no<side> call [3]\no<inlib> call [4]\n#<_mine>=2\no<inlib> call [#<_mine>]\nM2\n"
+    from benchmarks.differential import TOOLS, rs274 as theirs, snapcnc
+    for name, body in files.items():
+        (tmp_path / name).write_text(body)
+    program = tmp_path / "main.ngc"
+    program.write_text(text)
+    _agree(theirs(program, TOOLS, [tmp_path, lib]), snapcnc(program, TOOLS, [tmp_path, lib]))

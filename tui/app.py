@@ -26,7 +26,7 @@ from textual.widgets import Button, Footer, Header, RichLog
 
 from protocol.config import MachineConfig
 from protocol.errors import ErrorCode
-from protocol.messages import (JOG_JOBS, Event, FeedOverride, Home, JobReport, Jog,
+from protocol.messages import (JOG_JOBS, MDI_NAME, Event, FeedOverride, Home, JobReport, Jog,
                                LoadProgram, OptionalStop, RapidOverride, SpindleOverride,
                                TouchOff, new_job_id)
 from tui.dialogs import BUSY_STATES, AskLine, ConfirmQuit, OpenProgram, touch_off_words
@@ -601,7 +601,7 @@ class SnapApp(App):
         """Run a line of G-code now, from where the machine stands."""
         self.job = None  # (the program opened stays; this is not its run)
         self.say(f"MDI: {text}")
-        self.command("load", LoadProgram(new_job_id(time.time()), "MDI", text + "\n",
+        self.command("load", LoadProgram(new_job_id(time.time()), MDI_NAME, text + "\n",
                                          origin=None, validate=True), process="interpreter")
 
     def action_mdi(self) -> None:

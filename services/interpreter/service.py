@@ -34,7 +34,9 @@ from gcode.interpreter import Interpreter, Options
 from gcode.parameters import ParameterFileError, kept
 from gcode.partial import from_line, single_blocks
 from gcode.summary import PathPreview, TimeBound
-from services.interpreter.parameters import ParameterStore
+from gcode.tools import ToolTableError
+from protocol.config import subroutine_reader
+from services.interpreter.parameters import parameter_store, tool_table_store
 
 WINDOW = 64
 QUEUED = 8  # programs accepted while one streams
@@ -42,8 +44,21 @@ MAX_PROGRAM_BYTES = 64 * 2**20  # a program read from a path (the corpus's large
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
-def _options(msg: LoadProgram, parameters: dict[int, float]) -> Options:
-    return Options(file=msg.name, origin=tuple(msg.origin), parameters=parameters)
+def _options(msg: LoadProgram, parameters: dict[int, float], library: dict | None = None
+             ) -> Options:
+    """The interpreter's options for ``msg``; ``library``: the machine's tool table and
+    subroutine files (:func:`library_of`)."""
+    return Options(file=msg.name, origin=tuple(msg.origin), parameters=parameters,
+                   warn_without_end=msg.name != messages.MDI_NAME, **(library or {}))
+
+
+def library_of(cfg, msg: LoadProgram, table: dict, listed_only: bool,
+               extra: list[Path] = ()) -> dict:
+    """The tool table and where ``o<name> call`` finds ``name.ngc``: the program's folder
+    (a program read from a path), the folders given at start (``--subroutine-dir``), then
+    ``machine.subroutine_path``."""
+    return {"tools": table, "only_listed_tools": listed_only,
+            "subroutine_file": subroutine_reader(cfg.subroutine_dirs(msg.path, extra))}
 
 
 def offsets(values: dict[int, float]) -> dict:
@@ -56,6 +71,13 @@ def offsets(values: dict[int, float]) -> dict:
                         for n in range(1, 10)},
             "g92": [p[P_G92 + i] for i in range(3)], "g92_on": bool(p[P_G92_ON]),
             "system": system, "zero": zero}
+
+
+def tool_rows(table: dict) -> list[dict]:
+    """The tool table as an operator reads it (mm), by tool number."""
+    return [{"tool": t.number, "pocket": t.pocket, "offsets": dict(t.offsets),
+             "diameter": t.diameter, "comment": t.comment}
+            for t in (table[n] for n in sorted(table))]
 
 
 def touched_off(values: dict[int, float], here: list[float], axis: str, value: float,
@@ -151,12 +173,12 @@ def as_asked(msg: LoadProgram, blocks):
 
 def validate(msg: LoadProgram, travel: list[tuple[float, float]] | None,
              bound: TimeBound, preview: PathPreview | None = None,
-             parameters: dict[int, float] | None = None) -> None:
+             parameters: dict[int, float] | None = None, library: dict | None = None) -> None:
     """Interpret the whole program; raise the first error as a refusal — a G-code error,
     or a move that would leave the machine's travel (refused before anything moves).
     ``bound`` adds up the lower bound of its cycle time as it goes (what a UI says of the
     time left until the whole program is planned), ``preview`` its path."""
-    interp = Interpreter(msg.text, _options(msg, parameters or {}))
+    interp = Interpreter(msg.text, _options(msg, parameters or {}, library))
     try:
         for block in as_asked(msg, interp.check()):
             bound.add(block)
@@ -201,14 +223,39 @@ def add_arguments(parser) -> None:
     parser.add_argument("--parameters", metavar="FILE",
                         help="the parameter file (LinuxCNC's .var format) the work offsets "
                         "are kept in; without it they last as long as the process")
+    parser.add_argument("--subroutine-dir", metavar="DIR", action="append", default=[],
+                        help="a folder searched for o<name> call's name.ngc before "
+                        "machine.subroutine_path (the folder of the program snapcnc run or "
+                        "tui was given)")
+    parser.add_argument("--tool-table", metavar="FILE",
+                        help="where the tool table (LinuxCNC's .tbl format) is kept when the "
+                        "machine names none (machine.tool_table); without either it lasts "
+                        "as long as the process")
 
 
 def start(node: Node) -> Callable[[], None]:
     try:
-        store = ParameterStore(getattr(node.options, "parameters", None))
+        store = parameter_store(getattr(node.options, "parameters", None))
     except (OSError, ParameterFileError) as exc:
         raise SystemExit(f"snapcnc interpreter: {exc} (fix or remove it: the work offsets "
                          "are not reset silently)") from None
+    listed_only = node.cfg.tool_table is not None  # (a machine with a tool table: only
+    # its tools exist, as in LinuxCNC; without one every tool exists, offsets 0 until set)
+    table_path = node.cfg.tool_table or getattr(node.options, "tool_table", None)
+    if listed_only and not node.cfg.tool_table.is_file():
+        raise SystemExit(f"snapcnc interpreter: machine.tool_table {node.cfg.tool_table} does "
+                         "not exist")
+    try:
+        tools = tool_table_store(table_path)
+    except (OSError, ToolTableError) as exc:
+        raise SystemExit(f"snapcnc interpreter: {exc} (fix or remove it: the tool offsets "
+                         "are not reset silently)") from None
+
+    extra_dirs = [Path(d) for d in getattr(node.options, "subroutine_dir", [])]
+
+    def library(msg: LoadProgram) -> dict:
+        return library_of(node.cfg, msg, tools.snapshot(), listed_only, extra_dirs)
+
     sender = StreamSender(node, "blocks", WINDOW)
     jobs: queue.Queue = queue.Queue(maxsize=QUEUED)
     dirs = program_dirs(node.cfg)
@@ -243,7 +290,8 @@ def start(node: Node) -> Callable[[], None]:
             msg = dataclasses.replace(msg, origin=_where_the_machine_stands(node))
         bound = TimeBound.of(node.cfg) if msg.validate else None
         if bound is not None:
-            validate(msg, node.cfg.soft_travel(), bound, parameters=store.snapshot())
+            validate(msg, node.cfg.soft_travel(), bound, parameters=store.snapshot(),
+                     library=library(msg))
         try:  # one program streams at a time; the next ones wait their turn
             jobs.put_nowait(msg)
         except queue.Full:
@@ -272,7 +320,7 @@ def start(node: Node) -> Callable[[], None]:
             if not all(now["homed"]):
                 travel = None  # (its coordinates mean nothing yet: checked once homed)
         bound, preview = TimeBound.of(node.cfg), PathPreview()
-        validate(msg, travel, bound, preview, store.snapshot())
+        validate(msg, travel, bound, preview, store.snapshot(), library(msg))
         return Reply(True, {"lines": msg.text.count("\n") + 1, "time_bound": bound.seconds,
                             "path": preview.polylines(), "path_truncated": preview.truncated,
                             "travel_checked": travel is not None})
@@ -290,13 +338,17 @@ def start(node: Node) -> Callable[[], None]:
         error = None
         busy.set()
         try:
-            interp, said = Interpreter(msg.text, _options(msg, store.snapshot())), None
+            interp = Interpreter(msg.text, _options(msg, store.snapshot(), library(msg)))
+            said = None
             for block in as_asked(msg, interp.blocks()):
                 sender.send_message(block_to_message(block, msg.job))
                 said = say_work_offset(node, interp, msg.job, block.src.line, said)
                 if interp.kept_changed:  # (G10, G92, G28.1 …: written as they change)
                     interp.kept_changed = False
                     save(interp)
+                if interp.tools_changed:  # (G10 L1/L10/L11)
+                    interp.tools_changed = False
+                    save_tools(interp)
         except GCodeError as exc:
             error = str(exc)
             node.report(error, job=msg.job, line=exc.line,
@@ -313,6 +365,13 @@ def start(node: Node) -> Callable[[], None]:
                 node.emit("offsets", "the kept offsets changed", data=offsets(store.snapshot()))
         except OSError as exc:
             node.report(f"the parameter file could not be written: {exc}")
+
+    def save_tools(interp: Interpreter) -> None:
+        try:
+            if tools.save(interp.tools):
+                node.emit("tools", "the tool table changed", data=tool_rows(interp.tools))
+        except OSError as exc:
+            node.report(f"the tool table could not be written: {exc}")
 
     def touch_off(payload: bytes) -> Reply:
         """G10 L20 from where the machine stands: ``axis`` reads ``value`` in ``system``."""
@@ -357,6 +416,10 @@ def start(node: Node) -> Callable[[], None]:
     node.on_command("offsets", lambda p: no_payload("offsets", p) or Reply(
         True, {**offsets(store.snapshot()),
                "file": None if store.path is None else str(store.path)}))
+
+    node.on_command("tools", lambda p: no_payload("tools", p) or Reply(
+        True, {"tools": tool_rows(tools.snapshot()), "only_listed": listed_only,
+               "file": None if tools.path is None else str(tools.path)}))
 
     def loop() -> None:
         while not node.stopping.is_set():
