@@ -12,7 +12,9 @@ G_17, G_18, G_19 = 170, 180, 190
 G_20, G_21 = 200, 210
 G_28, G_28_1, G_30, G_30_1 = 280, 281, 300, 301
 G_40 = 400
-G_43, G_43_1, G_49 = 430, 431, 490
+G_41, G_41_1, G_42, G_42_1 = 410, 411, 420, 421  # cutter compensation left, right (.1: D is
+# the diameter)
+G_43, G_43_1, G_43_2, G_49 = 430, 431, 432, 490
 G_52, G_53 = 520, 530  # local offset (LinuxCNC: the G92 offset set directly), machine coordinates
 G_54, G_55, G_56, G_57, G_58, G_59, G_59_1, G_59_2, G_59_3 = (
     540, 550, 560, 570, 580, 590, 591, 592, 593)

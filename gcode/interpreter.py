@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import re
+import copy
 import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable, Iterator, Optional
@@ -26,8 +27,10 @@ from typing import Callable, Iterator, Optional
 from gcode import arcs
 from gcode.blocks import (Arc, Block, Coolant, Dwell, End, Line, Message, Overrides, PathMode,
                           Pause, ProfileChoice, Source, Spindle, ToolChange)
+from gcode.cutter import LEFT, RIGHT, CutterComp
 from gcode.codes import (GGroup, G_0, G_1, G_10, G_17, G_18, G_19, G_2, G_20, G_21,
-                         G_28, G_28_1, G_3, G_30, G_30_1, G_4, G_40, G_43, G_43_1, G_49,
+                         G_28, G_28_1, G_3, G_30, G_30_1, G_4, G_40, G_41, G_41_1, G_42,
+                         G_42_1, G_43, G_43_1, G_43_2, G_49,
                          G_52, G_53, G_54, G_55, G_56, G_57, G_58, G_59, G_59_1, G_59_2,
                          G_59_3, G_61, G_61_1, G_64, G_80, G_90, G_90_1, G_91, G_91_1,
                          G_92, G_92_1, G_92_2, G_92_3, G_93, G_94, G_97, G_98, G_99,
@@ -57,7 +60,7 @@ PREDEFINED: dict[str, Callable[["Interpreter"], float]] = {
     "_vmajor": lambda i: VERSION[0], "_vminor": lambda i: VERSION[1],
     "_line": lambda i: i.line_start[1],
     "_motion_mode": lambda i: 800 if i.motion is None else 10 * i.motion,
-    "_plane": lambda i: 10 * i.plane, "_ccomp": lambda i: 400,  # G40 (no compensation)
+    "_plane": lambda i: 10 * i.plane, "_ccomp": lambda i: i.comp_code,
     "_metric": lambda i: not i.inch, "_imperial": lambda i: i.inch,
     "_absolute": lambda i: i.absolute, "_incremental": lambda i: not i.absolute,
     "_inverse_time": lambda i: i.inverse_time, "_units_per_minute": lambda i: not i.inverse_time,
@@ -107,8 +110,8 @@ G_GROUPS = {
     GGroup.ARC_DISTANCE: {G_90_1, G_91_1},
     GGroup.FEED_MODE: {G_93, G_94},
     GGroup.UNITS: {G_20, G_21},
-    GGroup.CUTTER_COMP: {G_40},
-    GGroup.TOOL_LENGTH: {G_43, G_43_1, G_49},
+    GGroup.CUTTER_COMP: {G_40, G_41, G_41_1, G_42, G_42_1},
+    GGroup.TOOL_LENGTH: {G_43, G_43_1, G_43_2, G_49},
     GGroup.RETURN_MODE: {G_98, G_99},
     GGroup.COORD_SYSTEM: {G_54, G_55, G_56, G_57, G_58, G_59, G_59_1, G_59_2, G_59_3},
     GGroup.PATH_CONTROL: {G_61, G_61_1, G_64},
@@ -116,7 +119,6 @@ G_GROUPS = {
 }
 G_GROUP_OF = {g: grp for grp, codes in G_GROUPS.items() for g in codes}
 UNSUPPORTED_G = {
-    **{g: "cutter radius compensation (G41/G42)" for g in (410, 411, 420, 421)},
     870: "back boring (G87: it orients the spindle, M19, which this machine cannot)",
     880: "boring with a manual retract (G88: it stops the program for the operator to "
          "jog out, and the program here is planned ahead of the machine)",
@@ -126,7 +128,7 @@ UNSUPPORTED_G = {
     **{g: "lathe cycles (G70-G72)" for g in (700, 710, 711, 720, 721)},
     70: "lathe diameter mode (G7)", 80: "lathe radius mode (G8)",
     171: "UVW planes (G17.1-G19.1)", 181: "UVW planes (G17.1-G19.1)",
-    191: "UVW planes (G17.1-G19.1)", 432: "tool length offset G43.2",
+    191: "UVW planes (G17.1-G19.1)",
     950: "feed per revolution (G95)",
     960: "constant surface speed (G96)",
 }
@@ -210,6 +212,12 @@ class Interpreter:
         for n, v in self.opt.parameters.items():
             self.params[n] = v
         self.kept_changed = False  # a kept parameter was set (the file is written again)
+        self.comp: Optional[CutterComp] = None  # G41/G42 in effect (gcode.cutter); then
+        # self.pos is the programmed point, the tool's is the compensation's
+        self.comp_code = G_40  # #<_ccomp>
+        self.arc_not_allowed = False  # just after G40: the next move must be straight
+        self.tool_left_at: Optional[list[float]] = None  # after G40, until a move: where
+        # compensation left the tool (self.pos is the programmed point)
         self.tool_offset = [0.0, 0.0, 0.0]  # mm, X Y Z: the G43/G43.1 in effect
         self.tools = dict(self.opt.tools)
         self.tools_changed = False  # G10 L1/L10/L11 changed the table (it is written again)
@@ -371,9 +379,10 @@ class Interpreter:
                 raise exc
             if self._seen_code and self.opt.warn_without_end:  # (LinuxCNC refuses it: "File ended with no percent sign or
                 # program end"; run here, and said)
-                yield Message(f"{self.opt.file} ends without M2, M30 or %: the program ends "
-                              "at its last line (LinuxCNC refuses such a file)", "warning", last)
-            yield End(last)
+                yield from self._through_comp(Message(
+                    f"{self.opt.file} ends without M2, M30 or %: the program ends at its last "
+                    "line (LinuxCNC refuses such a file)", "warning", last))
+            yield from self._through_comp(End(last))
 
     # ---- one line -----------------------------------------------------------------------
     def execute(self, line: str, src: Source) -> Iterator[Block]:
@@ -384,7 +393,7 @@ class Interpreter:
                                  column=line.index("%") + 2)
             if self.percent or self._seen_code:
                 self.ended = True
-                yield End(src)
+                yield from self._through_comp(End(src))
             self.percent = True
             return
         if stripped.startswith("/") and self.opt.block_delete:
@@ -399,14 +408,33 @@ class Interpreter:
             return
         if items.words or items.settings:
             self._seen_code = True
-        for kind, text in items.comments:
-            if kind == "abort":  # LinuxCNC's (ABORT,…): the program ends with its text
-                raise GCodeError(GCodeCode.ABORT, text or "aborted by the program")
-            yield ProfileChoice(text, src) if kind == "profile" else Message(text, kind, src)
-        words = self.group(items.words)
-        for key, value in items.settings:
-            self.set(key, value)
-        yield from list(self.actions(words, src))  # a line's blocks only once it is all valid
+        comp = copy.deepcopy(self.comp)  # (a line's error leaves it as it was)
+        try:
+            out: list[Block] = []
+            for kind, text in items.comments:
+                if kind == "abort":  # LinuxCNC's (ABORT,…): the program ends with its text
+                    raise GCodeError(GCodeCode.ABORT, text or "aborted by the program")
+                out += self._through_comp(ProfileChoice(text, src) if kind == "profile"
+                                          else Message(text, kind, src))
+            words = self.group(items.words)
+            for key, value in items.settings:
+                self.set(key, value)
+            for block in self.actions(words, src):
+                out += block.blocks if isinstance(block, _Released) else \
+                    self._through_comp(block)
+        except GCodeError:
+            self.comp = comp
+            raise
+        yield from out  # a line's blocks only once it is all valid
+
+    def _through_comp(self, block: Block) -> list[Block]:
+        """A block that does not move, in order behind a move compensation holds (the
+        program's end lets everything out first)."""
+        if self.comp is None:
+            return [block]
+        if isinstance(block, End):
+            return self.comp.flush() + [block]
+        return self.comp.hold(block)
 
     _seen_code = False
 
@@ -542,7 +570,11 @@ class Interpreter:
                 self.tool_entry(int(q[0]), q[1])
                 self.tool = self.tool_selected = int(q[0])
             else:
+                self._refused_in_comp("Cannot change tools with cutter radius compensation "
+                                      "on", col)
                 self.tool = self.tool_selected
+                if self.tool_left_at is not None:  # (LinuxCNC reads where the machine is
+                    self.pos = self.tool_left_at   # after a tool change)
                 yield ToolChange(self.tool, src)
         if MGroup.SPINDLE in w.mgroups:
             m = w.mgroups[MGroup.SPINDLE][0]
@@ -564,10 +596,23 @@ class Interpreter:
         modes; returns the unit factor in effect after them."""
         g = w.groups
         if GGroup.PLANE in g:
-            self.plane = g[GGroup.PLANE][0] // 10
+            plane = g[GGroup.PLANE][0] // 10
+            if self.comp is not None and plane != self.plane:
+                raise GCodeError(GCodeCode.MODAL, "Cannot change planes with cutter radius "
+                                 "compensation on", column=g[GGroup.PLANE][1])
+            self.plane = plane
         if GGroup.UNITS in g:
             self.inch = g[GGroup.UNITS][0] == G_20
             k = self.unit()
+        if GGroup.CUTTER_COMP in g:
+            yield _Released(self.cutter_comp(*g[GGroup.CUTTER_COMP], w, k))
+        if self.comp is not None:
+            for grp, what in ((GGroup.TOOL_LENGTH, "tool offset"),
+                              (GGroup.COORD_SYSTEM, "coordinate systems"),
+                              (GGroup.PATH_CONTROL, "control mode")):
+                if grp in g:
+                    raise GCodeError(GCodeCode.MODAL, f"Cannot change {what} with cutter "
+                                     "radius compensation on", column=g[grp][1])
         if GGroup.TOOL_LENGTH in g:
             code, col = g[GGroup.TOOL_LENGTH]
             if code == G_49:
@@ -579,13 +624,16 @@ class Interpreter:
                 tool = self.tool_entry(int(h[0]) if h is not None else self.tool,
                                        h[1] if h is not None else col)
                 self.tool_offset = [tool.offset(a) for a in AXES]
-            else:  # G43.1: the offsets given on the line
+            elif code == G_43_2:  # the table's offsets of H added to those in effect
+                h = w.take("h")
+                if h is None:
+                    raise GCodeError(GCodeCode.WORD, "G43.2: H-word missing", column=col)
+                tool = self.tool_entry(int(h[0]), h[1])
+                self.tool_offset = [o + tool.offset(a) for o, a in zip(self.tool_offset, AXES)]
+            else:  # G43.1: the offsets given on the line (the others as they are)
                 given = {a: w.take(a) for a in AXES}
-                if all(v is None for v in given.values()):
-                    raise GCodeError(GCodeCode.WORD, "G43.1 needs an X, Y or Z value",
-                                     column=col)
-                self.tool_offset = [v[0] * k if v is not None else 0.0
-                                    for v in given.values()]
+                self.tool_offset = [v[0] * k if v is not None else o
+                                    for v, o in zip(given.values(), self.tool_offset)]
         if GGroup.COORD_SYSTEM in g:
             self.params[P_COORD_SYSTEM] = float(system_number(g[GGroup.COORD_SYSTEM][0]))
         if GGroup.PATH_CONTROL in g:
@@ -635,6 +683,65 @@ class Interpreter:
             raise GCodeError(GCodeCode.MODAL,
                              "Cannot use axis values without a g code that uses them",
                              column=w.first_axis_column())
+
+    # ---- cutter compensation (gcode.cutter) --------------------------------------------------
+    def cutter_comp(self, code: int, col: int, w: "Words", k: float) -> list[Block]:
+        """G40 (off: what compensation holds ends where it is), G41/G42 [D tool] (the
+        tool's radius from the table, or the tool in the spindle's), G41.1/G42.1 D
+        (a diameter); a negative radius changes the side, as in LinuxCNC."""
+        if code == G_40:
+            out: list[Block] = []
+            comp, self.comp, self.comp_code = self.comp, None, G_40
+            if comp is not None and comp.radius > 0.0 and not comp.first:
+                out = comp._move_end_and_flush(comp.tool[0], comp.tool[1])
+                self.arc_not_allowed = True
+                self.tool_left_at = list(comp.out_at)  # (the next move starts there; the
+                # axes it does not name are the programmed point's)
+            return out
+        if self.plane != 17:
+            if self.plane == 18:
+                raise unsupported("cutter radius compensation in the XZ plane (G18: lathes)",
+                                  col)
+            raise GCodeError(GCodeCode.MODAL, "Radius compensation only in XY or XZ planes",
+                             column=col)
+        if self.comp is not None:
+            raise GCodeError(GCodeCode.MODAL, "Cannot turn cutter radius comp on when on",
+                             column=col)
+        d = w.take("d")
+        name = code // 10
+        if code in (G_41_1, G_42_1):
+            if d is None:
+                raise GCodeError(GCodeCode.WORD, f"G{name}.1 with no D word", column=col)
+            l_word = w.take("l")
+            if l_word is not None:
+                raise GCodeError(GCodeCode.WORD, f"G{name}.1 with L word, but plane is not "
+                                 "G18", column=l_word[1])
+            radius = d[0] * k / 2.0
+        else:
+            if d is not None and (abs(d[0] - int(d[0] + 0.5)) >= 0.0001 or d[0] < 0):
+                raise GCodeError(GCodeCode.WORD, f"G{name} requires D word to be a whole "
+                                 "number", column=d[1])
+            tool = self.tool_entry(int(d[0] + 0.5) if d is not None else self.tool,
+                                   d[1] if d is not None else col)
+            if tool.orientation not in (0, 9):
+                raise GCodeError(GCodeCode.WORD, f"G{name} with lathe tool, but plane is not "
+                                 "G18", column=col)
+            radius = tool.diameter / 2.0
+        side = LEFT if code in (G_41, G_41_1) else RIGHT
+        if radius < 0.0:
+            radius, side = -radius, -side
+        self.comp = CutterComp(side, radius, self.pos)
+        self.comp_code = code
+        return []
+
+    def _tool_start(self) -> tuple:
+        """Where the tool is: the current point, or where compensation left it."""
+        start, self.tool_left_at = tuple(self.tool_left_at or self.pos), None
+        return start
+
+    def _refused_in_comp(self, what: str, col: int) -> None:
+        if self.comp is not None:
+            raise GCodeError(GCodeCode.MODAL, what, column=col)
 
     # ---- coordinates --------------------------------------------------------------------------
     def rotation(self) -> float:
@@ -720,15 +827,28 @@ class Interpreter:
         if self.motion in (0, 1):
             if not w.has_axes():
                 return
-            start, end = tuple(self.pos), self.target(w, k, w.g53)
-            length = math.dist(start, end)
+            if w.g53:
+                self._refused_in_comp("Cannot use g53 with cutter radius comp", col)
+            end = self.target(w, k, w.g53)
+            length = math.dist(self.pos, end)
             feed = None if self.motion == 0 else self.feed_rate(length, f_on_line, col)
+            kind = "rapid" if self.motion == 0 else "feed"
+            if self.comp is not None and self.comp.radius > 0.0:
+                self.pos = end
+                self.arc_not_allowed = False
+                try:
+                    yield _Released(self.comp.straight(kind, end, feed, src))
+                except GCodeError as exc:
+                    raise exc.located("", 0, max(col, 1))
+                return
+            self.arc_not_allowed = False
+            start = self._tool_start()
             self.pos = end
-            if length > 0:
-                yield Line("rapid" if self.motion == 0 else "feed", start, tuple(end),
-                               feed, src)
+            if math.dist(start, end) > 0:
+                yield Line(kind, start, tuple(end), feed, src)
             return
         if self.motion in CYCLES:
+            self._refused_in_comp("Cannot use canned cycles with cutter compensation on", col)
             yield from self.canned_cycle(w, src, k, col)
             return
         yield from self.arc(w, src, k, col, f_on_line)
@@ -868,7 +988,7 @@ class Interpreter:
         for axis, v in zip((a, b, c), plane_point):
             prog[axis] = v * k
         end = self.to_machine(prog)
-        start = tuple(self.pos)
+        start = self._tool_start()
         self.pos = end
         if math.dist(start, end) > 0:
             yield Line(kind, start, tuple(end), None if kind == "rapid" else self.feed / 60.0,
@@ -947,7 +1067,18 @@ class Interpreter:
         normal_p = [0.0, 0.0, 0.0]
         normal_p[n] = -1.0 if cw else 1.0
         normal = self.to_machine_vector(normal_p)
+        if self.arc_not_allowed:
+            raise GCodeError(GCodeCode.ARC, "The move just after exiting cutter compensation "
+                             "mode must be straight, not an arc", column=col)
         self.pos = end
+        if self.comp is not None and self.comp.radius > 0.0:
+            try:
+                released = self.comp.arc(end, (center[0], center[1]), turns * (
+                    -1 if cw else 1), feed, src, arcs.abs_tolerance(self.inch) * k)
+            except GCodeError as exc:
+                raise exc.located("", 0, col)
+            yield _Released(released)
+            return
         yield Arc(tuple(start), tuple(end), tuple(center), tuple(normal), sweep, turns,
                   feed, src)
 
@@ -959,12 +1090,14 @@ class Interpreter:
         if code == G_10:
             self.g10(w, k, col)
         elif code in (G_28, G_30):
+            self._refused_in_comp("Cannot use g28 or g30 with cutter radius comp", col)
             base = P_G28 if code == G_28 else P_G30
             if w.has_axes():
                 given = [a for a in AXES if a in w.values]
                 mid = self.target(w, k)
-                if mid != self.pos:
-                    yield Line("rapid", tuple(self.pos), tuple(mid), None, src)
+                start = self._tool_start()
+                if mid != list(start):
+                    yield Line("rapid", start, tuple(mid), None, src)
                 self.pos = mid
             else:
                 given = list(AXES)
@@ -972,13 +1105,19 @@ class Interpreter:
             for a in given:
                 i = AXES.index(a)
                 home[i] = self.params[base + i]
-            if home != self.pos:
-                yield Line("rapid", tuple(self.pos), tuple(home), None, src)
+            start = self._tool_start()
+            if home != list(start):
+                yield Line("rapid", start, tuple(home), None, src)
             self.pos = home
         elif code in (G_28_1, G_30_1):
+            self._refused_in_comp("Cannot set reference point with cutter compensation in "
+                                  "effect", col)
             base = P_G28 if code == G_28_1 else P_G30
             for i in range(3):
                 self.params[base + i] = self.pos[i]
+        elif code in (G_92, G_52, G_92_1, G_92_2, G_92_3) and self.comp is not None:
+            raise GCodeError(GCodeCode.MODAL, "Cannot change axis offsets with cutter radius "
+                             "comp", column=col)
         elif code in (G_92, G_52):
             # the axes named get their offset (G92: the current point becomes the value;
             # G52: the value is the offset), the others keep the one in effect
@@ -1020,6 +1159,9 @@ class Interpreter:
             raise GCodeError(GCodeCode.WORD, "P value out of range with G10 L2" if l[0] == 2 else
                              "P value out of range with G10 L20", column=col)
         cs = int(p[0]) or int(self.params[P_COORD_SYSTEM])
+        if cs == int(self.params[P_COORD_SYSTEM]):
+            self._refused_in_comp("Cannot change the active coordinate system with cutter "
+                                  "radius compensation on", col)
         r = w.take("r")
         if r is not None and l[0] == 20:
             raise GCodeError(GCodeCode.WORD, "R not allowed in G10 L20", column=r[1])
@@ -1402,6 +1544,13 @@ class Interpreter:
         line = text.count("\n", 0, m.start()) + 1
         end = text.find("\n", m.start())
         return file, text, (len(text) + 1 if end < 0 else end + 1, line + 1)
+
+
+@dataclass
+class _Released:
+    """Blocks cutter compensation lets out (a move it held, and what it held behind it):
+    they are out already, in order, and pass the comp by."""
+    blocks: list
 
 
 class Words:

@@ -21,15 +21,12 @@ REQUIRED = ["nc_files/arcspiral.ngc", "nc_files/tort.ngc", "nc_files/3dtest.ngc"
             "trajectory-planner/performance/stellabee1.ngc"]
 # spiral test programs whose radii differ by 55-90 %: LinuxCNC's own radius check rejects them
 RADIUS_CHECKED = {"trajectory-planner/diagnostic/bad_spirals_1.ngc",
+                  "trajectory-planner/diagnostic/bad_spirals_comp.ngc",
                   "trajectory-planner/diagnostic/bad_spirals_lathe.ngc",
                   "trajectory-planner/diagnostic/spiral_aggressive.ngc"}
 # interp-bad programs that use a feature snapcnc rejects before LinuxCNC's own check
 EXPECTED_FEATURE = {
     "Cannot put an a in canned cycle": "rotary and extra axes",
-    "The move just after exiting cutter compensation mode must be straight, not an arc":
-        "cutter radius compensation",
-    "Straight feed in concave corner cannot be reached by the tool without gouging":
-        "cutter radius compensation",
     "R word is ambiguous on a line with both G64 and M19 - use separate lines":
         "spindle orientation (M19)",
     "All axes missing with motion code": "probing",

@@ -457,7 +457,7 @@ def test_g80_cancels_motion_and_may_share_a_line_with_g0():
 
 
 @pytest.mark.parametrize("line, feature", [
-    ("G41 D1", "cutter radius compensation"),
+    ("G18 G41.1 D2", "cutter radius compensation in the XZ plane"),
     ("G87 X0 Y0 Z-1 R1 I1 J0 K-1", "back boring"), ("G88 X0 Y0 Z-1 R1 P1", "manual retract"),
     ("G5.1 X1 I1 J1", "NURBS and splines"), ("G33 Z-1 K1", "threading"),
     ("G38.2 Z-1 F10", "probing"), ("G71 Q1", "lathe cycles"), ("G7", "lathe diameter mode"),
@@ -605,3 +605,53 @@ def test_tapping_feeds_along_the_planes_normal_with_the_spindle_reversed_at_the_
     spindle = [(b.on, b.ccw) for b in out if isinstance(b, Spindle)]
     assert spindle == [(True, False), (False, False), (True, True), (False, True),
                        (True, False)]
+
+
+def test_cutter_compensation_offsets_a_square_by_the_tools_radius():
+    """G41 D1 (6 mm: radius 3) around a 20 mm square, in from a corner: the entry line
+    ends tangent, the convex corners get arcs of radius 3 about them, G40 leaves the tool
+    where it is and the next move goes from there."""
+    text = ("G0 X-10 Y-10\nG41 D1\nG1 X0 Y0 F100\nY20\nX20\nY0\nX0\nG40\nG0 X-10 Y-10\n"
+            "M2\n")
+    m = motions(text, tools={1: Tool(1, 1, {}, 6.0)}, only_listed_tools=True)
+    kinds = [type(b).__name__ if isinstance(b, Arc) else b.kind for b in m]
+    assert kinds == ["rapid", "feed", "feed", "Arc", "feed", "Arc", "feed", "Arc", "feed",
+                     "rapid"]
+    assert m[2].end == pytest.approx((-3, 20, 0))  # (the left of the path going up Y)
+    assert m[3].center == pytest.approx((0, 20, 0)) and m[3].normal == (0, 0, -1)
+    assert m[4].end == pytest.approx((20, 23, 0)) and m[6].end == pytest.approx((23, 0, 0))
+    assert m[8].end == pytest.approx((0, -3, 0)) and m[9].start == m[8].end
+    for b in m:
+        if isinstance(b, Arc):
+            assert math.dist(b.start, b.center) == pytest.approx(3.0)
+    # the entry turns left into Y (a concave corner on the left): it ends where it meets
+    # the offset of the next side, x = -3, pulled back along itself
+    assert m[1].end[0] == pytest.approx(-3.0) and 0 < m[1].end[1] < 3
+
+
+def test_cutter_compensation_refuses_what_linuxcnc_refuses_and_keeps_a_line_undone():
+    tools = {"tools": {1: Tool(1, 1, {}, 6.0)}}
+    on = "G0 X-10 Y-10\nG41 D1\nG1 X0 Y0 F100\n"
+    for line, message in [("G41 D1", "Cannot turn cutter radius comp on when on"),
+                          ("G92 X0", "Cannot change axis offsets with cutter radius comp"),
+                          ("G28", "Cannot use g28 or g30 with cutter radius comp"),
+                          ("G53 G1 X0", "Cannot use g53 with cutter radius comp"),
+                          ("G18", "Cannot change planes with cutter radius compensation on"),
+                          ("G55", "Cannot change coordinate systems with cutter radius "
+                                  "compensation on"),
+                          ("G43 H1", "Cannot change tool offset with cutter radius "
+                                     "compensation on"),
+                          ("T1 M6", "Cannot change tools with cutter radius compensation on"),
+                          ("G81 X1 Y1 Z-1 R1", "Cannot use canned cycles with cutter "
+                                               "compensation on"),
+                          ("X20\nY1\nX0", "Straight feed in concave corner cannot be "
+                                         "reached by the tool without gouging")]:
+        assert error(on + line + "\n", **tools).message == message, line
+    assert error("G41 D1\nG1 X1 F100\n", **tools).message.startswith(
+        "Length of cutter compensation entry move is not greater than the tool radius")
+    assert error(on + "G40\nG2 X5 Y5 R5\n", **tools).message.startswith(
+        "The move just after exiting cutter compensation mode must be straight")
+    i = Interpreter(on + "G92 X0\nG1 X10\nG40\nM2\n", Options(**tools))
+    blocks = list(i.check())  # (the refused line changes nothing: the program goes on)
+    assert [e.message for e in i.errors] == ["Cannot change axis offsets with cutter radius comp"]
+    assert [b.end[0] for b in blocks if isinstance(b, Line)][-1] == pytest.approx(10.0)

@@ -364,7 +364,8 @@ TOOLED = {
     "g10-l10": "G21\nT1 M6\nG0 X1 Y1 Z4\nG43\nG10 L10 P2 Z0.5\nT2 M6\nG43\nG0 Z0.5\n"
                "(debug,#5403)\nM2\n",
     "g10-l11": "G21\nG10 L2 P9 Z-7\nG0 Z5\nG92 Z1\nG10 L11 P2 Z3\nT2 M6\nG43\nG0 Z3\nM2\n",
-    "g43-1": "G21\nG0 Z5\nG43.1 X1 Z2\nG0 X0\nG0 Z0\nM2\n",
+    "g43-1": "G21\nG0 Z5\nG43.1 X1 Z2\nG0 X0\nG0 Z0\nG43.1 Z3\nG0 X0 Z0\nM2\n",
+    "g43-2": "G21\nT1 M6 G43\nG0 Z0\nG43.2 H2\nG0 X1 Z0\nG43.2 H3\nG0 Z1\nM2\n",
     "m61": "G21\nM61 Q4\nG0 Z5\n(debug,#5400)\nM2\n",
 }
 
@@ -421,3 +422,60 @@ def test_subroutines_in_files_of_their_own_are_linuxcncs(tmp_path):
     program = tmp_path / "main.ngc"
     program.write_text(text)
     _agree(theirs(program, TOOLS, [tmp_path, lib]), snapcnc(program, TOOLS, [tmp_path, lib]))
+
+
+COMPENSATED = {
+    "square-left": "G21 F100\nG0 X-10 Y-10\nG41 D2\nG1 X0 Y0\nX20\nY20\nX0\nY0\nG40\n"
+                   "G0 X-10 Y-10\nM2\n",
+    "square-right": "G21 F100\nG0 X-10 Y-10\nG42 D2\nG1 X0 Y0\nX20\nY20\nX0\nY0\nG40\n"
+                    "G0 X-10 Y-10\nM2\n",
+    "concave": "G21 F100\nG0 X-10 Y-10\nG41 D2\nG1 X0 Y0\nX20\nY10\nX10\nY20\nX0\nY0\nG40\n"
+               "G0 X-10 Y-10\nM2\n",
+    "arcs": "G21 F100\nG0 X-10 Y0\nG41 D2\nG1 X0 Y0\nG2 X20 Y0 R10\nG1 Y-10\nG3 X0 Y-10 R10\n"
+            "G1 Y0\nG40\nG0 X-10\nM2\n",
+    "arcs-right": "G21 F100\nG0 X-10 Y0\nG42 D2\nG1 X0 Y0\nG2 X20 Y0 I10 J0\nG1 Y-10\n"
+                  "G3 X0 Y-10 I-10 J0\nG1 Y0\nG40\nG0 X-10\nM2\n",
+    "entry-arc": "G21 F100\nG0 X0 Y0\nG41 D2\nG3 X20 Y0 R10\nG1 Y-10\nG40\nG1 X30\nM2\n",
+    "arc-arc": "G21 F100\nG0 X-10 Y0\nG42 D2\nG1 X0 Y0\nG2 X10 Y0 R5\nG2 X20 Y0 R5\n"
+               "G3 X30 Y0 R5\nG1 Y-10\nG40\nG0 X0\nM2\n",
+    "concave-arc-line": "G21 F100\nG0 X-10 Y10\nG41 D2\nG1 X0 Y10\nG3 X10 Y0 R10\nG1 X20\n"
+                        "G40\nG0 Y10\nM2\n",
+    "z-moves": "G21 F100\nG0 X-10 Y-10 Z5\nG41 D3\nG1 X0 Y0\nZ-1\nX20\nZ0\nY20\nG40\n"
+               "G0 Z5\nM2\n",
+    "rapid-corner": "G21 F100\nG0 X-10 Y-10\nG41 D2\nG0 X0 Y0\nX20\nY20\nG40\nG0 X-10\nM2\n",
+    "g41-1-inch": "G20 F10\nG0 X-1 Y-1\nG42.1 D0.25\nG1 X0 Y0\nX2\nG3 X2 Y2 R1\nG1 X0\nY0\n"
+                  "G40\nG0 X-1\nM2\n",
+    "helix-rotated": "G21 F100\nG10 L2 P1 X5 Y5 R30\nG0 X-10 Y0 Z0\nG41 D2\nG1 X0 Y0\n"
+                     "G2 X0 Y0 I10 J0 Z-2\nG40\nG0 X-10\nM2\n",
+    "exit-then-z": "G21 F100\nG0 X-10 Y-10\nG41 D2\nG1 X0 Y0\nX20\nG0 Z5\nG40\nG0 Z6\n"
+                   "T1 M6\nG0 Z7\nM2\n",
+}
+
+
+@pytest.mark.parametrize("name", sorted(COMPENSATED))
+def test_cutter_compensation_moves_as_linuxcncs(tmp_path, name):
+    _agree(*_both(tmp_path, COMPENSATED[name]))
+
+
+@pytest.mark.parametrize("text,message", [
+    ("G21 F100\nG0 X-10 Y-10\nG41 D20\nG1 X0 Y0\nX20\nY0.5\nX0\nM2\n",
+     "Straight feed in concave corner cannot be reached by the tool without gouging"),
+    ("G21 F100\nG41 D2\nG1 X0.2\nM2\n",
+     "Length of cutter compensation entry move is not greater than the tool radius"),
+    ("G21 F100\nG0 X-10\nG41 D2\nG1 X0\nX10\nG40\nG2 X20 R5\nM2\n",
+     "The move just after exiting cutter compensation mode must be straight, not an arc"),
+    ("G21 F100\nG41 D1\nG42 D1\nM2\n", "Cannot turn cutter radius comp on when on"),
+    ("G21 F100\nG41 D-1\nM2\n", "G41 requires D word to be a whole number"),
+    ("G21 F100\nG41.1\nM2\n", "G41.1 with no D word"),
+    ("G21 F100\nG0 X-10\nG41 D9\nG1 X0\nG3 X10 Y10 I0 J10\nG2 X15 Y15 I0 J0.1\nM2\n",
+     "Radius to end of arc differs from radius to start"),
+    ("G21 F100\nG41 D1\nG1 X10\nG10 L2 P1 X3\nM2\n",
+     "Cannot change the active coordinate system with cutter radius compensation on"),
+    ("G21 F100\nG41 D1\nG1 X10\nG28.1\nM2\n",
+     "Cannot set reference point with cutter compensation in effect"),
+    ("G21 F100\nG41 D1\nG1 X10\nG61\nM2\n",
+     "Cannot change control mode with cutter radius compensation on"),
+])
+def test_cutter_compensation_errors_are_linuxcncs(tmp_path, text, message):
+    theirs, ours = _both(tmp_path, text)
+    assert message in theirs.error and message in ours.error, (theirs.error, ours.error)
