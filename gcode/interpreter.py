@@ -408,6 +408,16 @@ class Interpreter:
             return
         if items.words or items.settings:
             self._seen_code = True
+        if self.comp is None and GGroup.CUTTER_COMP not in (words := self.group(items.words)
+                                                             ).groups:
+            for kind, text in items.comments:  # (no compensation: the plain way)
+                if kind == "abort":  # LinuxCNC's (ABORT,…): the program ends with its text
+                    raise GCodeError(GCodeCode.ABORT, text or "aborted by the program")
+                yield ProfileChoice(text, src) if kind == "profile" else Message(text, kind, src)
+            for key, value in items.settings:
+                self.set(key, value)
+            yield from list(self.actions(words, src))  # a line's blocks once it is all valid
+            return
         comp = copy.deepcopy(self.comp)  # (a line's error leaves it as it was)
         try:
             out: list[Block] = []
@@ -802,6 +812,16 @@ class Interpreter:
                 val = w.take(axis)
                 if val is not None:
                     out[i] = val[0] * k
+            return out
+        if not self.rotation():  # (the common case: axis by axis, as fast as it goes)
+            out = list(self.pos)
+            cs = int(self.params[P_COORD_SYSTEM])
+            for i, axis in enumerate(AXES):
+                val = w.values.pop(axis, None)
+                if val is not None:
+                    out[i] = (val[0] * k + self.params[system_offset(cs, i)] + self.g92(i)
+                              + self.tool_offset[i]) if self.absolute else \
+                        self.pos[i] + val[0] * k
             return out
         prog = self.to_program(self.pos)
         given = [False, False, False]
