@@ -157,6 +157,7 @@ class Canon:
 class Outcome:
     motions: list[Motion]
     error: str | None  # the message it stopped with (None: it ran to its end)
+    code: str | None = None  # snapcnc's error code ("unsupported": a feature refused)
 
     def __post_init__(self) -> None:
         """Straight moves shorter than the printing's rounding dropped (rs274 prints a
@@ -211,7 +212,7 @@ def snapcnc(program: Path, tools: dict[int, Tool], dirs: list[Path]) -> Outcome:
             elif isinstance(b, Dwell):
                 motions.append(Motion("dwell", seconds=b.seconds))
     except GCodeError as exc:
-        return Outcome(motions, exc.message)
+        return Outcome(motions, exc.message, exc.code)
     return Outcome(motions, None)
 
 
@@ -225,7 +226,8 @@ def compare(program: Path, corpus: Path) -> dict:
             and len(theirs.motions) != len(ours.motions):
         first = n
     row = {"program": str(program.relative_to(corpus)), "linuxcnc_error": theirs.error,
-           "snapcnc_error": ours.error, "motions": [len(theirs.motions), len(ours.motions)],
+           "snapcnc_error": ours.error, "snapcnc_code": ours.code,
+           "motions": [len(theirs.motions), len(ours.motions)],
            "agree": n if first is None else first, "first_difference": None}
     if first is not None:
         row["first_difference"] = [ms[first].describe() if first < len(ms) else "(none)"
@@ -239,14 +241,21 @@ def outcome(row: dict) -> str:
     theirs, ours, differs = row["linuxcnc_error"], row["snapcnc_error"], row["first_difference"]
     if theirs is None and ours is None:
         return "both run: motion differs" if differs else "both run: motion agrees"
+    before = " (motion before differs)" if differs else ""
     if theirs is not None and ours is not None:
         if differs:
             return "both refuse: motion before differs"
-        return "both refuse: same message" if _same(theirs, ours) else \
-            "both refuse: another message"
+        if _same(theirs, ours):
+            return "both refuse: same message"
+        return "both refuse: snapcnc names a feature it does not support first" if \
+            row.get("snapcnc_code") == "unsupported" else "both refuse: another message"
     if ours is not None:
-        return "LinuxCNC runs, snapcnc refuses" + (" (motion before differs)" if differs else "")
-    return "snapcnc runs, LinuxCNC refuses" + (" (motion before differs)" if differs else "")
+        return "LinuxCNC runs, snapcnc refuses: " + (
+            "a feature it does not support" if row.get("snapcnc_code") == "unsupported"
+            else "an error") + before
+    if "no percent sign or program end" in theirs:
+        return "snapcnc runs (with a warning), LinuxCNC refuses: no M2, M30 or %" + before
+    return "snapcnc runs, LinuxCNC refuses" + before
 
 
 def _same(a: str, b: str) -> bool:
@@ -289,10 +298,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {name} | {n} |")
     refused = Counter(r["snapcnc_error"] for r in rows
                       if r["outcome"].startswith("LinuxCNC runs"))
+    first = Counter(r["snapcnc_error"] for r in rows if "names a feature" in r["outcome"])
     print("\nLinuxCNC runs, snapcnc refuses — why:\n")
     for why, n in refused.most_common():
         print(f"- {n} × {why}")
-    for title, pick in (("snapcnc runs, LinuxCNC refuses", "snapcnc runs"),
+    print("\nBoth refuse, snapcnc naming a feature it does not support first:\n")
+    for why, n in first.most_common():
+        print(f"- {n} × {why}")
+    for title, pick in (("snapcnc runs, LinuxCNC refuses", "snapcnc runs, LinuxCNC"),
                         ("motion differs", "differs"), ("another message", "another")):
         chosen = [r for r in rows if pick in r["outcome"]]
         if chosen:

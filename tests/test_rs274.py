@@ -479,3 +479,23 @@ def test_cutter_compensation_moves_as_linuxcncs(tmp_path, name):
 def test_cutter_compensation_errors_are_linuxcncs(tmp_path, text, message):
     theirs, ours = _both(tmp_path, text)
     assert message in theirs.error and message in ours.error, (theirs.error, ours.error)
+
+
+CORPUS_AGREEING = ["nc_files/comp-g1.ngc", "nc_files/comp311.ngc", "nc_files/comp311_2.ngc",
+                   "nc_files/gmoccapy_2_tools_with_cutter_radius_compensation.ngc",
+                   "nc_files/useful-subroutines.ngc", "nc_files/arcspiral.ngc",
+                   "nc_files/tort.ngc", "nc_files/3dtest.ngc", "nc_files/plasmatest.ngc",
+                   "trajectory-planner/arc-feed/full_yz.ngc",
+                   "trajectory-planner/performance/contour.ngc"]
+
+
+@pytest.mark.parametrize("rel", CORPUS_AGREEING)
+def test_corpus_programs_move_as_linuxcncs(rel):
+    """benchmarks.differential on a few of the corpus's programs (all of them: the
+    command, in docs/results.md): every canonical motion the same, offsets applied."""
+    from benchmarks.differential import CORPUS, compare
+    if not (CORPUS / rel).is_file():
+        pytest.skip("corpus not present")
+    row = compare(CORPUS / rel, CORPUS)
+    assert row["outcome"] == "both run: motion agrees", row
+    assert row["agree"] == row["motions"][0] == row["motions"][1] > 0
