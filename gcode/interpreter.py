@@ -1399,6 +1399,8 @@ class Interpreter:
         true = ow.args[0] != 0.0
         if top is not None and top.label == label and top.kind == "do":
             if true:
+                if top.iterations == 0:  # (the first time its closing while is read)
+                    self._no_way_out_of_do(top, label, src, col)
                 self._iterate(top, col)
                 self.cursor = top.resume
             else:
@@ -1412,9 +1414,38 @@ class Interpreter:
                 self.skip_to(label, ("endwhile",), src)
             return
         if true:
+            self._no_way_out(label, src, self.cursor[0], "endwhile", col)
             self.stack.append(Frame("while", label, self.line_start))
         else:
             self.skip_to(label, ("endwhile",), src)
+
+    _CONSTANT_TRUE = re.compile(r"while\s*\[\s*([-+]?(?:\d+\.?\d*|\.\d+))\s*\]\s*(?:[(;].*)?$",
+                                re.I)
+    _WAY_OUT = re.compile(r"\b(?:break|return|endsub|call)\b|\bm\s*0*(?:2|30|99)(?!\d)|\(\s*abort",
+                          re.I)
+
+    def _no_way_out(self, label: str, src: Source, body: int, closing: str, col: int) -> None:
+        """``o1 while [1]`` (a constant that is not 0) whose body has no way out — no
+        break, return, call, M2, M30, M99 or ABORT — never ends, whatever it does:
+        refused at once (LinuxCNC would run until it is stopped)."""
+        m = self._CONSTANT_TRUE.search(src.text.strip())
+        if m is None or float(m.group(1)) == 0.0:
+            return
+        end = re.compile(r"^[ \t]*(?:n[ \t]*\d+[ \t]*)?o[ \t]*" + re.escape(label) +
+                         r"[ \t]*" + closing + r"\b", re.I | re.M).search(self.text, body)
+        if end is None or self._WAY_OUT.search(self.text, body, end.start()):
+            return
+        raise GCodeError(GCodeCode.LIMIT, f"Loop o{label} never ends: its condition is "
+                         "always true and nothing in it leaves it (no break, return, call, "
+                         "M2, M30, M99 or ABORT)", column=col, fatal=True)
+
+    def _no_way_out_of_do(self, top: Frame, label: str, src: Source, col: int) -> None:
+        m = self._CONSTANT_TRUE.search(src.text.strip())
+        if m is not None and float(m.group(1)) != 0.0 and not self._WAY_OUT.search(
+                self.text, top.resume[0], self.line_start[0]):
+            raise GCodeError(GCodeCode.LIMIT, f"Loop o{label} never ends: its condition is "
+                             "always true and nothing in it leaves it (no break, return, "
+                             "call, M2, M30, M99 or ABORT)", column=col, fatal=True)
 
     def break_continue(self, kw: str, label: str, col: int, src: Source) -> None:
         while self.stack and not (self.stack[-1].label == label

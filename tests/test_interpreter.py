@@ -400,7 +400,7 @@ def test_loops_give_the_same_blocks_as_the_unrolled_program():
 
 
 def test_loop_and_recursion_guards_stop_a_runaway_program():
-    e = error("o1 while [1]\n#1=[#1+1]\no1 endwhile\n", max_loop_iterations=1000)
+    e = error("#5=1\no1 while [#5]\n#1=[#1+1]\no1 endwhile\n", max_loop_iterations=1000)
     assert e.code == "limit" and "1000 iterations" in e.message  # (a pass changes #1)
     e = error("o1 sub\no1 call\no1 endsub\no1 call\n", max_call_depth=50)
     assert e.code == "limit" and "deeper than 50" in e.message
@@ -513,8 +513,9 @@ def test_predefined_named_parameters_read_the_state_and_are_read_only():
 
 
 @pytest.mark.parametrize("text", [
-    "o1 while [1]\no1 endwhile\nM2\n",
-    "G21 F100\no1 while [1]\nG1 X1\nG1 X0\n(a pass moves, and comes back)\no1 endwhile\nM2\n",
+    "#1=1\no1 while [#1]\no1 endwhile\nM2\n",
+    "G21 F100\n#2=1\no1 while [#2 GT 0]\nG1 X1\nG1 X0\n(a pass moves, and comes back)\n"
+    "o1 endwhile\nM2\n",
     "#1=0\no1 do\no2 if [#1 LT 5]\n#1=[#1+1]\no2 endif\no1 while [#1 GT 0]\nM2\n",  # stalls
 ])
 def test_a_loop_that_changes_nothing_is_refused_at_once(text):
@@ -526,6 +527,27 @@ def test_a_loop_that_changes_nothing_is_refused_at_once(text):
         list(interp.blocks())
     assert max(f.iterations for f in interp.stack if f.kind in ("while", "do")) <= 9
     assert "changes nothing" in str(exc.value)
+
+
+@pytest.mark.parametrize("text", [
+    "#1=0\no1 while [1]\n#1=[#1+1]\no1 endwhile\nM2\n",  # (counting: 10^6 passes before)
+    "G21 F100\no1 while [1.0] (for ever)\nG91 G1 X1\no1 endwhile\nM2\n",
+    "#1=0\no1 do\n#1=[#1+1]\no1 while [ 2 ]\nM2\n",
+])
+def test_a_loop_whose_condition_is_a_constant_and_that_has_no_way_out_is_refused_at_once(text):
+    interp = Interpreter(text)
+    with pytest.raises(GCodeError, match="never ends: its condition is always true") as exc:
+        list(interp.blocks())
+    assert exc.value.line in (2, 4) and interp.passes <= 1
+
+
+@pytest.mark.parametrize("text", [
+    "#1=0\no1 while [1]\n#1=[#1+1]\no2 if [#1 GT 5]\no1 break\no2 endif\no1 endwhile\nM2\n",
+    "o9 sub\n#<_n>=[#<_n>+1]\no9 endsub\n#<_n>=0\no1 while [1]\no9 call\no3 if [#<_n> GE 4]\n"
+    "M2\no3 endif\no1 endwhile\n",
+])
+def test_a_constant_loop_with_a_way_out_runs_to_it(text):
+    assert isinstance(list(Interpreter(text).blocks())[-1], End)
 
 
 def test_a_loop_that_changes_something_each_pass_runs_to_its_end():
