@@ -33,6 +33,45 @@ def lines_per_second(path: Path, repeat: int = 3) -> dict:
             "lines_per_s": n / best}
 
 
+def check_rate(path: Path) -> dict:
+    """What ``snapcnc check`` does per line (the interpreter, the summary and the time
+    bound), in this process: lines/s."""
+    from gcode.summary import ProgramSummary, TimeBound
+    from protocol.config import parse_machine
+    text = path.read_text()
+    summary, bound = ProgramSummary(), TimeBound.of(parse_machine())
+    t0 = time.perf_counter()
+    for block in Interpreter(text, Options(file=str(path))).check():
+        summary.add(block)
+        bound.add(block)
+    seconds = time.perf_counter() - t0
+    return {"file": path.name, "lines": text.count("\n") + 1, "seconds": seconds,
+            "lines_per_s": (text.count("\n") + 1) / seconds}
+
+
+def rs274_rate(path: Path) -> dict | None:
+    """LinuxCNC's rs274 on the same file (its canonical calls to a pipe): lines/s, where
+    it is installed."""
+    import shutil
+    import tempfile
+    rs274 = shutil.which("rs274")
+    if rs274 is None:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        var, tbl = Path(tmp) / "p.var", Path(tmp) / "t.tbl"
+        var.write_text("")
+        tbl.write_text("T1 P1 Z0 D0 ;\n")
+        best = float("inf")
+        for _ in range(3):
+            t0 = time.perf_counter()
+            subprocess.run([rs274, "-g", "-b", "-v", str(var), "-t", str(tbl),
+                            str(path.resolve())], capture_output=True, cwd=tmp,
+                           env={"HOME": tmp, "PATH": "/usr/bin:/bin"}, timeout=600)
+            best = min(best, time.perf_counter() - t0)
+    lines = path.read_text().count("\n") + 1
+    return {"file": path.name, "lines": lines, "seconds": best, "lines_per_s": lines / best}
+
+
 def _peak(text: str, file: str) -> int:
     """Peak Python allocation while streaming every block of ``text``."""
     tracemalloc.start()
@@ -99,8 +138,8 @@ RUNAWAY = {  # loops that never end: how soon each is refused
 
 
 def runaway_loops(rs274_timeout: float = 5.0) -> list[dict]:
-    """CPU time to the refusal of each loop in ``RUNAWAY`` (one that changes nothing: at
-    once; one that counts: at the 1,000,000-pass bound), and what LinuxCNC's ``rs274``
+    """CPU time to the refusal of each loop in ``RUNAWAY`` (a constant condition and no
+    way out, or a pass that changes nothing: at once), and what LinuxCNC's ``rs274``
     does with it within ``rs274_timeout`` s where it is installed (it has no bound)."""
     import shutil
     import tempfile
@@ -142,6 +181,9 @@ def main() -> None:
     res = {"contour": lines_per_second(perf / "contour.ngc"),
            "arcspiral": lines_per_second(args.corpus / "nc_files/arcspiral.ngc"),
            "stellabee1": lines_per_second(perf / "stellabee1.ngc", repeat=1),
+           "check": [check_rate(perf / "contour.ngc"), check_rate(perf / "stellabee1.ngc")],
+           "rs274": [r for r in (rs274_rate(perf / "contour.ngc"),
+                                 rs274_rate(perf / "stellabee1.ngc")) if r],
            "memory": peak_memory(perf / "stellabee1.ngc"),
            "first_block": first_block_latency(),
            "runaway": runaway_loops()}
@@ -152,6 +194,10 @@ def render(res: dict) -> list[str]:
     out = [f"{r['file']}: {r['lines']} lines, {r['blocks']} blocks in {r['seconds']:.3f} s "
            f"= {r['lines_per_s']:,.0f} lines/s"
            for r in (res["contour"], res["arcspiral"], res["stellabee1"])]
+    out += [f"snapcnc check's work, {r['file']}: {r['lines_per_s']:,.0f} lines/s"
+            for r in res["check"]]
+    out += [f"LinuxCNC's rs274, {r['file']}: {r['lines_per_s']:,.0f} lines/s"
+            for r in res["rs274"]]
     mem = res["memory"]
     out.append(f"{mem['file']} ({mem['bytes'] / 1e6:.1f} MB): peak allocation while streaming "
                f"{mem['peak_bytes'] / 1e3:.0f} kB (half the file: "
