@@ -28,7 +28,7 @@ from gcode.blocks import Arc, Block, Line, Source
 from gcode.errors import GCodeCode, GCodeError
 
 LEFT, RIGHT = 1, -1
-CORNER_TOLERANCE = 0.01  # rad: LinuxCNC's TOLERANCE_CONCAVE_CORNER
+CORNER_TOLERANCE = 0.05  # rad: LinuxCNC's TOLERANCE_CONCAVE_CORNER
 EQUAL_TOLERANCE = 0.0001  # LinuxCNC's TOLERANCE_EQUAL
 TOO_SMALL = "Tool radius not less than arc radius with comp"
 

@@ -8,6 +8,7 @@ rs274 run alone has inch machine units: it keeps the position parameters in inch
 """
 from __future__ import annotations
 
+import math
 import re
 import shutil
 import subprocess
@@ -499,3 +500,42 @@ def test_corpus_programs_move_as_linuxcncs(rel):
     row = compare(CORPUS / rel, CORPUS)
     assert row["outcome"] == "both run: motion agrees", row
     assert row["agree"] == row["motions"][0] == row["motions"][1] > 0
+
+
+def _compensated_program(rng) -> str:
+    """A random G41/G42 path of lines and R arcs, some moving Z, in and out."""
+    lines = ["G21 F300", "G0 X-30 Y-30 Z2", f"{rng.choice(['G41', 'G42'])} D{rng.randint(1, 20)}",
+             "G1 X0 Y0"]
+    x = y = 0.0
+    for _ in range(rng.randint(3, 9)):
+        if rng.random() < 0.35:
+            ex, ey = x + rng.uniform(-20, 20), y + rng.uniform(-20, 20)
+            chord = math.hypot(ex - x, ey - y)
+            r = max(rng.uniform(3, 15), chord / 2 * rng.uniform(1.05, 2.0))
+            lines.append(f"{rng.choice(['G2', 'G3'])} X{ex:.3f} Y{ey:.3f} R{r:.3f}")
+            x, y = ex, ey
+        else:
+            x, y = x + rng.uniform(-25, 25), y + rng.uniform(-25, 25)
+            z = f" Z{rng.uniform(-2, 0):.3f}" if rng.random() < 0.2 else ""
+            lines.append(f"G1 X{x:.3f} Y{y:.3f}{z}")
+    return "\n".join(lines + ["G40", "G0 X-30 Y-30", "M2"]) + "\n"
+
+
+def test_random_compensated_paths_move_or_are_refused_as_linuxcncs(tmp_path):
+    """40 random paths (seeded): each moves as rs274's, to its 4 decimals, or both refuse
+    it with the same message (a gouge, a tool too large for an arc)."""
+    import random
+    rng = random.Random(20261222)
+    ran = refused = 0
+    for n in range(40):
+        theirs, ours = _both(tmp_path, _compensated_program(rng))
+        if theirs.error is not None:
+            assert ours.error is not None and theirs.error.split(":")[0] in ours.error, n
+            refused += 1
+        else:
+            assert ours.error is None, (n, ours.error)
+            assert len(theirs.motions) == len(ours.motions), n
+            ran += 1
+        for t, o in zip(theirs.motions, ours.motions):
+            assert t.agrees(o), (n, t.describe(), o.describe())
+    assert ran >= 20 and refused >= 3, (ran, refused)  # (both kinds were checked)
