@@ -278,17 +278,13 @@ def _validate_machine(d: dict, src: str) -> None:
     if not isinstance(m["soft_limits"], bool):
         raise ConfigError(f"{src}: machine.soft_limits must be true or false, got "
                           f"{m['soft_limits']!r}")
-    if not isinstance(m["program_dirs"], list) or not all(
-            isinstance(d, str) and d for d in m["program_dirs"]):
-        raise ConfigError(f"{src}: machine.program_dirs must be a list of folders, got "
-                          f"{m['program_dirs']!r}")
+    for key in ("program_dirs", "subroutine_path"):
+        if not isinstance(m[key], list) or not all(isinstance(d, str) and d for d in m[key]):
+            raise ConfigError(f"{src}: machine.{key} must be a list of folders, got "
+                              f"{m[key]!r}")
     if not isinstance(m["parameter_file"], str):
         raise ConfigError(f"{src}: machine.parameter_file must be a path (\"\": in the log "
                           f"folder), got {m['parameter_file']!r}")
-    if not isinstance(m["subroutine_path"], list) or not all(
-            isinstance(d, str) and d for d in m["subroutine_path"]):
-        raise ConfigError(f"{src}: machine.subroutine_path must be a list of folders, got "
-                          f"{m['subroutine_path']!r}")
     if not isinstance(m["tool_table"], str):
         raise ConfigError(f"{src}: machine.tool_table must be a path (\"\": no tool table), "
                           f"got {m['tool_table']!r}")

@@ -352,9 +352,6 @@ ROTATED = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(ROTATED))
-def test_rotated_coordinate_systems_move_as_linuxcncs(tmp_path, name):
-    _agree(*_both(tmp_path, ROTATED[name]))
 
 
 TOOLED = {
@@ -371,10 +368,6 @@ TOOLED = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(TOOLED))
-def test_tool_table_offsets_are_linuxcncs(tmp_path, name):
-    theirs, ours = _both(tmp_path, TOOLED[name])
-    _agree(theirs, ours)
 
 
 @pytest.mark.parametrize("text,message", [
@@ -405,9 +398,6 @@ SUBPROGRAMS = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(SUBPROGRAMS))
-def test_fanuc_subprograms_run_as_linuxcncs(tmp_path, name):
-    _agree(*_both(tmp_path, SUBPROGRAMS[name]))
 
 
 def test_subroutines_in_files_of_their_own_are_linuxcncs(tmp_path):
@@ -453,9 +443,6 @@ COMPENSATED = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(COMPENSATED))
-def test_cutter_compensation_moves_as_linuxcncs(tmp_path, name):
-    _agree(*_both(tmp_path, COMPENSATED[name]))
 
 
 @pytest.mark.parametrize("text,message", [
@@ -539,3 +526,14 @@ def test_random_compensated_paths_move_or_are_refused_as_linuxcncs(tmp_path):
         for t, o in zip(theirs.motions, ours.motions):
             assert t.agrees(o), (n, t.describe(), o.describe())
     assert ran >= 20 and refused >= 3, (ran, refused)  # (both kinds were checked)
+
+
+AS_LINUXCNC = {f"{kind}-{name}": text for kind, table in (
+    ("rotated", ROTATED), ("tools", TOOLED), ("fanuc", SUBPROGRAMS),
+    ("compensated", COMPENSATED)) for name, text in table.items()}
+
+
+@pytest.mark.parametrize("name", sorted(AS_LINUXCNC))
+def test_rotated_systems_tools_subprograms_and_compensation_move_as_linuxcncs(tmp_path, name):
+    """Every motion as rs274's, offsets applied (benchmarks.differential's comparison)."""
+    _agree(*_both(tmp_path, AS_LINUXCNC[name]))

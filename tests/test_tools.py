@@ -107,3 +107,17 @@ def test_check_and_plan_read_the_machines_tool_table_and_the_programs_subroutine
     (tmp_path / "tools.tbl").write_text("T1 P1 Z5 ;\nT1 P2 ;\n")
     res = snapcnc("check", "--machine", str(machine), str(program))
     assert res.returncode == 2 and "tools.tbl:2: tool T1 is listed twice" in res.stderr
+
+
+def test_the_machine_files_tool_table_and_subroutine_path_are_checked_and_named(tmp_path):
+    from protocol.config import ConfigError
+    from tests.conftest import snapcnc
+    for text, word in [('[machine]\nsubroutine_path = "lib"\n', "machine.subroutine_path"),
+                       ("[machine]\ntool_table = 3\n", "machine.tool_table")]:
+        with pytest.raises(ConfigError, match=word.replace(".", r"\.")):
+            parse_machine(text, "m.toml")
+    machine = tmp_path / "m.toml"
+    machine.write_text('[machine]\ntool_table = "missing.tbl"\n')
+    (tmp_path / "p.ngc").write_text("G0 X1\nM2\n")
+    res = snapcnc("check", "--machine", str(machine), str(tmp_path / "p.ngc"))
+    assert res.returncode == 2 and "missing.tbl: cannot read the tool table" in res.stderr
