@@ -86,6 +86,10 @@ class CutterComp:
         self.start: Optional[tuple[float, float]] = None  # where the held moves begin
         self.out_at = list(at)  # where the last move given out ends
 
+    def __repr__(self) -> str:  # (the interpreter compares its state between loop passes)
+        return repr((self.side, self.radius, self.first, self.tool, self.prog, self.held,
+                     self.start, self.out_at))
+
     # ---- what comes out -------------------------------------------------------------------
     def hold(self, block: Block) -> list[Block]:
         """A block that does not move: out at once, or behind the held moves."""
@@ -117,6 +121,10 @@ class CutterComp:
         self.held = []
         self.start = None
         return out
+
+    def leave(self) -> list[Block]:
+        """G40: what is held ends where it is; given out."""
+        return self._move_end_and_flush(self.tool[0], self.tool[1])
 
     def _move_end_and_flush(self, x: float, y: float) -> list[Block]:
         """Every held move now ends at (x, y) — refused where that would reverse a

@@ -703,7 +703,7 @@ class Interpreter:
             out: list[Block] = []
             comp, self.comp, self.comp_code = self.comp, None, G_40
             if comp is not None and comp.radius > 0.0 and not comp.first:
-                out = comp._move_end_and_flush(comp.tool[0], comp.tool[1])
+                out = comp.leave()
                 self.arc_not_allowed = True
                 self.tool_left_at = list(comp.out_at)  # (the next move starts there; the
                 # axes it does not name are the programmed point's)
