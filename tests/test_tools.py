@@ -121,3 +121,17 @@ def test_the_machine_files_tool_table_and_subroutine_path_are_checked_and_named(
     (tmp_path / "p.ngc").write_text("G0 X1\nM2\n")
     res = snapcnc("check", "--machine", str(machine), str(tmp_path / "p.ngc"))
     assert res.returncode == 2 and "missing.tbl: cannot read the tool table" in res.stderr
+
+
+@pytest.mark.integration
+def test_snapcnc_run_finds_a_subroutine_file_beside_the_program(endpoint, tmp_path):
+    from tests.conftest import snapcnc
+    (tmp_path / "lift.ngc").write_text("o<lift> sub\nG0 Z#1\no<lift> endsub\n")
+    (tmp_path / "p.ngc").write_text("G0 X2\no<lift> call [3]\nM2\n")
+    res = snapcnc("run", str(tmp_path / "p.ngc"), "--json", "--speed", "max",
+                  env={"SNAPCNC_ENDPOINT": endpoint})
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout)
+    assert s["completed"] and [s["final_position"]["steps"][a] for a in "xyz"] == [
+        2 * 160, 0, 3 * 160]
+    assert processes_using(endpoint) == []
