@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Optional
 
+from gcode.arcs import sweep_angle
 from gcode.blocks import Arc, Block, Line, Source
 from gcode.errors import GCodeCode, GCodeError
 
@@ -38,19 +39,9 @@ def _error(message: str) -> GCodeError:
 
 
 def sweep_of(start, center, turn: int, end) -> float:
-    """The signed angle from ``start`` to ``end`` about ``center`` (LinuxCNC's
-    find_turn): counterclockwise for turn > 0, its full turns beyond the first added."""
-    if turn == 0:
-        return 0.0
-    a0 = math.atan2(start[1] - center[1], start[0] - center[0])
-    a1 = math.atan2(end[1] - center[1], end[0] - center[0])
-    if turn > 0:
-        if a1 <= a0:
-            a1 += 2 * math.pi
-        return a1 - a0 + (turn - 1) * 2 * math.pi
-    if a0 <= a1:
-        a0 += 2 * math.pi
-    return a1 - a0 + (turn + 1) * 2 * math.pi
+    """The angle from ``start`` to ``end`` about ``center`` for ``turn`` turns (> 0
+    counterclockwise): :func:`gcode.arcs.sweep_angle` (LinuxCNC's find_turn, unsigned)."""
+    return sweep_angle(start, center, end, turn < 0, abs(turn))
 
 
 def tool_inside(side: int, turn: int) -> bool:
@@ -107,14 +98,11 @@ class CutterComp:
                 continue
             start = tuple(self.out_at)
             end = tuple(h.end)
-            if h.kind == "arc":
-                sweep = abs(sweep_of(start, h.center, h.turn, end))
-                if sweep > 1e-12:
-                    out.append(Arc(start, end, (h.center[0], h.center[1], start[2]),
-                                   (0.0, 0.0, 1.0 if h.turn > 0 else -1.0), sweep,
-                                   max(1, abs(h.turn)), h.feed, h.src))
-                elif end != start:  # (its end moved onto its start: Z alone is left)
-                    out.append(Line("feed", start, end, h.feed, h.src))
+            if h.kind == "arc":  # (an end moved back never reaches its start: a gouge)
+                out.append(Arc(start, end, (h.center[0], h.center[1], start[2]),
+                               (0.0, 0.0, 1.0 if h.turn > 0 else -1.0),
+                               sweep_of(start, h.center, h.turn, end), max(1, abs(h.turn)),
+                               h.feed, h.src))
             elif end != start:
                 out.append(Line(h.kind, start, end, h.feed, h.src))
             self.out_at = list(end)
@@ -133,7 +121,7 @@ class CutterComp:
             if h.kind == "arc":
                 if self.start is not None and h.sweep:
                     new = sweep_of(self.start, h.center, h.turn, (x, y))
-                    if abs(new) > abs(h.sweep) + 0.001:
+                    if new > h.sweep + 0.001:
                         raise _error("Arc move in concave corner cannot be reached by the "
                                      "tool without gouging")
                 h.end[0], h.end[1] = x, y

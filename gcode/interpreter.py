@@ -53,6 +53,7 @@ MAX_DWELL_S = 86400.0  # G4 P: one day
 MAX_TURNS = 1000  # G2/G3 P: turns of one helix (its chords are bounded by it)
 
 CYCLES = {73, 74, 81, 82, 83, 84, 85, 86, 89}  # the canned cycles (motion modes ÷ 10)
+CALLS = ("call", "m98")  # the frames a subroutine or subprogram call pushes
 VERSION = (2.9, 0.0)  # #<_vmajor>, #<_vminor>: the LinuxCNC whose language this reads
 # LinuxCNC 2.9's predefined named parameters, read-only, from the interpreter's state
 # (codes ×10 as LinuxCNC gives them: G17 → 170; flags 1 or 0; positions in program units)
@@ -163,10 +164,10 @@ class Options:
     warn_without_end: bool = True  # a Message "warning" where the file ends without M2,
     # M30 or % (a line typed in, MDI, has none)
     parameters: dict[int, float] = field(default_factory=dict)  # kept ones at the start
+    # (gcode.parameters: the work offsets, G92, G28/G30 of the parameter file)
     subroutine_file: Optional[Callable[[str], Optional[tuple[str, str]]]] = None
     # ``o<name> call`` of a subroutine the program does not define: the (file, text) of
     # ``name.ngc`` where the shell finds it (None: nowhere; gcode stays free of I/O)
-    # (gcode.parameters: the work offsets, G92, G28/G30 of the parameter file)
 
 
 @dataclass
@@ -317,19 +318,23 @@ class Interpreter:
     def read_fraction(self) -> float:
         """How much of the program has been read (0–1): a long command's progress (inside
         a subroutine file, where its call was)."""
-        calls = [f for f in self.stack if f.kind == "call" and f.source[1] is not self.text]
-        if self.file == self.opt.file or not calls:
-            return min(1.0, self.cursor[0] / max(len(self.text), 1))
-        outer = next(f for f in calls if f.source[0] == self.opt.file) if any(
-            f.source[0] == self.opt.file for f in calls) else calls[0]
-        return min(1.0, outer.resume[0] / max(len(outer.source[1]), 1))
+        outer = self._call_from_program()
+        at, text = (outer.resume[0], outer.source[1]) if outer else (self.cursor[0], self.text)
+        return min(1.0, at / max(len(text), 1))
+
+    def _call_from_program(self) -> Optional[Frame]:
+        """Inside a subroutine file: the program's call that led into it (None: reading
+        the program itself)."""
+        if self.file == self.opt.file:
+            return None
+        return next((f for f in self.stack if f.kind == "call" and f.source[0] == self.opt.file),
+                    None)
 
     def _calling_line(self) -> int:
         """Inside a subroutine file: the program's line that called into it (its blocks
         are that line's, for the plan's rows, the progress and the UI; an error names the
         subroutine file and its own line)."""
-        outer = next((f for f in self.stack if f.kind == "call"
-                      and f.source[0] == self.opt.file), None)
+        outer = self._call_from_program()
         return outer.resume[1] - 1 if outer is not None else self.line_start[1]
 
     def blocks(self) -> Iterator[Block]:
@@ -408,17 +413,8 @@ class Interpreter:
             return
         if items.words or items.settings:
             self._seen_code = True
-        if self.comp is None and GGroup.CUTTER_COMP not in (words := self.group(items.words)
-                                                             ).groups:
-            for kind, text in items.comments:  # (no compensation: the plain way)
-                if kind == "abort":  # LinuxCNC's (ABORT,…): the program ends with its text
-                    raise GCodeError(GCodeCode.ABORT, text or "aborted by the program")
-                yield ProfileChoice(text, src) if kind == "profile" else Message(text, kind, src)
-            for key, value in items.settings:
-                self.set(key, value)
-            yield from list(self.actions(words, src))  # a line's blocks once it is all valid
-            return
-        comp = copy.deepcopy(self.comp)  # (a line's error leaves it as it was)
+        comp = copy.deepcopy(self.comp) if self.comp is not None else None  # (restored
+        # if the line is in error)
         try:
             out: list[Block] = []
             for kind, text in items.comments:
@@ -754,33 +750,39 @@ class Interpreter:
             raise GCodeError(GCodeCode.MODAL, what, column=col)
 
     # ---- coordinates --------------------------------------------------------------------------
-    def rotation(self) -> float:
-        """The XY rotation of the work system in effect, degrees (G10 L2 R)."""
-        return self.params[system_offset(int(self.params[P_COORD_SYSTEM]), 9)]
+    def rotation(self, system: int | None = None) -> float:
+        """The XY rotation of a work system (that in effect by default), degrees."""
+        return self.params[system_offset(system or int(self.params[P_COORD_SYSTEM]), 9)]
 
-    def to_machine(self, prog: list[float]) -> list[float]:
+    def to_machine(self, prog, system: int | None = None, g92: bool = True,
+                   tool: bool = True) -> list[float]:
         """Machine mm of a point in program coordinates (mm): as LinuxCNC's canon, G92
         first, then the system's XY rotation about its zero, then its offset and the
-        tool's (``rotate_and_offset``)."""
-        cs = int(self.params[P_COORD_SYSTEM])
-        x, y, z = (prog[i] + self.g92(i) for i in range(3))
-        r = self.rotation()
-        if r:
-            c, s = math.cos(math.radians(r)), math.sin(math.radians(r))
+        tool's (``rotate_and_offset``). ``system``, ``g92``, ``tool``: another system,
+        without G92, without the tool offset (G10 L10/L11/L20 solve for those)."""
+        p = self.params
+        base = system_offset(system or int(p[P_COORD_SYSTEM]), 0)  # (its X, Y, Z, …, R)
+        shift = p[P_G92:P_G92 + 3] if g92 and p[P_G92_ON] else (0.0, 0.0, 0.0)
+        x, y, z = prog[0] + shift[0], prog[1] + shift[1], prog[2] + shift[2]
+        if p[base + 9]:
+            c, s = math.cos(math.radians(p[base + 9])), math.sin(math.radians(p[base + 9]))
             x, y = x * c - y * s, x * s + y * c
-        return [v + self.params[system_offset(cs, i)] + self.tool_offset[i]
-                for i, v in enumerate((x, y, z))]
+        t = self.tool_offset if tool else (0.0, 0.0, 0.0)
+        return [x + p[base] + t[0], y + p[base + 1] + t[1], z + p[base + 2] + t[2]]
 
-    def to_program(self, machine: list[float] | tuple) -> list[float]:
+    def to_program(self, machine, system: int | None = None, g92: bool = True
+                   ) -> list[float]:
         """Program coordinates (mm) of a machine point: :meth:`to_machine` undone."""
-        cs = int(self.params[P_COORD_SYSTEM])
-        x, y, z = (machine[i] - self.params[system_offset(cs, i)] - self.tool_offset[i]
-                   for i in range(3))
-        r = self.rotation()
-        if r:
-            c, s = math.cos(math.radians(r)), math.sin(math.radians(r))
+        p = self.params
+        base = system_offset(system or int(p[P_COORD_SYSTEM]), 0)
+        t = self.tool_offset
+        x, y, z = (machine[0] - p[base] - t[0], machine[1] - p[base + 1] - t[1],
+                   machine[2] - p[base + 2] - t[2])
+        if p[base + 9]:
+            c, s = math.cos(math.radians(p[base + 9])), math.sin(math.radians(p[base + 9]))
             x, y = x * c + y * s, -x * s + y * c
-        return [v - self.g92(i) for i, v in enumerate((x, y, z))]
+        shift = p[P_G92:P_G92 + 3] if g92 and p[P_G92_ON] else (0.0, 0.0, 0.0)
+        return [x - shift[0], y - shift[1], z - shift[2]]
 
     def to_machine_vector(self, vec: list[float]) -> tuple[float, float, float]:
         """A direction in program coordinates, in the machine's (the rotation only)."""
@@ -813,15 +815,12 @@ class Interpreter:
                 if val is not None:
                     out[i] = val[0] * k
             return out
-        if not self.rotation():  # (the common case: axis by axis, as fast as it goes)
-            out = list(self.pos)
-            cs = int(self.params[P_COORD_SYSTEM])
+        if not self.rotation():  # (the common case: axis by axis, from the program zero)
+            out, zero = list(self.pos), self.to_machine((0.0, 0.0, 0.0))
             for i, axis in enumerate(AXES):
                 val = w.values.pop(axis, None)
                 if val is not None:
-                    out[i] = (val[0] * k + self.params[system_offset(cs, i)] + self.g92(i)
-                              + self.tool_offset[i]) if self.absolute else \
-                        self.pos[i] + val[0] * k
+                    out[i] = val[0] * k + (zero[i] if self.absolute else self.pos[i])
             return out
         prog = self.to_program(self.pos)
         given = [False, False, False]
@@ -831,7 +830,7 @@ class Interpreter:
                 given[i] = True
                 prog[i] = val[0] * k if self.absolute else prog[i] + val[0] * k
         out = self.to_machine(prog)
-        coupled = bool(self.rotation()) and (given[0] or given[1])  # (X and Y turn together)
+        coupled = given[0] or given[1]  # (rotated, X and Y turn together)
         for i in range(3):  # an axis not given stays exactly where it is (no rounding)
             if not given[i] and not (coupled and i < 2):
                 out[i] = self.pos[i]
@@ -1194,18 +1193,13 @@ class Interpreter:
             return
         # L20: system cs's offsets such that the machine point reads the values given there
         # (the other axes as they read now there), its rotation and G92 as they are
-        now = self.params[P_COORD_SYSTEM]
-        self.params[P_COORD_SYSTEM] = float(cs)
-        try:
-            prog = self.to_program(self.pos)
-            for i, v in given.items():
-                prog[i] = v
-            zero = [self.params[system_offset(cs, i)] for i in range(3)]
-            placed = [m - z for m, z in zip(self.to_machine(prog), zero)]
-        finally:
-            self.params[P_COORD_SYSTEM] = now
+        prog = self.to_program(self.pos, cs)
+        for i, v in given.items():
+            prog[i] = v
+        zero = [self.params[system_offset(cs, i)] for i in range(3)]
+        placed = [m - z for m, z in zip(self.to_machine(prog, cs), zero)]
         moved = set(given)
-        if self.params[system_offset(cs, 9)] and moved & {0, 1}:
+        if self.rotation(cs) and moved & {0, 1}:
             moved |= {0, 1}  # (rotated, X and Y move together)
         for i in moved:
             self.params[system_offset(cs, i)] = self.pos[i] - placed[i]
@@ -1224,18 +1218,11 @@ class Interpreter:
         if l == 1:
             offsets = given
         else:  # L10: in the current system and G92; L11: in G59.3, no G92
-            now, on = self.params[P_COORD_SYSTEM], self.params[P_G92_ON]
-            if l == 11:
-                self.params[P_COORD_SYSTEM], self.params[P_G92_ON] = 9.0, 0.0
-            try:
-                prog = self.to_program(self.pos)
-                for a, v in given.items():
-                    prog[AXES.index(a)] = v
-                saved, self.tool_offset = self.tool_offset, [0.0, 0.0, 0.0]
-                bare = self.to_machine(prog)  # (where prog is with no tool offset)
-                self.tool_offset = saved
-            finally:
-                self.params[P_COORD_SYSTEM], self.params[P_G92_ON] = now, on
+            system, g92 = (9, False) if l == 11 else (None, True)
+            prog = self.to_program(self.pos, system, g92)
+            for a, v in given.items():
+                prog[AXES.index(a)] = v
+            bare = self.to_machine(prog, system, g92, tool=False)  # (with no tool offset)
             offsets = {a: self.pos[AXES.index(a)] - bare[AXES.index(a)] for a in given}
         tool = tool.with_offsets(**offsets)
         changes = {}
@@ -1272,7 +1259,7 @@ class Interpreter:
             self.cursor = frame.resume
         elif kw == "call":
             body = self.subs.get(label) or self.find_sub(label, col)
-            depth = sum(1 for f in self.stack if f.kind in ("call", "m98"))
+            depth = sum(1 for f in self.stack if f.kind in CALLS)
             if depth >= self.opt.max_call_depth:
                 raise GCodeError(GCodeCode.LIMIT, f"Subroutine calls nested deeper than "
                                  f"{self.opt.max_call_depth} (o{label})", column=col, fatal=True)
@@ -1342,7 +1329,7 @@ class Interpreter:
                              column=l[1])
         number = str(int(p[0]))
         start = self._fanuc_program(number, col)
-        depth = sum(1 for f in self.stack if f.kind in ("call", "m98"))
+        depth = sum(1 for f in self.stack if f.kind in CALLS)
         if depth >= self.opt.max_call_depth:
             raise GCodeError(GCodeCode.LIMIT, f"Subroutine calls nested deeper than "
                              f"{self.opt.max_call_depth} (M98 P{number})", column=col,
@@ -1355,7 +1342,7 @@ class Interpreter:
     def m99(self, col: int) -> bool:
         """Return from the innermost M98 subprogram (again from its start while its L
         lasts); True where there is none: M99 in the main program ends it."""
-        while self.stack and self.stack[-1].kind not in ("m98", "call"):
+        while self.stack and self.stack[-1].kind not in CALLS:
             self.stack.pop()  # (loops and ifs left open inside the subprogram)
         if not self.stack:
             return True
@@ -1388,9 +1375,7 @@ class Interpreter:
             raise GCodeError(GCodeCode.FLOW, f"EOF in file:{self.file} seeking o-word: "
                              f"o<{number}> (no O{number} line: M98 P{number} calls it)",
                              column=col)
-        line = self.text.count("\n", 0, found.start()) + 1
-        end = self.text.find("\n", found.start())
-        start = (len(self.text) + 1 if end < 0 else end + 1, line + 1)
+        start = _after_line(self.text, found.start())
         self.subs[key] = (self.file, self.text, start)
         return start
 
@@ -1400,7 +1385,7 @@ class Interpreter:
         if top is not None and top.label == label and top.kind == "do":
             if true:
                 if top.iterations == 0:  # (the first time its closing while is read)
-                    self._no_way_out_of_do(top, label, src, col)
+                    self._refuse_endless(label, src, top.resume[0], self.line_start[0], col)
                 self._iterate(top, col)
                 self.cursor = top.resume
             else:
@@ -1414,7 +1399,10 @@ class Interpreter:
                 self.skip_to(label, ("endwhile",), src)
             return
         if true:
-            self._no_way_out(label, src, self.cursor[0], "endwhile", col)
+            end = re.compile(r"^[ \t]*(?:n[ \t]*\d+[ \t]*)?o[ \t]*" + re.escape(label) +
+                             r"[ \t]*endwhile\b", re.I | re.M).search(self.text, self.cursor[0])
+            if end is not None:
+                self._refuse_endless(label, src, self.cursor[0], end.start(), col)
             self.stack.append(Frame("while", label, self.line_start))
         else:
             self.skip_to(label, ("endwhile",), src)
@@ -1424,37 +1412,26 @@ class Interpreter:
     _WAY_OUT = re.compile(r"\b(?:break|return|endsub|call)\b|\bm\s*0*(?:2|30|99)(?!\d)|\(\s*abort",
                           re.I)
 
-    def _no_way_out(self, label: str, src: Source, body: int, closing: str, col: int) -> None:
-        """``o1 while [1]`` (a constant that is not 0) whose body has no way out — no
-        break, return, call, M2, M30, M99 or ABORT — never ends, whatever it does:
-        refused at once (LinuxCNC would run until it is stopped)."""
+    def _refuse_endless(self, label: str, src: Source, body: int, end: int, col: int) -> None:
+        """A loop whose condition (on ``src``'s line) is a constant that is not 0 and whose
+        body (``text[body:end]``) has no way out — no break, return, call, M2, M30, M99
+        or ABORT — never ends, whatever it does: refused at once (LinuxCNC would run
+        until it is stopped)."""
         m = self._CONSTANT_TRUE.search(src.text.strip())
-        if m is None or float(m.group(1)) == 0.0:
-            return
-        end = re.compile(r"^[ \t]*(?:n[ \t]*\d+[ \t]*)?o[ \t]*" + re.escape(label) +
-                         r"[ \t]*" + closing + r"\b", re.I | re.M).search(self.text, body)
-        if end is None or self._WAY_OUT.search(self.text, body, end.start()):
+        if m is None or float(m.group(1)) == 0.0 or self._WAY_OUT.search(self.text, body, end):
             return
         raise GCodeError(GCodeCode.LIMIT, f"Loop o{label} never ends: its condition is "
                          "always true and nothing in it leaves it (no break, return, call, "
                          "M2, M30, M99 or ABORT)", column=col, fatal=True)
 
-    def _no_way_out_of_do(self, top: Frame, label: str, src: Source, col: int) -> None:
-        m = self._CONSTANT_TRUE.search(src.text.strip())
-        if m is not None and float(m.group(1)) != 0.0 and not self._WAY_OUT.search(
-                self.text, top.resume[0], self.line_start[0]):
-            raise GCodeError(GCodeCode.LIMIT, f"Loop o{label} never ends: its condition is "
-                             "always true and nothing in it leaves it (no break, return, "
-                             "call, M2, M30, M99 or ABORT)", column=col, fatal=True)
-
     def break_continue(self, kw: str, label: str, col: int, src: Source) -> None:
         while self.stack and not (self.stack[-1].label == label
                                   and self.stack[-1].kind in ("while", "do", "repeat")):
-            if self.stack[-1].kind in ("call", "m98"):
+            if self.stack[-1].kind in CALLS:
                 break
             self.stack.pop()
         if not self.stack or self.stack[-1].label != label or \
-                self.stack[-1].kind in ("call", "m98"):
+                self.stack[-1].kind in CALLS:
             raise GCodeError(GCodeCode.FLOW, f"o{label} {kw} outside a loop o{label}", column=col,
                              fatal=True)
         loop = self.stack[-1]
@@ -1528,7 +1505,7 @@ class Interpreter:
 
     def _pop_to(self, label: str, kw: str, col: int) -> Frame:
         """Leave the innermost call (LinuxCNC does not check a return's label)."""
-        while self.stack and self.stack[-1].kind not in ("call", "m98"):
+        while self.stack and self.stack[-1].kind not in CALLS:
             self.stack.pop()
         if not self.stack or self.stack[-1].kind == "m98":
             raise GCodeError(GCodeCode.FLOW, f"o{label} {kw} outside a subroutine" + (
@@ -1579,7 +1556,7 @@ class Interpreter:
                               "this program)", col)
         if found is None:
             where = (f"; no {label[1:-1]}.ngc in the program's folder or on "
-                     "interpreter.subroutine_path" if label.startswith("<") else "")
+                     "machine.subroutine_path" if label.startswith("<") else "")
             raise GCodeError(GCodeCode.FLOW, f"EOF in file:{self.file} seeking o-word: "
                              f"o{label}{where}", column=col)
         self.subs[label] = found
@@ -1590,11 +1567,13 @@ class Interpreter:
         pattern = re.compile(r"^[ \t]*(?:n[ \t]*\d+[ \t]*)?o[ \t]*" + re.escape(label) +
                              r"[ \t]*sub\b", re.I | re.M)
         m = pattern.search(text)
-        if m is None:
-            return None
-        line = text.count("\n", 0, m.start()) + 1
-        end = text.find("\n", m.start())
-        return file, text, (len(text) + 1 if end < 0 else end + 1, line + 1)
+        return None if m is None else (file, text, _after_line(text, m.start()))
+
+
+def _after_line(text: str, at: int) -> tuple[int, int]:
+    """The cursor (offset, line number) of the line after the one holding ``text[at]``."""
+    end = text.find("\n", at)
+    return (len(text) + 1 if end < 0 else end + 1, text.count("\n", 0, at) + 2)
 
 
 @dataclass

@@ -466,6 +466,15 @@ def load_machine(path: str | Path | None) -> MachineConfig:
     return parse_machine(text, str(p))
 
 
+def interpreter_files(cfg: MachineConfig, program: str | None, tools: dict,
+                      extra: list[Path] = ()) -> dict:
+    """What the interpreter reads beside the program (its ``Options``): the tool table's
+    ``tools`` (the machine's, or those kept when it names none: then every tool exists)
+    and where ``o<name> call`` finds ``name.ngc`` (:meth:`MachineConfig.subroutine_dirs`)."""
+    return {"tools": tools, "only_listed_tools": cfg.tool_table is not None,
+            "subroutine_file": subroutine_reader(cfg.subroutine_dirs(program, extra))}
+
+
 MAX_SUBROUTINE_BYTES = 16 * 2**20
 
 

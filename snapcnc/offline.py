@@ -153,7 +153,7 @@ def interpreter_options(cfg, program: str) -> dict:
     """What the interpreter reads beside the program (``Options``): the machine's tool
     table (read, never written offline) and where its subroutine files are."""
     from gcode import tools
-    from protocol.config import subroutine_reader
+    from protocol.config import interpreter_files
     table = cfg.tool_table
     listed: dict = {}
     if table is not None:
@@ -164,8 +164,7 @@ def interpreter_options(cfg, program: str) -> dict:
                               f"{exc}") from None
         except tools.ToolTableError as exc:
             raise ConfigError(str(exc)) from None
-    return {"tools": listed, "only_listed_tools": table is not None,
-            "subroutine_file": subroutine_reader(cfg.subroutine_dirs(program))}
+    return interpreter_files(cfg, program, listed)
 
 
 def cmd_check(args: argparse.Namespace) -> int:

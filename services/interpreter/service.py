@@ -35,7 +35,7 @@ from gcode.parameters import ParameterFileError, kept
 from gcode.partial import from_line, single_blocks
 from gcode.summary import PathPreview, TimeBound
 from gcode.tools import ToolTableError
-from protocol.config import subroutine_reader
+from protocol.config import interpreter_files
 from services.interpreter.parameters import parameter_store, tool_table_store
 
 WINDOW = 64
@@ -44,21 +44,12 @@ MAX_PROGRAM_BYTES = 64 * 2**20  # a program read from a path (the corpus's large
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
-def _options(msg: LoadProgram, parameters: dict[int, float], library: dict | None = None
+def _options(msg: LoadProgram, parameters: dict[int, float], files: dict | None = None
              ) -> Options:
-    """The interpreter's options for ``msg``; ``library``: the machine's tool table and
-    subroutine files (:func:`library_of`)."""
+    """The interpreter's options for ``msg``; ``files``: the tool table and subroutine
+    files (``protocol.config.interpreter_files``)."""
     return Options(file=msg.name, origin=tuple(msg.origin), parameters=parameters,
-                   warn_without_end=msg.name != messages.MDI_NAME, **(library or {}))
-
-
-def library_of(cfg, msg: LoadProgram, table: dict, listed_only: bool,
-               extra: list[Path] = ()) -> dict:
-    """The tool table and where ``o<name> call`` finds ``name.ngc``: the program's folder
-    (a program read from a path), the folders given at start (``--subroutine-dir``), then
-    ``machine.subroutine_path``."""
-    return {"tools": table, "only_listed_tools": listed_only,
-            "subroutine_file": subroutine_reader(cfg.subroutine_dirs(msg.path, extra))}
+                   warn_without_end=msg.name != messages.MDI_NAME, **(files or {}))
 
 
 def offsets(values: dict[int, float]) -> dict:
@@ -87,8 +78,7 @@ def touched_off(values: dict[int, float], here: list[float], axis: str, value: f
     line = f"G10 L20 P{SYSTEM_NAMES.index(system) + 1} {axis.upper()}{value:.6f}\n"
     interp = Interpreter(line, Options(file="touch_off", origin=tuple(here),
                                        parameters=values))
-    for _ in interp.blocks():
-        pass
+    list(interp.blocks())  # (G10 L20 moves nothing: it is run for the parameters it sets)
     return kept(interp.params)
 
 
@@ -254,7 +244,9 @@ def start(node: Node) -> Callable[[], None]:
     extra_dirs = [Path(d) for d in getattr(node.options, "subroutine_dir", [])]
 
     def library(msg: LoadProgram) -> dict:
-        return library_of(node.cfg, msg, tools.snapshot(), listed_only, extra_dirs)
+        """The program's folder (a load by path), ``--subroutine-dir``, then the machine's
+        subroutine path; the tool table as it is now."""
+        return interpreter_files(node.cfg, msg.path, tools.snapshot(), extra_dirs)
 
     sender = StreamSender(node, "blocks", WINDOW)
     jobs: queue.Queue = queue.Queue(maxsize=QUEUED)
