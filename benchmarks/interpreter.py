@@ -41,12 +41,33 @@ def check_rate(path: Path) -> dict:
     text = path.read_text()
     summary, bound = ProgramSummary(), TimeBound.of(parse_machine())
     t0 = time.perf_counter()
-    for block in Interpreter(text, Options(file=str(path))).check():
+    for block in Interpreter(text, Options(file=str(path))).check(runs=True):
         summary.add(block)
         bound.add(block)
     seconds = time.perf_counter() - t0
     return {"file": path.name, "lines": text.count("\n") + 1, "seconds": seconds,
             "lines_per_s": (text.count("\n") + 1) / seconds}
+
+
+def check_command(lines: int = 1_000_000) -> dict:
+    """``snapcnc check`` as a user runs it, a process of its own (Python's start
+    included), on ``lines`` plain G1 lines (benchmarks.scale's wandering curve); and
+    rs274 on the same file where it is installed. Wall seconds, best of two."""
+    import tempfile
+    from benchmarks.scale import write_program
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "plain.ngc"
+        write_program(path, lines)
+        best = float("inf")
+        for _ in range(2):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "snapcnc", "check", str(path)], cwd=ROOT,
+                           check=True, capture_output=True)
+            best = min(best, time.perf_counter() - t0)
+        rs = rs274_rate(path)
+    total = lines + 3  # (the program's header and M2)
+    return {"lines": total, "seconds": best, "lines_per_s": total / best,
+            "rs274_lines_per_s": rs["lines_per_s"] if rs else None}
 
 
 def rs274_rate(path: Path) -> dict | None:
@@ -184,6 +205,7 @@ def main() -> None:
            "check": [check_rate(perf / "contour.ngc"), check_rate(perf / "stellabee1.ngc")],
            "rs274": [r for r in (rs274_rate(perf / "contour.ngc"),
                                  rs274_rate(perf / "stellabee1.ngc")) if r],
+           "check_command": check_command(),
            "memory": peak_memory(perf / "stellabee1.ngc"),
            "first_block": first_block_latency(),
            "runaway": runaway_loops()}
@@ -198,6 +220,11 @@ def render(res: dict) -> list[str]:
             for r in res["check"]]
     out += [f"LinuxCNC's rs274, {r['file']}: {r['lines_per_s']:,.0f} lines/s"
             for r in res["rs274"]]
+    cc = res["check_command"]
+    out.append(f"`snapcnc check` (a process) on {cc['lines']:,} plain lines: {cc['seconds']:.2f} s "
+               f"= {cc['lines_per_s']:,.0f} lines/s" + (
+                   f"; rs274 {cc['rs274_lines_per_s']:,.0f} lines/s"
+                   if cc["rs274_lines_per_s"] else ""))
     mem = res["memory"]
     out.append(f"{mem['file']} ({mem['bytes'] / 1e6:.1f} MB): peak allocation while streaming "
                f"{mem['peak_bytes'] / 1e3:.0f} kB (half the file: "

@@ -24,7 +24,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable, Iterator, Optional
 
-from gcode import arcs
+from gcode import arcs, plain
 from gcode.blocks import (Arc, Block, Coolant, Dwell, End, Line, Message, Overrides, PathMode,
                           Pause, ProfileChoice, Source, Spindle, ToolChange)
 from gcode.cutter import LEFT, RIGHT, CutterComp
@@ -168,6 +168,8 @@ class Options:
     subroutine_file: Optional[Callable[[str], Optional[tuple[str, str]]]] = None
     # ``o<name> call`` of a subroutine the program does not define: the (file, text) of
     # ``name.ngc`` where the shell finds it (None: nowhere; gcode stays free of I/O)
+    bulk_lines: bool = True  # runs of plain G0/G1 lines read at once (gcode.plain: the
+    # same blocks, about ten times sooner); False: every line read one by one
 
 
 @dataclass
@@ -341,21 +343,29 @@ class Interpreter:
         """The program's canonical blocks, lazily; raises GCodeError at the first error."""
         return self._run(collect=False)
 
-    def check(self) -> Iterator[Block]:
+    def check(self, runs: bool = False) -> Iterator[Block | plain.LineRun]:
         """Like :meth:`blocks`, but errors are collected in ``self.errors`` and the
-        offending line is skipped, so one pass reports every error the state allows."""
-        return self._run(collect=True)
+        offending line is skipped, so one pass reports every error the state allows.
+        ``runs``: a run of plain lines comes as one :class:`gcode.plain.LineRun` (its
+        moves as arrays, for a summary) instead of its Line blocks."""
+        return self._run(collect=True, runs=runs)
 
-    def _run(self, collect: bool) -> Iterator[Block]:
+    def _run(self, collect: bool, runs: bool = False) -> Iterator[Block | plain.LineRun]:
         last = Source(self.file, 0, "")
         while not self.ended:
+            run = self._plain_run() if self.opt.bulk_lines else None
+            if run is not None:
+                last = self._source(run.last[1], run.last_text)
+                if runs:
+                    yield run
+                else:
+                    yield from run.blocks()
+                continue
             nxt = self.next_line()
             if nxt is None:
                 break
             number, line = nxt
-            src = Source(self.file, number, line) if self.file == self.opt.file else \
-                Source(self.opt.file, self._calling_line(), line)
-            last = src
+            last = src = self._source(number, line)
             try:
                 yield from self.execute(line, src)
             except GCodeError as exc:
@@ -388,6 +398,38 @@ class Interpreter:
                     f"{self.opt.file} ends without M2, M30 or %: the program ends at its last "
                     "line (LinuxCNC refuses such a file)", "warning", last))
             yield from self._through_comp(End(last))
+
+    def _source(self, number: int, line: str) -> Source:
+        """A line's source: in a subroutine file, the program's calling line."""
+        return Source(self.file, number, line) if self.file == self.opt.file else \
+            Source(self.opt.file, self._calling_line(), line)
+
+    def _plain_run(self) -> Optional[plain.LineRun]:
+        """The run of plain lines at the cursor, read at once (None: there is none, or the
+        state is one in which plain lines mean more than a straight move: cutter
+        compensation, a rotated system, inverse time, an arc or cycle mode, a tool where
+        compensation left it). The state is advanced past it as line by line."""
+        if (self.comp is not None or self.tool_left_at is not None or self.inverse_time
+                or self.motion not in (None, 0, 1) or self.rotation()):
+            return None
+        start = plain.PlainStart(tuple(self.pos), self.motion, self.feed, self.f_word,
+                                 self.unit(), self.absolute,
+                                 tuple(self.to_machine((0.0, 0.0, 0.0))), MIN_FEED)
+        in_program = self.file == self.opt.file
+        run = plain.read_run(self.text, self.cursor, start, self.opt.file,
+                             None if in_program else self._calling_line())
+        if run is None:
+            return None
+        self.pos = list(run.pos)
+        self.motion, self.feed, self.f_word = run.motion, run.feed_mm_min, run.f_word
+        if run.words:
+            self._seen_code = True
+        if run.motion_word:
+            self.cycle = CycleWords()
+        if run.axes:
+            self.arc_not_allowed = False
+        self.cursor, self.line_start = run.after, run.last
+        return run
 
     # ---- one line -----------------------------------------------------------------------
     def execute(self, line: str, src: Source) -> Iterator[Block]:

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gcode.blocks import Arc, Block, Dwell, Line
+from gcode.plain import LineRun
 
 
 @dataclass
@@ -20,7 +21,9 @@ class ProgramSummary:
     low: list = field(default_factory=lambda: [math.inf] * 3)
     high: list = field(default_factory=lambda: [-math.inf] * 3)
 
-    def add(self, block: Block) -> None:
+    def add(self, block: Block | LineRun) -> None:
+        if isinstance(block, LineRun):
+            return self.add_run(block)
         self.blocks += 1
         if isinstance(block, Line):  # plain floats: this runs at the interpreter's pace
             self.moves += 1
@@ -40,6 +43,19 @@ class ProgramSummary:
             self.high = np.maximum(self.high, pts.max(axis=0)).tolist()
         elif isinstance(block, Dwell):
             self.dwell += block.seconds
+
+    def add_run(self, run: LineRun) -> None:
+        """A run of plain lines at once (its moves as :meth:`add` takes them one by one;
+        the length summed in another order, so equal to its last bits)."""
+        if not run.moves:
+            return
+        self.blocks += run.moves
+        self.moves += run.moves
+        self.length += float(np.sqrt(((run.end - run.start) ** 2).sum(axis=1)).sum())
+        self.low = np.minimum(self.low, np.minimum(run.start.min(axis=0),
+                                                   run.end.min(axis=0))).tolist()
+        self.high = np.maximum(self.high, np.maximum(run.start.max(axis=0),
+                                                     run.end.max(axis=0))).tolist()
 
     @property
     def bbox(self) -> tuple[list[float], list[float]] | None:
@@ -65,7 +81,9 @@ class TimeBound:
         return cls(cfg.section("machine")["rapid_velocity"], cfg.path_limits[0],
                    tuple(ax.limits[0] for ax in cfg.axes))
 
-    def add(self, block: Block) -> None:
+    def add(self, block: Block | LineRun) -> None:
+        if isinstance(block, LineRun):
+            return self.add_run(block)
         if isinstance(block, Line):
             length = math.dist(block.start, block.end)
             if length <= 0:
@@ -80,6 +98,19 @@ class TimeBound:
             self.seconds += arc_length(block) / min(block.feed, self.path_v)
         elif isinstance(block, Dwell):
             self.seconds += block.seconds
+
+    def add_run(self, run: LineRun) -> None:
+        """A run of plain lines at once, as :meth:`add` takes each of its moves."""
+        if not run.moves:
+            return
+        delta = np.abs(run.end - run.start)
+        length = np.sqrt((delta ** 2).sum(axis=1))
+        v = np.minimum(np.where(run.rapid, self.rapid, run.feed), self.path_v)
+        with np.errstate(divide="ignore"):
+            for i in range(3):
+                v = np.minimum(v, np.where(delta[:, i] > 0, self.axis_v[i] * length / delta[:, i],
+                                           np.inf))
+        self.seconds += float((length / v).sum())
 
 
 def arc_radius(arc: Arc) -> float:

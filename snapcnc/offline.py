@@ -184,7 +184,7 @@ def cmd_check(args: argparse.Namespace) -> int:
         summary, bound = ProgramSummary(), TimeBound.of(cfg)
         progress = ReadProgress.for_terminal(name, args.json, "checking")
         warnings = []
-        for block in interp.check():
+        for block in interp.check(runs=True):  # (plain lines as runs: gcode.plain)
             summary.add(block)
             bound.add(block)
             if isinstance(block, Message) and block.kind == "warning":
