@@ -111,14 +111,15 @@ def blender_costs(text: str, profile: str) -> dict:
             "max_us": float(c.max()), "mean_us": float(c.mean())}
 
 
-def random_chain(rng: np.random.Generator) -> str:
-    """A program of 3–14 short lines, arcs and helices: lengths 0.005–5 mm, turns up to
-    ±162°, radii 0.5–8 mm, a random G64 P tolerance and feed (the property tests' too)."""
+def random_chain(rng: np.random.Generator, moves: tuple[int, int] = (3, 15)) -> str:
+    """A program of 3–14 (``moves``: from, below) short lines, arcs and helices: lengths
+    0.005–5 mm, turns up to ±162°, radii 0.5–8 mm, a random G64 P tolerance and feed (the
+    property tests' too)."""
     x = y = z = 0.0
     heading = rng.uniform(0, 2 * math.pi)
     tol = rng.choice([0.005, 0.02, 0.1, 0.5])
     lines = [f"G21 G90 G17 G64 P{tol} F{rng.choice([600, 1800, 3000])}"]
-    for _ in range(rng.integers(3, 15)):
+    for _ in range(rng.integers(*moves)):
         length = float(rng.choice([0.005, 0.02, 0.1, 0.5, 1.0, 2.0, 5.0]))
         heading += rng.uniform(-0.9 * math.pi, 0.9 * math.pi)
         kind = rng.choice(["line", "line", "line", "arc", "helix"])

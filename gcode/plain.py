@@ -30,13 +30,23 @@ import numpy as np
 from gcode.blocks import Line, Source
 from gcode.lexer import MAX_DIGITS, MAX_WORD
 
-_NUM = r"([+-]?(?:\d+\.?\d*|\.\d+))"
-_W = r"[ \t]*"
-_LINE = (rf"{_W}(?:N\d{{1,9}}{_W})?(?:G0{{0,8}}([01])(?![\d.]){_W})?(?:X{_W}{_NUM}{_W})?"
-         rf"(?:Y{_W}{_NUM}{_W})?(?:Z{_W}{_NUM}{_W})?(?:F{_W}(\d+\.?\d*|\.\d+){_W})?\r?\n")
-MAX_RUN = 1024  # lines: memory stays bounded (a longer run is read as several)
-_RUN = re.compile(rf"(?:{_LINE}){{1,{MAX_RUN}}}", re.IGNORECASE | re.ASCII)
-_ONE = re.compile(_LINE, re.IGNORECASE | re.ASCII)
+
+def _line(group: str) -> str:
+    """One plain line's pattern; ``group`` opens each number's group: "(" to capture it,
+    "(?:" not (a run's pattern captures nothing: a repeated group's marks would be kept
+    for every line)."""
+    num = rf"{group}[+-]?(?:\d+\.?\d*|\.\d+))"
+    w = r"[ \t]*"
+    return (rf"{w}(?:N\d{{1,9}}{w})?(?:G0{{0,8}}{group}[01])(?![\d.]){w})?(?:X{w}{num}{w})?"
+            rf"(?:Y{w}{num}{w})?(?:Z{w}{num}{w})?(?:F{w}{group}\d+\.?\d*|\.\d+){w})?\r?\n")
+
+
+MAX_RUN = 256  # lines: memory stays bounded (a longer run is read as several; each costs
+# about 60 µs more, so a longer one gains little)
+_RUN = re.compile(rf"(?:{_line('(?:')}){{1,{MAX_RUN}}}+", re.IGNORECASE | re.ASCII)
+# (possessive: a line once matched is never given back, so the engine keeps no
+# backtracking state per line — memory and time a run's length would otherwise cost)
+_ONE = re.compile(_line("("), re.IGNORECASE | re.ASCII)
 MIN_RUN = 2  # lines: a single plain line is cheaper read the ordinary way
 
 

@@ -13,7 +13,9 @@ Under the superposition blend, moves that may be blended are planned with half t
 derivative's limit (snap for 15 segments, jerk for 7, acceleration for trapezoids), path
 and axes: that derivative is piecewise constant, so two overlapping moves could otherwise
 add up to 2·sin(θ/2) of it; halved, any two sum within the limit, and the search bounds
-the rest.
+the rest. The planner hands every blend moves at full limits; the superposition blend
+halves them itself and keeps, chunk by chunk, whichever of blending and exact stops ends
+sooner (:mod:`planning.blend_floor`).
 """
 from __future__ import annotations
 
@@ -21,9 +23,9 @@ from dataclasses import dataclass
 from typing import Any, Optional
 
 from motion.profiles import Limits
+from planning.blend_floor import floored, floored_superposition
 from planning.blend_lookahead import LookAheadBlender
 from planning.blend_polynomial import PolyBlender
-from planning.blend_superposition import SuperpositionBlender
 from planning.placed import Placed
 
 MERGE_SHARE = 0.5  # of the tolerance the naive-CAM merge takes when G64 names no Q
@@ -59,20 +61,14 @@ class PathControl:
     def lookahead(self) -> bool:
         return self.mode == "lookahead"
 
-    @property
-    def overlapping(self) -> bool:
-        """Moves may overlap their neighbours (superposition): plan them with half the
-        top derivative's limit."""
-        return self.blending and self.mode == "superposition"
-
 
 def make_blender(mode: str, path: Limits, axes: list[Limits]):
     """The blender a path-control mode asks for (the same for the process and offline)."""
     if mode == "lookahead":
         return LookAheadBlender(path, axes)
     if mode == "polynomial":
-        return PolyBlender(path, axes)
-    return SuperpositionBlender(path, axes)
+        return floored(PolyBlender(path, axes))
+    return floored_superposition(path, axes)
 
 
 def add_move(blender, control: PathControl, move, order: int, tolerance: float, line: int,

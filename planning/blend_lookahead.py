@@ -24,8 +24,7 @@ from motion.lookahead import AVERAGING_LEFT, MIN_TURN, STEP_ROOM, LookAhead, Pie
 from motion.moves import line_limits
 from motion.profiles import InfeasibleProfile, Limits
 from motion.moves import plan_line
-from motion.profiles import top_share
-from planning.blend_superposition import SuperpositionBlender
+from planning.blend_floor import floored_superposition
 from planning.placed import CORNERS_KEPT, Placed
 
 CHORD_ERROR = 0.01  # mm: the most an arc's chords stray from it
@@ -72,6 +71,16 @@ class _Chain:
         return math.sqrt(float(np.max(np.einsum("ij,ij->i", d, d))))
 
 
+def rest_to_rest(move: Unplanned, order: int, path: Limits, axes: list[Limits]):
+    """A move the planner left to the look-ahead, planned on its own from rest to rest at
+    full limits — as ``--blend none`` plans it."""
+    g = move.arc
+    if g is not None:
+        return plan_arc(move.start, g.center, g.normal, g.sweep, move.end, order, path, axes,
+                        move.speed)
+    return plan_line(move.start, move.end, order, path, axes, move.speed)
+
+
 class LookAheadBlender:
     """add / flush / wait / clock, as :class:`planning.blend_superposition.SuperpositionBlender`."""
 
@@ -92,6 +101,11 @@ class LookAheadBlender:
         self.emitted = False  # a part of the group was handed out already
         self.pending: list[Placed] = []  # the group's placements held back
         self.held: list[LookAhead] = []  # its stretches, noted if their plans run
+
+    @property
+    def streaming(self) -> bool:
+        """A stretch is open: a starved stream should bring it to rest."""
+        return self.stretch is not None
 
     # ---- the blenders' interface ----------------------------------------------------------
     def add(self, move, order: int, tolerance: float, line: int = 0, payload: Any = None,
@@ -191,16 +205,13 @@ class LookAheadBlender:
             # a short group, known whole: the thesis's superposition blend is sooner
             # where sharp corners dominate (it overlaps a move's stop with the next one's
             # start, where the filter stops for a kernel, and an exact arc's with its
-            # neighbours'), and exact stops at full limits can be sooner still (a blend
-            # gives half the top derivative): keep the fastest
-            corners: list = []
-            for exact_stop in (False, True):
-                alt, end, alt_corners = self._planned_as_moves(self.moves, self.stretch_t0,
-                                                         exact_stop)
-                if alt is not None and end < self.clock - 1e-9:
-                    placed, self.clock, corners = alt, end, alt_corners
-                    self.held = []  # the look-ahead's plans did not run
-            self.corners += corners
+            # neighbours'), and it is never slower than exact stops at full limits
+            # (planning.blend_floor): keep the sooner
+            alt, end, corners = self._planned_as_moves(self.moves, self.stretch_t0)
+            if alt is not None and end < self.clock - 1e-9:
+                placed, self.clock = alt, end
+                self.held = []  # the look-ahead's plans did not run
+                self.corners += corners
         for la in self.held:
             self._note(la)
         self.moves, self.held = [], []
@@ -238,24 +249,18 @@ class LookAheadBlender:
     def _planned_as_moves(self, moves: list, t0: float, exact_stop: bool = False
                     ) -> tuple[Optional[list], float, list]:
         """The group's moves as rest-to-rest profiles overlapped by the superposition
-        blend (planned with half the top derivative, as ``--blend superposition``), or
-        with ``exact_stop`` one after the other at full limits (``--blend none``):
+        blend (as ``--blend superposition``: halved where they overlap, chunk by chunk
+        never slower than exact stops, :mod:`planning.blend_floor`), or with
+        ``exact_stop`` one after the other at full limits (``--blend none``):
         placements, end and the blended corners."""
-        blender = SuperpositionBlender(self.path, self.axes)
-        blender.clock = t0
+        blender = floored_superposition(self.path, self.axes)
+        blender.wait(t0)
         placed = []
         how = "exact" if exact_stop else "superposition"
         try:
             for move, order, tolerance, line in moves:
-                tolerance = 0.0 if exact_stop else tolerance
-                path = top_share(self.path, order, 0.5) if tolerance > 0 else self.path
-                axes = [top_share(a, order, 0.5) for a in self.axes] if tolerance > 0 \
-                    else self.axes
-                g = move.arc
-                planned = (plan_arc(move.start, g.center, g.normal, g.sweep, move.end, order,
-                                    path, axes, move.speed) if g is not None else
-                           plan_line(move.start, move.end, order, path, axes, move.speed))
-                placed += blender.add(planned, order, tolerance, line, (move.kind, how))
+                placed += blender.add(rest_to_rest(move, order, self.path, self.axes), order,
+                                      0.0 if exact_stop else tolerance, line, (move.kind, how))
             placed += blender.flush()
         except InfeasibleProfile:
             return None, math.inf, []

@@ -36,7 +36,7 @@ from motion.polyblend import (PolyMove, arc_length, corner_blend, derivative, mi
                               shortest_time)
 from motion.profiles import (InfeasibleProfile, Limits, change_time, plan_profile_between,
                              reachable_speed)
-from planning.placed import CORNERS_KEPT, Placed
+from planning.placed import CORNERS_KEPT, Placed, Replanned
 
 SHARE = 0.4  # of each line a blend may use
 SHAPES = (2.0, 2.5, 3.0)  # end-derivative factors k tried at each corner
@@ -56,13 +56,6 @@ class _Line:
     start: np.ndarray
     v0: float
     used: float  # length taken by the blend at its start
-
-
-@dataclass(frozen=True)
-class Replanned:
-    """The payload of a move the polynomial blender made: a line re-planned between
-    speeds (``original``: the planned move's payload) or a blend (``original`` None)."""
-    original: Any
 
 
 @dataclass

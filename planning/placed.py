@@ -19,3 +19,12 @@ class Placed:
     line: int
     payload: Any = None  # what the caller wants back (the process: the move message)
     corner: Optional[Any] = None  # the blend with the previous move (superposition's BlendResult)
+
+
+@dataclass(frozen=True)
+class Replanned:
+    """The payload of a move a blender made anew: a line the polynomial blender re-planned
+    between speeds, a move the superposition blend halved (``original``: the payload of
+    the move it was given), or a polynomial blend (``original`` None). It goes out as the
+    move placed, not as the one given."""
+    original: Any

@@ -10,7 +10,6 @@ from motion.moves import LineMove, plan_line
 from motion.families import point_to_point
 from motion.profiles import DERIVATIVES, ORDERS, InfeasibleProfile, Limits
 from protocol.config import MachineConfig
-from motion.profiles import top_share
 from motion.lookahead import Unplanned
 
 
@@ -29,19 +28,16 @@ def machine_limits(cfg: MachineConfig) -> tuple[Limits, list[Limits]]:
 
 
 def plan_block(cfg: MachineConfig, profile: str, kind: str, start: np.ndarray,
-               end: np.ndarray, feed: float | None, arc: dict | None = None,
-               blending: bool = False) -> LineMove | ArcMove:
-    """A rest-to-rest line or arc; rapids run at the machine's rapid velocity.
+               end: np.ndarray, feed: float | None, arc: dict | None = None
+               ) -> LineMove | ArcMove:
+    """A rest-to-rest line or arc at full limits; rapids run at the machine's rapid
+    velocity. (The superposition blend plans the half version of a move it overlaps
+    itself: planning.blend_floor.)
 
     ``profile``: any profile name (motion.families).  ``arc``: center, normal, sweep of an
-    arc block.  ``blending``: the move may overlap its neighbours, so its top derivative
-    gets half the limit (see planning.blend) — never for a point-to-point law,
-    which is not blended."""
+    arc block."""
     path, axes = machine_limits(cfg)
     law: int | str = ORDERS[profile] if profile in ORDERS else profile
-    if blending and not point_to_point(profile):
-        path = top_share(path, law, 0.5)
-        axes = [top_share(ax, law, 0.5) for ax in axes]
     if kind == "arc":
         return plan_arc(start, arc["center"], arc["normal"], arc["sweep"], end, law, path,
                         axes, feed)
@@ -69,7 +65,7 @@ def plan_move(cfg: MachineConfig, profile: str, kind: str, start: np.ndarray,
                     ORDERS[profile], cfg)
         return Unplanned(kind, np.asarray(start, float), np.asarray(end, float),
                          min(float(speed), path.v), ORDERS[profile], geometry)
-    return plan_block(cfg, profile, kind, start, end, feed, arc, control.overlapping)
+    return plan_block(cfg, profile, kind, start, end, feed, arc)
 
 
 def _check_axes(delta: np.ndarray, geometry, order: int, cfg: MachineConfig) -> None:

@@ -25,8 +25,7 @@ from motion.polyblend import PolyMove, max_norm, derivative
 from motion.fir import FilteredMove
 from motion.lookahead import Unplanned
 from planning.blend import PathControl, add_move, make_blender
-from planning.blend_lookahead import LookAheadBlender
-from planning.blend_polynomial import PolyBlender, Replanned
+from planning.placed import Replanned
 from gcode import blocks as b
 from gcode.errors import GCodeError
 from gcode.interpreter import Interpreter, Options
@@ -183,7 +182,7 @@ class PlanStream:
             self._final(self._row, out)
             self._row = None
         self.cycle_time = blender.clock
-        if isinstance(blender, LookAheadBlender):
+        if hasattr(blender, "low_speed"):  # (the look-ahead's)
             self.low_speed = blender.low_speed
             self.max_deviation = blender.max_deviation
         if out.moves or out.rows:
@@ -243,7 +242,7 @@ class PlanStream:
                                      peak_speed(p.move), bound, p.t0), out)
             if p.corner is not None:
                 out.corners.append((p.line, p.t0, p.corner))
-        if isinstance(self.blender, PolyBlender):
+        if self.path_state.mode == "polynomial":
             while self.blender.corners:
                 corner = self.blender.corners.popleft()
                 if self.keep_poly_corners:

@@ -167,16 +167,18 @@ def test_polynomial_blends_through_the_processes_match_the_offline_plan(endpoint
 
     from tests.conftest import EXAMPLES, processes_using, snapcnc
     from tests.test_processes import _programmed_end
-    res = snapcnc("run", str(EXAMPLES / "move3d.ngc"), "--json", "--speed", "max",
+    # (square.ngc: its blends are sooner than exact stops under every profile, so the
+    # floor keeps them; move3d.ngc's under jerk are not, and run as exact stops)
+    res = snapcnc("run", str(EXAMPLES / "square.ngc"), "--json", "--speed", "max",
                   "--blend", "polynomial", "--profile", profile,
                   env={"SNAPCNC_ENDPOINT": endpoint})
     assert res.returncode == 0, res.stderr
     run = json.loads(res.stdout)
-    plan = json.loads(snapcnc("plan", str(EXAMPLES / "move3d.ngc"), "--json", "--blend",
+    plan = json.loads(snapcnc("plan", str(EXAMPLES / "square.ngc"), "--json", "--blend",
                               "polynomial", "--profile", profile).stdout)
     assert run["cycle_time"] == pytest.approx(plan["cycle_time"], rel=1e-12)
     assert any(b["kind"] == "blend" for b in plan["blocks"])
-    end = np.rint(_programmed_end(EXAMPLES / "move3d.ngc") * 160).astype(int)
+    end = np.rint(_programmed_end(EXAMPLES / "square.ngc") * 160).astype(int)
     assert [run["final_position"]["steps"][a] for a in "xyz"] == end.tolist()
     assert run["completed"] and run["violations"] == []
     assert processes_using(endpoint) == []

@@ -12,8 +12,7 @@ from typing import Callable
 from protocol.bus import Node, StreamReceiver, StreamSender, decode_json_stream, run_stage
 from protocol.messages import Action, Block, JobStart, PlannedMove, StreamEnd, TrajectoryPiece
 from planning.blend import PathControl, add_move, make_blender
-from planning.blend_lookahead import LookAheadBlender
-from planning.blend_polynomial import Replanned
+from planning.placed import Replanned
 from services.codec import blendable, move_from_message, move_to_message
 from planning.planner import machine_limits
 
@@ -42,8 +41,11 @@ def start(node: Node) -> Callable[[], None]:
     def emit(placed) -> None:
         for p in placed:
             msg = p.payload
-            if isinstance(msg, Replanned):  # a line re-planned, or a polynomial blend
-                kind = msg.original.kind if msg.original is not None else "blend"
+            if isinstance(msg, Replanned):  # re-planned (a line between speeds, a move the
+                # superposition halved), or a polynomial blend: sent as the move placed
+                given = msg.original
+                kind = "blend" if given is None else given[0] if isinstance(given, tuple) \
+                    else given.kind
                 msg = move_to_message(p.move, state["job"].job, p.line, kind)
             elif isinstance(msg, tuple):  # made by the look-ahead: (kind, how)
                 msg = move_to_message(p.move, state["job"].job, p.line, msg[0])
@@ -54,7 +56,7 @@ def start(node: Node) -> Callable[[], None]:
         """Starved (nothing for ``STARVED`` s): the look-ahead ends what it knows at rest,
         so the machine stops where the program is still unread rather than runs dry."""
         blender = state.get("blender")
-        if isinstance(blender, LookAheadBlender) and blender.stretch is not None and \
+        if getattr(blender, "streaming", False) and \
                 time.monotonic() - state["last"] >= STARVED and tx.ack is None:
             emit(blender.flush())
 
