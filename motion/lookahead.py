@@ -1004,6 +1004,17 @@ class LookAhead:
         self._forget()
         return out
 
+    @property
+    def last_piece(self) -> int:
+        return self._end - 1
+
+    def rest_on_remainder(self) -> list[tuple[float, FilteredMove]]:
+        """Stop after the last piece as the last plan did (it covers every piece and held
+        to its end): its rest committed, nothing planned."""
+        out = self._commit_remainder()
+        self.context_break()
+        return out
+
     def _commit_remainder(self) -> list[tuple[float, FilteredMove]]:
         """Commit the rest of the last plan checked whole: it ends at rest after the
         pieces it knew, from where the stretch starts afresh."""

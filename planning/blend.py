@@ -24,7 +24,7 @@ from typing import Any, Optional
 
 from motion.profiles import Limits
 from planning.blend_floor import floored, floored_superposition
-from planning.blend_lookahead import LookAheadBlender
+from planning.blend_lookahead import floored_lookahead
 from planning.blend_polynomial import PolyBlender
 from planning.placed import Placed
 
@@ -65,7 +65,7 @@ class PathControl:
 def make_blender(mode: str, path: Limits, axes: list[Limits]):
     """The blender a path-control mode asks for (the same for the process and offline)."""
     if mode == "lookahead":
-        return LookAheadBlender(path, axes)
+        return floored_lookahead(path, axes)
     if mode == "polynomial":
         return floored(PolyBlender(path, axes))
     return floored_superposition(path, axes)

@@ -11,6 +11,7 @@ it, so the executed path stays within the tolerance of the programmed points and
 """
 from __future__ import annotations
 
+import copy
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -24,7 +25,7 @@ from motion.lookahead import AVERAGING_LEFT, MIN_TURN, STEP_ROOM, LookAhead, Pie
 from motion.moves import line_limits
 from motion.profiles import InfeasibleProfile, Limits
 from motion.moves import plan_line
-from planning.blend_floor import floored_superposition
+from planning.blend_floor import LOOKAHEAD_CHUNK, ExactStopFloor, floored_superposition
 from planning.placed import CORNERS_KEPT, Placed
 
 CHORD_ERROR = 0.01  # mm: the most an arc's chords stray from it
@@ -43,12 +44,17 @@ class _Chain:
     eps: float
     xyz: np.ndarray = field(default_factory=lambda: np.empty((MERGE_POINTS, 3)))
     count: int = 0  # points buffered (in ``xyz``)
-    line: int = 0  # the last point's program line
+    lines: list = field(default_factory=list)  # each point's program line
 
     def add(self, point: np.ndarray, line: int) -> None:
         self.xyz[self.count] = point
         self.count += 1
-        self.line = line
+        self.lines.append(line)
+
+    @property
+    def line(self) -> int:
+        """The last point's program line."""
+        return self.lines[-1]
 
     @property
     def end(self) -> np.ndarray:
@@ -81,6 +87,29 @@ def rest_to_rest(move: Unplanned, order: int, path: Limits, axes: list[Limits]):
     return plan_line(move.start, move.end, order, path, axes, move.speed)
 
 
+def floored_lookahead(path: Limits, axes: list[Limits]) -> ExactStopFloor:
+    """The look-ahead, chunk by chunk never slower than exact stops (:mod:`planning.
+    blend_floor`): a chunk is decided right after one of the look-ahead's plans, whose
+    stop after the last piece is already checked (``LookAheadBlender.rest``), and a copy
+    shares the window's pieces."""
+    def exact(move, order: int, payload):
+        if isinstance(move, Unplanned):
+            return rest_to_rest(move, order, path, axes), (move.kind, "exact")
+        return move, payload
+    def least(move, order: int) -> float:
+        """A lower bound of its exact stop: the trapezoid's at the path's velocity (and
+        the move's cap) and acceleration — no motion within them is sooner, and eq. 4.1
+        and a higher order only take longer."""
+        if not isinstance(move, Unplanned):
+            return move.duration
+        length, v, a = move.length, min(move.speed, path.v), path.a
+        return length / v + v / a if length * a >= v * v else 2.0 * math.sqrt(length / a)
+    return ExactStopFloor(LookAheadBlender(path, axes), exact,
+                          lambda move, order, tolerance, payload: (move, payload),
+                          LOOKAHEAD_CHUNK, LookAheadBlender.rest, LookAheadBlender.share_pieces,
+                          least)
+
+
 class LookAheadBlender:
     """add / flush / wait / clock, as :class:`planning.blend_superposition.SuperpositionBlender`."""
 
@@ -106,6 +135,43 @@ class LookAheadBlender:
     def streaming(self) -> bool:
         """A stretch is open: a starved stream should bring it to rest."""
         return self.stretch is not None
+
+    def rest(self, now: bool = True):
+        """Come to rest without a plan, where the stretch's last plan — checked whole, to
+        rest after its last piece — covers every piece (``now`` False: only whether it
+        can): that plan's uncommitted rest, then the stop, then the feeds an open
+        naive-CAM chain holds, each an exact stop. Not while a short group is held
+        whole."""
+        la = self.stretch
+        can = (la is not None and self.moves is None and la.remainder is not None and
+               int(la.remainder[2][-1]) == la.last_piece)
+        if not now or not can:
+            return can
+        placed = self._placed(la.rest_on_remainder())
+        if placed:
+            last = placed[-1]
+            last.committed = last.t0 + last.move.duration
+        self.clock = la.clock
+        self._note(la)
+        self.stretch, self.emitted = None, True
+        c, self.chain = self.chain, None
+        if c is not None:  # the feeds a naive-CAM chain holds: as exact stops after it
+            points = np.vstack((c.start, c.xyz[:c.count]))
+            for a, b, line in zip(points[:-1], points[1:], c.lines):
+                if np.array_equal(a, b):
+                    continue
+                move = plan_line(a, b, la.order, self.path, self.axes, c.speed)
+                placed.append(Placed(self.clock, self.clock + move.duration, move, la.order,
+                                     line, ("feed", "exact")))
+                self.clock = placed[-1].committed
+        return placed
+
+    def share_pieces(self, memo: dict) -> None:
+        """A copy of this blender may share the window's pieces' arrays (each piece is
+        copied on its own: only its speed changes, and only as the stretch is sized)."""
+        if self.stretch is not None:
+            for p in self.stretch.pieces:
+                memo[id(p)] = copy.copy(p)
 
     # ---- the blenders' interface ----------------------------------------------------------
     def add(self, move, order: int, tolerance: float, line: int = 0, payload: Any = None,

@@ -1,7 +1,6 @@
-"""Blending is never slower than exact stops (planning.blend_floor): the superposition and
-polynomial blends on random programs, short and long, the look-ahead on short ones (its
-groups of up to 64 moves), under every profile order; where a chunk runs as exact stops
-instead, the executed motion still holds every limit and the path."""
+"""Blending is never slower than exact stops (planning.blend_floor), whatever blend runs:
+on random programs, short and long, under every profile order; where a chunk runs as
+exact stops instead, the executed motion still holds every limit and the path."""
 from __future__ import annotations
 
 import numpy as np
@@ -33,10 +32,10 @@ def _programs() -> list[str]:
 
 def test_no_blend_is_slower_than_exact_stops_on_random_programs():
     switched = 0
-    for n, text in enumerate(_programs()):
+    for text in _programs():
         for profile in ORDERS:
             exact = _planned(text, profile, "none").cycle_time
-            for blend in BLENDS if n < 10 else BLENDS[1:]:  # (long: not the look-ahead)
+            for blend in BLENDS:
                 stream = _planned(text, profile, blend)
                 assert stream.cycle_time <= exact * (1 + 1e-9), (blend, profile, text)
                 switched += getattr(stream.blender, "chunks_exact", 0)
@@ -50,11 +49,12 @@ def _sharp_long_program() -> str:
 
 
 @pytest.mark.parametrize("blend, program, tolerance", [
-    ("superposition", "sharp", 0.005), ("polynomial", "move3d.ngc", 0.1)])
+    ("lookahead", "sharp", 0.005), ("superposition", "sharp", 0.005),
+    ("polynomial", "move3d.ngc", 0.1)])
 def test_a_chunk_run_as_exact_stops_holds_the_limits_and_the_path(blend, program, tolerance):
     """Programs where the floor runs chunks as exact stops between blended ones (a long
-    one of sharp corners at P0.005; move3d.ngc, whose polynomial blends under jerk are
-    slower than its exact stops): the executed motion, sampled at the control period,
+    one of sharp corners at P0.005, for the look-ahead past its short groups; move3d.ngc,
+    whose polynomial blends under jerk are slower than its exact stops): the executed motion, sampled at the control period,
     within every limit and the tolerance, at rest on the end."""
     text = _sharp_long_program() if program == "sharp" else (EXAMPLES / program).read_text()
     switched = 0
@@ -74,7 +74,8 @@ def test_a_chunk_run_as_exact_stops_holds_the_limits_and_the_path(blend, program
     assert switched, "no chunk ran as exact stops: the program does not test the floor"
 
 
-def test_where_blending_pays_nothing_runs_as_exact_stops():
-    stream = _planned(circle_720(), "trapezoid", "superposition")
+@pytest.mark.parametrize("blend", ["lookahead", "superposition"])
+def test_where_blending_pays_nothing_runs_as_exact_stops(blend):
+    stream = _planned(circle_720(), "trapezoid", blend)
     assert stream.blender.chunks_exact == 0
     assert stream.cycle_time < _planned(circle_720(), "trapezoid", "none").cycle_time
