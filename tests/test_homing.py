@@ -205,9 +205,11 @@ def _home(node, got, axes=None, timeout=90.0) -> dict:
     """Home, wait for the sequence to end; the executor's position reply then."""
     _ask(node, "executor", "home", Home(axes))
     deadline = time.monotonic() + timeout
-    while _ask(node, "executor", "motion")["state"] == "homing":
+    while (state := _ask(node, "executor", "motion")["state"]) == "homing":
         assert time.monotonic() < deadline, [e.message for e in got["events"][-5:]]
         time.sleep(0.05)
+    # (a sequence that ends in a fault says why: seen once under a loaded suite)
+    assert state != "fault", [e.message for e in got["events"][-8:]]
     return _ask(node, "executor", "position")
 
 
