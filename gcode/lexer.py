@@ -23,8 +23,9 @@ MAX_DIGITS = 40  # characters of a number as written: more is not a number a pro
 MAX_NESTING = 100  # brackets, signs and functions nested in one value (bounded recursion)
 MAX_WORD = 1e9  # |value| of a word (mm, mm/min, rpm, s, turns): beyond is an error
 _NUMBER = re.compile(r"\d*\.?\d*")
-_SIMPLE = re.compile(r"[ \t]*(?:[a-np-z][ \t]*[-+]?(?:\d+\.?\d*|\.\d+)[ \t]*)*")
-_SIMPLE_WORD = re.compile(r"([a-np-z])[ \t]*([-+]?(?:\d+\.?\d*|\.\d+))")
+PLAIN_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)"  # a number as written, without blanks
+_SIMPLE = re.compile(rf"[ \t]*(?:[a-np-z][ \t]*{PLAIN_NUMBER}[ \t]*)*")
+_SIMPLE_WORD = re.compile(rf"([a-np-z])[ \t]*({PLAIN_NUMBER})")
 _OWORD = re.compile(r"[ \t]*(?:/[ \t]*)?(?:n[ \t]*\d+[ \t]*)?o[ \t]*(<[^>]*>|\d+)[ \t]*([a-z \t]*)")
 INTEGER_TOLERANCE = 0.0001  # LinuxCNC's read_integer_value: this near an integer is one
 # in LinuxCNC's order: a keyword is recognised by prefix ("callsub" is "call")

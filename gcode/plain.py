@@ -28,17 +28,18 @@ from typing import Iterator, Optional
 import numpy as np
 
 from gcode.blocks import Line, Source
-from gcode.lexer import MAX_DIGITS, MAX_WORD
+from gcode.lexer import MAX_DIGITS, MAX_WORD, PLAIN_NUMBER
 
 
 def _line(group: str) -> str:
     """One plain line's pattern; ``group`` opens each number's group: "(" to capture it,
     "(?:" not (a run's pattern captures nothing: a repeated group's marks would be kept
     for every line)."""
-    num = rf"{group}[+-]?(?:\d+\.?\d*|\.\d+))"
+    num = rf"{group}{PLAIN_NUMBER})"
+    unsigned = PLAIN_NUMBER.removeprefix("[-+]?")  # (F: a sign is the lexer's to refuse)
     w = r"[ \t]*"
     return (rf"{w}(?:N\d{{1,9}}{w})?(?:G0{{0,8}}{group}[01])(?![\d.]){w})?(?:X{w}{num}{w})?"
-            rf"(?:Y{w}{num}{w})?(?:Z{w}{num}{w})?(?:F{w}{group}\d+\.?\d*|\.\d+){w})?\r?\n")
+            rf"(?:Y{w}{num}{w})?(?:Z{w}{num}{w})?(?:F{w}{group}{unsigned}){w})?\r?\n")
 
 
 MAX_RUN = 256  # lines: memory stays bounded (a longer run is read as several; each costs

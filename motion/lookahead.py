@@ -1011,9 +1011,7 @@ class LookAhead:
     def rest_on_remainder(self) -> list[tuple[float, FilteredMove]]:
         """Stop after the last piece as the last plan did (it covers every piece and held
         to its end): its rest committed, nothing planned."""
-        out = self._commit_remainder()
-        self.context_break()
-        return out
+        return self._commit_remainder()
 
     def _commit_remainder(self) -> list[tuple[float, FilteredMove]]:
         """Commit the rest of the last plan checked whole: it ends at rest after the

@@ -72,11 +72,13 @@ class ExactStopFloor:
     from rest to rest at full limits, and its payload; ``given(move, order, tolerance,
     payload)``: the move and payload the blender is handed (the superposition's halved)."""
 
-    def __init__(self, inner, exact: Callable, given: Callable, chunk: int,
-                 rest: Optional[Callable] = None, copier: Optional[Callable] = None,
-                 least: Optional[Callable] = None) -> None:
-        self.inner = inner
-        self.exact, self.given, self.chunk = exact, given, chunk
+    def __init__(self, inner, chunk: int, exact: Optional[Callable] = None,
+                 given: Optional[Callable] = None, rest: Optional[Callable] = None,
+                 copier: Optional[Callable] = None, least: Optional[Callable] = None) -> None:
+        self.inner, self.chunk = inner, chunk
+        # (without ``exact``/``given``: the blender is handed moves at full limits, as is)
+        self.exact = exact or (lambda move, order, payload: (move, payload))
+        self.given = given or (lambda move, order, tolerance, payload: (move, payload))
         # ``least(move, order)``: a lower bound of its exact stop's time, cheaper than
         # planning it (a chunk's moves are planned exactly only when the bound is not
         # enough to show the blend is sooner)
@@ -198,12 +200,10 @@ def floored_superposition(path: Limits, axes: list[Limits]) -> ExactStopFloor:
         if tolerance > 0 and isinstance(move.profile, Profile):
             return half_move(move, order, path, axes), Replanned(payload)
         return move, payload
-    return ExactStopFloor(SuperpositionBlender(path, axes),
-                          lambda move, order, payload: (move, payload), given, CHUNK)
+    return ExactStopFloor(SuperpositionBlender(path, axes), CHUNK, given=given)
 
 
 def floored(inner) -> ExactStopFloor:
     """A blender given moves at full limits (the polynomial blend), chunk by chunk never
     slower than exact stops."""
-    return ExactStopFloor(inner, lambda move, order, payload: (move, payload),
-                          lambda move, order, tolerance, payload: (move, payload), CHUNK)
+    return ExactStopFloor(inner, CHUNK)

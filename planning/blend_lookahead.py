@@ -104,10 +104,9 @@ def floored_lookahead(path: Limits, axes: list[Limits]) -> ExactStopFloor:
             return move.duration
         length, v, a = move.length, min(move.speed, path.v), path.a
         return length / v + v / a if length * a >= v * v else 2.0 * math.sqrt(length / a)
-    return ExactStopFloor(LookAheadBlender(path, axes), exact,
-                          lambda move, order, tolerance, payload: (move, payload),
-                          LOOKAHEAD_CHUNK, LookAheadBlender.rest, LookAheadBlender.share_pieces,
-                          least)
+    return ExactStopFloor(LookAheadBlender(path, axes), LOOKAHEAD_CHUNK, exact=exact,
+                          rest=LookAheadBlender.rest, copier=LookAheadBlender.share_pieces,
+                          least=least)
 
 
 class LookAheadBlender:
@@ -160,7 +159,8 @@ class LookAheadBlender:
             for a, b, line in zip(points[:-1], points[1:], c.lines):
                 if np.array_equal(a, b):
                     continue
-                move = plan_line(a, b, la.order, self.path, self.axes, c.speed)
+                move = rest_to_rest(Unplanned("feed", a, b, c.speed, la.order), la.order,
+                                    self.path, self.axes)
                 placed.append(Placed(self.clock, self.clock + move.duration, move, la.order,
                                      line, ("feed", "exact")))
                 self.clock = placed[-1].committed

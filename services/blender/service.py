@@ -53,8 +53,9 @@ def start(node: Node) -> Callable[[], None]:
                                             rapid_lines(msg)))
 
     def idle() -> None:
-        """Starved (nothing for ``STARVED`` s): the look-ahead ends what it knows at rest,
-        so the machine stops where the program is still unread rather than runs dry."""
+        """Starved (nothing for ``STARVED`` s): the blender ends what it knows at rest
+        (the look-ahead's open stretch, a chunk the exact-stop floor holds), so the machine
+        stops where the program is still unread rather than runs dry."""
         blender = state.get("blender")
         if getattr(blender, "streaming", False) and \
                 time.monotonic() - state["last"] >= STARVED and tx.ack is None:
