@@ -100,6 +100,7 @@ class Machine:
         self.ring = StepRing(spec.buffer_entries)
         self.spm = np.asarray(spec.steps_per_mm, dtype=float)
         self.state, self.reason = OK, ""
+        self.latches = 0  # latches so far: the current one's number, while latched
         self.relays = {"spindle": 0, "ccw": 0, "rpm": 0.0, "flood": 0, "mist": 0}
         self.shift = np.asarray(spec.power_on, dtype=float)  # machine − counter, mm
         self.switches = [SwitchInput(bool(sw.closes(np.array([p]))[0])) for sw, p in
@@ -149,6 +150,7 @@ class Machine:
         if self.state == OK:
             self.state, self.reason = state, reason
             self.stop_period = self.period
+            self.latches += 1
         self.dwell_left = 0
         self.relays.update(spindle=0, ccw=0, rpm=0.0, flood=0, mist=0)
         n = self.ring.flush()

@@ -168,6 +168,7 @@ class OperatorCommands:
                                 "is back)", state=self.ex.state)
         reply = self.ex.node.request("hardware_sim", "reset", timeout=2.0)
         with self.ex.cv:
+            self.ex.cleared_latch = max(self.ex.cleared_latch, reply.data.get("latch", 0))
             self.ex.set_state(IDLE, "reset")
             return Reply(True, {**self.ex.snapshot(), "machine": reply.data})
 

@@ -53,6 +53,9 @@ class Executor:
         self.cv = threading.Condition()
         self.state = IDLE
         self.reason = ""
+        # how often ESTOP or FAULT was entered here, and the machine's latch number the
+        # last reset cleared: what tells a stale machine event (on_machine_event)
+        self.latches = self.cleared_latch = 0
         self.feed = 1.0
         self.spindle_override = 1.0  # times the programmed spindle speed
         self.optional_stop = True  # the M1 switch (LinuxCNC's "stop at M1"): on until the
@@ -85,6 +88,7 @@ class Executor:
             state = HOMING  # (its moves are jogs: between and during them, still homing)
         if state != self.state:
             old, self.state, self.reason = self.state, state, reason
+            self.latches += state in (ESTOP, FAULT)
             job = self.job.start.job if self.job else None
             text = f"{old.upper()} -> {state.upper()}" + (f": {reason}" if reason else "")
             # (in the process log too: a latch must say why where the operator looks)

@@ -24,6 +24,8 @@ class WatchHost(Protocol):
     cv: threading.Condition
     state: str
     reason: str
+    latches: int
+    cleared_latch: int
     job: Job | None
     here: np.ndarray
     steps_per_mm: np.ndarray
@@ -133,30 +135,33 @@ class Supervision:
                 "run, or set machine.priority = \"realtime\" (docs/realtime.md)")
 
     # ---- events ---------------------------------------------------------------------
-    def confirmed(self, kind: str) -> bool:
-        """A latch or a reset the machine itself confirms (its state, asked): anyone on
-        the bus can publish on its events key, so an event alone changes nothing."""
-        data = self.ex.machine_state()
-        if data is None:
-            return True  # it cannot contradict (a latch is the safe side anyway)
-        actual = data["state"]
-        if (kind == "reset") == (actual == "ok"):
-            return True
-        self.node.report(f"a machine event {kind!r} that the machine does not confirm (it "
-                         f"is {actual}): ignored", level="warning")
-        return False
-
     def on_machine_event(self, ev: Event) -> None:
+        """Follow a latch or a reset the machine itself confirms, asked (anyone on the bus
+        can publish on its events key, so an event alone changes nothing).  Asking takes
+        a moment in which a reset may come and go: a latch the machine answered with is
+        followed only if no reset has cleared it since (its number, ``latch``), and a
+        reset only if nothing latched here meanwhile (a machine just reset is not latched
+        again by a stale answer, nor one just latched cleared)."""
         kind = ev.kind
-        if kind not in ("estop", "hard_limit", "fault", "underrun", "link_lost", "reset") or \
-                not self.confirmed(kind):
+        if kind not in ("estop", "hard_limit", "fault", "underrun", "link_lost", "reset"):
             return
-        if kind != "reset":
-            self.machine_event(kind, ev.message)
-        else:
-            with self.ex.cv:
-                if self.ex.state in (ESTOP, FAULT):
-                    self.ex.set_state(IDLE, "the machine was reset")
+        with self.ex.cv:
+            latches = self.ex.latches
+        data = self.ex.machine_state()
+        if data is not None and (kind == "reset") != (data["state"] == "ok"):
+            self.node.report(f"a machine event {kind!r} that the machine does not confirm "
+                             f"(it is {data['state']}): ignored", level="warning")
+            return
+        latch = data.get("latch", 0) if data is not None else None  # (None: no answer:
+        # a latch is followed, the safe side; a reset is not)
+        with self.ex.cv:
+            if kind != "reset":
+                if latch is None or latch > self.ex.cleared_latch:
+                    self.machine_event(kind, ev.message)
+            elif latch is not None and self.ex.latches == latches \
+                    and self.ex.state in (ESTOP, FAULT):
+                self.ex.cleared_latch = max(self.ex.cleared_latch, latch or 0)
+                self.ex.set_state(IDLE, "the machine was reset")
 
     def on_launcher_event(self, ev: Event) -> None:
         data = ev.data or {}

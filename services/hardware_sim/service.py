@@ -348,7 +348,7 @@ class Coprocessor:
     def announce(self, state: str, kind: str) -> None:
         m = self.machine
         self.node.emit(kind, f"machine {state.upper()}: {m.reason}", job=self.job,
-                       data={"state": m.state, "period": m.period})
+                       data={"state": m.state, "period": m.period, "latch": m.latches})
 
     def abandon(self) -> None:
         """A reset while a job's stream never ended (its executor died): that job is over,
@@ -465,7 +465,7 @@ class Coprocessor:
         m = self.machine
         names = [AXES[i] for i in m.spec.encoder_axes]
         return {"state": m.state, "reason": m.reason, "period": m.period,
-                "steps": (m.origin_steps + m.steps[:3]).tolist(),  # absolute
+                "latch": m.latches, "steps": (m.origin_steps + m.steps[:3]).tolist(),  # absolute
                 "encoder_counts": {n: int(c) for n, c in zip(names, m.counts)},
                 "relays": dict(m.relays), "carriage": m.carriage.tolist(),
                 "carriage_machine": m.machine_position(),  # (the simulation's truth)
