@@ -56,6 +56,15 @@ class Spindle:
 
 
 @dataclass(frozen=True)
+class SpindleOrient:
+    """M19 (and G87's): the spindle stopped and held at ``angle`` degrees, reached the
+    ``mode`` way (cw, ccw, shortest)."""
+    angle: float
+    mode: str
+    src: Source
+
+
+@dataclass(frozen=True)
 class Coolant:
     flood: bool
     mist: bool
@@ -108,6 +117,6 @@ class End:
     src: Source
 
 
-Block = (Line | Arc | Dwell | Spindle | Coolant | ToolChange | Pause | Message
+Block = (Line | Arc | Dwell | Spindle | SpindleOrient | Coolant | ToolChange | Pause | Message
          | PathMode | Overrides | ProfileChoice | End)
 MOTION = (Line, Arc)

@@ -22,6 +22,7 @@ G_61, G_61_1, G_64 = 610, 611, 640
 G_73 = 730  # canned cycles: chip-break drilling; G81 drilling, G82 with a dwell,
 G_81, G_82, G_83, G_85, G_89 = 810, 820, 830, 850, 890  # G83 peck, G85 and G89 boring
 G_74, G_84, G_86 = 740, 840, 860  # tapping left and right hand; boring, spindle stopped out
+G_87 = 870  # back boring (the spindle oriented to pass the hole)
 G_80 = 800
 G_90, G_91, G_90_1, G_91_1 = 900, 910, 901, 911
 G_92, G_92_1, G_92_2, G_92_3 = 920, 921, 922, 923
@@ -32,6 +33,7 @@ G_98, G_99 = 980, 990
 # M codes
 M_0, M_1, M_2, M_30 = 0, 1, 2, 30
 M_3, M_4, M_5, M_6 = 3, 4, 5, 6
+M_19 = 19  # spindle orientation (group 7, with M3/M4/M5)
 M_7, M_8, M_9 = 7, 8, 9
 M_48, M_49 = 48, 49
 M_61 = 61  # set the current tool without a change (group 6, with M6)

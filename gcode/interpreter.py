@@ -26,7 +26,7 @@ from typing import Callable, Iterator, Optional
 
 from gcode import arcs, plain
 from gcode.blocks import (Arc, Block, Coolant, Dwell, End, Line, Message, Overrides, PathMode,
-                          Pause, ProfileChoice, Source, Spindle, ToolChange)
+                          Pause, ProfileChoice, Source, Spindle, SpindleOrient, ToolChange)
 from gcode.cutter import LEFT, RIGHT, CutterComp
 from gcode.codes import (GGroup, G_0, G_1, G_10, G_17, G_18, G_19, G_2, G_20, G_21,
                          G_28, G_28_1, G_3, G_30, G_30_1, G_4, G_40, G_41, G_41_1, G_42,
@@ -34,9 +34,9 @@ from gcode.codes import (GGroup, G_0, G_1, G_10, G_17, G_18, G_19, G_2, G_20, G_
                          G_52, G_53, G_54, G_55, G_56, G_57, G_58, G_59, G_59_1, G_59_2,
                          G_59_3, G_61, G_61_1, G_64, G_80, G_90, G_90_1, G_91, G_91_1,
                          G_92, G_92_1, G_92_2, G_92_3, G_93, G_94, G_97, G_98, G_99,
-                         MGroup, M_0, M_1, M_2, M_3, M_30, M_4, M_48, M_49, M_5, M_6, M_61,
+                         MGroup, M_0, M_1, M_19, M_2, M_3, M_30, M_4, M_48, M_49, M_5, M_6, M_61,
                          M_98, M_99,
-                         G_73, G_74, G_81, G_82, G_83, G_84, G_85, G_86, G_89,
+                         G_73, G_74, G_81, G_82, G_83, G_84, G_85, G_86, G_87, G_89,
                          M_7, M_8, M_9, PARAMETERS, P_COORD_SYSTEM, P_G28, P_G30, P_G92,
                          P_G92_ON, P_POSITION, P_TOOL, system_code, system_name, system_number,
                          system_offset)
@@ -44,6 +44,7 @@ from gcode.errors import GCodeCode, GCodeError, unsupported
 from gcode.lexer import LineItems, Word, oword_of, read_line
 from gcode.parameters import PERSISTENT_SET
 from gcode.tools import OFFSET_AXES, Tool
+from protocol.frames import ORIENT_MODES
 
 INCH = 25.4
 AXES = "xyz"
@@ -52,7 +53,7 @@ MIN_FEED = 1e-3  # mm/min (or inch/min): a slower F is an error, not a move of y
 MAX_DWELL_S = 86400.0  # G4 P: one day
 MAX_TURNS = 1000  # G2/G3 P: turns of one helix (its chords are bounded by it)
 
-CYCLES = {73, 74, 81, 82, 83, 84, 85, 86, 89}  # the canned cycles (motion modes ÷ 10)
+CYCLES = {73, 74, 81, 82, 83, 84, 85, 86, 87, 89}  # the canned cycles (motion modes ÷ 10)
 CALLS = ("call", "m98")  # the frames a subroutine or subprogram call pushes
 VERSION = (2.9, 0.0)  # #<_vmajor>, #<_vminor>: the LinuxCNC whose language this reads
 # LinuxCNC 2.9's predefined named parameters, read-only, from the interpreter's state
@@ -91,13 +92,15 @@ G83_RAPID_DELTA_IN = 0.010  # inch: how far above the last peck G73/G83 come bac
 @dataclass
 class CycleWords:
     """A canned cycle's modal sequence: its G code, the sticky R, depth, P and Q as
-    given (program units), and the level (normal axis) it began at (G98 returns there)."""
+    given (program units), the level (normal axis) it began at (G98 returns there), and
+    G87's I, J, K."""
     code: Optional[int] = None
     r: Optional[float] = None
     z: Optional[float] = None
     p: Optional[float] = None
     q: Optional[float] = None
     initial: Optional[float] = None
+    ijk: Optional[tuple[float, float, float]] = None
 
 
 # G codes ×10 by modal group (gcode.codes names them)
@@ -105,7 +108,7 @@ G_GROUPS = {
     GGroup.NON_MODAL: {G_4, G_10, G_28, G_28_1, G_30, G_30_1, G_52, G_53, G_92, G_92_1,
                        G_92_2, G_92_3},
     GGroup.MOTION: {G_0, G_1, G_2, G_3, G_80, G_73, G_74, G_81, G_82, G_83, G_84, G_85, G_86,
-                    G_89},
+                    G_87, G_89},
     GGroup.PLANE: {G_17, G_18, G_19},
     GGroup.DISTANCE: {G_90, G_91},
     GGroup.ARC_DISTANCE: {G_90_1, G_91_1},
@@ -120,7 +123,6 @@ G_GROUPS = {
 }
 G_GROUP_OF = {g: grp for grp, codes in G_GROUPS.items() for g in codes}
 UNSUPPORTED_G = {
-    870: "back boring (G87: it orients the spindle, M19, which this machine cannot)",
     880: "boring with a manual retract (G88: it stops the program for the operator to "
          "jog out, and the program here is planned ahead of the machine)",
     **{g: "NURBS and splines (G5, G5.1, G5.2, G5.3, G6.2)" for g in (50, 51, 52, 53, 62)},
@@ -134,10 +136,10 @@ UNSUPPORTED_G = {
     960: "constant surface speed (G96)",
 }
 M_GROUPS = {MGroup.STOPPING: {M_0, M_1, M_2, M_30}, MGroup.TOOL_CHANGE: {M_6, M_61},
-            MGroup.SPINDLE: {M_3, M_4, M_5}, MGroup.COOLANT: {M_7, M_8, M_9},
+            MGroup.SPINDLE: {M_3, M_4, M_5, M_19}, MGroup.COOLANT: {M_7, M_8, M_9},
             MGroup.OVERRIDES: {M_48, M_49}, MGroup.SUBPROGRAM: {M_98, M_99}}
 M_GROUP_OF = {m: grp for grp, codes in M_GROUPS.items() for m in codes}
-UNSUPPORTED_M = {19: "spindle orientation (M19)", 60: "pallet change (M60)",
+UNSUPPORTED_M = {60: "pallet change (M60)",
                  50: "feed override control (M50)",
                  51: "spindle override control (M51)", 52: "adaptive feed (M52)",
                  53: "feed stop control (M53)", 62: "digital outputs (M62-M65)",
@@ -524,7 +526,7 @@ class Interpreter:
                 if grp is None:
                     raise GCodeError(GCodeCode.WORD, "Unknown m code used", column=word.column)
                 if grp in w.mgroups:  # (M7 M8 too: LinuxCNC refuses them on one line)
-                    raise GCodeError(GCodeCode.MODAL, "Two M codes used from same modal group",
+                    raise GCodeError(GCodeCode.MODAL, "Two m codes used from same modal group",
                                      column=word.column)
                 w.mgroups[grp] = (code, word.column)
             elif letter in EXTRA_AXES:
@@ -573,8 +575,14 @@ class Interpreter:
                 return
         if MGroup.STOPPING in w.mgroups:
             m = w.mgroups[MGroup.STOPPING][0]
-            if m in (M_2, M_30):
-                self.ended = True
+            if m in (M_2, M_30):  # (LinuxCNC's program end: the spindle stopped and
+                self.ended = True  # the coolant off, where they were on)
+                if self.spindle is not None:
+                    yield Spindle(False, self.spindle, self.rpm, src)
+                    self.spindle = None
+                if self.flood or self.mist:
+                    self.flood = self.mist = False
+                    yield Coolant(False, False, src)
                 yield End(src)
             else:
                 yield Pause(m == M_1, src)
@@ -606,6 +614,32 @@ class Interpreter:
             self.tool_entry(int(t), col)  # (a tool not in the table: refused here)
             self.tool_selected = int(t)
 
+    def _orient(self, w: "Words", src: Source) -> Iterator[Block]:
+        """M19 R<angle> P<way> Q<timeout>, as LinuxCNC: the spindle counts as stopped;
+        an orientation only with R or P (R 0, P 0 by default); Q alone orients nothing
+        (LinuxCNC waits for an orientation commanded before; this machine's spindle is
+        oriented as the entry runs, so there is nothing to wait for)."""
+        self.spindle = None
+        r, p, q = w.take("r"), w.take("p"), w.take("q")
+        if r is not None and w.groups.get(GGroup.PATH_CONTROL, (None,))[0] == G_64:
+            raise GCodeError(GCodeCode.WORD, "R word is ambiguous on a line with both G64 "
+                             "and M19 - use separate lines", column=r[1])
+        mode = 0
+        if p is not None:
+            if abs(round(p[0]) - p[0]) > 0.001:
+                raise GCodeError(GCodeCode.WORD, "P value not an integer with M19 G2 or G3",
+                                 column=p[1])
+            mode = round(p[0])
+            if not 0 <= mode <= 2:
+                raise GCodeError(GCodeCode.WORD, "P value must be 0,1,or 2 with M19",
+                                 column=p[1])
+        if r is not None and not 0 <= r[0] <= 360:
+            raise GCodeError(GCodeCode.WORD, "R value must be within 0..360 with M19",
+                             column=r[1])
+        del q  # (read: no other code may claim it)
+        if r is not None or p is not None:
+            yield SpindleOrient(r[0] if r is not None else 0.0, ORIENT_MODES[mode], src)
+
     def _switches(self, w: "Words", src: Source) -> Iterator[Block]:
         """M6, the spindle (M3/M4/M5), coolant (M7/M8/M9) and overrides (M48/M49)."""
         if MGroup.TOOL_CHANGE in w.mgroups:
@@ -626,8 +660,11 @@ class Interpreter:
                 yield ToolChange(self.tool, src)
         if MGroup.SPINDLE in w.mgroups:
             m = w.mgroups[MGroup.SPINDLE][0]
-            self.spindle = None if m == M_5 else (m == M_4)
-            yield Spindle(m != M_5, m == M_4, self.rpm, src)
+            if m == M_19:
+                yield from self._orient(w, src)
+            else:
+                self.spindle = None if m == M_5 else (m == M_4)
+                yield Spindle(m != M_5, m == M_4, self.rpm, src)
         if MGroup.COOLANT in w.mgroups:
             m = w.mgroups[MGroup.COOLANT][0]
             if m == M_9:
@@ -916,7 +953,7 @@ class Interpreter:
 
     # ---- canned cycles (LinuxCNC's interp_cycles.cc) --------------------------------------
     def canned_cycle(self, w: "Words", src: Source, k: float, col: int) -> Iterator[Block]:
-        """G73, G74, G81–G86, G89 in the active plane: L repeats (G91: each one
+        """G73, G74, G81–G87, G89 in the active plane: L repeats (G91: each one
         moved by the plane's words), retract to R (G99) or to the level the cycle began
         at (G98), R/Z/P/Q sticky while the cycle mode lasts; the moves run exact-path
         (G61) and the path mode in effect comes back after them."""
@@ -929,11 +966,11 @@ class Interpreter:
                              column=col)
         if self.feed <= 0:
             raise GCodeError(GCodeCode.FEED, "Cannot feed with zero feed rate", column=col)
-        if code in (74, 84, 86):  # tapping (G84 right hand, G74 left) and G86 boring
-            name = "g86" if code == 86 else f"G{code}"
+        if code in (74, 84, 86, 87):  # tapping (G84 right hand, G74 left), G86/G87 boring
+            name = f"g{code}" if code in (86, 87) else f"G{code}"
             if self.spindle is None:
                 raise GCodeError(GCodeCode.WORD, f"Spindle not turning in {name}", column=col)
-            if code != 86 and self.spindle != (code == 74):
+            if code in (74, 84) and self.spindle != (code == 74):
                 raise GCodeError(GCodeCode.WORD, f"Spindle turning "
                                  f"{'clockwise' if code == 74 else 'counterclockwise'} in "
                                  f"G{code}", column=col)
@@ -962,6 +999,15 @@ class Interpreter:
         peck = q[0] if q is not None else None if first else self.cycle.q
         if code in (73, 83) and (peck is None or peck <= 0):
             raise GCodeError(GCodeCode.WORD, f"Q word missing with g{code}", column=col)
+        ijk = self.cycle.ijk
+        if code == 87:  # back boring: I, J, K sticky while G87 lasts
+            given = [w.take(n) for n in "ijk"]
+            for n, v in zip("IJK", given):
+                if v is None and first:
+                    raise GCodeError(GCodeCode.WORD, f"{n} word missing with g87",
+                                     column=col)
+            ijk = tuple(v[0] if v is not None else old for v, old in
+                        zip(given, ijk or (0.0, 0.0, 0.0)))
         here = [v / k for v in self.to_program(self.pos)]  # program coordinates
         if self.cycle.initial is None:  # the level the cycle began at (G98 returns there)
             self.cycle.initial = here[c]
@@ -981,7 +1027,7 @@ class Interpreter:
         if top < bottom:
             raise GCodeError(GCodeCode.WORD, f"R less than {depth} in cycle in {plane_name} "
                              "plane", column=col)
-        self.cycle = CycleWords(code, r_value, z_value, dwell, peck, self.cycle.initial)
+        self.cycle = CycleWords(code, r_value, z_value, dwell, peck, self.cycle.initial, ijk)
         restore = self.path_mode
         yield PathMode("exact_path", None, src)
         if old < top:  # below R: straight up to it first
@@ -997,6 +1043,12 @@ class Interpreter:
             yield from self._cycle_move("rapid", (at_a, at_b, level), k, src)
             if level > top:
                 yield from self._cycle_move("rapid", (at_a, at_b, top), k, src)
+            if code == 87:  # (I J K: the words of the plane's axes; the normal's, the
+                # top of the counterbore: absolute, or from the bottom in G91)
+                middle = ijk[c] + (0.0 if self.absolute else bottom)
+                yield from self._back_bore((at_a, at_b), (at_a + ijk[a], at_b + ijk[b]),
+                                           top, middle, bottom, clear, k, src)
+                continue
             yield from self._cycle_body(code, (at_a, at_b), top, bottom, clear, dwell, peck,
                                         delta, k, src)
         yield restore if restore is not None else PathMode("blend", None, src)
@@ -1039,6 +1091,35 @@ class Interpreter:
         if code == 85:  # out at the feed to R, G89 to the clear level
             yield from to("feed", top)
         yield from to("feed" if code == 89 else "rapid", clear)
+
+    def _back_bore(self, at: tuple[float, float], off: tuple[float, float], top: float,
+                   middle: float, bottom: float, clear: float, k: float, src: Source
+                   ) -> Iterator[Block]:
+        """G87 (LinuxCNC's convert_cycle_g87): at R, across to the offset point, the
+        spindle stopped and oriented (so the L-shaped tool passes the hole), down to the
+        bottom, back onto the hole's axis, the spindle on, up to the counterbore's top at
+        the feed and back down, oriented again, out by the offset point, back over the hole
+        at the clear level, the spindle on.  The orientation turns the way the spindle
+        turned (LinuxCNC passes the spindle's direction as the mode)."""
+        ccw, rpm = self.spindle, self.rpm
+        way = "ccw" if ccw else "cw"
+
+        def to(kind: str, point: tuple[float, float], level: float) -> Iterator[Block]:
+            return self._cycle_move(kind, (point[0], point[1], level), k, src)
+        yield from to("rapid", off, top)
+        yield Spindle(False, ccw, rpm, src)
+        yield SpindleOrient(0.0, way, src)
+        yield from to("rapid", off, bottom)
+        yield from to("rapid", at, bottom)
+        yield Spindle(True, ccw, rpm, src)
+        yield from to("feed", at, middle)
+        yield from to("feed", at, bottom)
+        yield Spindle(False, ccw, rpm, src)
+        yield SpindleOrient(0.0, way, src)
+        yield from to("rapid", off, bottom)
+        yield from to("rapid", off, clear)
+        yield from to("rapid", at, clear)
+        yield Spindle(True, ccw, rpm, src)
 
     def _cycle_move(self, kind: str, plane_point: tuple[float, float, float], k: float,
                     src: Source) -> Iterator[Block]:

@@ -16,10 +16,10 @@ from __future__ import annotations
 from typing import Iterable, Iterator
 
 from gcode.blocks import (MOTION, Block, Coolant, End, Line, Overrides, PathMode, Pause,
-                          ProfileChoice, Source, Spindle, ToolChange, Vec)
+                          ProfileChoice, Source, Spindle, SpindleOrient, ToolChange, Vec)
 from gcode.errors import GCodeCode, GCodeError
 
-REPLAYED = (PathMode, ProfileChoice, ToolChange, Coolant, Spindle, Overrides)
+REPLAYED = (PathMode, ProfileChoice, ToolChange, Coolant, Spindle, Overrides, SpindleOrient)
 
 
 def from_line(blocks: Iterable[Block], line: int, here: Vec) -> Iterator[Block]:
@@ -35,8 +35,8 @@ def from_line(blocks: Iterable[Block], line: int, here: Vec) -> Iterator[Block]:
                              f"{b.src.line}, before it", line=line, file=b.src.file)
         if isinstance(b, MOTION):
             at = b.end
-        elif isinstance(b, REPLAYED):
-            state[type(b)] = b
+        elif isinstance(b, REPLAYED):  # (an orientation is the spindle's last state too)
+            state[Spindle if isinstance(b, SpindleOrient) else type(b)] = b
     else:
         return  # (nothing from there on: a program without an end, all before the line)
     src = Source(b.src.file, b.src.line, f"(approach to line {line})")

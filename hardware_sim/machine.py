@@ -2,7 +2,7 @@
 
 ``run(ticks)`` executes up to ``ticks`` control periods from the ring (hardware_sim.ring):
 a motion entry moves the axes by its step counts over one period, a dwell entry holds
-them for its periods, a spindle or coolant entry switches its relays at once.  The summed
+them for its periods, a spindle, coolant or orientation entry switches its relays at once.  The summed
 steps drive each axis's plant (hardware_sim.plant); the carriage drives the encoders
 (hardware_sim.encoder), sampled every ``sample_every`` periods; the carriage also meets the
 limit switches, just outside the travel, and a switch stops step output at the end of the
@@ -101,7 +101,9 @@ class Machine:
         self.spm = np.asarray(spec.steps_per_mm, dtype=float)
         self.state, self.reason = OK, ""
         self.latches = 0  # latches so far: the current one's number, while latched
-        self.relays = {"spindle": 0, "ccw": 0, "rpm": 0.0, "flood": 0, "mist": 0}
+        # (oriented: the spindle stopped and held at orient_angle, degrees: M19, G87)
+        self.relays = {"spindle": 0, "ccw": 0, "rpm": 0.0, "flood": 0, "mist": 0,
+                       "oriented": 0, "orient_angle": 0.0}
         self.shift = np.asarray(spec.power_on, dtype=float)  # machine − counter, mm
         self.switches = [SwitchInput(bool(sw.closes(np.array([p]))[0])) for sw, p in
                          zip(spec.home_switches, spec.power_on)]
@@ -152,7 +154,7 @@ class Machine:
             self.stop_period = self.period
             self.latches += 1
         self.dwell_left = 0
-        self.relays.update(spindle=0, ccw=0, rpm=0.0, flood=0, mist=0)
+        self.relays.update(spindle=0, ccw=0, rpm=0.0, flood=0, mist=0, oriented=0)
         n = self.ring.flush()
         self.dropped += n
         return n
@@ -219,7 +221,12 @@ class Machine:
         if int(entry["cmd"][0]) == frames.CMD_SPINDLE:
             e = entry.view(frames.SPINDLE_ENTRY)[0]
             self.relays.update(spindle=int(e["on"]), ccw=int(e["ccw"]),
-                               rpm=float(e["rpm"]) if e["on"] else 0.0)
+                               rpm=float(e["rpm"]) if e["on"] else 0.0, oriented=0)
+        elif int(entry["cmd"][0]) == frames.CMD_ORIENT:  # (this spindle reaches its angle
+            # at once, as it reaches its speed: the plant models the axes alone)
+            e = entry.view(frames.ORIENT_ENTRY)[0]
+            self.relays.update(spindle=0, rpm=0.0, oriented=1,
+                               orient_angle=float(e["angle"]))
         else:
             e = entry.view(frames.COOLANT_ENTRY)[0]
             self.relays.update(flood=int(e["flood"]), mist=int(e["mist"]))

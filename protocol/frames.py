@@ -2,7 +2,7 @@
 
 An entry is what a real coprocessor would consume (ARCHITECTURE.md, "Machine time"):
 ``bufferState`` u8 (0 free, 1 being written, 2 ready, 3 being executed), ``cmdType`` u8
-(0 motion, 1 spindle, 2 coolant, 3 dwell) and a 14-byte body.  The motion body is seven
+(0 motion, 1 spindle, 2 coolant, 3 dwell, 4 spindle orientation) and a 14-byte body.  The motion body is seven
 little-endian int16 step counts (X, Y, Z, then spare axes); the other bodies are views of
 the same 16 bytes.  A frame message is a 32-byte header followed by its entries, so a
 stream of them can carry a sequence number and a job like the JSON streams.
@@ -17,7 +17,8 @@ from protocol import VERSION
 from protocol.errors import ErrorCode, ProtocolError
 
 FREE, WRITING, READY, EXECUTING = 0, 1, 2, 3
-CMD_MOTION, CMD_SPINDLE, CMD_COOLANT, CMD_DWELL = 0, 1, 2, 3
+CMD_MOTION, CMD_SPINDLE, CMD_COOLANT, CMD_DWELL, CMD_ORIENT = 0, 1, 2, 3, 4
+ORIENT_MODES = ("cw", "ccw", "shortest")  # M19 P: the way the spindle turns to its angle
 STEP_AXES = 7
 
 ENTRY = np.dtype([("state", "u1"), ("cmd", "u1"), ("steps", "<i2", (STEP_AXES,))])
@@ -27,7 +28,10 @@ COOLANT_ENTRY = np.dtype([("state", "u1"), ("cmd", "u1"), ("flood", "u1"), ("mis
                           ("pad", "V12")])
 DWELL_ENTRY = np.dtype([("state", "u1"), ("cmd", "u1"), ("pad0", "V2"), ("periods", "<u4"),
                         ("pad", "V8")])
-assert all(d.itemsize == 16 for d in (ENTRY, SPINDLE_ENTRY, COOLANT_ENTRY, DWELL_ENTRY))
+ORIENT_ENTRY = np.dtype([("state", "u1"), ("cmd", "u1"), ("mode", "u1"), ("pad0", "V1"),
+                         ("angle", "<f4"), ("pad", "V8")])  # angle: degrees, 0 ≤ angle ≤ 360
+assert all(d.itemsize == 16 for d in (ENTRY, SPINDLE_ENTRY, COOLANT_ENTRY, DWELL_ENTRY,
+                                      ORIENT_ENTRY))
 
 MAGIC = b"SNCF"
 KIND_STEPS, KIND_ENCODERS, KIND_TRACE = 1, 2, 3
@@ -77,8 +81,10 @@ def motion_entries(steps: np.ndarray) -> np.ndarray:
 
 def command_entry(cmd: int, **fields) -> np.ndarray:
     """One ready non-motion entry: ``command_entry(CMD_SPINDLE, on=1, ccw=0, rpm=1000.0)``,
-    ``(CMD_COOLANT, flood=1, mist=0)`` or ``(CMD_DWELL, periods=n)``, viewed as ENTRY."""
-    dtype = {CMD_SPINDLE: SPINDLE_ENTRY, CMD_COOLANT: COOLANT_ENTRY, CMD_DWELL: DWELL_ENTRY}[cmd]
+    ``(CMD_COOLANT, flood=1, mist=0)``, ``(CMD_DWELL, periods=n)`` or ``(CMD_ORIENT,
+    mode=0, angle=90.0)``, viewed as ENTRY."""
+    dtype = {CMD_SPINDLE: SPINDLE_ENTRY, CMD_COOLANT: COOLANT_ENTRY, CMD_DWELL: DWELL_ENTRY,
+             CMD_ORIENT: ORIENT_ENTRY}[cmd]
     entry = np.zeros(1, dtype=dtype)
     entry["state"], entry["cmd"] = READY, cmd
     for k, v in fields.items():
@@ -88,7 +94,7 @@ def command_entry(cmd: int, **fields) -> np.ndarray:
 
 def ticks(entries: np.ndarray) -> np.ndarray:
     """Control periods each entry takes: a motion entry one, a dwell its ``periods``, a
-    spindle or coolant switch none (it acts at the start of the next period)."""
+    spindle, coolant or orientation switch none (it acts at the start of the next period)."""
     out = (entries["cmd"] == CMD_MOTION).astype(np.int64)
     dwell = entries["cmd"] == CMD_DWELL
     if dwell.any():
@@ -97,7 +103,8 @@ def ticks(entries: np.ndarray) -> np.ndarray:
 
 
 def _check_commands(data: np.ndarray) -> None:
-    """Non-motion bodies: flags 0/1, a finite non-negative speed, a dwell of >= 1 period."""
+    """Non-motion bodies: flags 0/1, a finite non-negative speed, a dwell of >= 1 period,
+    an orientation's mode 0-2 and angle 0-360 degrees."""
     cmd = data["cmd"]
     checks = ((CMD_SPINDLE, SPINDLE_ENTRY,
                lambda e: (e["on"] > 1) | (e["ccw"] > 1) | ~np.isfinite(e["rpm"])
@@ -105,7 +112,10 @@ def _check_commands(data: np.ndarray) -> None:
               (CMD_COOLANT, COOLANT_ENTRY, lambda e: (e["flood"] > 1) | (e["mist"] > 1),
                "coolant flags must be 0/1"),
               (CMD_DWELL, DWELL_ENTRY, lambda e: e["periods"] == 0,
-               "a dwell must last at least one period"))
+               "a dwell must last at least one period"),
+              (CMD_ORIENT, ORIENT_ENTRY,
+               lambda e: (e["mode"] >= len(ORIENT_MODES)) | ~(e["angle"] >= 0)
+               | ~(e["angle"] <= 360), "orientation mode must be 0-2 and angle 0-360"))
     for code, dtype, bad_of, what in checks:
         where = np.flatnonzero(cmd == code)
         if where.size:
@@ -156,7 +166,7 @@ def decode(payload: bytes, channels: int | None = None) -> Frame:
                             field="count")
     data = np.frombuffer(payload, dtype=dtype, offset=HEADER.itemsize, count=count)
     if kind == KIND_STEPS:
-        bad = np.flatnonzero((data["state"] != READY) | (data["cmd"] > CMD_DWELL))
+        bad = np.flatnonzero((data["state"] != READY) | (data["cmd"] > CMD_ORIENT))
         if bad.size:
             raise ProtocolError(ErrorCode.MALFORMED, f"entry {int(bad[0])}: state "
                                 f"{int(data['state'][bad[0]])} cmd {int(data['cmd'][bad[0]])} "

@@ -20,6 +20,7 @@ from typing import Annotated, Any, Literal, Optional, Union
 from protocol import VERSION
 from protocol.config import PROFILE_RE, profile_error
 from protocol.errors import ErrorCode, ProtocolError
+from protocol.frames import ORIENT_MODES
 
 MAX_JSON_BYTES = 64 * 1024 * 1024  # a 3 MB CAM program fits with room to spare
 Vec3 = Annotated[list[float], "vec3"]  # exactly three numbers: x, y, z (mm or mm/s)
@@ -95,7 +96,8 @@ class JobStart:
     autostart: bool = True  # False: the executor waits for ``start`` before any motion
 
 
-BLOCK_KINDS = Literal["rapid", "feed", "arc", "dwell", "spindle", "coolant", "tool_change",
+BLOCK_KINDS = Literal["rapid", "feed", "arc", "dwell", "spindle", "orient", "coolant",
+                      "tool_change",
                       "pause", "message", "path_control", "overrides", "profile", "end"]
 
 
@@ -106,7 +108,8 @@ class Block:
     Fields by kind: rapid/feed: start, end, feed (None for rapids); arc: start, end,
     center (in the plane through the start), normal (unit, motion counter-clockwise
     about it), sweep (> 0, full turns included), turns, feed; dwell: seconds; spindle:
-    on, ccw, rpm; coolant: flood, mist; tool_change: tool; pause: optional (M1);
+    on, ccw, rpm; orient: angle (degrees, 0-360), mode (cw, ccw, shortest: the spindle
+    stopped and held there, M19); coolant: flood, mist; tool_change: tool; pause: optional (M1);
     message: text, mode (msg, debug, print, warning); path_control: mode (exact_path, exact_stop,
     blend), tolerance (mm, None = machine default), merge (G64 Q, mm: the naive-CAM
     merge of nearly collinear feeds; None = half the tolerance in effect); overrides: enabled; profile: mode
@@ -138,11 +141,13 @@ class Block:
     tolerance: Optional[float] = None
     merge: Optional[float] = None
     enabled: Optional[bool] = None
+    angle: Optional[float] = None
 
     REQUIRED = {"rapid": ("start", "end"), "feed": ("start", "end", "feed"),
                 "profile": ("mode",),
                 "arc": ("start", "end", "center", "normal", "sweep", "turns", "feed"),
                 "dwell": ("seconds",), "spindle": ("on", "ccw", "rpm"),
+                "orient": ("angle", "mode"),
                 "coolant": ("flood", "mist"), "tool_change": ("tool",),
                 "pause": ("optional",), "message": ("text",), "path_control": ("mode",),
                 "overrides": ("enabled",), "end": ()}
@@ -154,6 +159,9 @@ class Block:
                                     f"{self.kind} block", field=name)
         if self.kind in ("feed", "arc") and self.feed <= 0:
             raise ProtocolError(ErrorCode.INVALID_FIELD, "block.feed must be > 0", field="feed")
+        if self.kind == "orient" and not (self.mode in ORIENT_MODES and 0 <= self.angle <= 360):
+            raise ProtocolError(ErrorCode.INVALID_FIELD, "an orient block needs mode cw, ccw "
+                                "or shortest and an angle of 0-360 degrees", field="angle")
 
 
 @message("move")

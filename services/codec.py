@@ -99,6 +99,8 @@ def block_to_message(block, job: int) -> Block:
         return Block(kind="dwell", seconds=block.seconds, **base)
     if isinstance(block, blocks.Spindle):
         return Block(kind="spindle", on=block.on, ccw=block.ccw, rpm=block.rpm, **base)
+    if isinstance(block, blocks.SpindleOrient):
+        return Block(kind="orient", angle=block.angle, mode=block.mode, **base)
     if isinstance(block, blocks.Coolant):
         return Block(kind="coolant", flood=block.flood, mist=block.mist, **base)
     if isinstance(block, blocks.ToolChange):

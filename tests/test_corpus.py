@@ -27,8 +27,6 @@ RADIUS_CHECKED = {"trajectory-planner/diagnostic/bad_spirals_1.ngc",
 # interp-bad programs that use a feature snapcnc rejects before LinuxCNC's own check
 EXPECTED_FEATURE = {
     "Cannot put an a in canned cycle": "rotary and extra axes",
-    "R word is ambiguous on a line with both G64 and M19 - use separate lines":
-        "spindle orientation (M19)",
     "All axes missing with motion code": "probing",
 }
 

@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from gcode.blocks import Arc, Coolant, End, Line, Message, Spindle
+from gcode.blocks import Arc, Coolant, End, Line, Message, Spindle, SpindleOrient
 from gcode.errors import GCodeError
 from gcode.interpreter import Interpreter, Options
 from gcode.tools import Tool
@@ -433,7 +433,7 @@ def test_control_flow_errors(prog, message):
 @pytest.mark.parametrize("line, message, column", [
     ("G0 G1 X1 F1", "Two G codes used from same modal group", 4),
     ("G90 G91", "Two G codes used from same modal group", 5),
-    ("M3 M4", "Two M codes used from same modal group", 4),
+    ("M3 M4", "Two m codes used from same modal group", 4),
     ("G0 X1 X2", "Multiple x words on one line", 7),
     ("G1.5 X1", "Unknown g code used", 1),
     ("M1.5", "Unknown m code used", 1),
@@ -458,10 +458,10 @@ def test_g80_cancels_motion_and_may_share_a_line_with_g0():
 
 @pytest.mark.parametrize("line, feature", [
     ("G18 G41.1 D2", "cutter radius compensation in the XZ plane"),
-    ("G87 X0 Y0 Z-1 R1 I1 J0 K-1", "back boring"), ("G88 X0 Y0 Z-1 R1 P1", "manual retract"),
+    ("G88 X0 Y0 Z-1 R1 P1", "manual retract"),
     ("G5.1 X1 I1 J1", "NURBS and splines"), ("G33 Z-1 K1", "threading"),
     ("G38.2 Z-1 F10", "probing"), ("G71 Q1", "lathe cycles"), ("G7", "lathe diameter mode"),
-    ("G0 A10", "rotary and extra axes"), ("M19", "spindle orientation"),
+    ("G0 A10", "rotary and extra axes"),
     ("M62 P1", "digital outputs"), ("M101", "user M code M101"), ("G96 S100", "constant "
                                                                   "surface speed"),
     ("G95", "feed per revolution"), ("G0 @1 ^45", "polar coordinates"),
@@ -626,7 +626,38 @@ def test_tapping_feeds_along_the_planes_normal_with_the_spindle_reversed_at_the_
     assert [b.end for b in lines] == [(0, 5, 0), (1, 5, 1), (1, 1, 1), (1, -2, 1), (1, 1, 1)]
     spindle = [(b.on, b.ccw) for b in out if isinstance(b, Spindle)]
     assert spindle == [(True, False), (False, False), (True, True), (False, True),
-                       (True, False)]
+                       (True, False), (False, False)]  # (the last: M2's)
+
+
+def test_m19_orients_the_spindle_and_leaves_it_stopped():
+    out = run("S800 M3\nM19 R45 P1\nM19 P2\nM19 Q3\nM2\n")
+    assert [(b.angle, b.mode) for b in out if isinstance(b, SpindleOrient)] == [
+        (45.0, "ccw"), (0.0, "shortest")]  # (Q alone orients nothing, as LinuxCNC)
+    assert [b.on for b in out if isinstance(b, Spindle)] == [True]  # none at M2: stopped
+    assert "Spindle not turning in G84" in error("S800 M3\nM19 R0\nG0 Z1\n"
+                                                 "G84 X0 Z-1 R0.5 F10\n").message
+
+
+def test_program_end_stops_the_spindle_and_the_coolant_that_are_on():
+    out = run("S800 M4 M7\nM8\nG0 X1\nM30\n")
+    assert [(type(b).__name__, getattr(b, "on", None)) for b in out
+            if isinstance(b, (Spindle, Coolant))][-2:] == [("Spindle", False), ("Coolant", None)]
+    assert isinstance(out[-1], End) and not out[-2].flood and not out[-2].mist
+    assert not [b for b in run("G0 X1\nM2\n") if isinstance(b, (Spindle, Coolant))]
+
+
+def test_back_boring_keeps_i_j_k_while_g87_lasts():
+    """G87 (LinuxCNC's sequence): the second hole reuses I J K; each hole orients the
+    spindle twice (down through the hole, and out) the way it turned."""
+    out = run("G21 F100 S500 M4\nG0 Z5\nG87 X1 Y1 Z-2 R1 I2 J0 K-1\nX4 Y3\nG80\nM2\n")
+    orient = [b for b in out if isinstance(b, SpindleOrient)]
+    assert [(b.angle, b.mode, b.src.line) for b in orient] == [(0.0, "ccw", 3)] * 2 + [
+        (0.0, "ccw", 4)] * 2
+    ends = [b.end for b in out if isinstance(b, Line) and b.src.line == 4]
+    assert ends == [(4, 3, 1), (6, 3, 1), (6, 3, -2), (4, 3, -2), (4, 3, -1), (4, 3, -2),
+                    (6, 3, -2), (6, 3, 1), (4, 3, 1)]
+    assert error("G21 F100 S500 M3\nG0 Z5\nG87 X1 Y1 Z-2 R1 I2 K-1\n").message == \
+        "J word missing with g87"
 
 
 def test_cutter_compensation_offsets_a_square_by_the_tools_radius():

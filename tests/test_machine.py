@@ -85,6 +85,21 @@ def test_spindle_coolant_and_dwell_entries():
                                  (415, 1, 1, 1200.0, 0, 1), (415, 0, 0, 0.0, 0, 1)]
 
 
+def test_an_orientation_stops_the_spindle_and_holds_its_angle_until_it_starts_again():
+    m = _machine()
+    m.write(np.concatenate([
+        frames.command_entry(frames.CMD_SPINDLE, on=1, ccw=0, rpm=800.0),
+        _motion(np.ones((3, 3))),
+        frames.command_entry(frames.CMD_ORIENT, mode=2, angle=90.0),
+        _motion(np.ones((2, 3))),
+        frames.command_entry(frames.CMD_SPINDLE, on=1, ccw=1, rpm=500.0)]))
+    ran = m.run(10**6)
+    assert ran.ticks == 5  # (an orientation takes no period)
+    assert [(c["period"], c["spindle"], c["rpm"], c["oriented"], c["orient_angle"])
+            for c in ran.io] == [(0, 1, 800.0, 0, 0.0), (3, 0, 0.0, 1, 90.0),
+                                 (5, 1, 500.0, 0, 90.0)]
+
+
 def test_a_dwell_can_be_split_across_runs():
     m = _machine()
     m.write(frames.command_entry(frames.CMD_DWELL, periods=1000))
@@ -197,6 +212,14 @@ def test_bad_command_entries_are_refused_by_the_frame_decoder():
     zero = frames.command_entry(frames.CMD_DWELL, periods=0)
     with pytest.raises(Exception, match="at least one period"):
         frames.decode(frames.encode(frames.KIND_STEPS, 1, 0, 0, zero))
+    for mode, angle in [(3, 0.0), (0, -1.0), (1, 360.5), (2, float("nan"))]:
+        bad = frames.command_entry(frames.CMD_ORIENT, mode=mode, angle=angle)
+        with pytest.raises(Exception, match="entry 0: orientation mode must be 0-2"):
+            frames.decode(frames.encode(frames.KIND_STEPS, 1, 0, 0, bad))
+    unknown = frames.command_entry(frames.CMD_ORIENT, mode=0, angle=0.0)
+    unknown["cmd"] = 5
+    with pytest.raises(Exception, match="cmd 5 is not a ready command"):
+        frames.decode(frames.encode(frames.KIND_STEPS, 1, 0, 0, unknown))
 
 
 def _line(a, b) -> LineMove:

@@ -47,6 +47,25 @@ def test_spindle_coolant_and_dwell_reach_the_machine_as_entries(endpoint, tmp_pa
     assert processes_using(endpoint) == []
 
 
+def test_back_boring_orients_the_spindle_on_the_machine(endpoint, tmp_path):
+    """G87 and M19 through the processes: the machine's spindle stops and holds angle 0
+    twice for the hole, turns again between, and M19 R90 ends oriented at 90."""
+    prog = tmp_path / "g87.ngc"
+    prog.write_text("G21 G90 F300 S800 M3\nG0 Z5\nG98 G87 X10 Y10 Z-8 R1 I3 J0 K-5\nG80\n"
+                    "M19 R90 P2\nG0 Z10\nM2\n")
+    res = snapcnc("run", str(prog), "--json", "--speed", "max",
+                  env={"SNAPCNC_ENDPOINT": endpoint})
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout)
+    assert s["completed"] and s["machine_state"] == "ok"
+    io = [(c["spindle"], c["oriented"], c["orient_angle"]) for c in s["io"]]
+    assert io == [(1, 0, 0.0), (0, 0, 0.0), (0, 1, 0.0), (1, 0, 0.0), (0, 0, 0.0),
+                  (0, 1, 0.0), (1, 0, 0.0), (0, 1, 90.0)]
+    assert s["violations"] == [] and s["final_position"]["steps"] == {
+        "x": 1600, "y": 1600, "z": 1600}
+    assert processes_using(endpoint) == []
+
+
 def _observer_on_up(endpoint):
     up = _start(["snapcnc", "up"], endpoint)
     node = Node("observer", CFG, endpoint).__enter__()

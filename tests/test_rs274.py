@@ -237,6 +237,91 @@ def test_canned_cycle_errors_are_linuxcncs(tmp_path, text, message):
     assert message in out and message in str(exc.value), out
 
 
+def spindle_and_moves(calls) -> list[tuple]:
+    """What rs274 does, through the program's end: each move that goes somewhere (kind, x,
+    y, z), the spindle started (on, ccw), stopped while on (off), oriented (angle, mode)."""
+    out, here, on = [], (0.0, 0.0, 0.0), False
+    for name, args in calls:
+        if name == "PROGRAM_END":
+            break
+        if name in ("STRAIGHT_TRAVERSE", "STRAIGHT_FEED"):
+            p = tuple(float(v) for v in args.split(",")[:3])
+            if p != here:
+                out.append(("rapid" if name == "STRAIGHT_TRAVERSE" else "feed", *p))
+            here = p
+        elif name.startswith("START_SPINDLE_"):
+            out.append(("spindle", True, "COUNTER" in name))
+            on = True
+        elif name == "STOP_SPINDLE_TURNING" and on:
+            out.append(("spindle", False))
+            on = False
+        elif name == "ORIENT_SPINDLE":
+            _, angle, mode = args.split(",")
+            out.append(("orient", float(angle), int(mode)))
+            on = False
+    return out
+
+
+def our_spindle_and_moves(text: str) -> list[tuple]:
+    from gcode.blocks import End, Spindle, SpindleOrient
+    from protocol.frames import ORIENT_MODES
+    out, on = [], False
+    for b in ours(text):
+        if isinstance(b, End):
+            break
+        if isinstance(b, Line):
+            out.append((b.kind, *b.end))
+        elif isinstance(b, Spindle) and (b.on or on):
+            out.append(("spindle", True, b.ccw) if b.on else ("spindle", False))
+            on = b.on
+        elif isinstance(b, SpindleOrient):
+            out.append(("orient", b.angle, ORIENT_MODES.index(b.mode)))
+            on = False
+    return out
+
+
+@pytest.mark.parametrize("text", [
+    "G21 F100 S500 M3\nG0 Z5\nG87 X1 Y1 Z-2 R1 I2 J0 K-1\nX4 Y3\nG80\nM2\n",
+    "G21 F100 S500 M4\nG0 Z5\nG91 G87 X1 Y1 Z-3 R-4 I1 J0.5 K1 L2\nG90 G80\nM2\n",
+    "G21 F100 S500 M3\nG18 G0 Y5\nG87 X1 Z1 Y-2 R1 I0.5 J-1 K0.25\nX2\nG80\nM2\n",
+    "G21 F100 S500 M3\nG19 G0 X5\nG98 G87 Y1 Z1 X-2 R1 I-1.5 J0.5 K-0.5\nG80\nM2\n",
+    "G21 F100 S500 M3\nG0 Z5\nG99 G87 X1 Y1 Z-2 R1 I2 J0 K-1\nG81 X5 Z-1 R1\nG80\nM2\n",
+    "G21 S800 M3\nM19 R45 Q2 P1\nM3\nM19 R10\nM19 P2\nM19 Q1\nM19 R360 P0\nM2\n",
+])
+def test_back_boring_and_spindle_orientation_are_linuxcncs(tmp_path, text):
+    """G87 and M19 move, switch and orient the spindle as rs274 does, in order.  The
+    orientation's mode is M19's P; in G87 LinuxCNC passes the spindle's direction enum
+    (2 clockwise, 3 counter-clockwise) where snapcnc orients the way the spindle turned
+    (0 clockwise, 1 counter-clockwise)."""
+    calls, out = rs274(tmp_path, text)
+    theirs, mine = spindle_and_moves(calls), our_spindle_and_moves(text)
+    assert "error" not in out.lower() and len(mine) == len(theirs) > 0, (mine, out)
+    g87_mode = {2: 0, 3: 1}
+    for m, t in zip(mine, theirs):
+        if t[0] == "orient" and "G87" in text:
+            t = (*t[:2], g87_mode[t[2]])
+        assert m[0] == t[0] and m[1:] == pytest.approx(t[1:], abs=6e-5), (m, t)
+
+
+@pytest.mark.parametrize("text,message", [
+    ("G21 F100\nG0 Z5\nG87 X1 Y1 Z-2 R1 I2 J0 K-1\n", "Spindle not turning in g87"),
+    ("G21 F100 S500 M3\nG0 Z5\nG87 X1 Y1 Z-2 R1 J0 K-1\n", "I word missing with g87"),
+    ("G21 F100 S500 M3\nG0 Z5\nG87 X1 Y1 Z-2 R1 I1 K-1\n", "J word missing with g87"),
+    ("G21 F100 S500 M3\nG0 Z5\nG87 X1 Y1 Z-2 R1 I1 J1\n", "K word missing with g87"),
+    ("M19 P3\n", "P value must be 0,1,or 2 with M19"),
+    ("M19 P1.5\n", "P value not an integer with M19 G2 or G3"),
+    ("M19 R-30\n", "R value must be within 0..360 with M19"),
+    ("M19 R400\n", "R value must be within 0..360 with M19"),
+    ("M19 M3\n", "Two m codes used from same modal group"),
+    ("S100 M3\nM19\nG0 Z1\nG84 X0 Z-1 R0.5 F10\n", "Spindle not turning in G84"),
+])
+def test_back_boring_and_orientation_errors_are_linuxcncs(tmp_path, text, message):
+    _, out = rs274(tmp_path, text + "M2\n")
+    with pytest.raises(GCodeError) as exc:
+        ours(text)
+    assert message in out and message in str(exc.value), out
+
+
 @pytest.mark.parametrize("text", [
     "#1=2\n(debug,%d#1 #1 %.3f#1 #1 %f#1)\n(print,%d#1)\nM2\n",
     "#1=-2.6\n#<x>=1234.56789\n(debug,%d#1 %.1f#<x> #<x>)\nM2\n",

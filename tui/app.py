@@ -304,7 +304,7 @@ class SnapApp(App):
         elif e.kind == "offsets" and isinstance(data.get("zero"), list):
             self.work_zero("G54", data["zero"])
         if e.kind in ("state", "error", "warning", "message", "estop", "hard_limit",
-                      "homing", "homed", "offsets", "spindle", "coolant",
+                      "homing", "homed", "offsets", "spindle", "orient", "coolant",
                       "underrun", "fault", "program", "configured", "replay_end", "pause",
                       "process_lost", "process_restarted", "starved", "fed", "under_way", "stopping",
                       "link_lost"):

@@ -115,8 +115,8 @@ class Producer:
         self.ex.finish(job, self.tx.finish(job.error, verify=self.ex.machine_done))
 
     def act(self, job: Job, item: Action) -> None:
-        """Non-motion blocks, at rest at ``item.t``: spindle, coolant and dwell become
-        command entries, the others events."""
+        """Non-motion blocks, at rest at ``item.t``: spindle, orientation, coolant and
+        dwell become command entries, the others events."""
         b = item.block
         st = job.stepper
         job.done_actions.append((st.next_period, item))  # (redone if production rewinds)
@@ -138,6 +138,10 @@ class Producer:
             data["rpm_commanded"] = rpm
             job.pending = np.concatenate((job.pending, frames.command_entry(
                 frames.CMD_SPINDLE, on=int(b.on), ccw=int(b.ccw), rpm=rpm)))
+        elif b.kind == "orient":  # (the spindle stopped: no override brings it back)
+            job.spindle = None
+            job.pending = np.concatenate((job.pending, frames.command_entry(
+                frames.CMD_ORIENT, mode=frames.ORIENT_MODES.index(b.mode), angle=b.angle)))
         elif b.kind == "coolant":
             job.pending = np.concatenate((job.pending, frames.command_entry(
                 frames.CMD_COOLANT, flood=int(b.flood), mist=int(b.mist))))

@@ -304,8 +304,9 @@ class Coprocessor:
         self.samples.extend(ran.samples)
         for change in ran.io:
             self.io.append(change)
+            held = f" oriented at {change['orient_angle']:g}°" if change["oriented"] else ""
             self.node.emit("io", f"spindle {'on' if change['spindle'] else 'off'}"
-                           f"{' ccw' if change['ccw'] else ''} {change['rpm']:g} rpm, "
+                           f"{' ccw' if change['ccw'] else ''} {change['rpm']:g} rpm{held}, "
                            f"flood {change['flood']}, mist {change['mist']} at period "
                            f"{change['period']}", job=self.job, data=change)
         for edge in ran.edges:
