@@ -30,7 +30,12 @@ from planning.placed import CORNERS_KEPT, Placed
 GRID = 12  # candidate overlaps across the window
 WINDOW_SAMPLES = 16  # samples of the overlap per candidate (limits; plus every knot)
 DEVIATION_WINDOW = 48  # samples of the overlap per candidate (position only: cheap)
-REFINE_ROUNDS = 2  # rounds of 8 candidates: a bracket shrinks 81x (to window/1296)
+REFINE_ROUNDS = 2  # rounds of 8 candidates: a bracket shrinks 64x (to window/768)
+# The overlap search resolves τ to this fraction of the corner's window: where a limit
+# lowers τ, its feasible stretch is found to within it (the limits are sampled, and their
+# excess is not monotone in τ), so a larger ε may end up to this much below the overlap a
+# smaller ε found there.  The cycle time is monotone in ε to within it (tests/test_blending).
+SEARCH_RESOLUTION = 1.0 / (GRID * 8 ** REFINE_ROUNDS)
 FINAL_SAMPLES = 96  # limit checks: plus every knot, and fine windows around the worst
 DEVIATION_SAMPLES = 96  # the exact closest approach: then a fine window at the nearest
 ROOT_MARGIN = 1e-3  # the deviation lands in [ε(1 - 2e-3), ε(1 - 1e-3)]: the margin covers

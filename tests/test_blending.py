@@ -12,7 +12,7 @@ from motion.arcs import plan_arc
 from motion.moves import plan_line
 from motion.profiles import DERIVATIVES, Limits
 from motion.profiles import top_share
-from planning.blend_superposition import SuperpositionBlender
+from planning.blend_superposition import SEARCH_RESOLUTION, SuperpositionBlender
 from planning.blend_superposition import blend
 
 TABLE2 = Limits(50, 1500, 5000, 60000)
@@ -117,9 +117,11 @@ def test_property_blends_hold_tolerance_and_limits(spec, order, tol, scales, axi
         assert dev <= tol * (1 + 1e-6)
         if c.bound == "tolerance":
             assert dev >= 0.9 * tol
-    # a larger tolerance never makes the program slower
+    # a larger tolerance never makes the program slower, to within the overlap search's
+    # resolution at each corner (where a limit, not ε, sets the overlap)
     _, wider = _place(moves, tol * 2, path, axes)
-    assert wider.clock <= total * (1 + 1e-12)
+    resolution = sum(c.window for c in wider.corners) * SEARCH_RESOLUTION
+    assert wider.clock <= total * (1 + 1e-12) + resolution
 
 
 def test_exact_stop_when_the_tolerance_is_zero():
