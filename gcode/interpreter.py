@@ -124,7 +124,8 @@ G_GROUPS = {
 G_GROUP_OF = {g: grp for grp, codes in G_GROUPS.items() for g in codes}
 UNSUPPORTED_G = {
     880: "boring with a manual retract (G88: it stops the program for the operator to "
-         "jog out, and the program here is planned ahead of the machine)",
+         "take the tool out by hand; this machine does not jog within a program's pause, "
+         "and the moves after it would start from the bottom of the hole)",
     **{g: "NURBS and splines (G5, G5.1, G5.2, G5.3, G6.2)" for g in (50, 51, 52, 53, 62)},
     **{g: "threading (G33, G33.1, G76)" for g in (330, 331, 760)},
     **{g: "probing (G38.x)" for g in (382, 383, 384, 385)},
