@@ -29,14 +29,20 @@ def _steps_at(text: str, period: int) -> list[int]:
     return np.rint(traj.evaluate(np.array([period * T]), 1)[0][:, 0] * 160).astype(int).tolist()
 
 
-def test_spindle_coolant_and_dwell_reach_the_machine_as_entries(endpoint, tmp_path):
-    prog = tmp_path / "io.ngc"
-    prog.write_text("G21 G90\nM3 S1200\nM8\nG1 X2 F600\nG4 P0.25\nM9\nM5\nG1 X0\nM30\n")
+def _run_report(prog, endpoint: str) -> dict:
+    """``snapcnc run --json`` of a program at full speed: its job report, completed."""
     res = snapcnc("run", str(prog), "--json", "--speed", "max",
                   env={"SNAPCNC_ENDPOINT": endpoint})
     assert res.returncode == 0, res.stderr
     s = json.loads(res.stdout)
     assert s["completed"] and s["machine_state"] == "ok"
+    return s
+
+
+def test_spindle_coolant_and_dwell_reach_the_machine_as_entries(endpoint, tmp_path):
+    prog = tmp_path / "io.ngc"
+    prog.write_text("G21 G90\nM3 S1200\nM8\nG1 X2 F600\nG4 P0.25\nM9\nM5\nG1 X0\nM30\n")
+    s = _run_report(prog, endpoint)
     io = [(c["spindle"], c["rpm"], c["flood"]) for c in s["io"]]
     assert io == [(1, 1200.0, 0), (1, 1200.0, 1), (1, 1200.0, 0), (0, 0.0, 0)]
     move = (s["cycle_time"] - 0.25) / 2  # the two moves mirror each other
@@ -53,11 +59,7 @@ def test_back_boring_orients_the_spindle_on_the_machine(endpoint, tmp_path):
     prog = tmp_path / "g87.ngc"
     prog.write_text("G21 G90 F300 S800 M3\nG0 Z5\nG98 G87 X10 Y10 Z-8 R1 I3 J0 K-5\nG80\n"
                     "M19 R90 P2\nG0 Z10\nM2\n")
-    res = snapcnc("run", str(prog), "--json", "--speed", "max",
-                  env={"SNAPCNC_ENDPOINT": endpoint})
-    assert res.returncode == 0, res.stderr
-    s = json.loads(res.stdout)
-    assert s["completed"] and s["machine_state"] == "ok"
+    s = _run_report(prog, endpoint)
     io = [(c["spindle"], c["oriented"], c["orient_angle"]) for c in s["io"]]
     assert io == [(1, 0, 0.0), (0, 0, 0.0), (0, 1, 0.0), (1, 0, 0.0), (0, 0, 0.0),
                   (0, 1, 0.0), (1, 0, 0.0), (0, 1, 90.0)]

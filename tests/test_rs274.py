@@ -150,10 +150,14 @@ def test_a_semicircle_by_r_is_accepted_and_refused_as_linuxcnc_does(tmp_path, un
         assert arc.center[0] == pytest.approx(half * k, abs=1e-9)  # the chord's midpoint
 
 
-def moves(calls) -> list[tuple]:
-    """(kind, x, y, z) of each motion that goes somewhere, and ("dwell", s)."""
-    out, here = [], (0.0, 0.0, 0.0)
+def moves(calls, spindle: bool = False) -> list[tuple]:
+    """What rs274 does, through the program's end: each move that goes somewhere (kind,
+    x, y, z), each dwell ("dwell", s), and with ``spindle`` the spindle started (on, ccw),
+    stopped while on (off) and oriented (angle, mode)."""
+    out, here, on = [], (0.0, 0.0, 0.0), False
     for name, args in calls:
+        if name == "PROGRAM_END":
+            break
         if name in ("STRAIGHT_TRAVERSE", "STRAIGHT_FEED"):
             p = tuple(float(v) for v in args.split(",")[:3])
             if p != here:
@@ -161,17 +165,41 @@ def moves(calls) -> list[tuple]:
             here = p
         elif name == "DWELL":
             out.append(("dwell", float(args)))
+        elif not spindle:
+            continue
+        elif name.startswith("START_SPINDLE_"):
+            out.append(("spindle", True, "COUNTER" in name))
+            on = True
+        elif name == "STOP_SPINDLE_TURNING" and on:
+            out.append(("spindle", False))
+            on = False
+        elif name == "ORIENT_SPINDLE":
+            _, angle, mode = args.split(",")
+            out.append(("orient", float(angle), int(mode)))
+            on = False
     return out
 
 
-def our_moves(text: str, k: float = 1.0) -> list[tuple]:
-    from gcode.blocks import Dwell
-    out = []
+def our_moves(text: str, k: float = 1.0, spindle: bool = False) -> list[tuple]:
+    """The same of snapcnc's blocks (positions divided by ``k``)."""
+    from gcode.blocks import Dwell, End, Spindle, SpindleOrient
+    from protocol.frames import ORIENT_MODES
+    out, on = [], False
     for b in ours(text):
+        if isinstance(b, End):
+            break
         if isinstance(b, Line):
             out.append((b.kind, *(v / k for v in b.end)))
         elif isinstance(b, Dwell):
             out.append(("dwell", b.seconds))
+        elif not spindle:
+            continue
+        elif isinstance(b, Spindle) and (b.on or on):
+            out.append(("spindle", True, b.ccw) if b.on else ("spindle", False))
+            on = b.on
+        elif isinstance(b, SpindleOrient):
+            out.append(("orient", b.angle, ORIENT_MODES.index(b.mode)))
+            on = False
     return out
 
 
@@ -229,55 +257,22 @@ def test_canned_cycles_move_as_linuxcncs(tmp_path, name):
     ("G21 F100 S500 M3\nG0 Z5\nG74 X1 Y1 Z-2 R1\n", "Spindle turning clockwise in G74"),
     ("G21 F100\nG0 Z5\nG86 X1 Y1 Z-2 R1 P1\n", "Spindle not turning in g86"),
     ("G21 F100 S500 M3\nG0 Z5\nG86 X1 Y1 Z-2 R1\n", "Dwell time p word missing with g86"),
+    ("G21 F100\nG0 Z5\nG87 X1 Y1 Z-2 R1 I2 J0 K-1\n", "Spindle not turning in g87"),
+    ("G21 F100 S500 M3\nG0 Z5\nG87 X1 Y1 Z-2 R1 J0 K-1\n", "I word missing with g87"),
+    ("G21 F100 S500 M3\nG0 Z5\nG87 X1 Y1 Z-2 R1 I1 K-1\n", "J word missing with g87"),
+    ("G21 F100 S500 M3\nG0 Z5\nG87 X1 Y1 Z-2 R1 I1 J1\n", "K word missing with g87"),
+    ("M19 P3\n", "P value must be 0,1,or 2 with M19"),
+    ("M19 P1.5\n", "P value not an integer with M19 G2 or G3"),
+    ("M19 R-30\n", "R value must be within 0..360 with M19"),
+    ("M19 R400\n", "R value must be within 0..360 with M19"),
+    ("M19 M3\n", "Two m codes used from same modal group"),
+    ("S100 M3\nM19\nG0 Z1\nG84 X0 Z-1 R0.5 F10\n", "Spindle not turning in G84"),
 ])
-def test_canned_cycle_errors_are_linuxcncs(tmp_path, text, message):
+def test_canned_cycle_and_orientation_errors_are_linuxcncs(tmp_path, text, message):
     _, out = rs274(tmp_path, text + "M2\n")
     with pytest.raises(GCodeError) as exc:
         ours(text)
     assert message in out and message in str(exc.value), out
-
-
-def spindle_and_moves(calls) -> list[tuple]:
-    """What rs274 does, through the program's end: each move that goes somewhere (kind, x,
-    y, z), the spindle started (on, ccw), stopped while on (off), oriented (angle, mode)."""
-    out, here, on = [], (0.0, 0.0, 0.0), False
-    for name, args in calls:
-        if name == "PROGRAM_END":
-            break
-        if name in ("STRAIGHT_TRAVERSE", "STRAIGHT_FEED"):
-            p = tuple(float(v) for v in args.split(",")[:3])
-            if p != here:
-                out.append(("rapid" if name == "STRAIGHT_TRAVERSE" else "feed", *p))
-            here = p
-        elif name.startswith("START_SPINDLE_"):
-            out.append(("spindle", True, "COUNTER" in name))
-            on = True
-        elif name == "STOP_SPINDLE_TURNING" and on:
-            out.append(("spindle", False))
-            on = False
-        elif name == "ORIENT_SPINDLE":
-            _, angle, mode = args.split(",")
-            out.append(("orient", float(angle), int(mode)))
-            on = False
-    return out
-
-
-def our_spindle_and_moves(text: str) -> list[tuple]:
-    from gcode.blocks import End, Spindle, SpindleOrient
-    from protocol.frames import ORIENT_MODES
-    out, on = [], False
-    for b in ours(text):
-        if isinstance(b, End):
-            break
-        if isinstance(b, Line):
-            out.append((b.kind, *b.end))
-        elif isinstance(b, Spindle) and (b.on or on):
-            out.append(("spindle", True, b.ccw) if b.on else ("spindle", False))
-            on = b.on
-        elif isinstance(b, SpindleOrient):
-            out.append(("orient", b.angle, ORIENT_MODES.index(b.mode)))
-            on = False
-    return out
 
 
 @pytest.mark.parametrize("text", [
@@ -294,32 +289,13 @@ def test_back_boring_and_spindle_orientation_are_linuxcncs(tmp_path, text):
     (2 clockwise, 3 counter-clockwise) where snapcnc orients the way the spindle turned
     (0 clockwise, 1 counter-clockwise)."""
     calls, out = rs274(tmp_path, text)
-    theirs, mine = spindle_and_moves(calls), our_spindle_and_moves(text)
+    theirs, mine = moves(calls, spindle=True), our_moves(text, spindle=True)
     assert "error" not in out.lower() and len(mine) == len(theirs) > 0, (mine, out)
     g87_mode = {2: 0, 3: 1}
     for m, t in zip(mine, theirs):
         if t[0] == "orient" and "G87" in text:
             t = (*t[:2], g87_mode[t[2]])
         assert m[0] == t[0] and m[1:] == pytest.approx(t[1:], abs=6e-5), (m, t)
-
-
-@pytest.mark.parametrize("text,message", [
-    ("G21 F100\nG0 Z5\nG87 X1 Y1 Z-2 R1 I2 J0 K-1\n", "Spindle not turning in g87"),
-    ("G21 F100 S500 M3\nG0 Z5\nG87 X1 Y1 Z-2 R1 J0 K-1\n", "I word missing with g87"),
-    ("G21 F100 S500 M3\nG0 Z5\nG87 X1 Y1 Z-2 R1 I1 K-1\n", "J word missing with g87"),
-    ("G21 F100 S500 M3\nG0 Z5\nG87 X1 Y1 Z-2 R1 I1 J1\n", "K word missing with g87"),
-    ("M19 P3\n", "P value must be 0,1,or 2 with M19"),
-    ("M19 P1.5\n", "P value not an integer with M19 G2 or G3"),
-    ("M19 R-30\n", "R value must be within 0..360 with M19"),
-    ("M19 R400\n", "R value must be within 0..360 with M19"),
-    ("M19 M3\n", "Two m codes used from same modal group"),
-    ("S100 M3\nM19\nG0 Z1\nG84 X0 Z-1 R0.5 F10\n", "Spindle not turning in G84"),
-])
-def test_back_boring_and_orientation_errors_are_linuxcncs(tmp_path, text, message):
-    _, out = rs274(tmp_path, text + "M2\n")
-    with pytest.raises(GCodeError) as exc:
-        ours(text)
-    assert message in out and message in str(exc.value), out
 
 
 @pytest.mark.parametrize("text", [
