@@ -234,12 +234,20 @@ def test_a_recording_given_at_start_replays_and_a_bad_one_says_why(tmp_path):
     asyncio.run(scenario(bad, "replay failed: snapcnc replay:"))
 
 
-def test_enter_never_starts_and_quitting_a_running_job_asks_then_stops_it(up, endpoint):
+def test_enter_never_starts_and_quitting_a_running_job_asks_then_stops_it(up, endpoint,
+                                                                          tmp_path):
     """#19 item 5: Enter does not start (no button takes focus); q while a job runs asks
     first — Esc stays, the job goes on — and s brings the machine to a controlled stop
-    on the path, the UI quitting once it is at rest."""
+    on the path, the UI quitting once it is at rest.  The raster takes 2 minutes, so the
+    job is still running however slowly a busy computer gets through the keys (under
+    load, examples/zigzag.ngc's 17 s once ran out before s was read)."""
+    raster = tmp_path / "raster.ngc"
+    raster.write_text("G21 G90\nG0 X-30 Y-10\n" + "".join(
+        f"G1 X{30 if i % 2 == 0 else -30} F1200\nY{-10 + 0.5 * (i + 1):g}\n"
+        for i in range(40)) + "M2\n")
+
     async def scenario():
-        app = SnapApp(parse_machine(), endpoint, program=str(EXAMPLES / "zigzag.ngc"))
+        app = SnapApp(parse_machine(), endpoint, program=str(raster))
         async with connected(app) as pilot:
             await pilot.press("enter", "enter")
             await pilot.pause(1.0)
