@@ -107,9 +107,20 @@ def test_open_start_hold_resume_to_the_end(up, endpoint, tmp_path):
     run(scenario)
 
 
-def test_stop_estop_reset_and_a_refusal_with_its_reason(up, endpoint):
+def _long_raster(tmp_path) -> str:
+    """A raster of 40 passes that takes 2 minutes: a job the keys meet still running,
+    however slowly a busy computer gets through them (under load, examples/zigzag.ngc's
+    17 s once ran out before the key that was to stop it was read)."""
+    raster = tmp_path / "raster.ngc"
+    raster.write_text("G21 G90\nG0 X-30 Y-10\n" + "".join(
+        f"G1 X{30 if i % 2 == 0 else -30} F1200\nY{-10 + 0.5 * (i + 1):g}\n"
+        for i in range(40)) + "M2\n")
+    return str(raster)
+
+
+def test_stop_estop_reset_and_a_refusal_with_its_reason(up, endpoint, tmp_path):
     async def scenario():
-        app = SnapApp(parse_machine(), endpoint, program=str(EXAMPLES / "zigzag.ngc"))
+        app = SnapApp(parse_machine(), endpoint, program=_long_raster(tmp_path))
         async with connected(app) as pilot:
             await pilot.press("space")  # hold in IDLE: the machine refuses, saying why
             await until(pilot, app, "#log", "hold refused: hold is refused in state IDLE "
@@ -238,16 +249,9 @@ def test_enter_never_starts_and_quitting_a_running_job_asks_then_stops_it(up, en
                                                                           tmp_path):
     """#19 item 5: Enter does not start (no button takes focus); q while a job runs asks
     first — Esc stays, the job goes on — and s brings the machine to a controlled stop
-    on the path, the UI quitting once it is at rest.  The raster takes 2 minutes, so the
-    job is still running however slowly a busy computer gets through the keys (under
-    load, examples/zigzag.ngc's 17 s once ran out before s was read)."""
-    raster = tmp_path / "raster.ngc"
-    raster.write_text("G21 G90\nG0 X-30 Y-10\n" + "".join(
-        f"G1 X{30 if i % 2 == 0 else -30} F1200\nY{-10 + 0.5 * (i + 1):g}\n"
-        for i in range(40)) + "M2\n")
-
+    on the path, the UI quitting once it is at rest."""
     async def scenario():
-        app = SnapApp(parse_machine(), endpoint, program=str(raster))
+        app = SnapApp(parse_machine(), endpoint, program=_long_raster(tmp_path))
         async with connected(app) as pilot:
             await pilot.press("enter", "enter")
             await pilot.pause(1.0)
