@@ -122,10 +122,14 @@ def test_estop_stops_steps_latches_and_reset_clears_it(endpoint):
         for axis, count in rep.encoder_counts.items():
             assert abs(count - rep.final_steps["xyz".index(axis)]) <= 1
         assert any(e.kind == "estop" for e in got["events"])
-        # latched: the next job is refused, nothing moves
-        node.request("interpreter", "load", LoadProgram(2, "x.ngc", "G0 X3\n", speed=0.0))
+        # latched: the next job is refused at once, nothing moves (in real time: before,
+        # it ran its whole path for a machine that dropped every frame, reset refused
+        # meanwhile — "the job is still ending")
+        node.request("interpreter", "load", LoadProgram(2, "x.ngc", "G0 X3\nG1 X60 F600\n",
+                                                        speed=1.0))
         refused = _report(got, 2, up)
         assert not refused.completed and "reset it first" in refused.error
+        assert refused.path_time == 0.0, refused.path_time
         assert refused.final_steps == rep.final_steps
         with pytest.raises(Exception, match="malformed"):
             node.request("hardware_sim", "reset", LoadProgram(9, "p", "G0 X1"))

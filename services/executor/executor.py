@@ -111,7 +111,15 @@ class Executor:
                 raise JobFailed(f"refused: {why}")
             job = Job(item, self.node, item.autostart, self.feed)
             self.job = job
-            if self.state not in (ESTOP, FAULT):  # (latched: the machine refuses the job)
+            if self.state in (ESTOP, FAULT):  # latched: the job ends at once, its report
+                # saying why (let run, it would take its whole path time for a machine that
+                # drops every frame, and hold off the reset meanwhile)
+                job.error = job.stopping = (f"refused: machine in {self.state.upper()} "
+                                            f"({self.reason}): reset it first")
+                job.rate.target = 0.0
+                job.stepper.clock.freeze(job.stepper.next_period * job.period_s)
+                job.started = job.rate_changed = True
+            else:
                 self.set_state(AUTO if job.started else IDLE, "" if job.started else
                                f"job {item.job} loaded, waiting for start")
         self.tx.window = self.cfg.frame_window(item.speed)
