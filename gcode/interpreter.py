@@ -620,8 +620,8 @@ class Interpreter:
         an orientation only with R or P (R 0, P 0 by default); Q alone orients nothing
         (LinuxCNC waits for an orientation commanded before; this machine's spindle is
         oriented as the entry runs, so there is nothing to wait for)."""
-        self.spindle = None
-        r, p, q = w.take("r"), w.take("p"), w.take("q")
+        r, p = w.take("r"), w.take("p")
+        w.take("q")  # (LinuxCNC's wait for the orientation: nothing to wait for here)
         if r is not None and w.groups.get(GGroup.PATH_CONTROL, (None,))[0] == G_64:
             raise GCodeError(GCodeCode.WORD, "R word is ambiguous on a line with both G64 "
                              "and M19 - use separate lines", column=r[1])
@@ -637,7 +637,7 @@ class Interpreter:
         if r is not None and not 0 <= r[0] <= 360:
             raise GCodeError(GCodeCode.WORD, "R value must be within 0..360 with M19",
                              column=r[1])
-        del q  # (read: no other code may claim it)
+        self.spindle = None
         if r is not None or p is not None:
             yield SpindleOrient(r[0] if r is not None else 0.0, ORIENT_MODES[mode], src)
 

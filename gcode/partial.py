@@ -19,7 +19,7 @@ from gcode.blocks import (MOTION, Block, Coolant, End, Line, Overrides, PathMode
                           ProfileChoice, Source, Spindle, SpindleOrient, ToolChange, Vec)
 from gcode.errors import GCodeCode, GCodeError
 
-REPLAYED = (PathMode, ProfileChoice, ToolChange, Coolant, Spindle, Overrides, SpindleOrient)
+REPLAYED = (PathMode, ProfileChoice, ToolChange, Coolant, Spindle, Overrides)
 
 
 def from_line(blocks: Iterable[Block], line: int, here: Vec) -> Iterator[Block]:
@@ -35,8 +35,10 @@ def from_line(blocks: Iterable[Block], line: int, here: Vec) -> Iterator[Block]:
                              f"{b.src.line}, before it", line=line, file=b.src.file)
         if isinstance(b, MOTION):
             at = b.end
-        elif isinstance(b, REPLAYED):  # (an orientation is the spindle's last state too)
-            state[Spindle if isinstance(b, SpindleOrient) else type(b)] = b
+        elif isinstance(b, SpindleOrient):  # (the spindle's last state too: stopped)
+            state[Spindle] = b
+        elif isinstance(b, REPLAYED):
+            state[type(b)] = b
     else:
         return  # (nothing from there on: a program without an end, all before the line)
     src = Source(b.src.file, b.src.line, f"(approach to line {line})")

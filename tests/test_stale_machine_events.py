@@ -30,7 +30,7 @@ class _Host:
     def __init__(self, state: str, answer: dict | None, meanwhile=lambda host: None) -> None:
         self.node, self.cv = _Node(), threading.Condition()
         self.state, self.reason, self.job = state, "", None
-        self.latches = int(state in (ESTOP, FAULT))
+        self.latch_entries = int(state in (ESTOP, FAULT))
         self.cleared_latch = 0
         self.here, self.steps_per_mm = np.zeros(3), np.ones(3)
         self.tx = self.rx = None
@@ -38,7 +38,7 @@ class _Host:
 
     def set_state(self, state: str, reason: str = "") -> None:
         if state != self.state:
-            self.latches += state in (ESTOP, FAULT)
+            self.latch_entries += state in (ESTOP, FAULT)
             self.state, self.reason = state, reason
 
     def machine_state(self) -> dict | None:
@@ -46,10 +46,13 @@ class _Host:
         self.meanwhile(self)
         return answer
 
+    def cleared(self, latch: int, reason: str) -> None:
+        self.cleared_latch = max(self.cleared_latch, latch)
+        self.set_state(IDLE, reason)
+
     def reset(self, latch: int) -> None:  # the executor's reset command, after the machine's
         with self.cv:
-            self.cleared_latch = max(self.cleared_latch, latch)
-            self.set_state(IDLE, "reset")
+            self.cleared(latch, "reset")
 
 
 def _event(host: _Host, kind: str) -> None:

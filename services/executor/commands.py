@@ -13,7 +13,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from execution import states
-from execution.states import AUTO, ESTOP, HOLD, HOMING, IDLE, MANUAL
+from execution.states import AUTO, ESTOP, HOLD, HOMING, MANUAL
 from protocol import keys, messages
 from protocol.bus import Node, RequestFailed, StreamSender, no_payload
 from protocol.errors import ErrorCode, ProtocolError
@@ -144,10 +144,7 @@ class OperatorCommands:
         with self.ex.cv:
             job = self.ex.job
             if job is not None and not job.finished.is_set():
-                job.stopping = job.error = job.error or "e-stop"
-                job.rate.target = 0.0  # the machine drops whatever still comes: end at once
-                job.stepper.clock.freeze(job.stepper.next_period * job.period_s)
-                job.started = job.rate_changed = True
+                job.end_at_once("e-stop")
             self.ex.set_state(ESTOP, "e-stop")
             self.ex.cv.notify_all()
             return Reply(True, {**self.ex.snapshot(), "machine": reply.data})
@@ -168,8 +165,7 @@ class OperatorCommands:
                                 "is back)", state=self.ex.state)
         reply = self.ex.node.request("hardware_sim", "reset", timeout=2.0)
         with self.ex.cv:
-            self.ex.cleared_latch = max(self.ex.cleared_latch, reply.data.get("latch", 0))
-            self.ex.set_state(IDLE, "reset")
+            self.ex.cleared(reply.data.get("latch", 0), "reset")
             return Reply(True, {**self.ex.snapshot(), "machine": reply.data})
 
     def position_log(self) -> dict:

@@ -55,7 +55,7 @@ class Executor:
         self.reason = ""
         # how often ESTOP or FAULT was entered here, and the machine's latch number the
         # last reset cleared: what tells a stale machine event (on_machine_event)
-        self.latches = self.cleared_latch = 0
+        self.latch_entries = self.cleared_latch = 0
         self.feed = 1.0
         self.spindle_override = 1.0  # times the programmed spindle speed
         self.optional_stop = True  # the M1 switch (LinuxCNC's "stop at M1"): on until the
@@ -88,7 +88,7 @@ class Executor:
             state = HOMING  # (its moves are jogs: between and during them, still homing)
         if state != self.state:
             old, self.state, self.reason = self.state, state, reason
-            self.latches += state in (ESTOP, FAULT)
+            self.latch_entries += state in (ESTOP, FAULT)
             job = self.job.start.job if self.job else None
             text = f"{old.upper()} -> {state.upper()}" + (f": {reason}" if reason else "")
             # (in the process log too: a latch must say why where the operator looks)
@@ -99,6 +99,11 @@ class Executor:
             # and a status sample at once (cv held): a viewer, and a recording that stops
             # right after the job, see the new state without waiting for the 50 Hz grid
             self.status_pub.put(messages.encode(self.status()))
+
+    def cleared(self, latch: int, reason: str) -> None:
+        """The machine was reset through its latch number ``latch``: IDLE (cv held)."""
+        self.cleared_latch = max(self.cleared_latch, latch)
+        self.set_state(IDLE, reason)
 
     # ---- receiver side --------------------------------------------------------------
     def begin(self, item: JobStart) -> None:
@@ -114,11 +119,8 @@ class Executor:
             if self.state in (ESTOP, FAULT):  # latched: the job ends at once, its report
                 # saying why (let run, it would take its whole path time for a machine that
                 # drops every frame, and hold off the reset meanwhile)
-                job.error = job.stopping = (f"refused: machine in {self.state.upper()} "
-                                            f"({self.reason}): reset it first")
-                job.rate.target = 0.0
-                job.stepper.clock.freeze(job.stepper.next_period * job.period_s)
-                job.started = job.rate_changed = True
+                job.end_at_once(f"refused: machine in {self.state.upper()} ({self.reason}): "
+                                "reset it first")
             else:
                 self.set_state(AUTO if job.started else IDLE, "" if job.started else
                                f"job {item.job} loaded, waiting for start")

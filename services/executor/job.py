@@ -88,6 +88,14 @@ class Job:
         # ended, or failed): the producer waits for it (a stop before it ended the stream
         # with an item the machine took for the start repeated, and waited forever)
 
+    def end_at_once(self, reason: str) -> None:
+        """End the job where it stands, its first error kept (cv held): the machine
+        drops whatever still comes (latched), so nothing ramps down on the path."""
+        self.stopping = self.error = self.error or reason
+        self.rate.target = 0.0
+        self.stepper.clock.freeze(self.stepper.next_period * self.period_s)
+        self.started = self.rate_changed = True
+
     def line_at(self, t: float) -> int:
         i = bisect.bisect_right(self.t0s, t) - 1
         if 0 <= i < len(self.pieces):

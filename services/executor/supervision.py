@@ -10,7 +10,7 @@ from typing import Protocol
 
 import numpy as np
 
-from execution.states import ESTOP, FAULT, IDLE
+from execution.states import ESTOP, FAULT
 from protocol import keys
 from protocol.bus import Node, StreamReceiver, StreamSender
 from protocol.messages import Event
@@ -24,7 +24,7 @@ class WatchHost(Protocol):
     cv: threading.Condition
     state: str
     reason: str
-    latches: int
+    latch_entries: int
     cleared_latch: int
     job: Job | None
     here: np.ndarray
@@ -33,6 +33,8 @@ class WatchHost(Protocol):
     rx: StreamReceiver | None
 
     def set_state(self, state: str, reason: str = "") -> None: ...
+
+    def cleared(self, latch: int, reason: str) -> None: ...
 
     def machine_state(self) -> dict | None: ...
 
@@ -110,10 +112,7 @@ class Supervision:
             if kind in ("underrun", "link_lost") and job is not None:
                 text = f"{text}; {self.why_underrun(job)}"
             if job is not None and not job.finished.is_set():
-                job.stopping = job.error = job.error or text
-                job.rate.target = 0.0
-                job.stepper.clock.freeze(job.stepper.next_period * job.period_s)
-                job.started = job.rate_changed = True
+                job.end_at_once(text)
             self.ex.set_state(state, text)
             self.ex.cv.notify_all()
 
@@ -146,7 +145,7 @@ class Supervision:
         if kind not in ("estop", "hard_limit", "fault", "underrun", "link_lost", "reset"):
             return
         with self.ex.cv:
-            latches = self.ex.latches
+            entries = self.ex.latch_entries
         data = self.ex.machine_state()
         if data is not None and (kind == "reset") != (data["state"] == "ok"):
             self.node.report(f"a machine event {kind!r} that the machine does not confirm "
@@ -158,10 +157,9 @@ class Supervision:
             if kind != "reset":
                 if latch is None or latch > self.ex.cleared_latch:
                     self.machine_event(kind, ev.message)
-            elif latch is not None and self.ex.latches == latches \
+            elif latch is not None and self.ex.latch_entries == entries \
                     and self.ex.state in (ESTOP, FAULT):
-                self.ex.cleared_latch = max(self.ex.cleared_latch, latch or 0)
-                self.ex.set_state(IDLE, "the machine was reset")
+                self.ex.cleared(latch, "the machine was reset")
 
     def on_launcher_event(self, ev: Event) -> None:
         data = ev.data or {}

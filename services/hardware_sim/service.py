@@ -349,7 +349,7 @@ class Coprocessor:
     def announce(self, state: str, kind: str) -> None:
         m = self.machine
         self.node.emit(kind, f"machine {state.upper()}: {m.reason}", job=self.job,
-                       data={"state": m.state, "period": m.period, "latch": m.latches})
+                       data={"state": m.state, "period": m.period})
 
     def abandon(self) -> None:
         """A reset while a job's stream never ended (its executor died): that job is over,
