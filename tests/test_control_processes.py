@@ -76,6 +76,11 @@ def _wait_job_clock(status, t: float, timeout: float = 20.0) -> Status:
     return status[-1]
 
 
+def _events(got, last: int = 30) -> str:
+    """The last events, for a failure's message (what the processes said happened)."""
+    return "; ".join(f"{e.kind}: {e.message}" for e in got["events"][-last:])
+
+
 def _speed(s: Status) -> float:
     return float(np.linalg.norm(s.velocity))
 
@@ -362,7 +367,10 @@ def test_hold_inside_a_stretch_of_short_moves_stops_on_the_path(machine):
     assert _cmd(node, "hold")["state"] == "hold"
     t_cmd = time.monotonic()
     while True:  # held: at rest with the job's clock stopped (the program has rests too)
-        assert time.monotonic() - t_cmd < 6.0  # (a ramp is fitted where the limits allow)
+        ended = [r for r in got["reports"] if r.job == 5]
+        assert not ended, f"the job ended while held: {ended[0].error} ({_events(got)})"
+        assert time.monotonic() - t_cmd < 6.0, (  # (a ramp is fitted where the limits allow)
+            f"not held after 6 s: {status[-1].state} at t={status[-1].t} ({_events(got)})")
         before = status[-1]
         time.sleep(0.2)
         now = status[-1]
