@@ -14,6 +14,7 @@ Rules learned the hard way (ARCHITECTURE.md, "Motion streams"):
 from __future__ import annotations
 
 import argparse
+import gc
 import dataclasses
 import json
 import logging
@@ -588,6 +589,9 @@ def process_main(process: str, start: Callable[[Node], Callable[[], None]],
     stop_on_signals(node.stopping)
     with node:
         loop = start(node)
+        gc.collect()  # what start-up made lives as long as the process: out of the
+        gc.freeze()   # collector's reach (a full collection over it stalled a process
+        # 20-90 ms mid-job, longer than the 48 ms a cut leaves the machine; 1 ms after)
         node.announce()
         log.info("%s: up on %s (machine %s, pid %d, priority: %s)", process, node.endpoint,
                  node.machine, os.getpid(), priority)

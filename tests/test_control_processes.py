@@ -349,9 +349,10 @@ def test_fuzzing_every_command_with_malformed_payloads_kills_nothing(machine):
 CHORDS = "G21 G90 G17\nG0 X20 Y0\nF3000\n" + "\n".join(
     f"G1 X{20 * np.cos(2 * np.pi * i / 720):.4f} Y{20 * np.sin(2 * np.pi * i / 720):.4f}"
     for i in range(1, 721)) + "\nM30\n"
-FINE_CHORDS = "G21 G90 G17\nG0 X20 Y0\nF3000\n" + "\n".join(  # 0.05 mm: 1,000 a second
+FINE_CHORDS = "G21 G90 G17\nG0 X20 Y0\nF3000\n" + "\n".join(  # 0.05 mm: 1,000 a second,
     f"G1 X{20 * np.cos(2 * np.pi * i / 2513):.4f} Y{20 * np.sin(2 * np.pi * i / 2513):.4f}"
-    for i in range(1, 2514)) + "\nM30\n"
+    for i in range(1, 3 * 2513 + 1)) + "\nM30\n"  # three laps (one the blender planned
+# whole before the executor ran out of it)
 
 
 def test_hold_inside_a_stretch_of_short_moves_stops_on_the_path(machine):
@@ -389,8 +390,8 @@ def test_hold_inside_a_stretch_of_short_moves_stops_on_the_path(machine):
 
 def test_a_late_trajectory_holds_on_the_path_and_goes_on_within_the_limits(machine):
     """The blender stopped (SIGSTOP, well inside the lease) while the machine runs a
-    circle of 0.05 mm chords (1,000 a second: the blender is not far ahead, as it is of
-    the 720 chords, which it plans whole in half a second): the trajectory comes late, the executor holds on the path where what is
+    circle of 0.05 mm chords (1,000 a second, three laps: the blender is not far ahead, as
+    it is of the 720 chords, which it plans whole in half a second): the trajectory comes late, the executor holds on the path where what is
     final allows — not at the end of the last part known, which the next part overlaps
     (a hold there stopped the clock while the motion went on: a jump the machine
     refused) — and goes on when the blender does; the job completes with every limit."""
@@ -401,8 +402,13 @@ def test_a_late_trajectory_holds_on_the_path_and_goes_on_within_the_limits(machi
     _wait_state(status, "auto")
     _wait_job_clock(status, 0.2)
     os.kill(pid, signal.SIGSTOP)
-    try:
-        time.sleep(1.5)
+    try:  # until the executor holds for it, at most 2.4 s (inside the 3 s lease: how far
+        # ahead the blender was when stopped varies, up to the executor's 2 s)
+        stopped = time.monotonic()
+        while time.monotonic() - stopped < 2.4 and \
+                not any(e.kind == "starved" and e.job == 6 for e in got["events"]):
+            time.sleep(0.02)
+        time.sleep(0.2)
     finally:
         os.kill(pid, signal.SIGCONT)
     rep = _report(got, 6, up)
