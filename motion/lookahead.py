@@ -23,8 +23,8 @@ chooses is the speed of each piece:
    path from the programmed pieces, sampled — and the pieces under a violation are slowed
    and the plan repeated; what still fails becomes a stop, which always holds.
 
-Streaming: pieces accumulate; every ``T_K`` of new path time the open window is planned
-as if the program stopped after its last piece, checked up to what may be committed,
+Streaming: pieces accumulate; every ``PLAN_EVERY`` kernels of new path time the open
+window is planned as if the program stopped after its last piece, checked up to what may be committed,
 and the pieces more than ``LAG`` kernels before its end are committed — only where a
 stop right after them would keep every limit, so a later plan that cannot fit falls
 back to that stop (a stop's path stays on the last pieces, within the tolerance but for
@@ -62,6 +62,9 @@ RATE_SHARE = 0.5  # of the kernel's step capacity speed changes may use per firs
 CURVE_SHARE = 0.8
 CURVE_MARGIN = 0.97  # of the curvature rule's speed (the rule is for a steady arc)
 LAG = 3.0  # kernels of path time kept open behind the newest piece
+PLAN_EVERY = 4.0  # kernels of new path time between two plans of the window: each plan
+# covers LAG more and commits about this much (every kernel, each piece was planned about
+# four times: 4 → the wandering 600 lines' snap plan 3.5 → 1.2 CPU-s, docs/lookahead.md)
 REPAIRS = 16  # slow-down rounds before a violation becomes a stop
 PLAIN_AFTER = 2  # rounds after which a limit still exceeded drops the curve offset there
 REPAIR_POWER = 0.7  # a repair slows what the kernel saw by excess ** -REPAIR_POWER,
@@ -297,7 +300,7 @@ class LookAhead:
             if self.since_plan < (LAG + 1.0) * self.kernel.length and len(self.pieces) < 4096:
                 return []
             self._size_from_pieces()
-        elif self.since_plan < self.kernel.length and len(self.pieces) < 4096:
+        elif self.since_plan < PLAN_EVERY * self.kernel.length and len(self.pieces) < 4096:
             return []
         self.since_plan = 0.0
         return self._plan_and_commit(final=False)
