@@ -14,7 +14,7 @@ from services.executor.retime import Retimer
 CFG = parse_machine()
 CHORDS = "G21 G90 G17\nG0 X20 Y0\nF3000\n" + "\n".join(
     f"G1 X{20 * np.cos(2 * np.pi * i / 720):.4f} Y{20 * np.sin(2 * np.pi * i / 720):.4f}"
-    for i in range(1, 721)) + "\nM30\n"
+    for i in range(1, 2 * 720 + 1)) + "\nM30\n"  # two laps: four look-ahead parts under snap
 
 
 def test_a_hold_is_not_placed_where_only_the_parts_known_so_far_rest():
@@ -46,12 +46,12 @@ def test_a_hold_is_not_placed_where_only_the_parts_known_so_far_rest():
 
 
 def test_a_programs_motion_starts_once_the_trajectory_outruns_the_link():
-    """The circle's first part ends 0.93 s in: started then, production fills the link
-    (0.58 s) and the job held on the path at once for a late trajectory, a stop in the
-    middle of the cut.  The start waits until the trajectory known reaches a second past
-    what the link holds — or the stream ends, or a non-motion block waits, or
-    ``START_WAIT_S`` have passed."""
-    plan = plan_program(CHORDS, CFG, "snap")
+    """The circle's first part under jerk ends 1.27 s in (0.93 s when the look-ahead
+    planned every kernel): started then, production fills the link (0.58 s) and the job
+    held on the path at once for a late trajectory, a stop in the middle of the cut.  The
+    start waits until the trajectory known reaches a second past what the link holds —
+    or the stream ends, or a non-motion block waits, or ``START_WAIT_S`` have passed."""
+    plan = plan_program(CHORDS, CFG, "jerk")
     parts = [m for m in plan.moves if hasattr(m.move, "kernel")]
     events: list = []
     retimer = Retimer.__new__(Retimer)
