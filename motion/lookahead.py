@@ -24,12 +24,12 @@ chooses is the speed of each piece:
    and the plan repeated; what still fails becomes a stop, which always holds.
 
 Streaming: pieces accumulate; every ``PLAN_EVERY`` kernels of new path time the open
-window is planned as if the program stopped after its last piece, checked up to what may be committed,
-and the pieces more than ``LAG`` kernels before its end are committed — only where a
-stop right after them would keep every limit, so a later plan that cannot fit falls
-back to that stop (a stop's path stays on the last pieces, within the tolerance but for
-the averaging of a curve the kernel was already allowed), or where the plan held to its
-end, whose uncommitted rest is then the fallback (the only one with staircases, whose
+window is planned as if the program stopped after its last piece, checked up to what may
+be committed, and the pieces more than ``LAG`` kernels before its end are committed —
+only where a stop right after them would keep every limit, so a later plan that cannot
+fit falls back to that stop (a stop's path stays on the last pieces, within the tolerance
+but for the averaging of a curve the kernel was already allowed), or where the plan held
+to its end, whose uncommitted rest is then the fallback (the only one with staircases, whose
 every plan is checked to its end).  Repairs made for a plan's hypothetical stop are
 forgotten at the next plan.  Committed pulses never change
 (pitfall 6); memory is the window, not the program.

@@ -14,8 +14,8 @@ Rules learned the hard way (ARCHITECTURE.md, "Motion streams"):
 from __future__ import annotations
 
 import argparse
-import gc
 import dataclasses
+import gc
 import json
 import logging
 import os

@@ -391,8 +391,8 @@ def test_hold_inside_a_stretch_of_short_moves_stops_on_the_path(machine):
 def test_a_late_trajectory_holds_on_the_path_and_goes_on_within_the_limits(machine):
     """The blender stopped (SIGSTOP, well inside the lease) while the machine runs a
     circle of 0.05 mm chords (1,000 a second, three laps: the blender is not far ahead, as
-    it is of the 720 chords, which it plans whole in half a second): the trajectory comes late, the executor holds on the path where what is
-    final allows — not at the end of the last part known, which the next part overlaps
+    it is of the 720 chords, which it plans whole in half a second): the trajectory comes
+    late, the executor holds on the path where what is final allows — not at the end of the last part known, which the next part overlaps
     (a hold there stopped the clock while the motion went on: a jump the machine
     refused) — and goes on when the blender does; the job completes with every limit."""
     node, got, status, up = machine

@@ -45,15 +45,22 @@ def text(app, selector: str) -> str:
     return str(w.content)
 
 
-async def until(pilot, app, selector: str, needle: str, timeout: float = 20.0) -> str:
+async def shown(pilot, read, ok, timeout: float, what: str):
+    """Wait until ``ok(read())`` (the screen catches up with the machine at its own
+    pace); what was read last."""
     deadline = time.monotonic() + timeout
+    while not ok(now := read()):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what} not on screen: {now!r}")
+        await pilot.pause(0.05)
+    return now
+
+
+async def until(pilot, app, selector: str, needle: str, timeout: float = 20.0) -> str:
     if selector == "#log":
         needle = " ".join(needle.split())
-    while needle not in (shown := text(app, selector)):
-        if time.monotonic() > deadline:
-            raise AssertionError(f"{needle!r} not on screen in {selector}:\n{shown}")
-        await pilot.pause(0.05)
-    return shown
+    return await shown(pilot, lambda: text(app, selector), lambda now: needle in now,
+                       timeout, f"{needle!r} in {selector}")
 
 
 def mach(app) -> list[float]:

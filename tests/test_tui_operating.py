@@ -4,13 +4,11 @@ block (b), run from line (L), jog to (g), the jog speed (, .) and the spindle ke
 Every assertion reads what is on screen."""
 from __future__ import annotations
 
-import time
-
 import pytest
 
 from protocol.config import parse_machine
 from tests.test_homing import Homer
-from tests.test_tui import connected, mach, run, text, until, up  # noqa: F401
+from tests.test_tui import connected, mach, run, shown, text, until, up  # noqa: F401
 from tui.app import SnapApp
 
 pytestmark = pytest.mark.integration
@@ -19,15 +17,6 @@ pytestmark = pytest.mark.integration
 def work(app) -> list[float]:
     row = next(r for r in text(app, "#dro").splitlines() if r.startswith("G5"))
     return [float(v) for v in row.split()[1:]]
-
-
-async def shown_as(pilot, app, read, want, timeout: float = 10.0) -> None:
-    """Wait until the screen reads ``want`` (``read(app)``): the job's report can reach
-    the UI before the status sample with the machine's last position."""
-    deadline = time.monotonic() + timeout
-    while (now := read(app)) != want:
-        assert time.monotonic() < deadline, (now, want)
-        await pilot.pause(0.05)
 
 
 async def typed(pilot, line: str) -> None:
@@ -60,11 +49,12 @@ def test_home_touch_off_and_mdi_from_the_keys(endpoint, tmp_path):
             await pilot.press("z")
             await typed(pilot, "x 10")
             await until(pilot, app, "#log", "touch-off: X = 10 in G54")
-            await shown_as(pilot, app, lambda a: work(a)[0], 10.0)
+            await shown(pilot, lambda: work(app)[0], lambda x: x == 10.0, 10.0, "X = 10")
             await pilot.press("f5")
             await typed(pilot, "G0 X0 Y-1")
             await until(pilot, app, "#log", "completed: x=130.0000 y=-1.0000", timeout=30)
-            await shown_as(pilot, app, lambda a: work(a)[:2], [0.0, -1.0])
+            await shown(pilot, lambda: work(app)[:2], lambda p: p == [0.0, -1.0], 10.0,
+                        "X 0 Y -1")  # (a report can come before the last status)
             await pilot.press("f5")  # the history: Up gives the last line again
             await pilot.pause(0.3)
             await pilot.press("up")
@@ -89,7 +79,8 @@ def test_single_block_run_from_line_jog_to_speed_and_spindle_keys(up, endpoint, 
             await pilot.press("r")
             await until(pilot, app, "#log", "single block: line 2 done", timeout=30)
             await until(pilot, app, "#dro", "STATE HOLD")
-            await shown_as(pilot, app, mach, [4.0, 0.0, 0.0])
+            await shown(pilot, lambda: mach(app), lambda p: p == [4.0, 0.0, 0.0], 10.0,
+                        "machine at 4, 0, 0")
             await pilot.press("space")
             await until(pilot, app, "#log", "single block: line 3 done", timeout=30)
             await pilot.press("t")  # stop: the rest dropped
