@@ -116,8 +116,9 @@ def test_a_viewer_receives_the_status_and_the_scene_of_a_running_machine(endpoin
             node.request("interpreter", "load", LoadProgram(1, "p.ngc", PROGRAM, "snap", 1.0))
             client.pump(30, lambda: all(any(
                 ident in m for m in client.got.get("/scene", [])) for ident in (
-                b"program/1/", b"executed/1/", b"travel", b"tool")))  # (the travel and
-            # the tool repeat every 2 s for viewers that join late)
+                b"program/1/", b"executed/1/", b"travel", b"tool"))
+                and bool(client.got.get("/tf")))  # (the travel and the tool repeat every
+            # 2 s for viewers that join late; their frames come right after them)
         published = published_schemas()
         name, data = client.schema(status)
         assert name == "snapcnc.status"
