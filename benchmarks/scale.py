@@ -1,4 +1,4 @@
-"""Scale: time and peak memory of ``snapcnc plan`` and ``check`` on programs of N lines.
+"""Scale: time and peak memory of ``snapcnc plan``, ``check``, ``spectrum`` on N-line programs.
 
     python -m benchmarks.scale [--lines 10000,100000,1000000] [--json]
 
@@ -88,6 +88,7 @@ COMMANDS = {
     "plan --tolerance 0": ["plan", "--json", "--tolerance", "0"],
     "check": ["check", "--json"],
     "check --time": ["check", "--json", "--time"],
+    "spectrum": ["spectrum", "--json"],
 }
 
 

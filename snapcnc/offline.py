@@ -7,15 +7,18 @@ from collections import Counter
 import json
 import math
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from motion.profiles import ORDER_NAMES, InfeasibleProfile, Limits, plan_profile
-from motion.spectrum import amplitude_spectrum, threshold_frequency
+from motion.spectrum import bin_frequencies, threshold_frequency_by_parts
 from protocol.config import ConfigError, load_machine
 from snapcnc.progress import ReadProgress
 from snapcnc.samples import AXES, LimitCheck, SampleFile
+from snapcnc import spectrum_files
+from snapcnc.spectrum_files import AccelerationFiles
 
 VERIFY_RATE = 8000.0  # Hz: plan --verify samples the exact motion at this rate
 
@@ -370,54 +373,53 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-class _Acceleration:
-    """The acceleration samples ``spectrum`` transforms (its FFT needs them all: memory
-    is 24 bytes a sample, not the program's)."""
-
-    def __init__(self, rate: float) -> None:
-        self.rate, self.parts = rate, []
-
-    def chunk(self, t, state) -> None:
-        self.parts.append(state[2].copy())
-
-    def signals(self) -> dict:
-        a = np.concatenate(self.parts, axis=1) if self.parts else np.zeros((3, 0))
-        return {ax: a[i] for i, ax in enumerate(AXES)}
-
-
 def cmd_spectrum(args: argparse.Namespace) -> int:
-    if args.program:
-        stream = _stream(args)
-        if stream is None:
-            return 1
-        acc = _Acceleration(args.rate)
-        error = _run_stream(stream, args, lambda rows: None, [acc])
-        if error is not None:
-            print(error, file=sys.stderr)
-            return 1
-        signals = acc.signals()
-    else:
-        if None in (args.order, args.dx, args.v, args.a):
-            print("snapcnc spectrum: give PROGRAM, or --order --dx --v --a [--j --d]",
-                  file=sys.stderr)
-            return 2
-        try:
-            p = plan_profile(args.order, args.dx, Limits(args.v, args.a, args.j, args.d))
-        except InfeasibleProfile as exc:
-            print(f"snapcnc spectrum: {exc}", file=sys.stderr)
-            return 2
-        n = int(np.floor(p.duration * args.rate + 1e-9)) + 1
-        signals = {"x": p.evaluate(np.arange(n) / args.rate)[2]}
-    result, spectra = {}, {}
-    for ax, a in signals.items():
-        freqs, amps = amplitude_spectrum(a, args.rate)
-        spectra[ax] = amps
-        result[ax] = threshold_frequency(freqs, amps, args.threshold)
+    if not args.program and None in (args.order, args.dx, args.v, args.a):
+        print("snapcnc spectrum: give PROGRAM, or --order --dx --v --a [--j --d]",
+              file=sys.stderr)
+        return 2
+    with tempfile.TemporaryDirectory(prefix="snapcnc-spectrum-") as folder:
+        if args.program:
+            stream = _stream(args)
+            if stream is None:
+                return 1
+            acc = AccelerationFiles(args.rate, AXES, Path(folder))
+            error = _run_stream(stream, args, lambda rows: None, [acc])
+            del stream  # the program's text: the FFT's blocks come in its place
+            if error is not None:
+                print(error, file=sys.stderr)
+                return 1
+        else:
+            try:
+                p = plan_profile(args.order, args.dx, Limits(args.v, args.a, args.j, args.d))
+            except InfeasibleProfile as exc:
+                print(f"snapcnc spectrum: {exc}", file=sys.stderr)
+                return 2
+            acc = AccelerationFiles(args.rate, ("x",), Path(folder))
+            t = np.arange(int(np.floor(p.duration * args.rate + 1e-9)) + 1) / args.rate
+            acc.chunk(t, (None, None, p.evaluate(t)[2][None]))
+        return _spectrum_out(args, acc)
+
+
+def _spectrum_out(args: argparse.Namespace, acc: AccelerationFiles) -> int:
+    """Each axis's threshold frequency printed, and the spectra to ``--out``, a block of
+    bins at a time."""
+    progress = ReadProgress.for_terminal(args.program or "the profile", args.json,
+                                         "transforming")
+    n, spectra = acc.count, acc.spectra(lambda share: progress.show(None, share))
+    progress.clear()
+    bins = n // 2 + 1
+    result = {ax: threshold_frequency_by_parts(amps, bins, n, args.rate, args.threshold,
+                                               spectrum_files.BLOCK)
+              for ax, amps in spectra.items()}
     if args.out:
         with open(args.out, "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["f"] + list(spectra))
-            w.writerows(np.column_stack([freqs] + list(spectra.values())).tolist())
+            for k0 in range(0, bins, spectrum_files.BLOCK):
+                k = np.arange(k0, min(k0 + spectrum_files.BLOCK, bins))
+                w.writerows(np.column_stack([bin_frequencies(k, n, args.rate)] + [
+                    amps(k0, k[-1] + 1) for amps in spectra.values()]).tolist())
     if args.json:
         print(json.dumps({"rate": args.rate, "threshold": args.threshold, "axes": result}))
         return 0

@@ -28,17 +28,21 @@ class ReadProgress:
         """On when stderr is a terminal and the output is not JSON."""
         return cls(name, not as_json and sys.stderr.isatty(), what=what)
 
-    def show(self, line: int, fraction: float) -> None:
+    def show(self, line: int | None, fraction: float) -> None:
+        """At ``line`` (None in a phase without lines, as ``spectrum``'s transform),
+        ``fraction`` of the work done."""
         now = time.monotonic()
         if not self.enabled or now < self.next:
             return
         self.next = now + INTERVAL
         elapsed = now - self.t0
-        rate = line / elapsed if elapsed > 0 else 0.0
         left = elapsed * (1.0 - fraction) / fraction if fraction > 0 else float("inf")
         left_text = f"{left:.0f} s left" if left < 1e6 else "time left unknown"
-        self.out.write(f"\r{self.what} {self.name}: line {line}, {100 * fraction:.0f} %, "
-                       f"{rate:,.0f} lines/s, {left_text}\x1b[K")
+        parts = [f"{100 * fraction:.0f} %", left_text]
+        if line is not None:
+            rate = line / elapsed if elapsed > 0 else 0.0
+            parts[:1] = [f"line {line}", parts[0], f"{rate:,.0f} lines/s"]
+        self.out.write(f"\r{self.what} {self.name}: {', '.join(parts)}\x1b[K")
         self.out.flush()
         self.shown = True
 
