@@ -27,7 +27,7 @@ import sys
 import tempfile
 import time
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from gcode.blocks import Arc, Dwell, Line
@@ -176,8 +176,8 @@ def rs274(program: Path, tools: dict[int, Tool], dirs: list[Path]) -> Outcome:
     with tempfile.TemporaryDirectory(prefix="snapcnc-rs274-") as tmp:
         t = Path(tmp)
         (t / "p.var").write_text("")
-        inch = {n: Tool(n, tool.pocket, {a: v / INCH for a, v in tool.offsets.items()},
-                        tool.diameter / INCH) for n, tool in tools.items()}
+        inch = {n: replace(tool, offsets={a: v / INCH for a, v in tool.offsets.items()},
+                           diameter=tool.diameter / INCH) for n, tool in tools.items()}
         (t / "tools.tbl").write_text(format_file(inch))
         (t / "x.ini").write_text("[RS274NGC]\nPARAMETER_FILE = " + str(t / "p.var") +
                                  "\nSUBROUTINE_PATH = " + ":".join(map(str, dirs)) + "\n")

@@ -1,7 +1,9 @@
 """Cutter radius compensation (G41/G42), as LinuxCNC's interpreter does it (pure).
 
 The programmed path is the part's edge; the tool's centre runs one radius to its left
-(G41) or right (G42), in the XY plane.  As in LinuxCNC:
+(G41) or right (G42), in the XY plane (G17) or the XZ plane (G18: Z the first axis, X
+the second, looking down −Y, as LinuxCNC's XZ arcs turn).  The work is done in the plane's
+own (first, second, normal) coordinates and given out in machine X, Y, Z.  As in LinuxCNC:
 
 - **Entry** (the first move after G41/G42): a line ends where a line from the tool
   tangent to a circle of the radius about the programmed end would touch it; an arc
@@ -14,6 +16,11 @@ The programmed path is the part's edge; the tool's centre runs one radius to its
   arc and corners it cannot reach.
 - **Exit** (G40): the held move ends where it is; the next move (it must be straight)
   goes from there to its programmed end.
+- **A lathe tool** (orientation 1–8, in G18): the radius is the nose's, and the point the
+  machine moves is the imaginary tip, one radius off the nose's centre in X and Z by the
+  orientation (LinuxCNC's ``latheorigin``): every move given out is shifted by it. An
+  entry arc with such a tool is refused (LinuxCNC 2.9 fails on it with an internal error,
+  for every orientation but 0 and 9).
 
 Points are machine millimetres (the work offsets and the XY rotation are rigid motions,
 so the offset path is the same in program coordinates); the side is +1 left, -1 right.
@@ -29,6 +36,10 @@ from gcode.blocks import Arc, Block, Line, Source
 from gcode.errors import GCodeCode, GCodeError
 
 LEFT, RIGHT = 1, -1
+XY_FRAME = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))  # G17, not rotated
+# the tip's offset from the nose's centre, in radii along X and Z, by lathe orientation
+LATHE_TIP = {1: (-1, 1), 2: (-1, -1), 3: (1, -1), 4: (1, 1), 5: (0, 1), 6: (-1, 0),
+             7: (0, -1), 8: (1, 0)}
 CORNER_TOLERANCE = 0.05  # rad: LinuxCNC's TOLERANCE_CONCAVE_CORNER
 EQUAL_TOLERANCE = 0.0001  # LinuxCNC's TOLERANCE_EQUAL
 TOO_SMALL = "Tool radius not less than arc radius with comp"
@@ -68,18 +79,35 @@ class CutterComp:
     """The compensation in effect: the tool's position, the programmed point, and the
     moves held back (LinuxCNC's queue)."""
 
-    def __init__(self, side: int, radius: float, at) -> None:
+    def __init__(self, side: int, radius: float, at, frame=XY_FRAME,
+                 orientation: int = 0) -> None:
+        """``frame``: the plane's first, second and normal axes as machine unit vectors
+        (G18: the program's Z, X, Y, turned by the work system's rotation);
+        ``orientation``: a lathe tool's (G18 only), 0 or 9 for a round tool."""
         self.side, self.radius = side, radius
+        self.frame, self.orientation = frame, orientation
+        tx, tz = LATHE_TIP.get(orientation, (0, 0))  # (the program's X is G18's second)
+        self.tip = tuple(radius * (tx * x + tz * z) for x, z in zip(frame[1], frame[0]))
         self.first = True  # the next move enters
-        self.tool = list(at)  # where the tool's centre will be after what is held
-        self.prog = list(at)  # the programmed point
+        self.tool = self._local(at)  # where the tool's centre will be after what is held
+        self.prog = self._local(at)  # the programmed point
         self.held: list[Held] = []
         self.start: Optional[tuple[float, float]] = None  # where the held moves begin
-        self.out_at = list(at)  # where the last move given out ends
+        self.out_at = list(at)  # where the last move given out ends (machine X, Y, Z)
 
     def __repr__(self) -> str:  # (the interpreter compares its state between loop passes)
-        return repr((self.side, self.radius, self.first, self.tool, self.prog, self.held,
-                     self.start, self.out_at))
+        return repr((self.side, self.radius, self.frame, self.orientation, self.first,
+                     self.tool, self.prog, self.held, self.start, self.out_at))
+
+    def _local(self, p) -> list[float]:
+        """Machine X, Y, Z → the plane's (first, second, normal)."""
+        return [p[0] * f[0] + p[1] * f[1] + p[2] * f[2] for f in self.frame]
+
+    def _machine(self, q) -> tuple[float, float, float]:
+        """The plane's (first, second, normal) of the nose's centre → the machine point
+        the tool is moved by (its tip, for a lathe tool)."""
+        u, v, w = self.frame
+        return tuple(q[0] * u[i] + q[1] * v[i] + q[2] * w[i] + self.tip[i] for i in range(3))
 
     # ---- what comes out -------------------------------------------------------------------
     def hold(self, block: Block) -> list[Block]:
@@ -96,13 +124,15 @@ class CutterComp:
             if h.kind == "block":
                 out.append(h.block)
                 continue
-            start = tuple(self.out_at)
-            end = tuple(h.end)
+            start, end = tuple(self.out_at), self._machine(h.end)
             if h.kind == "arc":  # (an end moved back never reaches its start: a gouge)
-                out.append(Arc(start, end, (h.center[0], h.center[1], start[2]),
-                               (0.0, 0.0, 1.0 if h.turn > 0 else -1.0),
-                               sweep_of(start, h.center, h.turn, end), max(1, abs(h.turn)),
-                               h.feed, h.src))
+                normal = tuple(c if h.turn > 0 else -c for c in self.frame[2])
+                # (the tip lies in the plane: the centre is level with the start)
+                center = self._machine((h.center[0], h.center[1], self._local(start)[2]))
+                out.append(Arc(start, end, center, normal,
+                               sweep_of(self._local(start), self._local(center), h.turn,
+                                        self._local(end)),
+                               max(1, abs(h.turn)), h.feed, h.src))
             elif end != start:
                 out.append(Line(h.kind, start, end, h.feed, h.src))
             self.out_at = list(end)
@@ -140,7 +170,9 @@ class CutterComp:
 
     # ---- lines ---------------------------------------------------------------------------
     def straight(self, kind: str, end, feed: Optional[float], src: Source) -> list[Block]:
-        """A G0/G1 to the programmed ``end``; the blocks that can be given out now."""
+        """A G0/G1 to the programmed ``end`` (machine X, Y, Z); the blocks that can be
+        given out now."""
+        end = self._local(end)
         out = self._entry_line(kind, end, feed, src) if self.first else \
             self._next_line(kind, end, feed, src)
         self.prog = list(end)
@@ -239,14 +271,20 @@ class CutterComp:
     # ---- arcs ----------------------------------------------------------------------------
     def arc(self, end, center, turn: int, feed: Optional[float], src: Source,
             spiral_tolerance: float) -> list[Block]:
-        """A G2/G3 (``turn`` > 0: counterclockwise) to the programmed ``end`` about the
-        programmed ``center`` (XY), which the interpreter found from the programmed start."""
+        """A G2/G3 (``turn`` > 0: counterclockwise about the plane's normal) to the
+        programmed ``end`` about the programmed ``center`` (machine X, Y, Z), which the
+        interpreter found from the programmed start."""
+        end, center = self._local(end), self._local(center)[:2]
         out = self._entry_arc(end, center, turn, feed, src, spiral_tolerance) if self.first \
             else self._next_arc(end, center, turn, feed, src)
         self.prog = list(end)
         return out
 
     def _entry_arc(self, end, center, turn, feed, src, spiral_tolerance) -> list[Block]:
+        if self.orientation not in (0, 9):
+            raise _error(f"Cutter compensation entry arc with a lathe tool (orientation "
+                         f"{self.orientation}): enter with a straight move (LinuxCNC 2.9 "
+                         "stops here: its compensation generates an invalid arc)")
         r, side = self.radius, self.side
         cx, cy = self.tool[0], self.tool[1]
         ex, ey = end[0], end[1]

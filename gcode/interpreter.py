@@ -784,12 +784,9 @@ class Interpreter:
                 self.tool_left_at = list(comp.out_at)  # (the next move starts there; the
                 # axes it does not name are the programmed point's)
             return out
-        if self.plane != 17:
-            if self.plane == 18:
-                raise unsupported("cutter radius compensation in the XZ plane (G18: lathes)",
-                                  col)
-            raise GCodeError(GCodeCode.MODAL, "Radius compensation only in XY or XZ planes",
-                             column=col)
+        if self.plane not in (17, 18):
+            raise GCodeError(GCodeCode.MODAL,
+                             "Cutter radius compensation allowed only in XY, XZ planes", column=col)
         if self.comp is not None:
             raise GCodeError(GCodeCode.MODAL, "Cannot turn cutter radius comp on when on",
                              column=col)
@@ -799,9 +796,10 @@ class Interpreter:
             if d is None:
                 raise GCodeError(GCodeCode.WORD, f"G{name}.1 with no D word", column=col)
             l_word = w.take("l")
-            if l_word is not None:
+            if l_word is not None and self.plane != 18:
                 raise GCodeError(GCodeCode.WORD, f"G{name}.1 with L word, but plane is not "
                                  "G18", column=l_word[1])
+            orientation = int(l_word[0]) if l_word is not None else 0
             radius = d[0] * k / 2.0
         else:
             if d is not None and (abs(d[0] - int(d[0] + 0.5)) >= 0.0001 or d[0] < 0):
@@ -809,14 +807,17 @@ class Interpreter:
                                  "number", column=d[1])
             tool = self.tool_entry(int(d[0] + 0.5) if d is not None else self.tool,
                                    d[1] if d is not None else col)
-            if tool.orientation not in (0, 9):
+            orientation = tool.orientation
+            if orientation not in (0, 9) and self.plane != 18:
                 raise GCodeError(GCodeCode.WORD, f"G{name} with lathe tool, but plane is not "
                                  "G18", column=col)
             radius = tool.diameter / 2.0
         side = LEFT if code in (G_41, G_41_1) else RIGHT
         if radius < 0.0:
             radius, side = -radius, -side
-        self.comp = CutterComp(side, radius, self.pos)
+        frame = tuple(self.to_machine_vector([1.0 if j == i else 0.0 for j in range(3)])
+                      for i in arcs.PLANES[self.plane])  # (first, second, normal)
+        self.comp = CutterComp(side, radius, self.pos, frame, orientation)
         self.comp_code = code
         return []
 
@@ -1216,7 +1217,7 @@ class Interpreter:
         self.pos = end
         if self.comp is not None and self.comp.radius > 0.0:
             try:
-                released = self.comp.arc(end, (center[0], center[1]), turns * (
+                released = self.comp.arc(end, center, turns * (
                     -1 if cw else 1), feed, src, arcs.abs_tolerance(self.inch) * k)
             except GCodeError as exc:
                 raise exc.located("", 0, col)

@@ -6,8 +6,9 @@ a cyclic convolution of a power-of-two length M ≥ 2N−1, and each length-M FF
 four steps over an R × C matrix (columns, twiddles, rows), a block of columns or rows at
 a time. The storage is the caller's: any (R, C) complex ``matrix`` read and written by
 slices, ``m[i0:i1]`` and ``m[:, j0:j1]`` (an array, or a file that reads and writes just
-those elements), which keeps this module free of I/O. The result is the same DFT, to rounding (about 1e-12 of the largest
-amplitude on 10⁶ samples; the tests compare it with ``numpy.fft.rfft``).
+those elements), which keeps this module free of I/O. The result is the same DFT, to
+rounding (the tests compare it with ``numpy.fft.rfft``: within 1e-12 of the largest
+amplitude).
 """
 from __future__ import annotations
 

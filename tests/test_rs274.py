@@ -501,6 +501,23 @@ COMPENSATED = {
                      "G2 X0 Y0 I10 J0 Z-2\nG40\nG0 X-10\nM2\n",
     "exit-then-z": "G21 F100\nG0 X-10 Y-10\nG41 D2\nG1 X0 Y0\nX20\nG0 Z5\nG40\nG0 Z6\n"
                    "T1 M6\nG0 Z7\nM2\n",
+    # the XZ plane (G18): Z first, X second; a lathe tool's tip (G41.1/G42.1 L) shifted
+    "xz-left": "G21 G18 F100\nG0 X-10 Z-10\nG41 D2\nG1 X0 Z0\nZ20\nX20\nG2 X20 Z0 R10\n"
+               "G1 X0\nG40\nG0 X-10 Z-10\nM2\n",
+    "xz-right-arcs-y": "G21 G18 F100\nG0 X-10 Z-10\nG42 D3\nG1 X0 Z0\nG3 X10 Z10 R10\n"
+                       "G1 Z20\nG2 X20 Z30 I10 K0\nG1 X30 Y2\nZ0\nG40\nG0 X-10 Z-10\nM2\n",
+    "xz-incremental": "G21 G18 F100\nG0 X-10 Z-10\nG41.1 D4\nG1 X0 Z0\nG91 Z20\n"
+                      "G2 X10 Z10 I5 K5\nG90 G1 X20\nG40\nG0 X-10\nM2\n",
+    "xz-entry-arc": "G21 G18 F100\nG0 X5 Z-5\nG41.1 D4\nG2 X15 Z5 R10\nG1 X20\nG40\n"
+                    "G0 X0\nM2\n",
+    "xz-rotated": "G21 F100\nG10 L2 P1 X3 Y4 R30\nG18\nG0 X-10 Z-10\nG41.1 D4\nG1 X0 Z0\n"
+                  "Z20\nG3 X10 Z30 R10\nG1 X20\nG40\nG0 X-10\nM2\n",
+    "xz-lathe-3": "G21 G18 F100\nG0 X-10 Z-10\nG41.1 D2 L3\nG1 X0 Z0\nZ20\nX20\n"
+                  "G2 X20 Z0 R10\nG1 X0\nG40\nG0 X-10 Z-10\nM2\n",
+    "xz-lathe-6-right": "G21 G18 F100\nG0 X0\nG42.1 D3 L6\nG1 X-5 Z0\nZ-20\nX-10\nG40\n"
+                        "G0 X10\nM2\n",
+    "xz-lathe-rotated": "G21 F100\nG10 L2 P1 R-20\nG18\nG0 X-10 Z-10\nG42.1 D3 L2\n"
+                        "G1 X0 Z0\nZ15\nG2 X10 Z25 R10\nG1 X20\nG40\nG0 X-10\nM2\n",
 }
 
 
@@ -524,13 +541,31 @@ COMPENSATED = {
      "Cannot set reference point with cutter compensation in effect"),
     ("G21 F100\nG41 D1\nG1 X10\nG61\nM2\n",
      "Cannot change control mode with cutter radius compensation on"),
+    ("G21 F100\nG41.1 D2 L3\nG1 X10\nM2\n", "G41.1 with L word, but plane is not G18"),
+    ("G21 F100\nG19\nG42.1 D2\nG1 X10\nM2\n",
+     "Cutter radius compensation allowed only in XY, XZ planes"),
+    ("G21 F100\nG18\nG41.1 D2\nG1 X10\nG17\nM2\n",
+     "Cannot change planes with cutter radius compensation on"),
 ])
 def test_cutter_compensation_errors_are_linuxcncs(tmp_path, text, message):
     theirs, ours = _both(tmp_path, text)
     assert message in theirs.error and message in ours.error, (theirs.error, ours.error)
 
 
-CORPUS_AGREEING = ["nc_files/comp-g1.ngc", "nc_files/comp311.ngc", "nc_files/comp311_2.ngc",
+def test_a_lathe_tools_entry_arc_is_refused_where_linuxcnc_fails(tmp_path):
+    """LinuxCNC 2.9 stops on an entry arc with a lathe orientation (its internal "BUG:
+    cutter compensation has generated an invalid arc", for every orientation but 0 and
+    9); snapcnc refuses it before any motion, naming the entry arc."""
+    for orientation in (3, 6, 10):
+        theirs, ours = _both(tmp_path, f"G21 G18 F100\nG0 X5 Z-5\nG41.1 D4 L{orientation}\n"
+                                       "G2 X15 Z5 R10\nG1 X20\nG40\nM2\n")
+        assert theirs.error is not None and "invalid arc" in theirs.error, theirs.error
+        assert ours.error is not None and "entry arc with a lathe tool" in ours.error
+        assert len(ours.motions) == len(theirs.motions) == 1  # the rapid before it
+
+
+CORPUS_AGREEING = ["nc_files/comp-g1.ngc", "nc_files/comp.ngc", "nc_files/lathecomp.ngc",
+                   "nc_files/comp311.ngc", "nc_files/comp311_2.ngc",
                    "nc_files/gmoccapy_2_tools_with_cutter_radius_compensation.ngc",
                    "nc_files/useful-subroutines.ngc", "nc_files/arcspiral.ngc",
                    "nc_files/tort.ngc", "nc_files/3dtest.ngc", "nc_files/plasmatest.ngc",
@@ -550,10 +585,18 @@ def test_corpus_programs_move_as_linuxcncs(rel):
     assert row["agree"] == row["motions"][0] == row["motions"][1] > 0
 
 
-def _compensated_program(rng) -> str:
-    """A random G41/G42 path of lines and R arcs, some moving Z, in and out."""
-    lines = ["G21 F300", "G0 X-30 Y-30 Z2", f"{rng.choice(['G41', 'G42'])} D{rng.randint(1, 20)}",
-             "G1 X0 Y0"]
+def _compensated_program(rng, plane: int = 17) -> str:
+    """A random G41/G42 path of lines and R arcs, some moving the plane's normal axis, in
+    and out. In G18 the plane's axes are Z and X (written in place of X and Y) and the
+    tool a G41.1/G42.1 diameter with a random lathe orientation (L0–L9), in a work
+    system rotated at random."""
+    side = rng.choice(['G41', 'G42'])
+    if plane == 18:
+        head = [f"G10 L2 P1 X{rng.uniform(-5, 5):.3f} R{rng.choice([0, 0, 15, -40]):g}",
+                "G18", f"{side}.1 D{rng.uniform(0.5, 6):.3f} L{rng.randint(0, 9)}"]
+    else:
+        head = [f"{side} D{rng.randint(1, 20)}"]
+    lines = ["G21 F300", "G0 X-30 Y-30 Z2", *head, "G1 X0 Y0"]
     x = y = 0.0
     for _ in range(rng.randint(3, 9)):
         if rng.random() < 0.35:
@@ -566,17 +609,22 @@ def _compensated_program(rng) -> str:
             x, y = x + rng.uniform(-25, 25), y + rng.uniform(-25, 25)
             z = f" Z{rng.uniform(-2, 0):.3f}" if rng.random() < 0.2 else ""
             lines.append(f"G1 X{x:.3f} Y{y:.3f}{z}")
-    return "\n".join(lines + ["G40", "G0 X-30 Y-30", "M2"]) + "\n"
+    text = "\n".join(lines + ["G40", "G0 X-30 Y-30", "M2"]) + "\n"
+    if plane == 18:  # (X, Y, Z) → (Z, X, Y): the XY path drawn in the XZ plane
+        text = re.sub(r"(?<=[ \n])([XYZ])(?=-?[\d.])",
+                      lambda m: {"X": "Z", "Y": "X", "Z": "Y"}[m.group(1)], text)
+    return text
 
 
-def test_random_compensated_paths_move_or_are_refused_as_linuxcncs(tmp_path):
-    """40 random paths (seeded): each moves as rs274's, to its 4 decimals, or both refuse
-    it with the same message (a gouge, a tool too large for an arc)."""
+@pytest.mark.parametrize("plane, seed", [(17, 20261222), (18, 20261225)])
+def test_random_compensated_paths_move_or_are_refused_as_linuxcncs(tmp_path, plane, seed):
+    """40 random paths (seeded) in each plane: each moves as rs274's, to its 4 decimals,
+    or both refuse it with the same message (a gouge, a tool too large for an arc)."""
     import random
-    rng = random.Random(20261222)
+    rng = random.Random(seed)
     ran = refused = 0
     for n in range(40):
-        theirs, ours = _both(tmp_path, _compensated_program(rng))
+        theirs, ours = _both(tmp_path, _compensated_program(rng, plane))
         if theirs.error is not None:
             assert ours.error is not None and theirs.error.split(":")[0] in ours.error, n
             refused += 1
