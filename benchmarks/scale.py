@@ -89,6 +89,7 @@ COMMANDS = {
     "check": ["check", "--json"],
     "check --time": ["check", "--json", "--time"],
     "spectrum": ["spectrum", "--json"],
+    "plan --samples --out": ["plan", "--json", "--samples", "100", "--out", "{tmp}/samples.csv"],
 }
 
 
@@ -99,9 +100,13 @@ def run(sizes: list[int], commands: list[str]) -> dict:
             path = Path(tmp) / f"wander_{n}.ngc"
             write_program(path, n)
             for name in commands:
-                argv = COMMANDS[name]
+                argv = [a.replace("{tmp}", tmp) for a in COMMANDS[name]]
                 cmd = [sys.executable, "-m", "snapcnc", argv[0], str(path), *argv[1:]]
                 rows.append({"lines": n, "command": name, **measure(cmd)})
+                out = Path(tmp) / "samples.csv"
+                if out.exists():  # (the file --out wrote: its size, then gone)
+                    rows[-1]["out_mb"] = out.stat().st_size / 1e6
+                    out.unlink()
     return {"rows": rows}
 
 
@@ -111,6 +116,7 @@ def render(result: dict) -> list[str]:
     for r in result["rows"]:
         out.append(f"{r['lines']:9d} {r['command']:<20} {r['cpu_s']:9.2f} {r['wall_s']:9.2f} "
                    f"{r['peak_mb']:8.1f} {r['cpu_s'] / r['lines'] * 1e6:8.1f}  {r['rc']}"
+                   + (f"  (wrote {r['out_mb']:,.1f} MB)" if "out_mb" in r else "")
                    + (f"  {r['error']}" if r["rc"] else ""))
     return out
 
