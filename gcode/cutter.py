@@ -42,6 +42,9 @@ LATHE_TIP = {1: (-1, 1), 2: (-1, -1), 3: (1, -1), 4: (1, 1), 5: (0, 1), 6: (-1, 
              7: (0, -1), 8: (1, 0)}
 CORNER_TOLERANCE = 0.05  # rad: LinuxCNC's TOLERANCE_CONCAVE_CORNER
 EQUAL_TOLERANCE = 0.0001  # LinuxCNC's TOLERANCE_EQUAL
+# rad a held arc may grow by when its end moves back (LinuxCNC compares the sweeps with
+# its length units' figure: .0254 in a millimetre program, .001 in an inch one)
+SWEEP_GROWTH = {False: 0.0254, True: 0.001}
 TOO_SMALL = "Tool radius not less than arc radius with comp"
 
 
@@ -85,6 +88,7 @@ class CutterComp:
         (G18: the program's Z, X, Y, turned by the work system's rotation);
         ``orientation``: a lathe tool's (G18 only), 0 or 9 for a round tool."""
         self.side, self.radius = side, radius
+        self.inch = False  # the program's units now (the gouge check's tolerance)
         self.frame, self.orientation = frame, orientation
         tx, tz = LATHE_TIP.get(orientation, (0, 0))  # (the program's X is G18's second)
         self.tip = tuple(radius * (tx * x + tz * z) for x, z in zip(frame[1], frame[0]))
@@ -96,7 +100,7 @@ class CutterComp:
         self.out_at = list(at)  # where the last move given out ends (machine X, Y, Z)
 
     def __repr__(self) -> str:  # (the interpreter compares its state between loop passes)
-        return repr((self.side, self.radius, self.frame, self.orientation, self.first,
+        return repr((self.side, self.radius, self.frame, self.orientation, self.inch, self.first,
                      self.tool, self.prog, self.held, self.start, self.out_at))
 
     def _local(self, p) -> list[float]:
@@ -151,7 +155,7 @@ class CutterComp:
             if h.kind == "arc":
                 if self.start is not None and h.sweep:
                     new = sweep_of(self.start, h.center, h.turn, (x, y))
-                    if new > h.sweep + 0.001:
+                    if new > h.sweep + SWEEP_GROWTH[self.inch]:
                         raise _error("Arc move in concave corner cannot be reached by the "
                                      "tool without gouging")
                 h.end[0], h.end[1] = x, y

@@ -689,6 +689,8 @@ class Interpreter:
             self.plane = plane
         if GGroup.UNITS in g:
             self.inch = g[GGroup.UNITS][0] == G_20
+            if self.comp is not None:  # (allowed, as in LinuxCNC: its gouge check's units)
+                self.comp.inch = self.inch
             k = self.unit()
         if GGroup.CUTTER_COMP in g:
             yield _Released(self.cutter_comp(*g[GGroup.CUTTER_COMP], w, k))
@@ -818,6 +820,7 @@ class Interpreter:
         frame = tuple(self.to_machine_vector([1.0 if j == i else 0.0 for j in range(3)])
                       for i in arcs.PLANES[self.plane])  # (first, second, normal)
         self.comp = CutterComp(side, radius, self.pos, frame, orientation)
+        self.comp.inch = self.inch
         self.comp_code = code
         return []
 
