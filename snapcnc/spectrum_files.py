@@ -13,7 +13,8 @@ import numpy as np
 from motion.spectrum import (Reader, amplitude_spectrum, amplitudes_by_parts,
                              chirp_transform, convolution_shape)
 
-IN_CORE = 1 << 21  # samples: up to this many (35 min at 1 kHz) one FFT in memory does it
+IN_CORE = 1 << 18  # samples: up to this many (4.4 min at 1 kHz) one FFT in memory does it
+# (numpy's FFT of an awkward length holds about 100 bytes a sample: 200 MB at 2²¹)
 BLOCK = 1 << 19  # complex elements (8 MB) a block of the by-parts FFT holds at a time
 
 
