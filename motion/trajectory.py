@@ -104,11 +104,19 @@ class Trajectory:
         for piece in self.active:
             if piece.t0 > t[-1]:  # (at its t0 a move may already have speed)
                 continue
-            part = piece.move.displacement(t - piece.t0, nderiv)
+            # only the samples from its start to just past its end are evaluated: before
+            # t0 a move adds nothing (as the skip above has it), and once t − t0 ≥ its
+            # duration it adds its offset, the same number at every later sample
+            lo = int(np.searchsorted(t, piece.t0, side="left"))
+            stop = min(t.size, int(np.searchsorted(t, piece.t1, side="left")) + 2)
+            span = t[lo:stop]
+            part = piece.move.displacement(span - piece.t0, nderiv)
             # a move hands over at its end time, the very float the next one starts at:
             # from there on it adds its offset and no motion (t − t0 may round past T)
-            part[1:, :, t >= piece.t1] = 0.0
-            out += part
+            part[1:, :, span >= piece.t1] = 0.0
+            out[:, :, lo:stop] += part
+            if stop < t.size:  # (the last sample evaluated is a period past t1)
+                out[0, :, stop:] += part[0, :, -1:]
         return out
 
     def _retire(self, t: float) -> None:
