@@ -41,7 +41,7 @@ from gcode.codes import (GGroup, G_0, G_1, G_10, G_17, G_18, G_19, G_2, G_20, G_
                          P_G92_ON, P_POSITION, P_TOOL, system_code, system_name, system_number,
                          system_offset)
 from gcode.errors import GCodeCode, GCodeError, unsupported
-from gcode.lexer import LineItems, Word, oword_of, read_line
+from gcode.lexer import INTEGER_TOLERANCE, LineItems, Word, oword_of, read_line
 from gcode.parameters import PERSISTENT_SET
 from gcode.tools import OFFSET_AXES, Tool
 from protocol.frames import ORIENT_MODES
@@ -539,7 +539,18 @@ class Interpreter:
                 if letter in w.values:
                     raise GCodeError(GCodeCode.WORD, f"Multiple {letter} words on one line",
                                      column=word.column)
-                w.values[letter] = (word.value, word.column)
+                value = word.value
+                if letter == "l":  # LinuxCNC's read_l: a whole number, not negative
+                    value = float(math.floor(value))
+                    if word.value - value > 1.0 - INTEGER_TOLERANCE:
+                        value += 1.0
+                    elif word.value - value > INTEGER_TOLERANCE:
+                        raise GCodeError(GCodeCode.SYNTAX, "Non integer value for integer",
+                                         column=word.column)
+                    if value < 0:
+                        raise GCodeError(GCodeCode.WORD, "Negative l word used",
+                                         column=word.column)
+                w.values[letter] = (value, word.column)
         return w
 
     # ---- actions in RS-274/NGC order -------------------------------------------------------------

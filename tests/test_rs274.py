@@ -557,6 +557,25 @@ def test_cutter_compensation_errors_are_linuxcncs(tmp_path, text, message):
     assert message in theirs.error and message in ours.error, (theirs.error, ours.error)
 
 
+@pytest.mark.parametrize("text, message", [
+    ("G21 G18 F100\nG41.1 D2 L2.5\nG1 X10\nG40\nM2\n", "Non integer value for integer"),
+    ("G21 G18 F100\nG41.1 D2 L-1\nG1 X10\nG40\nM2\n", "Negative l word used"),
+    ("G21 G0 Z5\nG81 X1 Y1 Z-2 R1 L2.5 F100\nG80\nM2\n", "Non integer value for integer"),
+    ("G21 G0 Z5\nG81 X1 Y1 Z-2 R1 L-2 F100\nG80\nM2\n", "Negative l word used"),
+    ("G21\nG10 L2.5 P1 X1\nM2\n", "Non integer value for integer"),
+    ("G21 G0 Z5\nG81 X1 Y1 Z-2 R1 L0 F100\nG80\nM2\n", "Cannot do zero repeats of cycle"),
+])
+def test_l_words_are_read_as_linuxcnc_reads_them(tmp_path, text, message):
+    """An L word is a whole number (within 0.0001) and not negative, whatever it is for
+    (LinuxCNC's read_l)."""
+    theirs, ours = _both(tmp_path, text)
+    assert message in theirs.error and message in ours.error, (theirs.error, ours.error)
+
+
+def test_l_within_a_ten_thousandth_of_a_whole_number_is_that_number(tmp_path):
+    _agree(*_both(tmp_path, "G21 G0 Z5\nG81 X1 Y1 Z-2 R1 L1.99995 F100\nG80\nM2\n"))
+
+
 def test_a_lathe_tools_entry_arc_is_refused_where_linuxcnc_fails(tmp_path):
     """LinuxCNC 2.9 stops on an entry arc with a lathe orientation (its internal "BUG:
     cutter compensation has generated an invalid arc", for every orientation but 0 and
