@@ -131,17 +131,21 @@ class Trajectory:
 
 class Sampling:
     """Exact samples at ``rate`` (times k/rate from 0) of moves that arrive in time
-    order, in chunks of ``CHUNK`` samples: a chunk is evaluated once a move has arrived
-    that starts after its last sample (no later move can reach it), so memory is the
-    moves a chunk spans, not the program's, and the samples do not depend on how the
-    moves were delivered (a whole plan and a stream give the same numbers)."""
+    order, in chunks of ``CHUNK`` samples or ``SPAN`` seconds, the fewer: a chunk is
+    evaluated once a move has arrived that starts after its last sample (no later move
+    can reach it), so memory is the moves a chunk spans, not the program's, and the
+    samples do not depend on how the moves were delivered (a whole plan and a stream
+    give the same numbers)."""
 
     CHUNK = 65536
+    SPAN = 8.0  # s: the moves a chunk spans are held (65,536 samples at 100 Hz are 11 min
+    # of motion, thousands of moves and 80 MB; at 10 Hz, hours)
 
     def __init__(self, origin: np.ndarray, rate: float) -> None:
         if not rate > 0:
             raise ValueError(f"sample rate must be positive, not {rate!r}")
         self.rate = float(rate)
+        self.size = max(1, min(self.CHUNK, int(self.SPAN * self.rate)))  # samples a chunk
         self.traj = Trajectory(origin)
         self.next = 0  # index of the first sample not yet evaluated
         self.frontier = -np.inf  # the latest start so far
@@ -153,8 +157,8 @@ class Sampling:
                              f"{self.frontier!r} s: moves must come in time order")
         self.frontier = piece.t0
         out = []
-        while (self.next + self.CHUNK - 1) / self.rate < piece.t0:
-            out.append(self._chunk(self.next + self.CHUNK))
+        while (self.next + self.size - 1) / self.rate < piece.t0:
+            out.append(self._chunk(self.next + self.size))
         self.traj.append(piece)
         return out
 
@@ -163,7 +167,7 @@ class Sampling:
         n = int(np.floor(end_time * self.rate + 1e-9)) + 1
         out = []
         while self.next < n:
-            out.append(self._chunk(min(self.next + self.CHUNK, n)))
+            out.append(self._chunk(min(self.next + self.size, n)))
         return out
 
     def _chunk(self, stop: int) -> tuple[np.ndarray, np.ndarray]:
