@@ -5,6 +5,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
 import threading
 from pathlib import Path
@@ -382,8 +383,18 @@ def cmd_service(args: argparse.Namespace) -> int:
     return 0
 
 
+OFFLINE = ("check", "profile", "plan", "spectrum")  # commands that only compute and write
+
+
+def _terminated(signum, frame) -> None:
+    """SIGTERM as Ctrl-C is: the command unwinds, so its temporary and partial files go."""
+    raise SystemExit(128 + signum)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.command in OFFLINE and argv is None:  # (run as the command, not in a test)
+        signal.signal(signal.SIGTERM, _terminated)
     try:
         if args.command == "version":
             print(f"snapcnc {software_version()} (protocol v1)")

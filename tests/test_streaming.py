@@ -6,7 +6,13 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
 import tracemalloc
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +25,7 @@ from snapcnc import progress as progress_mod
 from snapcnc.progress import ReadProgress
 from snapcnc.samples import SampleFile
 from planning.stream import PlanStream, plan_program
-from tests.conftest import EXAMPLES, snapcnc
+from tests.conftest import EXAMPLES, ROOT, snapcnc
 
 CFG = parse_machine()
 
@@ -170,3 +176,49 @@ def test_check_with_json_or_not_on_a_terminal_shows_no_progress():
     res = snapcnc("check", str(EXAMPLES / "pocket.ngc"), "--time")
     assert res.returncode == 0 and res.stderr == ""
     assert "planned" in res.stdout
+
+
+def _killed_part_way(tmp_path, args: list[str], started) -> subprocess.Popen:
+    """``snapcnc ARGS`` as a process with its own temporary folder, sent SIGTERM once
+    ``started()`` sees its files (at most 60 s); its exit status."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    proc = subprocess.Popen([sys.executable, "-m", "snapcnc", *args], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            env=dict(os.environ, TMPDIR=str(tmp)))
+    try:
+        deadline = time.monotonic() + 60
+        while not started(tmp) and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert proc.poll() is None and started(tmp), "it ended (or never wrote) first"
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return proc
+
+
+def _long_program(tmp_path) -> Path:
+    from benchmarks.scale import wandering_program
+    path = tmp_path / "long.ngc"
+    path.write_text(wandering_program(3000))  # about 10 s to plan
+    return path
+
+
+def test_a_killed_spectrum_leaves_no_temporary_files(tmp_path):
+    program = _long_program(tmp_path)
+    proc = _killed_part_way(tmp_path, ["spectrum", str(program), "--json"],
+                            lambda tmp: any(tmp.rglob("a_x.f64")))
+    assert proc.returncode == 143, proc.stderr.read()
+    assert list((tmp_path / "tmp").iterdir()) == []
+
+
+def test_a_killed_plan_leaves_no_partial_sample_file(tmp_path):
+    program, out = _long_program(tmp_path), tmp_path / "s.csv"
+    proc = _killed_part_way(tmp_path, ["plan", str(program), "--json", "--samples", "100",
+                                       "--out", str(out)],
+                            lambda tmp: (tmp_path / "s.csv.partial").exists())
+    assert proc.returncode == 143, proc.stderr.read()
+    assert not out.exists() and not (tmp_path / "s.csv.partial").exists()
