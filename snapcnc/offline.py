@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import csv
 from collections import Counter
+import errno
 import json
 import math
 import sys
@@ -316,7 +317,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if stream is None:
         return 1
     check = LimitCheck(load_machine(args.machine), VERIFY_RATE) if args.verify else None
-    out_file = SampleFile(args.out, args.samples) if args.out else None
+    try:
+        out_file = SampleFile(args.out, args.samples) if args.out else None
+    except OSError as exc:
+        print(f"snapcnc plan: --out {args.out}: {exc.strerror}", file=sys.stderr)
+        return 1
     sinks = [sink for sink in (check, out_file) if sink is not None]
     rows = [0]
     if args.json:  # one JSON document, written as the rows come (a row per line)
@@ -337,9 +342,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
             rows[0] += len(batch)
     try:
         error = _run_stream(stream, args, on_rows, sinks)
-    except BaseException:
+    except BaseException as exc:
         if out_file:
             out_file.abort()
+        if isinstance(exc, OSError):  # (the --out file's disk full, say)
+            print(f"\nsnapcnc plan: {exc}", file=sys.stderr)
+            return 1
         raise
     if error is not None and out_file:
         out_file.abort()
@@ -379,26 +387,39 @@ def cmd_spectrum(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 2
     with tempfile.TemporaryDirectory(prefix="snapcnc-spectrum-") as folder:
-        if args.program:
-            stream = _stream(args)
-            if stream is None:
-                return 1
-            acc = AccelerationFiles(args.rate, AXES, Path(folder))
-            error = _run_stream(stream, args, lambda rows: None, [acc])
-            del stream  # the program's text: the FFT's blocks come in its place
-            if error is not None:
-                print(error, file=sys.stderr)
-                return 1
-        else:
-            try:
-                p = plan_profile(args.order, args.dx, Limits(args.v, args.a, args.j, args.d))
-            except InfeasibleProfile as exc:
-                print(f"snapcnc spectrum: {exc}", file=sys.stderr)
-                return 2
-            acc = AccelerationFiles(args.rate, ("x",), Path(folder))
-            t = np.arange(int(np.floor(p.duration * args.rate + 1e-9)) + 1) / args.rate
-            acc.chunk(t, (None, None, p.evaluate(t)[2][None]))
-        return _spectrum_out(args, acc)
+        try:
+            return _spectrum(args, Path(folder))
+        except OSError as exc:  # (a full disk: the samples and matrices are in folder)
+            room = exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
+            print(f"snapcnc spectrum: {exc}" + (
+                f" (its temporary files, about 150 bytes a sample, are in {folder}: set "
+                "TMPDIR to a larger disk or lower --rate)" if room else ""), file=sys.stderr)
+            return 1
+
+
+def _spectrum(args: argparse.Namespace, folder: Path) -> int:
+    """The acceleration of PROGRAM (or of the profile) sampled into ``folder``, then
+    transformed; the exit status."""
+    if args.program:
+        stream = _stream(args)
+        if stream is None:
+            return 1
+        acc = AccelerationFiles(args.rate, AXES, folder)
+        error = _run_stream(stream, args, lambda rows: None, [acc])
+        del stream  # the program's text: the FFT's blocks come in its place
+        if error is not None:
+            print(error, file=sys.stderr)
+            return 1
+    else:
+        try:
+            p = plan_profile(args.order, args.dx, Limits(args.v, args.a, args.j, args.d))
+        except InfeasibleProfile as exc:
+            print(f"snapcnc spectrum: {exc}", file=sys.stderr)
+            return 2
+        acc = AccelerationFiles(args.rate, ("x",), folder)
+        t = np.arange(int(np.floor(p.duration * args.rate + 1e-9)) + 1) / args.rate
+        acc.chunk(t, (None, None, p.evaluate(t)[2][None]))
+    return _spectrum_out(args, acc)
 
 
 def _spectrum_out(args: argparse.Namespace, acc: AccelerationFiles) -> int:

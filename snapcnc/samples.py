@@ -109,6 +109,9 @@ class SampleFile:
     def abort(self) -> None:
         """Planning failed: leave nothing behind."""
         for f in (list(self.parts.values()) if self.npz else [self.file]):
-            f.close()
+            try:
+                f.close()
+            except OSError:  # (what could not be written is gone with the file)
+                pass
             Path(f.name).unlink(missing_ok=True)
         Path(self.partial).unlink(missing_ok=True)

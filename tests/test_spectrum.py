@@ -3,6 +3,11 @@ file) against numpy's FFT of the whole signal, and ``spectrum`` through both."""
 from __future__ import annotations
 
 import json
+import os
+import resource
+import signal
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -15,6 +20,7 @@ from snapcnc import spectrum_files
 from snapcnc.cli import main
 from snapcnc.spectrum_files import FileMatrix
 from tests.conftest import EXAMPLES
+from tests.conftest import snapcnc as snapcnc_cli
 
 LENGTHS = [1, 2, 3, 7, 64, 1000, 1009, 4096, 65537]  # 1009 and 65537 are primes
 
@@ -103,3 +109,31 @@ def test_spectrum_by_parts_gives_what_the_fft_in_memory_gives(tmp_path, monkeypa
     for ax in "xyz":
         assert parts["axes"][ax] == pytest.approx(whole["axes"][ax], rel=1e-9, abs=1e-9)
     assert any(whole["axes"][ax]["crossing"] > 0 for ax in "xyz")
+
+
+def test_a_full_disk_is_said_not_a_traceback(tmp_path):
+    """Files limited to 1 MB (RLIMIT_FSIZE: a write past it fails as on a full disk):
+    spectrum says where its temporary files are and what to do; nothing is left."""
+    from benchmarks.scale import wandering_program
+    from tests.conftest import ROOT
+    program, tmp = tmp_path / "long.ngc", tmp_path / "tmp"
+    program.write_text(wandering_program(3000))  # about 2 MB of samples per axis
+    tmp.mkdir()
+
+    def small_files() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # (the write fails with EFBIG)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (1 << 20, 1 << 20))
+    res = subprocess.run([sys.executable, "-m", "snapcnc", "spectrum", str(program)],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300,
+                         preexec_fn=small_files, env={**os.environ, "TMPDIR": str(tmp)})
+    assert res.returncode == 1, res.stderr
+    assert res.stderr.startswith("snapcnc spectrum: [Errno 27] File too large")
+    assert "set TMPDIR to a larger disk" in res.stderr and "Traceback" not in res.stderr
+    assert list(tmp.iterdir()) == []
+
+
+def test_an_out_file_that_cannot_be_written_is_said(tmp_path):
+    res = snapcnc_cli("spectrum", str(EXAMPLES / "square.ngc"), "--out",
+                      str(tmp_path / "no" / "such" / "dir.csv"))
+    assert res.returncode == 1 and "No such file or directory" in res.stderr
+    assert "Traceback" not in res.stderr

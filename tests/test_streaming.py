@@ -222,3 +222,23 @@ def test_a_killed_plan_leaves_no_partial_sample_file(tmp_path):
                             lambda tmp: (tmp_path / "s.csv.partial").exists())
     assert proc.returncode == 143, proc.stderr.read()
     assert not out.exists() and not (tmp_path / "s.csv.partial").exists()
+
+
+def test_a_sample_file_that_cannot_be_written_is_said_and_removed(tmp_path):
+    """--out where there is no folder, and a --out file past the files' size limit
+    (RLIMIT_FSIZE 1 MB: a write past it fails as on a full disk)."""
+    import resource
+    res = snapcnc("plan", str(EXAMPLES / "square.ngc"), "--samples", "100", "--out",
+                  str(tmp_path / "no" / "x.csv"))
+    assert res.returncode == 1 and "--out" in res.stderr and "No such file" in res.stderr
+    program, out = _long_program(tmp_path), tmp_path / "s.csv"
+
+    def small_files() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (1 << 20, 1 << 20))
+    res = subprocess.run([sys.executable, "-m", "snapcnc", "plan", str(program), "--json",
+                          "--samples", "1000", "--out", str(out)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300, preexec_fn=small_files)
+    assert res.returncode == 1 and "File too large" in res.stderr, res.stderr
+    assert "Traceback" not in res.stderr
+    assert not out.exists() and not (tmp_path / "s.csv.partial").exists()
