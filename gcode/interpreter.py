@@ -41,7 +41,7 @@ from gcode.codes import (GGroup, G_0, G_1, G_10, G_17, G_18, G_19, G_2, G_20, G_
                          P_G92_ON, P_POSITION, P_TOOL, system_code, system_name, system_number,
                          system_offset)
 from gcode.errors import GCodeCode, GCodeError, unsupported
-from gcode.lexer import INTEGER_TOLERANCE, LineItems, Word, oword_of, read_line
+from gcode.lexer import LineItems, Word, oword_of, read_line, whole_number
 from gcode.parameters import PERSISTENT_SET
 from gcode.tools import OFFSET_AXES, Tool
 from protocol.frames import ORIENT_MODES
@@ -541,12 +541,11 @@ class Interpreter:
                                      column=word.column)
                 value = word.value
                 if letter == "l":  # LinuxCNC's read_l: a whole number, not negative
-                    value = float(math.floor(value))
-                    if word.value - value > 1.0 - INTEGER_TOLERANCE:
-                        value += 1.0
-                    elif word.value - value > INTEGER_TOLERANCE:
+                    number = whole_number(value)
+                    if number is None:
                         raise GCodeError(GCodeCode.SYNTAX, "Non integer value for integer",
                                          column=word.column)
+                    value = float(number)
                     if value < 0:
                         raise GCodeError(GCodeCode.WORD, "Negative l word used",
                                          column=word.column)
@@ -1001,9 +1000,7 @@ class Interpreter:
                              f"{plane_name} plane canned cycle", column=col)
         z_value = z[0] if z is not None else self.cycle.z
         repeats = w.take("l")
-        count = 1 if repeats is None else repeats[0]
-        if count != int(count) or count < 0:
-            raise GCodeError(GCodeCode.WORD, "L word must be a positive integer", column=col)
+        count = 1 if repeats is None else repeats[0]  # (a whole number ≥ 0: read_l's)
         if count == 0:
             raise GCodeError(GCodeCode.WORD, "Cannot do zero repeats of cycle", column=col)
         p = w.take("p")

@@ -28,6 +28,13 @@ _SIMPLE = re.compile(rf"[ \t]*(?:[a-np-z][ \t]*{PLAIN_NUMBER}[ \t]*)*")
 _SIMPLE_WORD = re.compile(rf"([a-np-z])[ \t]*({PLAIN_NUMBER})")
 _OWORD = re.compile(r"[ \t]*(?:/[ \t]*)?(?:n[ \t]*\d+[ \t]*)?o[ \t]*(<[^>]*>|\d+)[ \t]*([a-z \t]*)")
 INTEGER_TOLERANCE = 0.0001  # LinuxCNC's read_integer_value: this near an integer is one
+
+
+def whole_number(value: float) -> int | None:
+    """The integer ``value`` stands for, as LinuxCNC's read_integer_value takes it
+    (within ``INTEGER_TOLERANCE``), or None: "Non integer value for integer"."""
+    near = round(value)
+    return int(near) if abs(value - near) <= INTEGER_TOLERANCE else None
 # in LinuxCNC's order: a keyword is recognised by prefix ("callsub" is "call")
 KEYWORDS = ("sub", "endsub", "call", "do", "while", "repeat", "if", "elseif", "else", "endif",
             "break", "continue", "endwhile", "endrepeat", "return")
@@ -248,10 +255,10 @@ class _Reader:
         if self.peek() == "<":
             label = "<" + self.named() + ">"
         elif self.peek() in "[#":  # o[#2*10], o#<n>: the number from a value
-            value = self.real_value()
-            if abs(value - round(value)) > INTEGER_TOLERANCE:
+            number = whole_number(self.real_value())
+            if number is None:
                 raise self.error(GCodeCode.SYNTAX, "Non integer value for integer", at)
-            label = str(int(round(value)))
+            label = str(number)
         else:
             label = str(int(self.number()))
         self.ws()

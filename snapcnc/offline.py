@@ -392,7 +392,7 @@ def cmd_spectrum(args: argparse.Namespace) -> int:
         except OSError as exc:  # (a full disk: the samples and matrices are in folder)
             room = exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
             print(f"snapcnc spectrum: {exc}" + (
-                f" (its temporary files, about 150 bytes a sample, are in {folder}: set "
+                f" (its temporary files, about 140 bytes a sample, are in {folder}: set "
                 "TMPDIR to a larger disk or lower --rate)" if room else ""), file=sys.stderr)
             return 1
 

@@ -4,6 +4,7 @@ bounded memory; a file is written under a temporary name and appears whole, or n
 all when planning fails."""
 from __future__ import annotations
 
+import contextlib
 import csv
 import os
 import zipfile
@@ -109,9 +110,7 @@ class SampleFile:
     def abort(self) -> None:
         """Planning failed: leave nothing behind."""
         for f in (list(self.parts.values()) if self.npz else [self.file]):
-            try:
+            with contextlib.suppress(OSError):  # (a flush that fails: the file goes anyway)
                 f.close()
-            except OSError:  # (what could not be written is gone with the file)
-                pass
             Path(f.name).unlink(missing_ok=True)
         Path(self.partial).unlink(missing_ok=True)

@@ -1,7 +1,8 @@
 """``spectrum``'s storage: the acceleration samples and the by-parts FFT's matrices in
 temporary files, so memory is a block whatever the program's duration (the disk holds
-about 8 bytes a sample per axis, plus 32 bytes per point of the convolution's length,
-2–4 times the samples, while the spectrum is computed: 5 GB for a day at 1 kHz)."""
+8 bytes a sample per axis, 4 more per axis for its amplitudes, and 32 bytes per point of
+the convolution's length, 2–4 times the samples: 11.6 GB for 84 million samples, 23.4
+hours at 1 kHz)."""
 from __future__ import annotations
 
 import os

@@ -392,9 +392,9 @@ def test_a_late_trajectory_holds_on_the_path_and_goes_on_within_the_limits(machi
     """The blender stopped (SIGSTOP, well inside the lease) while the machine runs a
     circle of 0.05 mm chords (1,000 a second, three laps: the blender is not far ahead, as
     it is of the 720 chords, which it plans whole in half a second): the trajectory comes
-    late, the executor holds on the path where what is final allows — not at the end of the last part known, which the next part overlaps
-    (a hold there stopped the clock while the motion went on: a jump the machine
-    refused) — and goes on when the blender does; the job completes with every limit."""
+    late, the executor holds on the path where what is final allows — not at the end of
+    the last part known, which the next part overlaps (a hold there stopped the clock
+    while the motion went on: a jump the machine refused) — and goes on when the blender does; the job completes with every limit."""
     node, got, status, up = machine
     pid = node.request("blender", "info", timeout=5).pid
     node.request("interpreter", "load", LoadProgram(6, "chords.ngc", FINE_CHORDS, "snap",

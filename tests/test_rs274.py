@@ -501,8 +501,8 @@ COMPENSATED = {
                      "G2 X0 Y0 I10 J0 Z-2\nG40\nG0 X-10\nM2\n",
     "exit-then-z": "G21 F100\nG0 X-10 Y-10\nG41 D2\nG1 X0 Y0\nX20\nG0 Z5\nG40\nG0 Z6\n"
                    "T1 M6\nG0 Z7\nM2\n",
-    # G40 moves a held arc's end back: its sweep grows by 0.0013 rad (past the 0.001 used before), within LinuxCNC's
-    # .0254 (a millimetre program's figure; .001 in inches)
+    # G40 moves a held arc's end back: its sweep grows by 0.0013 rad (past the 0.001
+    # used before), within LinuxCNC's .0254 (a millimetre program's; .001 in inches)
     "arc-grows-at-exit": "G21 F300\nG0 X-30 Y-30 Z2\nG10 L2 P1 X4.741\nG41.1 D0.704\n"
                          "G1 X0 Y0\nX-7.717 Y20.682\nX17.189 Y26.449\nX9.640 Y48.930\n"
                          "G2 X9.763 Y56.466 R13.067\nG40\nG0 X-30 Y-30\nM2\n",
