@@ -22,6 +22,9 @@ from tests.test_machine_processes import CFG
 
 pytestmark = pytest.mark.integration
 LONG = "G21 G90\nG1 X100 F3000\nG1 X0\nM30\n"  # two 2.2 s moves at 50 mm/s
+# the faulted job's first move is longer: the fault must come within it however long the
+# loss takes to be noticed on a busy computer (a CI run beside a second suite took 1.3 s)
+FAULTED = "G21 G90\nG1 X140 F3000\nG1 X0\nM30\n"  # two 3 s moves
 SHORT = "G21 G90\nG1 X20 Y5 F3000\nG0 X0 Y0\nM30\n"
 STEP_MM = 1 / 160
 
@@ -80,9 +83,10 @@ def four_jobs(tmp_path_factory):
             at_path_time(3, 1.0)
             node.request("executor", "stop")
             _wait(lambda: 3 in live, "job 3", up)
-            load(4, LONG, 1.0)
+            planner = pid_of(endpoint, "services.planner", up)  # (before: scanning the
+            load(4, FAULTED, 1.0)  # processes takes a while on a busy computer)
             at_path_time(4, 1.0)
-            os.kill(pid_of(endpoint, "services.planner", up), signal.SIGKILL)
+            os.kill(planner, signal.SIGKILL)
             _wait(lambda: 4 in live, "job 4", up)
     finally:
         up.send_signal(signal.SIGINT)
@@ -100,11 +104,11 @@ def test_each_job_is_reported_as_it_ended(four_jobs):
     assert [live[k].outcome for k in (1, 2, 3, 4)] == [
         "completed", "completed", "stopped", "faulted"]
     assert code == 1  # not every job completed
-    for k in (3, 4):  # ended in the first 100 mm move: the path it ran, not the program's
-        j = jobs[k]
+    for k, first in ((3, 100), (4, 140)):  # ended in the first move: the path it ran,
+        j = jobs[k]  # not the program's
         assert j["line"] == 2 and not j["completed"]
         x = live[k].final_position[0]
-        assert 40 < x < 100
+        assert 40 < x < first
         assert j["path_length"] == pytest.approx(x, abs=2 * STEP_MM)
         assert j["cycle_time"] == j["path_time"] < 4.3
     assert jobs[1]["path_length"] == pytest.approx(2 * np.hypot(20, 5))

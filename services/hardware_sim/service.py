@@ -49,7 +49,10 @@ from protocol.messages import JobStart, Reply, StreamEnd
 TICK_S = 0.008  # the loop's pace in real time: the ring is topped up and the clock run
 # every tick (64 periods), well inside the ring's 64 ms (at 1 and 4 ms the loop cost 1.06
 # and 0.29 CPU seconds per second of motion; the work per call is mostly fixed)
-PRIME_WAIT_S = 0.05  # ... or no frame came for this long: the job sent what it has
+PRIME_WAIT_S = 0.25  # ... or no frame came for this long: the job sent what it has for
+# now (longer than the longest stall of a process on a busy computer, 80 ms: a CI run beside
+# a second test suite started a 2x job after a 50 ms gap with a ring and 3 frames, and ran
+# dry 80 ms later; a short job does not wait for it: its end in the link starts it)
 PRIME_LINK_FRAMES = 8  # frames waiting beyond a full ring before the clock starts (192 ms
 # primed with the ring; a jog, with fewer frames in flight, primes what it can send)
 LINK_QUIET_S = 0.4  # no frame for this long though the link has room, and less than
@@ -224,8 +227,8 @@ class Coprocessor:
             ring_frames = -(-len(m.ring.slots) // self.frame_entries)
             prime = min(PRIME_LINK_FRAMES, self.rx.window - ring_frames)
             link = (len(self.writing) + self.rx.waiting() >= prime or self.speed <= 0
-                    or time.monotonic() - self.last_frame > PRIME_WAIT_S)  # (a short job
-            # sends less than that: its end waits behind the frames in the link)
+                    or self.rx.ended == self.job  # (a short job: all of it in the link)
+                    or time.monotonic() - self.last_frame > PRIME_WAIT_S)
             if not (m.ring.ready and ((m.ring.free == 0 and link) or self.end is not None)):
                 return
             self.started, self.t0 = True, time.monotonic()
