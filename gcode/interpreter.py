@@ -43,6 +43,7 @@ from gcode.codes import (GGroup, G_0, G_1, G_10, G_17, G_18, G_19, G_2, G_20, G_
 from gcode.errors import GCodeCode, GCodeError, unsupported
 from gcode.lexer import LineItems, Word, oword_of, read_line, whole_number
 from gcode.parameters import PERSISTENT_SET
+from gcode.text import ProgramText, as_text, line_at, search
 from gcode.tools import OFFSET_AXES, Tool
 from protocol.frames import ORIENT_MODES
 
@@ -185,7 +186,7 @@ class Frame:
     iterations: int = 0
     taken: bool = False  # if: a branch has run
     numbered: Optional[list[float]] = None  # call: the caller's #1-#30
-    source: Optional[tuple[str, str]] = None  # call: the caller's (file, text)
+    source: Optional[tuple[str, ProgramText]] = None  # call: the caller's (file, text)
     start: tuple[int, int] = (0, 0)  # m98: where the subprogram's body starts (L repeats)
     named: Optional[dict[str, float]] = None  # call: the caller's local names
     seen: Optional[str] = None  # loop: its state at a pass (Interpreter._never_ends)
@@ -194,8 +195,8 @@ class Frame:
 class Interpreter:
     """Interpret one program; iterate :meth:`blocks` (or call :meth:`check`)."""
 
-    def __init__(self, text: str, options: Options | None = None) -> None:
-        self.text = text
+    def __init__(self, text: str | ProgramText, options: Options | None = None) -> None:
+        self.text = as_text(text)  # (gcode.text: a string, or a file read in windows)
         self.opt = options or Options()
         self.params = [0.0] * PARAMETERS
         self.globals: dict[str, float] = {"_value": 0.0, "_value_returned": 0.0}
@@ -235,7 +236,7 @@ class Interpreter:
         self.flood = self.mist = False
         self.stack: list[Frame] = []
         self.passes = 0  # loop passes and calls so far (Options.max_loop_iterations)
-        self.subs: dict[str, tuple[str, str, tuple[int, int]]] = {}  # label -> (file, text,
+        self.subs: dict[str, tuple[str, ProgramText, tuple[int, int]]] = {}  # label -> (file, text,
         # where its body starts)
         self.file = self.opt.file  # the file being read: the program's, or a subroutine's
         self.cursor = (0, 1)  # (offset in text, line number) of the next line
@@ -308,15 +309,12 @@ class Interpreter:
     # ---- driving ----------------------------------------------------------------------------
     def next_line(self) -> tuple[int, str] | None:
         off, number = self.cursor
-        if off > len(self.text) or (off == len(self.text) and off > 0
-                                     and self.text[-1] == "\n"):
+        text = self.text
+        if off > text.size or (off == text.size and off > 0 and text.ends_with_newline):
             return None
-        end = self.text.find("\n", off)
-        if end < 0:
-            end = len(self.text)
+        line, after = line_at(text, off)
         self.line_start = (off, number)
-        self.cursor = (end + 1, number + 1)
-        line = self.text[off:end]
+        self.cursor = (after, number + 1)
         return number, line[:-1] if line.endswith("\r") else line
 
     @property
@@ -325,7 +323,7 @@ class Interpreter:
         a subroutine file, where its call was)."""
         outer = self._call_from_program()
         at, text = (outer.resume[0], outer.source[1]) if outer else (self.cursor[0], self.text)
-        return min(1.0, at / max(len(text), 1))
+        return min(1.0, at / max(text.size, 1))
 
     def _call_from_program(self) -> Optional[Frame]:
         """Inside a subroutine file: the program's call that led into it (None: reading
@@ -419,8 +417,9 @@ class Interpreter:
                                  self.unit(), self.absolute,
                                  tuple(self.to_machine((0.0, 0.0, 0.0))), MIN_FEED)
         in_program = self.file == self.opt.file
-        run = plain.read_run(self.text, self.cursor, start, self.opt.file,
-                             None if in_program else self._calling_line())
+        base, window = self.text.window(self.cursor[0], plain.RUN_AHEAD)
+        run = plain.read_run(window, self.cursor, start, self.opt.file,
+                             None if in_program else self._calling_line(), base)
         if run is None:
             return None
         self.pos = list(run.pos)
@@ -1502,18 +1501,18 @@ class Interpreter:
         if key in self.subs:
             return self.subs[key][2]
         digits = r"0*" + re.escape(number) if number != "0" else r"0+"
-        found = re.search(r"^[ \t]*(?:n[ \t]*\d+[ \t]*)?o[ \t]*" + digits +
-                          r"[ \t]*(?:\r?$|[(;]|(sub\b))", self.text, re.I | re.M)
-        if found is not None and found.group(1):
+        found = search(self.text, re.compile(r"^[ \t]*(?:n[ \t]*\d+[ \t]*)?o[ \t]*" + digits
+                                             + r"[ \t]*(?:\r?$|[(;]|(sub\b))", re.I | re.M),
+                       (0, 1))
+        if found is not None and found.match.group(1):
             raise GCodeError(GCodeCode.FLOW, "'O.... sub' subroutine must be called with "
                              "'O.... call'", column=col)
         if found is None:
             raise GCodeError(GCodeCode.FLOW, f"EOF in file:{self.file} seeking o-word: "
                              f"o<{number}> (no O{number} line: M98 P{number} calls it)",
                              column=col)
-        start = _after_line(self.text, found.start())
-        self.subs[key] = (self.file, self.text, start)
-        return start
+        self.subs[key] = (self.file, self.text, found.after)
+        return found.after
 
     def while_(self, ow, top: Frame | None, src: Source) -> None:
         label, col = ow.label, ow.column
@@ -1521,7 +1520,7 @@ class Interpreter:
         if top is not None and top.label == label and top.kind == "do":
             if true:
                 if top.iterations == 0:  # (the first time its closing while is read)
-                    self._refuse_endless(label, src, top.resume[0], self.line_start[0], col)
+                    self._refuse_endless(label, src, top.resume, self.line_start[0], col)
                 self._iterate(top, col)
                 self.cursor = top.resume
             else:
@@ -1535,26 +1534,28 @@ class Interpreter:
                 self.skip_to(label, ("endwhile",), src)
             return
         if true:
-            end = re.compile(r"^[ \t]*(?:n[ \t]*\d+[ \t]*)?o[ \t]*" + re.escape(label) +
-                             r"[ \t]*endwhile\b", re.I | re.M).search(self.text, self.cursor[0])
+            end = search(self.text, re.compile(r"^[ \t]*(?:n[ \t]*\d+[ \t]*)?o[ \t]*"
+                                               + re.escape(label) + r"[ \t]*endwhile\b",
+                                               re.I | re.M), self.cursor)
             if end is not None:
-                self._refuse_endless(label, src, self.cursor[0], end.start(), col)
+                self._refuse_endless(label, src, self.cursor, end.offset, col)
             self.stack.append(Frame("while", label, self.line_start))
         else:
             self.skip_to(label, ("endwhile",), src)
 
     _CONSTANT_TRUE = re.compile(r"while\s*\[\s*([-+]?(?:\d+\.?\d*|\.\d+))\s*\]\s*(?:[(;].*)?$",
                                 re.I)
-    _WAY_OUT = re.compile(r"\b(?:break|return|endsub|call)\b|\bm\s*0*(?:2|30|99)(?!\d)|\(\s*abort",
-                          re.I)
+    _WAY_OUT = re.compile(r"\b(?:break|return|endsub|call)\b|\bm[ \t]*0*(?:2|30|99)(?!\d)"
+                          r"|\([ \t]*abort", re.I)  # (within a line: gcode.text.search)
 
-    def _refuse_endless(self, label: str, src: Source, body: int, end: int, col: int) -> None:
+    def _refuse_endless(self, label: str, src: Source, body: tuple[int, int], end: int,
+                        col: int) -> None:
         """A loop whose condition (on ``src``'s line) is a constant that is not 0 and whose
-        body (``text[body:end]``) has no way out — no break, return, call, M2, M30, M99
+        body (from the cursor ``body`` to the offset ``end``) has no way out — no break, return, call, M2, M30, M99
         or ABORT — never ends, whatever it does: refused at once (LinuxCNC would run
         until it is stopped)."""
         m = self._CONSTANT_TRUE.search(src.text.strip())
-        if m is None or float(m.group(1)) == 0.0 or self._WAY_OUT.search(self.text, body, end):
+        if m is None or float(m.group(1)) == 0.0 or search(self.text, self._WAY_OUT, body, end):
             return
         raise GCodeError(GCodeCode.LIMIT, f"Loop o{label} never ends: its condition is "
                          "always true and nothing in it leaves it (no break, return, call, "
@@ -1673,7 +1674,7 @@ class Interpreter:
                     self.cursor = here
                 return found[1]
 
-    def find_sub(self, label: str, col: int) -> tuple[str, str, tuple[int, int]]:
+    def find_sub(self, label: str, col: int) -> tuple[str, ProgramText, tuple[int, int]]:
         """A subroutine defined later in the file, or else in a file of its own, as
         LinuxCNC searches ``name.ngc``: its ``sub`` line found from the start."""
         found = self._sub_in(self.file, self.text, label)
@@ -1683,7 +1684,7 @@ class Interpreter:
             except (OSError, ValueError) as exc:  # (a file there that cannot be read)
                 raise GCodeError(GCodeCode.FLOW, str(exc), column=col) from None
             if got is not None:
-                found = self._sub_in(got[0], got[1], label)
+                found = self._sub_in(got[0], as_text(got[1]), label)
                 if found is None:
                     raise GCodeError(GCodeCode.FLOW, f"{got[0]} does not define o{label} sub",
                                      column=col)
@@ -1699,17 +1700,12 @@ class Interpreter:
         return found
 
     @staticmethod
-    def _sub_in(file: str, text: str, label: str) -> Optional[tuple[str, str, tuple[int, int]]]:
+    def _sub_in(file: str, text: ProgramText, label: str
+                ) -> Optional[tuple[str, ProgramText, tuple[int, int]]]:
         pattern = re.compile(r"^[ \t]*(?:n[ \t]*\d+[ \t]*)?o[ \t]*" + re.escape(label) +
                              r"[ \t]*sub\b", re.I | re.M)
-        m = pattern.search(text)
-        return None if m is None else (file, text, _after_line(text, m.start()))
-
-
-def _after_line(text: str, at: int) -> tuple[int, int]:
-    """The cursor (offset, line number) of the line after the one holding ``text[at]``."""
-    end = text.find("\n", at)
-    return (len(text) + 1 if end < 0 else end + 1, text.count("\n", 0, at) + 2)
+        found = search(text, pattern, (0, 1))
+        return None if found is None else (file, text, found.after)
 
 
 @dataclass

@@ -104,12 +104,17 @@ class LineRun:
         return len(self.index)
 
 
+RUN_AHEAD = 1 << 16  # characters a window holds past a run's start (gcode.text: a run
+# that reaches the window's end ends there; the next one goes on)
+
+
 def read_run(text: str, at: tuple[int, int], state: PlainStart, file: str,
-             line_of: Optional[int] = None) -> Optional[LineRun]:
+             line_of: Optional[int] = None, base: int = 0) -> Optional[LineRun]:
     """The run of plain lines starting at ``at`` (offset, line number) in ``text``, or None
     where fewer than :data:`MIN_RUN` lines qualify. ``line_of``: the line every block is
-    credited to (a subroutine file's blocks are its calling line's)."""
-    offset, number = at
+    credited to (a subroutine file's blocks are its calling line's). ``text`` is a window
+    of whole lines starting at offset ``base`` (gcode.text); offsets are the program's."""
+    offset, number = at[0] - base, at[1]
     m = _RUN.match(text, offset)
     if m is None:
         return None
@@ -160,7 +165,8 @@ def read_run(text: str, at: tuple[int, int], state: PlainStart, file: str,
         rapid=motion[idx] == 0,
         start=starts[idx], end=ends[idx],
         feed=np.where(motion[idx] == 0, nan, feed[idx] / 60.0),
-        lines=cut, after=(after_offset, number + cut), last=(last_offset, number + cut - 1),
+        lines=cut, after=(base + after_offset, number + cut),
+        last=(base + last_offset, number + cut - 1),
         last_text=lines_text[-1][:-1] if lines_text[-1].endswith("\r") else lines_text[-1],
         pos=tuple(ends[-1].tolist()), motion=None if motion[-1] < 0 else int(motion[-1]),
         feed_mm_min=float(feed[-1]),

@@ -29,6 +29,7 @@ from planning.placed import Replanned
 from gcode import blocks as b
 from gcode.errors import GCodeError
 from gcode.interpreter import Interpreter, Options
+from gcode.text import ProgramText
 from planning.planner import bound_of, machine_limits, plan_move, profile_for
 
 
@@ -119,7 +120,7 @@ class PlanStream:
 
     KINDS_KEPT = 100_000  # at most: program lines whose kind a look-ahead row may need
 
-    def __init__(self, text: str, cfg: MachineConfig, profile: str | None = None,
+    def __init__(self, text: str | ProgramText, cfg: MachineConfig, profile: str | None = None,
                  file: str = "<program>", origin=(0.0, 0.0, 0.0),
                  tolerance: float | None = None, blend: str | None = None,
                  rapid_profile: str | None = None,

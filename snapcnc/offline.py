@@ -178,10 +178,8 @@ def cmd_check(args: argparse.Namespace) -> int:
     cfg = load_machine(getattr(args, "machine", None))
     status, results = 0, []
     for name in args.programs:
-        try:
-            text = Path(name).read_text(encoding="utf-8", errors="strict")
-        except (OSError, UnicodeDecodeError) as exc:
-            print(f"{name}: cannot read: {exc}", file=sys.stderr)
+        text = _read(name)
+        if text is None:
             status = 1
             continue
         interp = Interpreter(text, Options(file=name, **interpreter_options(cfg, name)))
@@ -204,7 +202,8 @@ def cmd_check(args: argparse.Namespace) -> int:
             status = 1
             for e, n in counts.items():  # a loop's error once, with how often it came
                 print(e if n == 1 else f"{e} ({n} times)", file=sys.stderr)
-        planned = _planned_time(text, name, cfg, args) if args.time and not errors else None
+        text.close()
+        planned = _planned_time(name, cfg, args) if args.time and not errors else None
         bbox = summary.bbox
         results.append({"program": name, "valid": not errors, "errors": errors,
                         "error_counts": [counts[e] for e in errors], "warnings": warnings,
@@ -226,10 +225,13 @@ def cmd_check(args: argparse.Namespace) -> int:
     return status
 
 
-def _planned_time(text: str, name: str, cfg, args: argparse.Namespace) -> float | None:
+def _planned_time(name: str, cfg, args: argparse.Namespace) -> float | None:
     """``check --time``: the cycle time the real planner gives (None, said, when a block
     cannot be planned)."""
     from planning.stream import PlanError, PlanStream
+    text = _read(name)
+    if text is None:
+        return None
     stream = PlanStream(text, cfg, file=name,
                         interpreter_options=interpreter_options(cfg, name))
     progress = ReadProgress.for_terminal(name, args.json, "planning")
@@ -244,10 +246,14 @@ def _planned_time(text: str, name: str, cfg, args: argparse.Namespace) -> float 
     return stream.cycle_time
 
 
-def _read(path: str) -> str | None:
+def _read(path: str):
+    """The program file as the interpreter reads it, a window at a time
+    (``snapcnc.program_file``: memory is the window, not the program); None, said, where
+    it cannot be read or is not UTF-8."""
+    from snapcnc.program_file import FileText
     try:
-        return Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+        return FileText(path)
+    except (OSError, ValueError) as exc:
         print(f"{path}: cannot read: {exc}", file=sys.stderr)
         return None
 
@@ -264,7 +270,8 @@ def _stream(args: argparse.Namespace):
     cfg = load_machine(args.machine)
     options = interpreter_options(cfg, args.program)
     progress = ReadProgress.for_terminal(args.program, args.json, "checking")
-    interp = Interpreter(text, Options(file=args.program, **options))
+    interp = Interpreter(text, Options(file=args.program, **options))  # (its windows are
+    # read again by the plan: the file, not its text, is what is kept)
     try:
         for _ in interp.blocks():
             progress.show(interp.line_start[1], interp.read_fraction)
