@@ -236,8 +236,8 @@ class Interpreter:
         self.flood = self.mist = False
         self.stack: list[Frame] = []
         self.passes = 0  # loop passes and calls so far (Options.max_loop_iterations)
-        self.subs: dict[str, tuple[str, ProgramText, tuple[int, int]]] = {}  # label -> (file, text,
-        # where its body starts)
+        self.subs: dict[str, tuple[str, ProgramText, tuple[int, int]]] = {}  # label ->
+        # (file, text, where its body starts)
         self.file = self.opt.file  # the file being read: the program's, or a subroutine's
         self.cursor = (0, 1)  # (offset in text, line number) of the next line
         self.line_start = (0, 1)  # the same, of the line just read
@@ -1551,8 +1551,8 @@ class Interpreter:
     def _refuse_endless(self, label: str, src: Source, body: tuple[int, int], end: int,
                         col: int) -> None:
         """A loop whose condition (on ``src``'s line) is a constant that is not 0 and whose
-        body (from the cursor ``body`` to the offset ``end``) has no way out — no break, return, call, M2, M30, M99
-        or ABORT — never ends, whatever it does: refused at once (LinuxCNC would run
+        body (from the cursor ``body`` to the offset ``end``) has no way out — no break,
+        return, call, M2, M30, M99 or ABORT — never ends, whatever it does: refused at once (LinuxCNC would run
         until it is stopped)."""
         m = self._CONSTANT_TRUE.search(src.text.strip())
         if m is None or float(m.group(1)) == 0.0 or search(self.text, self._WAY_OUT, body, end):

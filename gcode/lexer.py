@@ -35,6 +35,8 @@ def whole_number(value: float) -> int | None:
     (within ``INTEGER_TOLERANCE``), or None: "Non integer value for integer"."""
     near = round(value)
     return int(near) if abs(value - near) <= INTEGER_TOLERANCE else None
+
+
 # in LinuxCNC's order: a keyword is recognised by prefix ("callsub" is "call")
 KEYWORDS = ("sub", "endsub", "call", "do", "while", "repeat", "if", "elseif", "else", "endif",
             "break", "continue", "endwhile", "endrepeat", "return")

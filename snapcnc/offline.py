@@ -242,6 +242,8 @@ def _planned_time(name: str, cfg, args: argparse.Namespace) -> float | None:
         progress.clear()
         print(f"{exc} (no planned time)", file=sys.stderr)
         return None
+    finally:
+        text.close()
     progress.clear()
     return stream.cycle_time
 

@@ -17,12 +17,10 @@ CHUNK = 1 << 20  # bytes a window reads (a longer line makes its window longer)
 
 
 class FileText:
-    """A program file as the interpreter reads it; use as a context manager or
-    :meth:`close` it."""
+    """A program file as the interpreter reads it (:meth:`close` it, or drop it)."""
 
     def __init__(self, path: str | os.PathLike) -> None:
-        self.path = os.fspath(path)
-        self.file = open(self.path, "rb", buffering=0)  # (closed when dropped, too)
+        self.file = open(path, "rb", buffering=0)  # (closed when dropped, too)
         self.fd = self.file.fileno()
         try:
             self.size = os.fstat(self.fd).st_size
@@ -78,9 +76,3 @@ class FileText:
 
     def close(self) -> None:
         self.file.close()
-
-    def __enter__(self) -> "FileText":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
