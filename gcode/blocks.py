@@ -82,6 +82,15 @@ class Pause:
     optional: bool  # M1: only when the optional-stop switch is on
     src: Source
     single_block: bool = False  # not the program's: single block, after its line
+    retract: Optional["ManualRetract"] = None  # G88's: the stop for a manual retract
+
+
+@dataclass(frozen=True)
+class ManualRetract:
+    """G88's stop: the operator takes the tool out of the hole by hand (machine mm)."""
+    top: Vec  # the R plane over the hole: the tool is out of it at or past this point
+    clear: Vec  # where the program goes on from (LinuxCNC's interpreter places it there)
+    out: Vec  # unit: the way out of the hole
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ G_73 = 730  # canned cycles: chip-break drilling; G81 drilling, G82 with a dwell
 G_81, G_82, G_83, G_85, G_89 = 810, 820, 830, 850, 890  # G83 peck, G85 and G89 boring
 G_74, G_84, G_86 = 740, 840, 860  # tapping left and right hand; boring, spindle stopped out
 G_87 = 870  # back boring (the spindle oriented to pass the hole)
+G_88 = 880  # boring with a manual retract (the program stops at the bottom)
 G_80 = 800
 G_90, G_91, G_90_1, G_91_1 = 900, 910, 901, 911
 G_92, G_92_1, G_92_2, G_92_3 = 920, 921, 922, 923

@@ -25,8 +25,9 @@ from dataclasses import dataclass, field
 from typing import Callable, Iterator, Optional
 
 from gcode import arcs, plain
-from gcode.blocks import (Arc, Block, Coolant, Dwell, End, Line, Message, Overrides, PathMode,
-                          Pause, ProfileChoice, Source, Spindle, SpindleOrient, ToolChange)
+from gcode.blocks import (Arc, Block, Coolant, Dwell, End, Line, ManualRetract, Message,
+                          Overrides, PathMode, Pause, ProfileChoice, Source, Spindle,
+                          SpindleOrient, ToolChange)
 from gcode.cutter import LEFT, RIGHT, CutterComp
 from gcode.codes import (GGroup, G_0, G_1, G_10, G_17, G_18, G_19, G_2, G_20, G_21,
                          G_28, G_28_1, G_3, G_30, G_30_1, G_4, G_40, G_41, G_41_1, G_42,
@@ -36,7 +37,7 @@ from gcode.codes import (GGroup, G_0, G_1, G_10, G_17, G_18, G_19, G_2, G_20, G_
                          G_92, G_92_1, G_92_2, G_92_3, G_93, G_94, G_97, G_98, G_99,
                          MGroup, M_0, M_1, M_19, M_2, M_3, M_30, M_4, M_48, M_49, M_5, M_6, M_61,
                          M_98, M_99,
-                         G_73, G_74, G_81, G_82, G_83, G_84, G_85, G_86, G_87, G_89,
+                         G_73, G_74, G_81, G_82, G_83, G_84, G_85, G_86, G_87, G_88, G_89,
                          M_7, M_8, M_9, PARAMETERS, P_COORD_SYSTEM, P_G28, P_G30, P_G92,
                          P_G92_ON, P_POSITION, P_TOOL, system_code, system_name, system_number,
                          system_offset)
@@ -54,7 +55,7 @@ MIN_FEED = 1e-3  # mm/min (or inch/min): a slower F is an error, not a move of y
 MAX_DWELL_S = 86400.0  # G4 P: one day
 MAX_TURNS = 1000  # G2/G3 P: turns of one helix (its chords are bounded by it)
 
-CYCLES = {73, 74, 81, 82, 83, 84, 85, 86, 87, 89}  # the canned cycles (motion modes ÷ 10)
+CYCLES = {73, 74, 81, 82, 83, 84, 85, 86, 87, 88, 89}  # the canned cycles (motion modes ÷ 10)
 CALLS = ("call", "m98")  # the frames a subroutine or subprogram call pushes
 VERSION = (2.9, 0.0)  # #<_vmajor>, #<_vminor>: the LinuxCNC whose language this reads
 # LinuxCNC 2.9's predefined named parameters, read-only, from the interpreter's state
@@ -109,7 +110,7 @@ G_GROUPS = {
     GGroup.NON_MODAL: {G_4, G_10, G_28, G_28_1, G_30, G_30_1, G_52, G_53, G_92, G_92_1,
                        G_92_2, G_92_3},
     GGroup.MOTION: {G_0, G_1, G_2, G_3, G_80, G_73, G_74, G_81, G_82, G_83, G_84, G_85, G_86,
-                    G_87, G_89},
+                    G_87, G_88, G_89},
     GGroup.PLANE: {G_17, G_18, G_19},
     GGroup.DISTANCE: {G_90, G_91},
     GGroup.ARC_DISTANCE: {G_90_1, G_91_1},
@@ -124,9 +125,6 @@ G_GROUPS = {
 }
 G_GROUP_OF = {g: grp for grp, codes in G_GROUPS.items() for g in codes}
 UNSUPPORTED_G = {
-    880: "boring with a manual retract (G88: it stops the program for the operator to "
-         "take the tool out by hand; this machine does not jog within a program's pause, "
-         "and the moves after it would start from the bottom of the hole)",
     **{g: "NURBS and splines (G5, G5.1, G5.2, G5.3, G6.2)" for g in (50, 51, 52, 53, 62)},
     **{g: "threading (G33, G33.1, G76)" for g in (330, 331, 760)},
     **{g: "probing (G38.x)" for g in (382, 383, 384, 385)},
@@ -967,7 +965,7 @@ class Interpreter:
 
     # ---- canned cycles (LinuxCNC's interp_cycles.cc) --------------------------------------
     def canned_cycle(self, w: "Words", src: Source, k: float, col: int) -> Iterator[Block]:
-        """G73, G74, G81–G87, G89 in the active plane: L repeats (G91: each one
+        """G73, G74, G81–G89 in the active plane: L repeats (G91: each one
         moved by the plane's words), retract to R (G99) or to the level the cycle began
         at (G98), R/Z/P/Q sticky while the cycle mode lasts; the moves run exact-path
         (G61) and the path mode in effect comes back after them."""
@@ -980,8 +978,8 @@ class Interpreter:
                              column=col)
         if self.feed <= 0:
             raise GCodeError(GCodeCode.FEED, "Cannot feed with zero feed rate", column=col)
-        if code in (74, 84, 86, 87):  # tapping (G84 right hand, G74 left), G86/G87 boring
-            name = f"g{code}" if code in (86, 87) else f"G{code}"
+        if code in (74, 84, 86, 87, 88):  # tapping (G84 right hand, G74 left), boring
+            name = f"g{code}" if code in (86, 87, 88) else f"G{code}"
             if self.spindle is None:
                 raise GCodeError(GCodeCode.WORD, f"Spindle not turning in {name}", column=col)
             if code in (74, 84) and self.spindle != (code == 74):
@@ -1004,7 +1002,7 @@ class Interpreter:
             raise GCodeError(GCodeCode.WORD, "Cannot do zero repeats of cycle", column=col)
         p = w.take("p")
         dwell = p[0] if p is not None else None if first else self.cycle.p
-        if code in (82, 86, 89) and dwell is None:
+        if code in (82, 86, 88, 89) and dwell is None:
             raise GCodeError(GCodeCode.WORD, f"Dwell time p word missing with g{code}",
                              column=col)
         q = w.take("q")
@@ -1068,7 +1066,7 @@ class Interpreter:
     def _cycle_body(self, code: int, at: tuple[float, float], top: float, bottom: float,
                     clear: float, dwell: float | None, peck: float | None, delta: float,
                     k: float, src: Source) -> Iterator[Block]:
-        """One hole: what G73/G81/G82/G83/G85/G89 do between R and the bottom."""
+        """One hole: what G73/G81/G82/G83/G85/G88/G89 do between R and the bottom."""
         def to(kind: str, level: float) -> Iterator[Block]:
             return self._cycle_move(kind, (at[0], at[1], level), k, src)
         if code in (73, 83):  # pecks of Q: G83 back out to R each time, G73 by delta
@@ -1093,8 +1091,11 @@ class Interpreter:
             yield Overrides(True, src)
             return
         yield from to("feed", bottom)
-        if code in (82, 86, 89):
+        if code in (82, 86, 88, 89):
             yield Dwell(dwell, src)
+        if code == 88:
+            yield from self._manual_retract(at, top, clear, k, src)
+            return
         if code == 86:  # the spindle stopped for the rapid out, then started again
             yield Spindle(False, self.spindle, self.rpm, src)
             yield from to("rapid", clear)
@@ -1103,6 +1104,27 @@ class Interpreter:
         if code == 85:  # out at the feed to R, G89 to the clear level
             yield from to("feed", top)
         yield from to("feed" if code == 89 else "rapid", clear)
+
+    def _manual_retract(self, at: tuple[float, float], top: float, clear: float, k: float,
+                        src: Source) -> Iterator[Block]:
+        """G88 (LinuxCNC's convert_cycle_g88) at the bottom, after the dwell: the spindle
+        stopped, the program stopped for the operator to take the tool out by hand, the
+        spindle on again; the program goes on from the clear level over the hole, where
+        LinuxCNC's interpreter then places the tool (no move: the operator's)."""
+        a, b, c = arcs.PLANES[self.plane]
+
+        def machine(level: float) -> tuple[float, float, float]:
+            prog = [0.0, 0.0, 0.0]
+            for axis, v in zip((a, b, c), (at[0], at[1], level)):
+                prog[axis] = v * k
+            return tuple(self.to_machine(prog))
+        out = [0.0, 0.0, 0.0]
+        out[c] = 1.0
+        yield Spindle(False, self.spindle, self.rpm, src)
+        yield Pause(False, src, retract=ManualRetract(machine(top), machine(clear),
+                                                      self.to_machine_vector(out)))
+        yield Spindle(True, self.spindle, self.rpm, src)
+        self.pos = list(machine(clear))
 
     def _back_bore(self, at: tuple[float, float], off: tuple[float, float], top: float,
                    middle: float, bottom: float, clear: float, k: float, src: Source

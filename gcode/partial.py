@@ -8,6 +8,10 @@
   before line N: up to the higher of the two Z, across at that height, down — all rapids
   — and the program goes on from line N.  (LinuxCNC 2.9 moves straight to line N's end
   with line N's own motion; the approach here never drags the tool through the part.)
+- **The operator's retract** (:func:`operator_retract`): at G88's stop for a manual
+  retract, what a run with nobody at the machine does instead (``snapcnc plan``, ``check
+  --time``, an unattended ``snapcnc run``): the tool straight out of the hole to the
+  level the program goes on from, a rapid.
 - **Single block** (:func:`single_blocks`): a pause after every line that moves (the
   machine stops at rest at its end, in HOLD until resume), as cycle-start-per-line.
 """
@@ -72,3 +76,10 @@ def single_blocks(blocks: Iterable[Block]) -> Iterator[Block]:
             moved = b.src
     if moved is not None:
         yield Pause(False, moved, single_block=True)
+
+
+def operator_retract(stop: Pause, here: Vec) -> Line:
+    """The rapid that stands in for the operator at G88's stop (``stop.retract``): from
+    ``here`` (the bottom of the hole) straight out to where the program goes on."""
+    src = Source(stop.src.file, stop.src.line, "(the operator's retract, G88)")
+    return Line("rapid", tuple(float(v) for v in here), stop.retract.clear, None, src)

@@ -29,6 +29,7 @@ from planning.placed import Replanned
 from gcode import blocks as b
 from gcode.errors import GCodeError
 from gcode.interpreter import Interpreter, Options
+from gcode.partial import operator_retract
 from gcode.text import ProgramText
 from planning.planner import bound_of, machine_limits, plan_move, profile_for
 
@@ -163,7 +164,14 @@ class PlanStream:
                 self.order_name = block.profile
             elif isinstance(block, b.PathMode):
                 state.update(block.mode, block.tolerance, self.default_tol, block.merge)
-            elif isinstance(block, (b.Line, b.Arc)):
+            elif isinstance(block, (b.Line, b.Arc)) or (isinstance(block, b.Pause) and
+                                                         block.retract is not None):
+                if isinstance(block, b.Pause):  # (G88's stop: no operator here, so the
+                    # retract one would make by hand, at rest: straight out, a rapid)
+                    out = self._placement(blender.flush())
+                    if out.moves or out.rows:
+                        yield out
+                    block = operator_retract(block, pos)
                 t0 = time.perf_counter()
                 placed, pos = self._move(block, pos)
                 out = self._placement(placed)

@@ -28,7 +28,7 @@ EVENTS = "events"  # reliable: job reports, errors, state changes
 # the commands that move or change the machine: with access control on, only operators
 # may send them (every other command is a read: motion, position, config, info, ...)
 OPERATOR_COMMANDS = {
-    "interpreter": ("load", "touch_off"),
+    "interpreter": ("load", "touch_off", "continue"),
     "executor": ("start", "hold", "resume", "stop", "feed", "optional_stop", "spindle_override",
                  "rapid_override", "jog", "home", "estop", "reset"),
     "hardware_sim": ("cut", "estop", "reset"),

@@ -109,7 +109,10 @@ class Block:
     center (in the plane through the start), normal (unit, motion counter-clockwise
     about it), sweep (> 0, full turns included), turns, feed; dwell: seconds; spindle:
     on, ccw, rpm; orient: angle (degrees, 0-360), mode (cw, ccw, shortest: the spindle
-    stopped and held there, M19); coolant: flood, mist; tool_change: tool; pause: optional (M1);
+    stopped and held there, M19); coolant: flood, mist; tool_change: tool; pause: optional (M1),
+    mode (single_block; manual_retract: G88's stop for the operator to take the tool out
+    of the hole — top, the R plane's point over it; normal, the way out; end, where the
+    program goes on from);
     message: text, mode (msg, debug, print, warning); path_control: mode (exact_path, exact_stop,
     blend), tolerance (mm, None = machine default), merge (G64 Q, mm: the naive-CAM
     merge of nearly collinear feeds; None = half the tolerance in effect); overrides: enabled; profile: mode
@@ -142,6 +145,7 @@ class Block:
     merge: Optional[float] = None
     enabled: Optional[bool] = None
     angle: Optional[float] = None
+    top: Optional[Vec3] = None
 
     REQUIRED = {"rapid": ("start", "end"), "feed": ("start", "end", "feed"),
                 "profile": ("mode",),
@@ -306,6 +310,16 @@ class Home:
     """Command payload of the executor's ``home``: home ``axes`` (None: every axis, in
     the machine's ``homing.<axis>.sequence``), each as its homing keys say."""
     axes: Optional[list[Literal["x", "y", "z"]]] = None
+
+
+@message("continue_program")
+class ContinueProgram:
+    """Command payload of the interpreter's ``continue``: the program stopped for a manual
+    retract (G88) goes on, as job ``job`` (a new id), from where the machine stands —
+    refused unless the machine is IDLE with the tool out of the hole (at or past the R
+    plane).  ``start`` False: the machine then waits for the executor's ``start``."""
+    job: int
+    start: bool = True
 
 
 @message("touch_off")

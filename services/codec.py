@@ -106,6 +106,10 @@ def block_to_message(block, job: int) -> Block:
     if isinstance(block, blocks.ToolChange):
         return Block(kind="tool_change", tool=block.tool, **base)
     if isinstance(block, blocks.Pause):
+        if block.retract is not None:
+            r = block.retract
+            return Block(kind="pause", optional=False, mode="manual_retract", top=list(r.top),
+                         normal=list(r.out), end=list(r.clear), **base)
         return Block(kind="pause", optional=block.optional,
                      mode="single_block" if block.single_block else None, **base)
     if isinstance(block, blocks.Message):

@@ -22,6 +22,8 @@ class Outcome:
     planning_time: float = 0.0
     events: list[Event] = field(default_factory=list)
     lost: dict[str, str] = field(default_factory=dict)  # processes lost during it: why
+    parts: list[JobReport] = field(default_factory=list)  # the jobs before ``report``
+    # that ended at a G88 stop for a manual retract (the run retracted and went on)
 
 
 class Progress:
@@ -50,7 +52,9 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
             progress: Progress, timeout: float | None = None, tolerance: float | None = None,
             blend: str | None = None, rapid_profile: str | None = None) -> Outcome:
     """Load ``text`` into the interpreter and wait for the executor's job report (an M0
-    or M1 pause resumed at once: nobody is there to resume it)."""
+    or M1 pause resumed at once: nobody is there to resume it; at G88's stop for a manual
+    retract the run retracts the tool itself, a jog straight out of the hole to where the
+    program goes on, and continues the program as a new job: ``Outcome.parts``)."""
     node = sup.node
     inbox: queue.Queue = queue.Queue()
     latest: dict[str, Any] = {}
@@ -78,6 +82,7 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
                              origin=None if homes else [0.0, 0.0, 0.0]),
                  timeout=messages.VALIDATED_LOAD_TIMEOUT_S)
     out = Outcome(None, 0.0)
+    retract: Event | None = None  # G88's stop in the job under way
     while out.report is None:
         for name in sup.check():  # a lost process: the executor stops the job and
             # reports it, unless it is the one lost
@@ -94,7 +99,13 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
             continue
         if isinstance(msg, JobReport) and msg.job == job:
             out.report = msg
+            if retract is not None and msg.completed:  # (stopped at G88's hole)
+                out.parts.append(msg)
+                job = _retract_and_continue(node, retract.data["clear"], job)
+                out.report = retract = None
         elif isinstance(msg, Event) and msg.job == job:
+            if msg.kind == "manual_retract" and not msg.data.get("given_up"):
+                retract = msg
             out.events.append(msg)
             if msg.kind == "job_planned":
                 out.planning_time = float(msg.data.get("planning_time", 0.0))
@@ -109,6 +120,21 @@ def run_job(sup: Supervisor, name: str, text: str, profile: str | None, speed: f
     out.wall_time = time.monotonic() - t0
     progress.clear()
     return out
+
+
+def _retract_and_continue(node, clear: list[float], job: int) -> int:
+    """The operator's part at G88's stop, unattended: a jog to ``clear`` (straight out of
+    the hole), then ``continue``; the new job's id."""
+    node.request("executor", "jog", messages.Jog("to", target=list(clear)), timeout=10.0)
+    deadline = time.monotonic() + 600.0
+    while node.request("executor", "motion", timeout=5.0).data["state"] != "idle":
+        if time.monotonic() > deadline:
+            raise TimeoutError("the retract jog did not end within 600 s")
+        time.sleep(0.05)
+    nxt = messages.new_job_id(time.time())
+    nxt = nxt + 1 if nxt == job else nxt
+    node.request("interpreter", "continue", messages.ContinueProgram(nxt), timeout=10.0)
+    return nxt
 
 
 def home_and_wait(node, msg: messages.Home, timeout: float = 600.0) -> tuple[list[str], dict]:
@@ -144,6 +170,7 @@ def _died_first(sup: Supervisor, grace: float = 1.0) -> None:
 def summary(outcome: Outcome, program: str, speed: float) -> dict:
     r = outcome.report
     axes = ("x", "y", "z")
+    parts = outcome.parts + [r]
     return {
         "program": program,
         "completed": r.completed and not r.violations,
@@ -152,8 +179,10 @@ def summary(outcome: Outcome, program: str, speed: float) -> dict:
         "job": r.job,
         "profile": r.profile,
         "speed": "max" if speed == 0 else speed,
-        "cycle_time": r.cycle_time,
+        "cycle_time": sum(p.cycle_time for p in parts),  # (the retract jogs not in it)
         "path_time": r.path_time,
+        "manual_retracts": [{"job": p.job, "line": p.line, "cycle_time": p.cycle_time,
+                             "underruns": p.underruns} for p in outcome.parts],
         "line": r.line,
         "wall_time": outcome.wall_time,
         "planning_time": outcome.planning_time,
@@ -169,7 +198,7 @@ def summary(outcome: Outcome, program: str, speed: float) -> dict:
         "limits": {k: dict(zip(axes, v)) for k, v in r.axis_limits.items()},
         "limited": r.limited,
         "violations": r.violations,
-        "underruns": r.underruns,
+        "underruns": sum(p.underruns for p in parts),
         "machine_state": r.machine_state,
         "min_buffer_fill": r.min_fill,
         "machine_time": r.machine_time,
@@ -236,6 +265,9 @@ def print_summary(s: dict, out: TextIO = sys.stdout) -> None:
         out.write(f"    {ax}  " + "  ".join(cells) + "\n")
     for m in s["messages"]:
         out.write(f"  line {m['line']}: {m['kind']}: {m['text']}\n")
+    for m in s["manual_retracts"]:
+        out.write(f"  line {m['line']}: G88 stopped job {m['job']} for a manual retract "
+                  f"after {m['cycle_time']:.4f} s: the run retracted the tool and went on\n")
     for v in s["violations"]:
         out.write(f"  VIOLATION {v}\n")
     if s["error"]:

@@ -22,7 +22,7 @@ from protocol.messages import (MDI_NAME, Configure, Event, FeedOverride, Home, J
 COMMANDS = ("start", "hold", "resume", "stop", "estop", "reset", "feed", "rapid_override",
             "spindle_override",
             "optional_stop", "jog", "home", "touch_off", "offsets", "tools", "mdi", "run",
-            "watch", "configure", "logs",
+            "continue", "watch", "configure", "logs",
             "motion", "position", "time", "version", "config", "states", "command_log",
             "position_log")
 USAGE = {"feed": "feed PERCENT (0-200)",
@@ -42,6 +42,9 @@ USAGE = {"feed": "feed PERCENT (0-200)",
          "run": "run PROGRAM (load it from where the machine stands, wait for its report: "
                 "a summary; the job report as JSON with --json; from a line with "
                 "--from-line N)",
+         "continue": "continue (the program G88 stopped for a manual retract goes on from "
+                     "where the machine stands, once the tool is jogged out; waits for its "
+                     "report as run does)",
          "watch": "watch [SECONDS] (a line of status every --every s, JSON lines with "
                   "--json; until Ctrl-C, or for SECONDS)",
          "configure": "configure MACHINE.toml (every process restarts with it; IDLE only)",
@@ -144,7 +147,8 @@ def cmd_ctl(args: argparse.Namespace) -> int:
         return 2
     with Node("ctl", cfg, resolve_endpoint(args.endpoint, cfg)) as node:
         try:
-            needs = {"run": keys.PROCESSES, "mdi": keys.PROCESSES, "logs": [keys.LAUNCHER],
+            needs = {"run": keys.PROCESSES, "mdi": keys.PROCESSES, "continue": keys.PROCESSES,
+                     "logs": [keys.LAUNCHER],
                      "touch_off": ["interpreter"], "offsets": ["interpreter"],
                      "tools": ["interpreter"]}
             node.wait_alive(needs.get(args.name, ["executor"]), 10.0)
@@ -157,6 +161,9 @@ def cmd_ctl(args: argparse.Namespace) -> int:
                 run = args.name == "run"
                 return _run(node, msg, args.speed, args.json, args.from_line if run else None,
                             args.single_block and run)
+            if args.name == "continue":
+                return _follow(node, "continue", args.speed, args.json, lambda job: node.request(
+                    "interpreter", "continue", messages.ContinueProgram(job)))
             if args.name == "watch":
                 return watch(node, msg, max(args.every, 0.02), args.json)
             if args.name == "home":
@@ -180,6 +187,18 @@ def _run(node: Node, program: tuple[str, str], speed: float, as_json: bool,
          from_line: int | None = None, single_block: bool = False) -> int:
     """Load ``program`` from where the machine stands, wait for its job report and print
     it as ``snapcnc run`` does (a summary; ``as_json``: the report itself, as JSON)."""
+    name, text = program  # (sent as text: the machine reads paths only in its program
+    # folders, machine.program_dirs)
+    return _follow(node, name, speed, as_json, lambda job: node.request(
+        "interpreter", "load", LoadProgram(job, name, text, speed=speed, origin=None,
+                                           from_line=from_line,
+                                           validate=from_line is not None,
+                                           single_block=single_block)))
+
+
+def _follow(node: Node, name: str, speed: float, as_json: bool, begin) -> int:
+    """``begin(job)`` (a load, a continue), then wait for the job's report and print it;
+    at G88's stop for a manual retract, what the operator does next."""
     from snapcnc.job import Outcome, print_summary, summary
     reports: queue.Queue = queue.Queue()
     events: list[Event] = []
@@ -194,17 +213,16 @@ def _run(node: Node, program: tuple[str, str], speed: float, as_json: bool,
         if isinstance(msg, JobReport) or msg.kind == "error":
             reports.put(msg)
     node.subscribe(keys.events_any(node.machine), on_event)
-    name, text = program  # (sent as text: the machine reads paths only in its program
-    # folders, machine.program_dirs)
     began = time.monotonic()
-    node.request("interpreter", "load", LoadProgram(job, name, text, speed=speed,
-                                                    origin=None, from_line=from_line,
-                                                    validate=from_line is not None,
-                                                    single_block=single_block))
+    begin(job)
     msg = reports.get(timeout=3600)  # the report, or the first error of the job
     if isinstance(msg, Event):
         print(f"snapcnc ctl: run: {msg.message}", file=sys.stderr)
         return 1
+    stop = [e for e in events if e.kind == "manual_retract" and not e.data.get("given_up")]
+    if stop:
+        print(f"{stop[-1].message} (snapcnc ctl jog …, then snapcnc ctl continue)",
+              file=sys.stderr)
     if as_json:  # the job report as the executor sent it
         print(json.dumps(messages.to_obj(msg), indent=1))
         return 0 if msg.completed else 1

@@ -457,7 +457,6 @@ def test_g80_cancels_motion_and_may_share_a_line_with_g0():
 
 
 @pytest.mark.parametrize("line, feature", [
-    ("G88 X0 Y0 Z-1 R1 P1", "manual retract"),
     ("G5.1 X1 I1 J1", "NURBS and splines"), ("G33 Z-1 K1", "threading"),
     ("G38.2 Z-1 F10", "probing"), ("G71 Q1", "lathe cycles"), ("G7", "lathe diameter mode"),
     ("G0 A10", "rotary and extra axes"),

@@ -2,6 +2,7 @@
 spindle override on the relays the machine switches, run from a line from the shell."""
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -118,3 +119,36 @@ def test_the_rapid_override_slows_the_rapids_and_leaves_the_feeds(machine):
     assert _cmd(node, "rapid_override", RapidOverride(1.0))["rapid_override"] == 1.0
     with pytest.raises(Exception, match=r"override must lie in \[0, 1\]"):
         node.request("executor", "rapid_override", RapidOverride(1.5), timeout=5.0)
+
+
+G88 = "G21 G90\nG0 X0 Y0 Z5\nS1000 M3\nF600\nG98 G88 X10 Y0 Z-3 R1 P0.2\nG80\nG0 X30\nM2\n"
+
+
+def test_g88_from_the_shell_jog_out_then_continue(machine, tmp_path):
+    node, got, status, up = machine
+    env = {"SNAPCNC_ENDPOINT": node.endpoint}
+    prog = tmp_path / "g88.ngc"
+    prog.write_text(G88)
+    res = snapcnc("ctl", "run", str(prog), env=env)
+    assert res.returncode == 0 and "G88 stops the program" in res.stderr, res.stderr
+    assert "then snapcnc ctl continue" in res.stderr
+    assert _cmd(node, "position")["here"] == [10.0, 0.0, -3.0]
+    res = snapcnc("ctl", "continue", env=env)
+    assert res.returncode == 1 and "still in the hole of line 5" in res.stderr, res.stderr
+    assert snapcnc("ctl", "jog", "to", "10,0,1.5", env=env).returncode == 0
+    time.sleep(0.2)
+    _wait_state(status, "idle")
+    res = snapcnc("ctl", "continue", env=env)
+    assert res.returncode == 0 and res.stdout.startswith("continue: completed"), res.stderr
+    assert _cmd(node, "position")["here"] == [30.0, 0.0, 5.0]
+
+
+def test_g88_unattended_run_retracts_the_tool_itself_and_goes_on(tmp_path):
+    prog = tmp_path / "g88.ngc"
+    prog.write_text(G88.replace("G80", "X20\nG80"))
+    res = snapcnc("run", str(prog), "--json")
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout)
+    assert s["completed"] and [m["line"] for m in s["manual_retracts"]] == [5, 6]
+    assert s["final_position"]["from_steps_mm"] == {"x": 30.0, "y": 0.0, "z": 5.0}
+    assert s["underruns"] == 0 and s["violations"] == []

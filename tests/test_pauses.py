@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 import pytest
 
-from protocol.messages import LoadProgram, OptionalStop
-from tests.test_control_processes import _cmd, _speed, collect_status, machine  # noqa: F401
+from protocol.bus import RequestFailed
+from protocol.messages import ContinueProgram, Jog, LoadProgram, OptionalStop
+from tests.test_control_processes import (_cmd, _speed, _wait_state, collect_status,  # noqa: F401
+                                          machine)
 from tests.test_machine_processes import _report
 
 pytestmark = pytest.mark.integration
@@ -85,3 +88,80 @@ def test_run_from_line_replays_the_state_and_approaches_safely(machine):
     with pytest.raises(Exception, match="from_line must be a line"):
         node.request("interpreter", "load", LoadProgram(15, "p.ngc", text, from_line=99),
                      timeout=10.0)
+
+
+G88 = ("G21 G90\nG0 X0 Y0 Z5\nS1000 M3\nF600\nG98 G88 X10 Y0 Z-3 R1 P0.2\nX20\nG80\n"
+       "G0 X30\nM2\n")
+
+
+def _on_segment(points, a, b) -> float:
+    """The largest distance of ``points`` from the segment a-b."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    p = np.asarray(points, float)
+    u = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+    return float(np.linalg.norm(p - (a + u[:, None] * (b - a)), axis=1).max())
+
+
+def _event(got, job: int, which, timeout: float = 10.0):
+    """The first ``manual_retract`` event of ``job`` for which ``which`` holds."""
+    deadline = time.monotonic() + timeout
+    while True:
+        found = [e for e in got["events"] if e.kind == "manual_retract" and e.job == job
+                 and which(e)]
+        if found:
+            return found[0]
+        assert time.monotonic() < deadline, f"no such manual_retract event of job {job}"
+        time.sleep(0.05)
+
+
+def test_g88_stops_for_a_manual_retract_and_goes_on_from_where_the_tool_was_jogged(machine):
+    """LinuxCNC's G88: down at the feed, the dwell, the spindle stopped, the program
+    stopped at the bottom of the hole; the operator jogs the tool out and ``continue``
+    plans the next move from there (refused while the tool is still in the hole)."""
+    node, got, status, up = machine
+
+    def go_on(job: int) -> dict:
+        return node.request("interpreter", "continue", ContinueProgram(job), timeout=5.0).data
+
+    node.request("interpreter", "load", LoadProgram(21, "g88.ngc", G88, "snap", 1.0))
+    rep = _report(got, 21, up)
+    assert rep.completed and rep.violations == [] and rep.final_position == [10, 0, -3]
+    stop = [e for e in got["events"] if e.kind == "manual_retract" and e.job == 21]
+    assert stop and stop[0].line == 5 and stop[0].data["top"] == [10, 0, 1]
+    spindle = [e.data["on"] for e in got["events"] if e.kind == "spindle" and e.job == 21]
+    assert spindle == [True, False]  # M3, then G88's stop of the spindle
+    _wait_state(status, "idle", job=21)
+    with pytest.raises(RequestFailed, match=r"still in the hole of line 5, 4\.000 mm short"):
+        go_on(22)
+    with pytest.raises(RequestFailed, match="was used already"):
+        go_on(21)
+    _cmd(node, "jog", Jog("to", target=[10.0, 0.0, 2.0], speed=30.0))
+    time.sleep(0.2)
+    _wait_state(status, "idle")
+    assert go_on(22)["line"] == 5
+    rep = _report(got, 22, up)
+    assert rep.completed and rep.violations == [] and rep.final_position == [20, 0, -3]
+    path = [s.position for s in status if s.job == 22 and s.position[0] < 20 - 1e-6]
+    assert len(path) > 5 and _on_segment(path, (10, 0, 2), (20, 0, 5)) < 1e-6  # re-planned
+    spindle = [e.data["on"] for e in got["events"] if e.kind == "spindle" and e.job == 22]
+    assert spindle == [True, False]  # on again after the stop; stopped at the next one
+    with pytest.raises(RequestFailed, match="still in the hole of line 6"):
+        go_on(23)
+    _cmd(node, "jog", Jog("to", target=[20.0, 0.0, 1.0], speed=30.0))  # the R plane: out
+    time.sleep(0.2)
+    _wait_state(status, "idle")
+    go_on(23)
+    rep = _report(got, 23, up)
+    assert rep.completed and rep.violations == [] and rep.final_position == [30, 0, 5]
+    with pytest.raises(RequestFailed, match="no program is stopped for a manual retract"):
+        go_on(24)
+    node.request("interpreter", "load", LoadProgram(25, "g88.ngc", G88, "snap", 1.0))
+    _wait_state(status, "auto", job=25)
+    _event(got, 25, lambda e: not e.data.get("given_up"))  # (streamed to its stop)
+    with pytest.raises(RequestFailed, match="job 25 has not reached its stop at line 5 yet"):
+        go_on(26)
+    _cmd(node, "stop")  # before the hole: the rest is given up, nothing goes on
+    assert not _report(got, 25, up).completed
+    _event(got, 25, lambda e: e.data.get("given_up"))
+    with pytest.raises(RequestFailed, match="no program is stopped for a manual retract"):
+        go_on(26)

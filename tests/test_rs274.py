@@ -153,7 +153,7 @@ def test_a_semicircle_by_r_is_accepted_and_refused_as_linuxcnc_does(tmp_path, un
 def moves(calls, spindle: bool = False) -> list[tuple]:
     """What rs274 does, through the program's end: each move that goes somewhere (kind,
     x, y, z), each dwell ("dwell", s), and with ``spindle`` the spindle started (on, ccw),
-    stopped while on (off) and oriented (angle, mode)."""
+    stopped while on (off) and oriented (angle, mode), and each program stop ("stop")."""
     out, here, on = [], (0.0, 0.0, 0.0), False
     for name, args in calls:
         if name == "PROGRAM_END":
@@ -177,12 +177,14 @@ def moves(calls, spindle: bool = False) -> list[tuple]:
             _, angle, mode = args.split(",")
             out.append(("orient", float(angle), int(mode)))
             on = False
+        elif name == "PROGRAM_STOP":
+            out.append(("stop",))
     return out
 
 
 def our_moves(text: str, k: float = 1.0, spindle: bool = False) -> list[tuple]:
     """The same of snapcnc's blocks (positions divided by ``k``)."""
-    from gcode.blocks import Dwell, End, Spindle, SpindleOrient
+    from gcode.blocks import Dwell, End, Pause, Spindle, SpindleOrient
     from protocol.frames import ORIENT_MODES
     out, on = [], False
     for b in ours(text):
@@ -200,6 +202,8 @@ def our_moves(text: str, k: float = 1.0, spindle: bool = False) -> list[tuple]:
         elif isinstance(b, SpindleOrient):
             out.append(("orient", b.angle, ORIENT_MODES.index(b.mode)))
             on = False
+        elif isinstance(b, Pause) and not b.optional:
+            out.append(("stop",))
     return out
 
 
@@ -258,6 +262,8 @@ def test_canned_cycles_move_as_linuxcncs(tmp_path, name):
     ("G21 F100\nG0 Z5\nG86 X1 Y1 Z-2 R1 P1\n", "Spindle not turning in g86"),
     ("G21 F100 S500 M3\nG0 Z5\nG86 X1 Y1 Z-2 R1\n", "Dwell time p word missing with g86"),
     ("G21 F100\nG0 Z5\nG87 X1 Y1 Z-2 R1 I2 J0 K-1\n", "Spindle not turning in g87"),
+    ("G21 F100\nG0 Z5\nG88 X1 Y1 Z-2 R1 P1\n", "Spindle not turning in g88"),
+    ("G21 F100 S500 M3\nG0 Z5\nG88 X1 Y1 Z-2 R1\n", "Dwell time p word missing with g88"),
     ("G21 F100 S500 M3\nG0 Z5\nG87 X1 Y1 Z-2 R1 J0 K-1\n", "I word missing with g87"),
     ("G21 F100 S500 M3\nG0 Z5\nG87 X1 Y1 Z-2 R1 I1 K-1\n", "J word missing with g87"),
     ("G21 F100 S500 M3\nG0 Z5\nG87 X1 Y1 Z-2 R1 I1 J1\n", "K word missing with g87"),
@@ -282,14 +288,21 @@ def test_canned_cycle_and_orientation_errors_are_linuxcncs(tmp_path, text, messa
     "G21 F100 S500 M3\nG19 G0 X5\nG98 G87 Y1 Z1 X-2 R1 I-1.5 J0.5 K-0.5\nG80\nM2\n",
     "G21 F100 S500 M3\nG0 Z5\nG99 G87 X1 Y1 Z-2 R1 I2 J0 K-1\nG81 X5 Z-1 R1\nG80\nM2\n",
     "G21 S800 M3\nM19 R45 Q2 P1\nM3\nM19 R10\nM19 P2\nM19 Q1\nM19 R360 P0\nM2\n",
+    "G21 F100 S500 M3\nG0 X0 Y0 Z5\nG98 G88 X10 Y0 Z-3 R1 P0.5\nX20\nG80\nG0 X30\nM2\n",
+    "G21 F100 S500 M4\nG0 Z5\nG91 G99 G88 X10 Z-3 R-2 P1 L2\nG90 G80\nG0 X0\nM2\n",
+    "G20 F4 S500 M3\nG18 G0 Y0.5\nG88 X1 Z1 Y-0.1 R0.1 P0.25\nZ2\nG80\nM2\n",
+    "G21 F100 S500 M3\nG19 G0 X5\nG98 G88 Y1 Z1 X-2 R1 P0.5\nG81 Y3 X-1 R1\nG80\nM2\n",
+    "G21 F100 S500 M3\nG0 Z5\nG88 X1 Y1 Z-2 R1 P1\nM0\nG0 X3\nM2\n",
 ])
 def test_back_boring_and_spindle_orientation_are_linuxcncs(tmp_path, text):
-    """G87 and M19 move, switch and orient the spindle as rs274 does, in order.  The
+    """G87, G88 and M19 move, switch and orient the spindle and stop the program (G88's
+    stop for a manual retract, M0) as rs274 does, in order.  The
     orientation's mode is M19's P; in G87 LinuxCNC passes the spindle's direction enum
     (2 clockwise, 3 counter-clockwise) where snapcnc orients the way the spindle turned
     (0 clockwise, 1 counter-clockwise)."""
     calls, out = rs274(tmp_path, text)
-    theirs, mine = moves(calls, spindle=True), our_moves(text, spindle=True)
+    theirs = moves(calls, spindle=True)
+    mine = our_moves(text, INCH if "G20" in text else 1.0, spindle=True)
     assert "error" not in out.lower() and len(mine) == len(theirs) > 0, (mine, out)
     g87_mode = {2: 0, 3: 1}
     for m, t in zip(mine, theirs):

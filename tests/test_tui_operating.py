@@ -99,3 +99,31 @@ def test_single_block_run_from_line_jog_to_speed_and_spindle_keys(up, endpoint, 
             await until(pilot, app, "#log", "MDI: M3 S1000")
             await until(pilot, app, "#log", "spindle at t=", timeout=30)
     run(scenario)
+
+
+def test_g88_stops_for_a_manual_retract_and_r_continues_once_jogged_out(up, endpoint,
+                                                                       tmp_path):
+    prog = tmp_path / "g88.ngc"
+    prog.write_text("G21 G90\nG0 X0 Y0 Z5\nS1000 M3\nF600\nG98 G88 X10 Y0 Z-3 R1 P0.2\nG80\n"
+                    "G0 X30\nM2\n")
+
+    async def scenario():
+        app = SnapApp(parse_machine(), endpoint, root=str(tmp_path), program=str(prog))
+        async with connected(app) as pilot:
+            await until(pilot, app, "#source", "checked")
+            await pilot.press("r")
+            await until(pilot, app, "#log", "G88 stops the program", timeout=30)
+            await until(pilot, app, "#log", "completed: x=10.0000 y=0.0000 z=-3.0000",
+                        timeout=30)
+            await until(pilot, app, "#source", "manual retract")
+            await pilot.press("r")  # still in the hole: refused, said
+            await until(pilot, app, "#log", "still in the hole of line 5")
+            await pilot.press("g")
+            await typed(pilot, "10 0 3")
+            await until(pilot, app, "#log", "completed: x=10.0000 y=0.0000 z=3.0000",
+                        timeout=30)
+            await pilot.press("r")
+            await until(pilot, app, "#log", "goes on from line 5")
+            await until(pilot, app, "#log", "completed: x=30.0000 y=0.0000 z=5.0000",
+                        timeout=30)
+    run(scenario)

@@ -26,9 +26,9 @@ from textual.widgets import Button, Footer, Header, RichLog
 
 from protocol.config import MachineConfig
 from protocol.errors import ErrorCode
-from protocol.messages import (JOG_JOBS, MDI_NAME, Event, FeedOverride, Home, JobReport, Jog,
-                               LoadProgram, OptionalStop, RapidOverride, SpindleOverride,
-                               TouchOff, new_job_id)
+from protocol.messages import (JOG_JOBS, MDI_NAME, ContinueProgram, Event, FeedOverride, Home,
+                               JobReport, Jog, LoadProgram, OptionalStop, RapidOverride,
+                               SpindleOverride, TouchOff, new_job_id)
 from tui.dialogs import BUSY_STATES, AskLine, ConfirmQuit, OpenProgram, touch_off_words
 from tui.keyjog import RUN, STEP, KeyJog
 from tui.link import MachineLink, Path, Reply
@@ -120,6 +120,8 @@ class SnapApp(App):
         self.program: tuple[str, str] | None = None  # (path, text)
         self.initial = program
         self.job: int | None = None  # the job of the program loaded from here
+        self.retract_stop: Event | None = None  # G88 stopped it for a manual retract: the
+        # operator jogs the tool out, then r (start) continues it
         self.refreshes = 0  # screen updates (the benchmark's)
         self.connected = False
         self.losses: dict[str, int] = {}  # times each process was lost (the launcher's word)
@@ -263,6 +265,9 @@ class SnapApp(App):
                     self.say("[b red]not quitting: the machine did not stop[/]")
                 self.say(f"[b red]{item.name} refused:[/] {item.error}")
                 self.notify(f"{item.name}: {item.error}", severity="error")
+            elif item.name == "continue" and item.data:
+                self.job, self.retract_stop = item.data["job"], None
+                self.panel(SourceView).started()
             elif item.name == "load" and item.data and item.data.get("job") == self.job:
                 self.panel(SourceView).bound = item.data.get("time_bound")
             elif item.name in ("offsets", "touch_off") and item.data:
@@ -280,7 +285,9 @@ class SnapApp(App):
             where = " ".join(f"{a}={v:.4f}" for a, v in zip("xyz", item.final_position))
             ended = item.outcome or ("completed" if item.completed else "failed")
             if item.job == self.job:
-                self.panel(SourceView).outcome = ended
+                stopped = self.retract_stop is not None and self.retract_stop.job == item.job
+                self.panel(SourceView).outcome = "stopped for a manual retract (G88)" \
+                    if stopped and item.completed else ended
             self.say(f"job {item.job} {ended if item.completed else ended.upper()}: "
                      f"{where}" + (f" ({item.error})" if item.error else ""))
             if item.job >= JOG_JOBS:
@@ -303,6 +310,13 @@ class SnapApp(App):
             self.work_zero(str(data.get("system", "G54")), data["offset"])
         elif e.kind == "offsets" and isinstance(data.get("zero"), list):
             self.work_zero("G54", data["zero"])
+        elif e.kind == "manual_retract" and e.job == self.job and self.job is not None:
+            self.retract_stop = None if data.get("given_up") else e
+            if self.retract_stop is not None:
+                self.say(f"[b yellow]line {e.line}: {e.message.split(': ', 1)[-1]}: i jogs, "
+                         "r continues[/]")
+                self.notify("G88: jog the tool out of the hole, then r continues",
+                            severity="warning")
         if e.kind in ("state", "error", "warning", "message", "estop", "hard_limit",
                       "homing", "homed", "offsets", "spindle", "orient", "coolant",
                       "underrun", "fault", "program", "configured", "replay_end", "pause",
@@ -337,7 +351,7 @@ class SnapApp(App):
         except OSError as exc:
             self.say(f"[b red]cannot open {path}: {exc.strerror}[/]")
             return
-        self.program, self.job = (path, text), None
+        self.program, self.job, self.retract_stop = (path, text), None, None
         self.panel(SourceView).set_program(FilePath(path).name, text)
         self.say(f"opened {path} ({len(text.splitlines())} lines): r starts it")
         self.check_program()
@@ -398,6 +412,9 @@ class SnapApp(App):
         machine's reason why not)."""
         if self.program is None or not self.connected:
             self.command("start")
+            return
+        if self.retract_stop is not None and from_line is None:  # (G88's stop)
+            self.link.send("interpreter", "continue", ContinueProgram(new_job_id(time.time())))
             return
         path, text = self.program
         self.job = new_job_id(time.time())

@@ -145,7 +145,9 @@ class Producer:
         elif b.kind == "coolant":
             job.pending = np.concatenate((job.pending, frames.command_entry(
                 frames.CMD_COOLANT, flood=int(b.flood), mist=int(b.mist))))
-        text = b.text if b.kind == "message" else f"{b.kind.replace('_', ' ')} at t={item.t:.3f} s"
+        text = (b.text if b.kind == "message" else "G88: the program stops for a manual "
+                f"retract at t={item.t:.3f} s" if b.mode == "manual_retract" else
+                f"{b.kind.replace('_', ' ')} at t={item.t:.3f} s")
         self.node.emit(b.kind, text, job=item.job, line=b.line, data=data)
 
     def pause(self, job: Job, b) -> bool:
@@ -153,8 +155,9 @@ class Producer:
         (the blender ends what comes before a non-motion block at rest, every derivative
         zero), so its clock stops at once — not after a ramp, which would start past it —
         in HOLD until the operator's resume."""
-        if b.optional and not self.ex.optional_stop:
-            return False
+        if b.optional and not self.ex.optional_stop or b.mode == "manual_retract":
+            return False  # (G88's stop: the job ends here; the interpreter's ``continue``
+            # runs the rest as a new job, from where the operator's jogs leave the tool)
         st = job.stepper
         st.clock.freeze(st.next_period * st.period_s)
         job.rate.target, job.rate_changed = 0.0, True

@@ -21,7 +21,7 @@ import traceback
 from pathlib import Path
 from typing import Callable
 
-from protocol import messages
+from protocol import keys, messages
 from protocol.bus import Node, RequestFailed, StreamBroken, StreamSender, no_payload
 from protocol.errors import ErrorCode, ProtocolError
 from protocol.messages import JobStart, LoadProgram, Reply
@@ -198,6 +198,17 @@ def leaves_travel(block, travel: list[tuple[float, float]]) -> str | None:
     return None
 
 
+def still_in_hole(stop: blocks.ManualRetract, here) -> float | None:
+    """How far short of the R plane over G88's hole the tool at ``here`` is, along the way
+    out (None: out of the hole, at or past it)."""
+    short = sum((t - h) * u for t, h, u in zip(stop.top, here, stop.out))
+    return short if short > 1e-6 else None
+
+
+def _point(p) -> str:
+    return "(" + ", ".join(f"{v:.3f}" for v in p) + ")"
+
+
 def say_work_offset(node: Node, interp: Interpreter, job: int, line: int, said):
     """A ``work_offset`` event where the program's zero changes (and at its first block):
     the work frame of the Foxglove view and the UI's work coordinates."""
@@ -254,22 +265,25 @@ def start(node: Node) -> Callable[[], None]:
     used: set[int] = set()  # job ids accepted: a stream is known by its id downstream, so
     # one used again would be taken there for the old job's repeats and dropped
 
+    def check_new_job(job: int, what: str) -> None:
+        if not 0 <= job < messages.JOG_JOBS:
+            raise ProtocolError(ErrorCode.INVALID_FIELD, f"{what}.job must be in [0, 2^31) "
+                                "(from 2^31 on: the executor's jogs)", field="job")
+        if job in used:
+            raise ProtocolError(ErrorCode.REFUSED,
+                                f"{what}.job {job} was used already on "
+                                "this machine: every program needs a new job id (for "
+                                "example the time in milliseconds)", field="job")
+
     def load(payload: bytes) -> Reply:
         msg = messages.decode(payload, LoadProgram)
-        if not 0 <= msg.job < messages.JOG_JOBS:
-            raise ProtocolError(ErrorCode.INVALID_FIELD, "load_program.job must be in [0, 2^31) "
-                                "(from 2^31 on: the executor's jogs)", field="job")
+        check_new_job(msg.job, "load_program")
         if msg.tolerance is not None and msg.tolerance < 0:
             raise ProtocolError(ErrorCode.INVALID_FIELD, "load_program.tolerance must be >= 0 (mm)",
                                 field="tolerance")
         if msg.speed < 0:
             raise ProtocolError(ErrorCode.INVALID_FIELD, "load_program.speed must be >= 0 "
                                 "(0 = as fast as possible)", field="speed")
-        if msg.job in used:
-            raise ProtocolError(ErrorCode.REFUSED,
-                                f"load_program.job {msg.job} was used already on "
-                                "this machine: every program needs a new job id (for "
-                                "example the time in milliseconds)", field="job")
         msg = _with_text(msg, dirs)
         lines = msg.text.count("\n") + 1
         if msg.from_line is not None and not 1 <= msg.from_line <= lines:
@@ -290,6 +304,9 @@ def start(node: Node) -> Callable[[], None]:
             raise ProtocolError(ErrorCode.REFUSED,
                                 f"{QUEUED} programs are already waiting") from None
         used.add(msg.job)
+        with stop_lock:
+            if stopped:
+                give_up(f"job {msg.job} was loaded")
         node.stats["programs"] = node.stats.get("programs", 0) + 1
         node.emit("program", f"{msg.name} accepted as job {msg.job}", job=msg.job,
                   data={"name": msg.name, "text": msg.text, "profile": msg.profile,
@@ -319,7 +336,36 @@ def start(node: Node) -> Callable[[], None]:
 
     node.on_command("check", check)
 
-    def stream(msg: LoadProgram) -> None:
+    stopped: dict = {}  # the program stopped for a manual retract (G88): its load, its
+    # interpreter and blocks where they stopped, the stop block, whether its job has ended
+    # there; until continued, given up for another program, or its job ends otherwise
+    stop_lock = threading.Lock()
+
+    def give_up(why: str) -> None:
+        """The stopped program dropped (stop_lock held)."""
+        node.emit("manual_retract", f"the program stopped at line {stopped['stop'].src.line}"
+                  f" for a manual retract is given up: {why}", job=stopped["msg"].job,
+                  data={"given_up": True})
+        stopped.clear()
+
+    def on_report(sample) -> None:
+        """The stopped job's report: ended at the stop (continue may run the rest), or
+        before it (stopped, faulted: the rest is given up)."""
+        msg = messages.decode(sample.payload.to_bytes(), (messages.JobReport, messages.Event))
+        if not isinstance(msg, messages.JobReport):
+            return
+        with stop_lock:
+            if stopped and msg.job == stopped["msg"].job:
+                if msg.completed:
+                    stopped["ended"] = True
+                else:
+                    give_up(f"its job ended {msg.outcome or 'failed'} before the stop")
+
+    node.subscribe(keys.events(node.machine, "executor"), on_report)
+
+    def stream(msg: LoadProgram, part: tuple | None = None) -> None:
+        """Stream ``msg``'s program as its job — or ``part``, the (interpreter, blocks) of
+        one stopped for a manual retract, from there on; such a stop ends the stream."""
         m = node.cfg.section("machine")
         sender.begin(JobStart(msg.job, 0, msg.name, msg.profile or m["profile"], msg.speed,
                               msg.origin, msg.text.count("\n") + 1,
@@ -329,10 +375,14 @@ def start(node: Node) -> Callable[[], None]:
                               else msg.rapid_profile, msg.start))
         error = None
         busy.set()
+        stop = None
         try:
-            interp = Interpreter(msg.text, _options(msg, store.snapshot(), library(msg)))
+            if part is None:
+                interp = Interpreter(msg.text, _options(msg, store.snapshot(), library(msg)))
+                part = interp, as_asked(msg, interp.blocks())
+            interp, program = part
             said = None
-            for block in as_asked(msg, interp.blocks()):
+            for block in program:
                 sender.send_message(block_to_message(block, msg.job))
                 said = say_work_offset(node, interp, msg.job, block.src.line, said)
                 if interp.kept_changed:  # (G10, G92, G28.1 …: written as they change)
@@ -341,12 +391,25 @@ def start(node: Node) -> Callable[[], None]:
                 if interp.tools_changed:  # (G10 L1/L10/L11)
                     interp.tools_changed = False
                     save_tools(interp)
+                if isinstance(block, blocks.Pause) and block.retract is not None:
+                    stop = block  # (the job ends at the bottom of the hole)
+                    with stop_lock:
+                        stopped.update(msg=msg, part=part, stop=block, ended=False)
+                    break
         except GCodeError as exc:
             error = str(exc)
             node.report(error, job=msg.job, line=exc.line,
                         data={"file": exc.file, "column": exc.column, "code": exc.code})
         finally:
             busy.clear()
+        if stop is not None:  # (said before the end: its acknowledgement may come once
+            # the job has ended)
+            r = stop.retract
+            node.emit("manual_retract", f"{stop.src.file}:{stop.src.line}: G88 stops the "
+                      f"program at the bottom of the hole for a manual retract: jog the tool "
+                      f"out (to {_point(r.top)} or past it), then continue", job=msg.job,
+                      line=stop.src.line, data={"top": list(r.top), "clear": list(r.clear),
+                                                "out": list(r.out), "file": stop.src.file})
         sender.finish(error)
 
     busy = threading.Event()  # a program is being interpreted (its offsets are its own)
@@ -382,6 +445,10 @@ def start(node: Node) -> Callable[[], None]:
         except (RequestFailed, TimeoutError) as exc:
             raise ProtocolError(ErrorCode.REFUSED, f"touch_off: the executor does not say where "
                                 f"the machine stands ({exc})") from None
+        if stopped:  # (read without the lock: a refusal either way is right)
+            raise ProtocolError(ErrorCode.REFUSED, "touch_off is refused while the program "
+                                f"stopped at line {stopped['stop'].src.line} for a manual "
+                                "retract waits (continue it, or load another program)")
         if now["state"] != "idle" or busy.is_set() or not jobs.empty():
             raise ProtocolError(ErrorCode.REFUSED, "touch_off is refused while a program or a "
                                 f"jog runs (state {now['state'].upper()}): in IDLE only",
@@ -405,6 +472,55 @@ def start(node: Node) -> Callable[[], None]:
         return Reply(True, out)
 
     node.on_command("touch_off", touch_off)
+
+    def go_on(payload: bytes) -> Reply:
+        """``continue``: the program stopped for a manual retract goes on from where the
+        machine stands (the operator's jogs re-plan its next move from there)."""
+        msg = messages.decode(payload, messages.ContinueProgram)
+        check_new_job(msg.job, "continue_program")
+        try:
+            now = node.request("executor", "motion", timeout=2.0).data
+        except (RequestFailed, TimeoutError) as exc:
+            raise ProtocolError(ErrorCode.REFUSED, "continue: the executor does not say where "
+                                f"the machine stands ({exc})") from None
+        with stop_lock:
+            return continued(msg, now)
+
+    def continued(msg: messages.ContinueProgram, now: dict) -> Reply:
+        """``continue``'s checks and the rest queued (stop_lock held)."""
+        if not stopped:
+            raise ProtocolError(ErrorCode.REFUSED, "continue: no program is stopped for a "
+                                "manual retract (G88)")
+        stop = stopped["stop"]
+        if not stopped["ended"]:
+            raise ProtocolError(ErrorCode.REFUSED, f"continue: job {stopped['msg'].job} has "
+                                f"not reached its stop at line {stop.src.line} yet",
+                                state=now["state"])
+        if now["state"] != "idle" or busy.is_set() or not jobs.empty():
+            raise ProtocolError(ErrorCode.REFUSED, f"continue is refused in state "
+                                f"{now['state'].upper()}: the job stopped at line "
+                                f"{stop.src.line} must have ended and no jog run (IDLE)",
+                                state=now["state"])
+        short = still_in_hole(stop.retract, now["here"])
+        if short is not None:
+            raise ProtocolError(ErrorCode.REFUSED, f"continue: the tool is still in the hole "
+                                f"of line {stop.src.line}, {short:.3f} mm short of the R plane "
+                                f"({_point(stop.retract.top)}): jog it out first",
+                                line=stop.src.line)
+        given = stopped["msg"]
+        cont = dataclasses.replace(given, job=msg.job, origin=list(now["here"]),
+                                   start=msg.start, validate=False)
+        jobs.put_nowait((cont, stopped["part"]))
+        stopped.clear()
+        used.add(msg.job)
+        node.emit("program", f"{cont.name} goes on from line {stop.src.line} as job "
+                  f"{msg.job}", job=msg.job,
+                  data={"name": cont.name, "text": cont.text, "profile": cont.profile,
+                        "speed": cont.speed, "start": cont.start, "continues": given.job})
+        return Reply(True, {"job": msg.job, "line": stop.src.line,
+                            "lines": cont.text.count("\n") + 1})
+
+    node.on_command("continue", go_on)
     node.on_command("offsets", lambda p: no_payload("offsets", p) or Reply(
         True, {**offsets(store.snapshot()),
                "file": None if store.path is None else str(store.path)}))
@@ -419,8 +535,9 @@ def start(node: Node) -> Callable[[], None]:
                 msg = jobs.get(timeout=0.1)
             except queue.Empty:
                 continue
+            msg, part = msg if isinstance(msg, tuple) else (msg, None)
             try:
-                stream(msg)
+                stream(msg, part)
             except StreamBroken as exc:
                 node.report(f"job {msg.job}: {exc}", job=msg.job)
             except Exception as exc:  # a bug fails the job, never the process
