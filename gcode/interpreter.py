@@ -736,7 +736,7 @@ class Interpreter:
             p, q = w.take("p"), w.take("q")
             tol = p[0] * k if p is not None and code == G_64 else None
             # Q, the naive-CAM merge tolerance; omitted: None, the planner's default
-            # (half the tolerance in effect: docs/lookahead.md)
+            # (a twentieth of the tolerance in effect: docs/lookahead.md)
             merge = q[0] * k if q is not None and code == G_64 else None
             if p is not None and code != G_64:
                 raise GCodeError(GCodeCode.WORD, "P word with no g code that uses it", column=p[1])

@@ -39,6 +39,7 @@ Naming: positions in mm, speeds mm/s, ``tau`` path time in s (before the kernel'
 """
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -123,7 +124,7 @@ class Unplanned:
     order: int  # the profile's: 2 trapezoid, 3 jerk, 4 snap
     arc: Optional[HelixGeometry] = None
 
-    @property
+    @functools.cached_property
     def length(self) -> float:
         if self.arc is not None:
             return self.arc.length

@@ -28,7 +28,12 @@ from planning.blend_lookahead import floored_lookahead
 from planning.blend_polynomial import PolyBlender
 from planning.placed import Placed
 
-MERGE_SHARE = 0.5  # of the tolerance the naive-CAM merge takes when G64 names no Q
+MERGE_SHARE = 0.05  # of the tolerance the naive-CAM merge takes when G64 names no Q: half
+# left the filter too little at the merged lines' corners (a turn of 0.05 mm chords of a
+# 20 mm circle at F6000, G64 P0.02 / 0.05 / 0.2 under jerk: 10.3 / 7.0 / 4.0 s, 3.6 / 3.3 /
+# 3.3 s merging nothing; a tenth still 8.7 s at P0.02 under snap); a twentieth is within
+# 1.1 % of merging nothing on these, and contour.ngc keeps what the merge gains it (its
+# jerk and snap times 1.3 and 1.7 times sooner than without)
 
 
 @dataclass
@@ -49,8 +54,8 @@ class PathControl:
         self.stop_each = mode == "exact_stop"
         if mode == "blend":
             self.tolerance = default if tolerance is None else tolerance
-            # G64 without Q merges within half the tolerance (LinuxCNC: all of P, and
-            # its path may stray by P + Q; here the merge and the blend share P)
+            # G64 without Q merges within a twentieth of the tolerance (LinuxCNC: all of P,
+            # and its path may stray by P + Q; here the merge and the blend share P)
             self.merge = MERGE_SHARE * self.tolerance if merge is None else merge
 
     @property

@@ -45,10 +45,16 @@ class _Chain:
     xyz: np.ndarray = field(default_factory=lambda: np.empty((MERGE_POINTS, 3)))
     count: int = 0  # points buffered (in ``xyz``)
     lines: list = field(default_factory=list)  # each point's program line
+    rel: np.ndarray = field(default_factory=lambda: np.empty((MERGE_POINTS, 3)))  # xyz
+    # less the start, and its squares (the check per move: a few numpy calls, not ten)
+    rel2: np.ndarray = field(default_factory=lambda: np.empty(MERGE_POINTS))
 
     def add(self, point: np.ndarray, line: int) -> None:
-        self.xyz[self.count] = point
-        self.count += 1
+        n = self.count
+        self.xyz[n] = point
+        r = self.rel[n] = point - self.start
+        self.rel2[n] = r @ r
+        self.count = n + 1
         self.lines.append(line)
 
     @property
@@ -64,17 +70,19 @@ class _Chain:
         """Every buffered point within Q of the segment from the chain's start to ``end``."""
         if self.count >= MERGE_POINTS or np.array_equal(end, self.start):
             return False
-        return self.deviation(end, self.xyz[:self.count]) <= self.q
+        return self.deviation(end, self.count) <= self.q
 
-    def deviation(self, end: np.ndarray, p: np.ndarray) -> float:
-        """The farthest of points ``p`` (N, 3) from the segment start → ``end``."""
-        if not len(p):
+    def deviation(self, end: np.ndarray, n: int) -> float:
+        """The farthest of the first ``n`` points from the segment start → ``end``:
+        |p|² − 2 t (p·m) + t² |m|² at t, p's place along m = end − start, within [0, 1]."""
+        if not n:
             return 0.0
         m = end - self.start
         mm = float(m @ m)
-        t = np.clip((p - self.start) @ m / mm, 0.0, 1.0) if mm > 0 else np.zeros(len(p))
-        d = p - (self.start + t[:, None] * m)
-        return math.sqrt(float(np.max(np.einsum("ij,ij->i", d, d))))
+        pm = self.rel[:n] @ m
+        t = np.minimum(np.maximum(pm / mm, 0.0), 1.0) if mm > 0 else np.zeros(n)
+        d2 = self.rel2[:n] - t * (2.0 * pm - t * mm)
+        return math.sqrt(max(float(d2.max()), 0.0))
 
 
 def rest_to_rest(move: Unplanned, order: int, path: Limits, axes: list[Limits]):
@@ -424,5 +432,5 @@ class LookAheadBlender:
             return []
         self.chain = None
         end, line = c.end.copy(), c.line
-        used = c.deviation(end, c.xyz[:c.count - 1])
+        used = c.deviation(end, c.count - 1)
         return self._line(c.start, end, c.speed, line, max(c.eps - used, 0.0))

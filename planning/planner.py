@@ -1,9 +1,10 @@
 """Block -> planned move (pure): the machine's limits and the job's profile order."""
 from __future__ import annotations
 
-import numpy as np
-
+import functools
 import math
+
+import numpy as np
 
 from motion.arcs import CAP_FRACTION, ArcMove, HelixGeometry, plan_arc
 from motion.moves import LineMove, plan_line
@@ -76,6 +77,15 @@ def _check_axes(delta: np.ndarray, geometry, order: int, cfg: MachineConfig) -> 
     if geometry is not None:  # an arc moves the axes of its plane too
         plane = np.abs(geometry.u) + np.abs(geometry.w)
         moving = [m or p > 1e-12 for m, p in zip(moving, plane)]
+    why = _limits_problem(path, tuple(axes), tuple(moving), order)
+    if why:
+        raise InfeasibleProfile(why)
+
+
+@functools.lru_cache(maxsize=256)
+def _limits_problem(path: Limits, axes: tuple, moving: tuple, order: int) -> str | None:
+    """Why the path's and the moving axes' limits up to ``order`` cannot plan (None: they
+    can); kept per limits, as asked once a block."""
     names = DERIVATIVES[:order]
     for lim, on in [(path, True)] + list(zip(axes, moving)):
         if not on:
@@ -83,7 +93,8 @@ def _check_axes(delta: np.ndarray, geometry, order: int, cfg: MachineConfig) -> 
         for name in names:
             q = getattr(lim, name)
             if not (q > 0 and math.isfinite(q)):
-                raise InfeasibleProfile(f"limit {name} must be positive and finite, got {q!r}")
+                return f"limit {name} must be positive and finite, got {q!r}"
+    return None
 
 
 def profile_for(kind: str, profile: str, rapid_profile: str) -> str:

@@ -159,6 +159,23 @@ def test_naive_cam_merges_nearly_collinear_feeds_within_q():
         assert dev.max() <= 0.1 + SPACING
 
 
+@pytest.mark.parametrize("profile", ["jerk", "snap"])
+def test_g64_without_q_merges_without_starving_the_corners(profile):
+    """G64 P0.1 with no Q (the merge takes a twentieth of P) on a turn of 0.05 mm chords of a
+    20 mm circle at F6000: as soon as with nothing merged (Q0), within 2 % — when the
+    merge took half of P, its lines' corners had too little left: 1.6-2.3x slower — and
+    within the tolerance on the executed motion."""
+    chords = [f"G1 X{20 * math.cos(0.0025 * i):.4f} Y{20 * math.sin(0.0025 * i):.4f}"
+              for i in range(1, 2514)]
+    body = "G0 X20 Y0\n" + "\n".join(chords) + "\nM2\n"
+    text = "G21 G90 G17 G64 P0.1 F6000\n" + body
+    merged = plan_program(text, CFG, profile)
+    kept = plan_program("G21 G90 G17 G64 P0.1 Q0 F6000\n" + body, CFG, profile)
+    assert merged.cycle_time <= 1.02 * kept.cycle_time
+    _, state = _executed(merged)
+    assert path_deviation(programmed_points(text), state[0].T).max() <= 0.1 + SPACING
+
+
 def test_a_program_of_short_moves_runs_near_its_feed():
     """The 720-chord circle (r 20 mm, F3000) under the trapezoid profile runs within
     5 % of its length at the feed plus one kernel (LinuxCNC: 2.99 s)."""
