@@ -52,8 +52,17 @@ def sine_2000() -> str:
     return "\n".join(lines) + "\nM2\n"
 
 
+def chords_005() -> str:
+    """Issue 16's 0.05 mm moves at F6000: three turns of a 20 mm circle as 7,540 chords,
+    ``G64 P0.1`` (1,000 moves a second at 50 mm/s; the real-time run's program)."""
+    lines = ["G21 G90 G17 G64 P0.1 F6000", "G0 X20 Y0"]
+    for i in range(1, 7541):
+        lines.append(f"G1 X{20 * math.cos(0.0025 * i):.4f} Y{20 * math.sin(0.0025 * i):.4f}")
+    return "\n".join(lines) + "\nM2\n"
+
+
 def programs(corpus: Path) -> dict[str, str]:
-    out = {"circle-720": circle_720(), "sine-2000": sine_2000()}
+    out = {"circle-720": circle_720(), "sine-2000": sine_2000(), "chords-0.05": chords_005()}
     for name in ("contour.ngc", "wheels.ngc", "short_segments_0.001.ngc"):
         if (corpus / name).exists():
             out[name] = (corpus / name).read_text()

@@ -115,8 +115,9 @@ class Block:
     program goes on from);
     message: text, mode (msg, debug, print, warning); path_control: mode (exact_path, exact_stop,
     blend), tolerance (mm, None = machine default), merge (G64 Q, mm: the naive-CAM
-    merge of nearly collinear feeds; None = a twentieth of the tolerance in effect); overrides: enabled; profile: mode
-    (trapezoid, jerk, snap: the program's choice from here on); end.
+    merge of nearly collinear feeds; None = a twentieth of the tolerance in effect);
+    overrides: enabled; profile: mode (trapezoid, jerk, snap: the program's choice from
+    here on); end.
     """
     job: int
     seq: int
