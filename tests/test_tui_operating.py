@@ -27,6 +27,13 @@ async def typed(pilot, line: str) -> None:
     await pilot.press("enter")
 
 
+async def jogged_to(pilot, app, x: float, y: float, z: float) -> None:
+    """Jog to (g) X Y Z, and its report said."""
+    await pilot.press("g")
+    await typed(pilot, f"{x:g} {y:g} {z:g}")
+    await until(pilot, app, "#log", f"completed: x={x:.4f} y={y:.4f} z={z:.4f}", timeout=30)
+
+
 def test_home_touch_off_and_mdi_from_the_keys(endpoint, tmp_path):
     homer = Homer(endpoint, tmp_path)
     homer.start()
@@ -91,10 +98,7 @@ def test_single_block_run_from_line_jog_to_speed_and_spindle_keys(up, endpoint, 
             await until(pilot, app, "#log", "completed: x=8.0000 y=3.0000", timeout=30)
             await pilot.press("full_stop")  # the jog speed up: 50 mm/s
             await until(pilot, app, "#jog", "at 50 mm/s")
-            await pilot.press("g")
-            await typed(pilot, "10 5 0")
-            await until(pilot, app, "#log", "completed: x=10.0000 y=5.0000 z=0.0000",
-                        timeout=30)
+            await jogged_to(pilot, app, 10, 5, 0)
             await pilot.press("f9")
             await until(pilot, app, "#log", "MDI: M3 S1000")
             await until(pilot, app, "#log", "spindle at t=", timeout=30)
@@ -118,10 +122,7 @@ def test_g88_stops_for_a_manual_retract_and_r_continues_once_jogged_out(up, endp
             await until(pilot, app, "#source", "manual retract")
             await pilot.press("r")  # still in the hole: refused, said
             await until(pilot, app, "#log", "still in the hole of line 5")
-            await pilot.press("g")
-            await typed(pilot, "10 0 3")
-            await until(pilot, app, "#log", "completed: x=10.0000 y=0.0000 z=3.0000",
-                        timeout=30)
+            await jogged_to(pilot, app, 10, 0, 3)
             await pilot.press("r")
             await until(pilot, app, "#log", "goes on from line 5")
             await until(pilot, app, "#log", "completed: x=30.0000 y=0.0000 z=5.0000",
