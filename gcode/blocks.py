@@ -92,6 +92,12 @@ class ManualRetract:
     clear: Vec  # where the program goes on from (LinuxCNC's interpreter places it there)
     out: Vec  # unit: the way out of the hole
 
+    def short_of_top(self, here: Vec) -> float | None:
+        """How far short of the R plane a tool at ``here`` is, along the way out (None:
+        out of the hole, at or past it)."""
+        short = sum((t - h) * u for t, h, u in zip(self.top, here, self.out))
+        return short if short > 1e-6 else None
+
 
 @dataclass(frozen=True)
 class Message:

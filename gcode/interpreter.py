@@ -1111,20 +1111,15 @@ class Interpreter:
         stopped, the program stopped for the operator to take the tool out by hand, the
         spindle on again; the program goes on from the clear level over the hole, where
         LinuxCNC's interpreter then places the tool (no move: the operator's)."""
-        a, b, c = arcs.PLANES[self.plane]
-
-        def machine(level: float) -> tuple[float, float, float]:
-            prog = [0.0, 0.0, 0.0]
-            for axis, v in zip((a, b, c), (at[0], at[1], level)):
-                prog[axis] = v * k
-            return tuple(self.to_machine(prog))
+        top_at, clear_at = (tuple(self._cycle_point((at[0], at[1], level), k))
+                            for level in (top, clear))
         out = [0.0, 0.0, 0.0]
-        out[c] = 1.0
+        out[arcs.PLANES[self.plane][2]] = 1.0  # (the plane's normal)
         yield Spindle(False, self.spindle, self.rpm, src)
-        yield Pause(False, src, retract=ManualRetract(machine(top), machine(clear),
+        yield Pause(False, src, retract=ManualRetract(top_at, clear_at,
                                                       self.to_machine_vector(out)))
         yield Spindle(True, self.spindle, self.rpm, src)
-        self.pos = list(machine(clear))
+        self.pos = list(clear_at)
 
     def _back_bore(self, at: tuple[float, float], off: tuple[float, float], top: float,
                    middle: float, bottom: float, clear: float, k: float, src: Source
@@ -1159,16 +1154,20 @@ class Interpreter:
                     src: Source) -> Iterator[Block]:
         """A rapid or feed to a point given as (first, second, normal) of the plane in
         program coordinates and units."""
-        a, b, c = arcs.PLANES[self.plane]
-        prog = [0.0, 0.0, 0.0]
-        for axis, v in zip((a, b, c), plane_point):
-            prog[axis] = v * k
-        end = self.to_machine(prog)
+        end = self._cycle_point(plane_point, k)
         start = self._tool_start()
         self.pos = end
         if math.dist(start, end) > 0:
             yield Line(kind, start, tuple(end), None if kind == "rapid" else self.feed / 60.0,
                        src)
+
+    def _cycle_point(self, plane_point: tuple[float, float, float], k: float) -> list[float]:
+        """Machine mm of a point given as (first, second, normal) of the plane in program
+        coordinates and units."""
+        prog = [0.0, 0.0, 0.0]
+        for axis, v in zip(arcs.PLANES[self.plane], plane_point):
+            prog[axis] = v * k
+        return self.to_machine(prog)
 
     def feed_rate(self, length: float, f_on_line: bool, col: int) -> float:
         gname = "g1" if self.motion == 1 else f"g{self.motion}"
@@ -1574,8 +1573,8 @@ class Interpreter:
                         col: int) -> None:
         """A loop whose condition (on ``src``'s line) is a constant that is not 0 and whose
         body (from the cursor ``body`` to the offset ``end``) has no way out — no break,
-        return, call, M2, M30, M99 or ABORT — never ends, whatever it does: refused at once (LinuxCNC would run
-        until it is stopped)."""
+        return, call, M2, M30, M99 or ABORT — never ends, whatever it does: refused at
+        once (LinuxCNC would run until it is stopped)."""
         m = self._CONSTANT_TRUE.search(src.text.strip())
         if m is None or float(m.group(1)) == 0.0 or search(self.text, self._WAY_OUT, body, end):
             return

@@ -313,8 +313,9 @@ class SnapApp(App):
         elif e.kind == "manual_retract" and e.job == self.job and self.job is not None:
             self.retract_stop = None if data.get("given_up") else e
             if self.retract_stop is not None:
-                self.say(f"[b yellow]line {e.line}: {e.message.split(': ', 1)[-1]}: i jogs, "
-                         "r continues[/]")
+                self.say(f"[b yellow]line {e.line}: G88 stops the program at the bottom of "
+                         "the hole for a manual retract: jog the tool out (i, g), then r "
+                         "continues[/]")
                 self.notify("G88: jog the tool out of the hole, then r continues",
                             severity="warning")
         if e.kind in ("state", "error", "warning", "message", "estop", "hard_limit",

@@ -145,9 +145,12 @@ class Producer:
         elif b.kind == "coolant":
             job.pending = np.concatenate((job.pending, frames.command_entry(
                 frames.CMD_COOLANT, flood=int(b.flood), mist=int(b.mist))))
-        text = (b.text if b.kind == "message" else "G88: the program stops for a manual "
-                f"retract at t={item.t:.3f} s" if b.mode == "manual_retract" else
-                f"{b.kind.replace('_', ' ')} at t={item.t:.3f} s")
+        if b.kind == "message":
+            text = b.text
+        elif b.mode == "manual_retract":
+            text = f"G88: the program stops for a manual retract at t={item.t:.3f} s"
+        else:
+            text = f"{b.kind.replace('_', ' ')} at t={item.t:.3f} s"
         self.node.emit(b.kind, text, job=item.job, line=b.line, data=data)
 
     def pause(self, job: Job, b) -> bool:

@@ -198,13 +198,6 @@ def leaves_travel(block, travel: list[tuple[float, float]]) -> str | None:
     return None
 
 
-def still_in_hole(stop: blocks.ManualRetract, here) -> float | None:
-    """How far short of the R plane over G88's hole the tool at ``here`` is, along the way
-    out (None: out of the hole, at or past it)."""
-    short = sum((t - h) * u for t, h, u in zip(stop.top, here, stop.out))
-    return short if short > 1e-6 else None
-
-
 def _point(p) -> str:
     return "(" + ", ".join(f"{v:.3f}" for v in p) + ")"
 
@@ -501,7 +494,7 @@ def start(node: Node) -> Callable[[], None]:
                                 f"{now['state'].upper()}: the job stopped at line "
                                 f"{stop.src.line} must have ended and no jog run (IDLE)",
                                 state=now["state"])
-        short = still_in_hole(stop.retract, now["here"])
+        short = stop.retract.short_of_top(now["here"])
         if short is not None:
             raise ProtocolError(ErrorCode.REFUSED, f"continue: the tool is still in the hole "
                                 f"of line {stop.src.line}, {short:.3f} mm short of the R plane "
