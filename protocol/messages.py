@@ -15,7 +15,7 @@ import math
 import types
 import typing
 from dataclasses import dataclass, field
-from typing import Annotated, Any, Literal, Optional, Union
+from typing import Annotated, Any, Callable, Literal, Optional, Union
 
 from protocol import VERSION
 from protocol.config import PROFILE_RE, profile_error
@@ -477,9 +477,28 @@ class Info:
 # ---- encode / decode / validate -----------------------------------------------------
 
 def to_obj(msg: Any) -> dict:
+    """The message as a JSON object. Fields are taken as they are (not copied, unlike
+    ``dataclasses.asdict``: 3–10× the cost on a move's lists); only a field that may hold
+    a message is converted."""
     obj = {"type": msg.TYPE, "v": VERSION}
-    obj.update(dataclasses.asdict(msg))
+    obj.update(_plain(msg))
     return obj
+
+
+def _plain(msg: Any) -> dict:
+    nested = _fields(type(msg))[2]
+    return {name: _plain_value(getattr(msg, name)) if name in nested
+            else getattr(msg, name) for name in _fields(type(msg))[1]}
+
+
+def _plain_value(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return _plain(value)
+    if isinstance(value, (list, tuple)):
+        return [_plain_value(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain_value(v) for k, v in value.items()}
+    return value
 
 
 def encode(msg: Any) -> bytes:
@@ -520,24 +539,37 @@ def from_obj(obj: Any, expect: type | tuple[type, ...] | None = None) -> Any:
 
 
 @functools.lru_cache(maxsize=None)
-def _fields(cls: type) -> tuple[dict[str, Any], dict[str, dataclasses.Field]]:
-    return (typing.get_type_hints(cls, include_extras=True),
-            {f.name: f for f in dataclasses.fields(cls)})
+def _fields(cls: type) -> tuple[dict[str, Any], dict[str, dataclasses.Field], frozenset,
+                                dict[str, Callable]]:
+    """Type hints, fields, the fields that may hold a message (converted by ``to_obj``)
+    and each field's fast check (:func:`_fast`)."""
+    hints = typing.get_type_hints(cls, include_extras=True)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    return (hints, fields, frozenset(n for n in fields if _may_nest(hints[n])),
+            {n: _fast(hints[n]) for n in fields})
+
+
+def _may_nest(tp: Any) -> bool:
+    if dataclasses.is_dataclass(tp):
+        return True
+    return any(_may_nest(a) for a in typing.get_args(tp) if not isinstance(a, (str, bool, int, float)))
 
 
 def _build(cls: type, body: dict, where: str) -> Any:
-    hints, fields = _fields(cls)
+    hints, fields, _, fast = _fields(cls)
     for k in body:
         if k not in fields:
             raise ProtocolError(ErrorCode.INVALID_FIELD, f"{where}: unknown field {k!r}", field=k)
     values = {}
     for name, f in fields.items():
-        path = f"{where}.{name}"
         if name not in body:
             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-                raise ProtocolError(ErrorCode.INVALID_FIELD, f"{path} is required", field=name)
+                raise ProtocolError(ErrorCode.INVALID_FIELD, f"{where}.{name} is required",
+                                    field=name)
             continue
-        values[name] = _check(hints[name], body[name], path)
+        value = body[name]
+        ok, out = fast[name](value)
+        values[name] = out if ok else _check(hints[name], value, f"{where}.{name}")
     msg = cls(**values)
     if hasattr(msg, "check"):
         msg.check()
@@ -596,6 +628,80 @@ def _check(tp: Any, value: Any, path: str) -> Any:
         return _build(tp, {k: v for k, v in value.items() if k not in ("type", "v")}, path)
     raise TypeError(f"unsupported field type {tp!r} at {path}")
 
+
+
+_NO = (False, None)
+
+
+@functools.lru_cache(maxsize=None)
+def _fast(tp: Any) -> Callable[[Any], tuple[bool, Any]]:
+    """A check of a field of type ``tp`` for the common case: (True, value as
+    :func:`_check` returns it) where the value is valid, else (False, None) — and then
+    :func:`_check` runs, which names what is wrong and where (the fast check builds no
+    paths: a move's lists are checked 5–10× sooner). A type it does not know (a nested
+    message, a profile name) always takes the full check."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if tp is Any:
+        return lambda v: (True, v)
+    if origin is Annotated:
+        if "profile" in args[1:]:
+            return lambda v: _NO
+        inner = _fast(args[0])
+        if "vec3" in args[1:]:
+            def vec3(v):
+                ok, out = inner(v)
+                return (True, out) if ok and len(out) == 3 else _NO
+            return vec3
+        return inner
+    if origin in (Union, types.UnionType):
+        rest = [a for a in args if a is not type(None)]
+        inner = _fast(rest[0])
+        none = type(None) in args
+        return lambda v: (True, None) if v is None and none else inner(v)
+    if origin is Literal:
+        return lambda v: (True, v) if v in args else _NO
+    if origin is list:
+        if args[0] is float:
+            def floats(v):
+                if type(v) is list and all(type(x) is float for x in v) and \
+                        math.isfinite(sum(v)):
+                    return True, v
+                return _NO
+            return floats
+        item = _fast(args[0])
+        def items(v):
+            if type(v) is not list:
+                return _NO
+            out = []
+            for x in v:
+                ok, y = item(x)
+                if not ok:
+                    return _NO
+                out.append(y)
+            return True, out
+        return items
+    if origin is dict:
+        value = _fast(args[1])
+        def mapping(v):
+            if type(v) is not dict:
+                return _NO
+            out = {}
+            for k, x in v.items():
+                ok, y = value(x)
+                if not ok or type(k) is not str:
+                    return _NO
+                out[k] = y
+            return True, out
+        return mapping
+    if tp is float:
+        def number(v):
+            if type(v) is float:
+                return (True, v) if math.isfinite(v) else _NO
+            return (True, float(v)) if type(v) is int else _NO
+        return number
+    if tp in (bool, int, str):
+        return lambda v: (True, v) if type(v) is tp else _NO
+    return lambda v: _NO
 
 
 def _bad(path: str, want: str, value: Any) -> ProtocolError:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -148,3 +149,45 @@ def test_machine_file_overrides_and_reports_bad_keys(tmp_path):
 def test_job_start_defaults_validate():
     js = messages.decode(messages.encode(JobStart(1, 0, "p", "snap", 0.0, [0, 0, 0])))
     assert js.lines == 0
+
+
+def test_the_fast_field_checks_accept_only_what_the_full_check_accepts_and_return_the_same():
+    """Decoding checks each field first by a fast path (no paths built), falling back to
+    the full check, which names the fault; on random values of every field of every
+    message the fast path never accepts what the full check refuses, and returns what it
+    returns."""
+    import random
+
+    rng = random.Random(1)
+    atoms = [0, 1, -3, 2.5, 0.0, math.inf, math.nan, -math.inf, True, False, None, "x",
+             "feed", "rapid", "", 1e308, [], {}]
+
+    def value(depth=0):
+        r = rng.random()
+        if depth < 3 and r < 0.25:
+            return [value(depth + 1) for _ in range(rng.randint(0, 4))]
+        if depth < 3 and r < 0.3:
+            return {rng.choice(["a", "b"]): value(depth + 1) for _ in range(rng.randint(0, 3))}
+        if r < 0.45:
+            return [rng.choice([0.5, 1.0, 2.0, math.inf, 1, True]) for _ in range(rng.randint(0, 4))]
+        if r < 0.5:
+            return [[rng.choice([0.5, 1.0, 2, math.nan]) for _ in range(3)] for _ in range(2)]
+        return rng.choice(atoms)
+
+    accepted = refused = 0
+    for cls in messages.REGISTRY.values():
+        hints, fields, _, fast = messages._fields(cls)
+        for name in fields:
+            for _ in range(100):
+                v = value()
+                ok, out = fast[name](v)
+                try:
+                    full = messages._check(hints[name], v, "x")
+                except ProtocolError:
+                    assert not ok, (cls.TYPE, name, v)
+                    refused += 1
+                    continue
+                if ok:
+                    accepted += 1
+                    assert repr(out) == repr(full) and type(out) is type(full), (cls.TYPE, name, v)
+    assert accepted > 1000 and refused > 1000  # (both sides were exercised)
