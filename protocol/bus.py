@@ -14,7 +14,6 @@ Rules learned the hard way (ARCHITECTURE.md, "Motion streams"):
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import gc
 import json
 import logging
@@ -357,7 +356,7 @@ class StreamSender:
         """Start a job's stream with its first message (seq 0), repeated until credited."""
         with self.cv:
             self.job, self.sent, self.consumed, self.ack = first.job, 0, 0, None
-        payload = messages.encode(dataclasses.replace(first, seq=0))
+        payload = messages.encode(first, seq=0)
         while True:
             self.pub.put(payload)
             with self.cv:
@@ -373,7 +372,7 @@ class StreamSender:
         self.sent += 1
 
     def send_message(self, msg: Any) -> None:
-        self.send(lambda seq: messages.encode(dataclasses.replace(msg, seq=seq)))
+        self.send(lambda seq: messages.encode(msg, seq=seq))
 
     def finish(self, error: str | None = None,
                verify: Callable[[dict], str | None] | None = None) -> dict:

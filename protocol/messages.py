@@ -501,8 +501,16 @@ def _plain_value(value: Any) -> Any:
     return value
 
 
-def encode(msg: Any) -> bytes:
-    return json.dumps(to_obj(msg), separators=(",", ":"), allow_nan=False).encode()
+def encode(msg: Any, **fields: Any) -> bytes:
+    """``msg`` as compact JSON; ``fields`` replace some of its own (a stream item's
+    ``seq``: cheaper than a copy of the message made for it)."""
+    obj = to_obj(msg)
+    if fields:
+        unknown = fields.keys() - _fields(type(msg))[1].keys()
+        if unknown:
+            raise TypeError(f"{msg.TYPE} has no field {', '.join(sorted(unknown))}")
+        obj.update(fields)
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
 
 
 def decode(payload: bytes, expect: type | tuple[type, ...] | None = None) -> Any:
