@@ -30,15 +30,15 @@ def _programs() -> list[str]:
         [random_chain(rng, (60, 160)) for _ in range(4)]
 
 
-def test_no_blend_is_slower_than_exact_stops_on_random_programs():
+@pytest.mark.parametrize("profile", list(ORDERS))
+def test_no_blend_is_slower_than_exact_stops_on_random_programs(profile):
     switched = 0
     for text in _programs():
-        for profile in ORDERS:
-            exact = _planned(text, profile, "none").cycle_time
-            for blend in BLENDS:
-                stream = _planned(text, profile, blend)
-                assert stream.cycle_time <= exact * (1 + 1e-9), (blend, profile, text)
-                switched += getattr(stream.blender, "chunks_exact", 0)
+        exact = _planned(text, profile, "none").cycle_time
+        for blend in BLENDS:
+            stream = _planned(text, profile, blend)
+            assert stream.cycle_time <= exact * (1 + 1e-9), (blend, profile, text)
+            switched += getattr(stream.blender, "chunks_exact", 0)
     # the floor did run some chunks as exact stops (this test checks that path too)
     assert switched > 0
 
