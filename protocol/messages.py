@@ -558,7 +558,8 @@ def _fields(cls: type) -> tuple[dict[str, Any], dict[str, dataclasses.Field], fr
 
 
 def _may_nest(tp: Any) -> bool:
-    if dataclasses.is_dataclass(tp):
+    """A field of this type may hold a message (``Any``: it may hold anything)."""
+    if tp is Any or dataclasses.is_dataclass(tp):
         return True
     return any(_may_nest(a) for a in typing.get_args(tp) if not isinstance(a, (str, bool, int, float)))
 
