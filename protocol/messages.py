@@ -624,7 +624,7 @@ def _check(tp: Any, value: Any, path: str) -> Any:
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not math.isfinite(value):
+                or not math.isfinite(_as_float(value)):
             raise _bad(path, "a finite number", value)
         return float(value)
     if tp is str:
@@ -706,11 +706,21 @@ def _fast(tp: Any) -> Callable[[Any], tuple[bool, Any]]:
         def number(v):
             if type(v) is float:
                 return (True, v) if math.isfinite(v) else _NO
-            return (True, float(v)) if type(v) is int else _NO
+            return (True, float(v)) if type(v) is int and math.isfinite(_as_float(v)) \
+                else _NO
         return number
     if tp in (bool, int, str):
         return lambda v: (True, v) if type(v) is tp else _NO
     return lambda v: _NO
+
+
+def _as_float(value: int | float) -> float:
+    """``value`` as a float; an integer too large for one (a JSON number of 400 digits) is
+    infinite, so refused as a number rather than raising ``OverflowError``."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf
 
 
 def _bad(path: str, want: str, value: Any) -> ProtocolError:

@@ -49,6 +49,10 @@ def test_messages_round_trip_exactly():
      b'"end": [1, 2, 3]}', "invalid_field", "line"),
     (b'{"type": "block", "v": 1, "job": 1, "seq": 0, "kind": "feed", "line": 1, '
      b'"end": [1, 2, 3], "colour": "red"}', "invalid_field", "colour"),
+    (b'{"type": "block", "v": 1, "job": 1, "seq": 0, "kind": "feed", "line": 1, '
+     b'"end": [1' + b"0" * 400 + b', 2, 3], "feed": 100}', "invalid_field", "end[0]"),
+    (b'{"type": "block", "v": 1, "job": 1, "seq": 0, "kind": "feed", "line": 1, '
+     b'"end": [1, 2, 3], "feed": 1' + b"0" * 400 + b'}', "invalid_field", "feed"),
 ])
 def test_bad_payloads_are_structured_errors(payload, code, field):
     with pytest.raises(ProtocolError) as err:
@@ -160,7 +164,7 @@ def test_the_fast_field_checks_accept_only_what_the_full_check_accepts_and_retur
 
     rng = random.Random(1)
     atoms = [0, 1, -3, 2.5, 0.0, math.inf, math.nan, -math.inf, True, False, None, "x",
-             "feed", "rapid", "", 1e308, [], {}]
+             "feed", "rapid", "", 1e308, 10 ** 400, [], {}]
 
     def value(depth=0):
         r = rng.random()
