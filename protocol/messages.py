@@ -486,9 +486,9 @@ def to_obj(msg: Any) -> dict:
 
 
 def _plain(msg: Any) -> dict:
-    nested = _fields(type(msg))[2]
+    _, fields, nested, _ = _fields(type(msg))
     return {name: _plain_value(getattr(msg, name)) if name in nested
-            else getattr(msg, name) for name in _fields(type(msg))[1]}
+            else getattr(msg, name) for name in fields}
 
 
 def _plain_value(value: Any) -> Any:
@@ -561,7 +561,8 @@ def _may_nest(tp: Any) -> bool:
     """A field of this type may hold a message (``Any``: it may hold anything)."""
     if tp is Any or dataclasses.is_dataclass(tp):
         return True
-    return any(_may_nest(a) for a in typing.get_args(tp) if not isinstance(a, (str, bool, int, float)))
+    return any(_may_nest(a) for a in typing.get_args(tp)
+               if not isinstance(a, (str, bool, int, float)))  # (not Literal's values)
 
 
 def _build(cls: type, body: dict, where: str) -> Any:

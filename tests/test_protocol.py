@@ -173,7 +173,8 @@ def test_the_fast_field_checks_accept_only_what_the_full_check_accepts_and_retur
         if depth < 3 and r < 0.3:
             return {rng.choice(["a", "b"]): value(depth + 1) for _ in range(rng.randint(0, 3))}
         if r < 0.45:
-            return [rng.choice([0.5, 1.0, 2.0, math.inf, 1, True]) for _ in range(rng.randint(0, 4))]
+            return [rng.choice([0.5, 1.0, 2.0, math.inf, 1, True])
+                    for _ in range(rng.randint(0, 4))]
         if r < 0.5:
             return [[rng.choice([0.5, 1.0, 2, math.nan]) for _ in range(3)] for _ in range(2)]
         return rng.choice(atoms)
